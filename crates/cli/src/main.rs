@@ -1,0 +1,38 @@
+//! `tarmac`: the command-line front end of the Tarmac toolkit (SPEC §9).
+//!
+//! Each subcommand lives in its own module under `src/cmd/`; this file only parses
+//! arguments and dispatches. Errors are reported with `anyhow` and exit code 1.
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+mod town;
+
+/// Model-based urban driving on CARLA's towns, embedded and fast.
+#[derive(Parser)]
+#[command(name = "tarmac", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Inspect and render road networks.
+    #[command(subcommand)]
+    Map(cmd::map::MapCommand),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Map(c) => cmd::map::run(c),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

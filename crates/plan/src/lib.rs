@@ -1,0 +1,1 @@
+//! Planners that act by optimising the differentiable driving cost.

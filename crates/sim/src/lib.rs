@@ -1,0 +1,1 @@
+//! The embedded urban-driving simulator that stands in for CARLA.
