@@ -1,1 +1,28 @@
-//! The differentiable driving cost of the thesis (§5.2.1) and its analytic gradient.
+//! The differentiable driving cost of the thesis (§5.2.1, SPEC §4) and its analytic gradient.
+//!
+//! - [`ego`]: the reference kinematic bicycle behind the [`EgoModel`] trait, with the Jacobians the
+//!   adjoint pass and parameter learners need.
+//! - [`bev`]: the `C × H × W` binary raster in the ego frame of SPEC §1 ([`BevView`], [`Bev`]).
+//! - [`heatmap`]: the ego heatmap (the thesis code's form) and the fused, support-restricted kernel.
+//! - [`weights`]: class / target / jerk weights: constant, normal-distributed, situational.
+//! - [`cost`]: the total cost over a horizon, its gradient w.r.t. the actions, and the breakdown.
+//! - [`io`]: the `tarmac cost eval` request and answer (SPEC §9).
+//!
+//! This crate does not depend on the map, simulator or BEV renderer crates: the world enters as raw
+//! rasters, the ego as `(x, y, yaw, v)` in the raster's ego frame.
+
+pub mod bev;
+pub mod cost;
+pub mod ego;
+pub mod heatmap;
+pub mod io;
+pub mod weights;
+
+pub use bev::{Bev, BevError, BevView, channel};
+pub use cost::{CostBreakdown, CostEngine, CostError, CostParams, Target, World, wrap_angle};
+pub use ego::{Action, EgoModel, EgoModelError, KinematicBicycle, State, StepJacobian};
+pub use heatmap::{HeatmapError, HeatmapParams, Real};
+pub use weights::{
+    ConstantWeights, CostWeights, NormalWeights, Situation, SituationRule, SituationalWeights,
+    WeightContext, WeightError, WeightFunction,
+};

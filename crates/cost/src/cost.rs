@@ -1,0 +1,586 @@
+//! The total cost `C` of SPEC §4 (thesis eq. 5.9–5.10) over a horizon, its analytic gradient w.r.t.
+//! the whole action sequence (per-step pose gradients from the fused heatmap kernel, then the adjoint
+//! pass through the ego model's unroll), and the per-class / per-step breakdown.
+//!
+//! `C = Σ_t γ^(t−1) [ Σ_k W_k Σ_px H_t·M_k + w_loc·(|x_t − x*| + |y_t − y*|) + w_yaw·|wrap(yaw_t − yaw*)| ]
+//!    + Σ_{t=2..T} [ w_acc_jerk·(acc_t − acc_{t−1})² + w_steer_jerk·(steer_t − steer_{t−1})² ]`
+//!
+//! The frame is pre-combined once per control step into one weighted map `M_w = Σ_k W_k M_k` (in the
+//! engine's precision) so the kernel touches one value per pixel; the per-class split is computed only
+//! by [`CostEngine::breakdown`]. `|·|` uses `sign(0) = 0`.
+
+use crate::bev::{BevError, BevView};
+use crate::ego::{Action, EgoModel, State, StepJacobian};
+use crate::heatmap::{HeatmapError, HeatmapParams, MapGeom, PoseSetup, Real, for_each_support_row};
+use crate::weights::CostWeights;
+use serde::{Deserialize, Serialize};
+
+/// The planning target in the BEV's ego frame: a location and, optionally, a heading.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Target {
+    /// Forward (m).
+    pub x: f64,
+    /// Left (m).
+    pub y: f64,
+    /// Heading (rad); `None` disables the yaw term.
+    pub yaw: Option<f64>,
+}
+
+/// Non-weight parameters of the cost: the heatmap and the per-step discount γ.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CostParams {
+    /// Heatmap shape.
+    #[serde(flatten)]
+    pub heatmap: HeatmapParams,
+    /// Per-step discount γ (SPEC default 0.97).
+    pub discount: f64,
+}
+
+impl Default for CostParams {
+    fn default() -> Self {
+        Self {
+            heatmap: HeatmapParams::default(),
+            discount: 0.97,
+        }
+    }
+}
+
+/// The world the cost is evaluated against over the horizon.
+#[derive(Debug, Clone, Copy)]
+pub enum World<'a> {
+    /// The last observed frame, used for every step (thesis "last BEV repeated T times").
+    Repeated(BevView<'a>),
+    /// One predicted frame per step: frame `t−1` for step `t`; needs at least T frames.
+    Predicted(&'a [BevView<'a>]),
+}
+
+impl<'a> World<'a> {
+    /// Number of distinct frames.
+    pub fn len(&self) -> usize {
+        match self {
+            World::Repeated(_) => 1,
+            World::Predicted(f) => f.len(),
+        }
+    }
+
+    /// Whether there is no frame at all (an empty prediction).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The frame of step `t ≥ 1`, if any.
+    pub fn frame(&self, t: usize) -> Option<&BevView<'a>> {
+        match self {
+            World::Repeated(f) => Some(f),
+            World::Predicted(f) => f.get(t.checked_sub(1)?),
+        }
+    }
+
+    /// The frame that stands for "now" (for weight rules): the repeated frame, or the first predicted.
+    pub fn current(&self) -> Option<&BevView<'a>> {
+        self.frame(1)
+    }
+}
+
+/// Errors of cost evaluation.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum CostError {
+    /// The number of class weights differs from the number of channels.
+    #[error("cost weights: {got} class weights for a {expected}-channel BEV")]
+    WeightCount {
+        /// Channels of the BEV.
+        expected: usize,
+        /// Weights given.
+        got: usize,
+    },
+    /// The world has no frames.
+    #[error("cost world has no frames")]
+    NoFrames,
+    /// A predicted frame's shape differs from the first frame's.
+    #[error("predicted frame {index} is {got:?} (C, H, W, m/px), frame 0 is {expected:?}")]
+    FrameShape {
+        /// Index of the offending frame.
+        index: usize,
+        /// Shape of frame 0.
+        expected: (usize, usize, usize, f64),
+        /// Shape of this frame.
+        got: (usize, usize, usize, f64),
+    },
+    /// The horizon is longer than the predicted frames.
+    #[error("horizon of {steps} steps but only {frames} predicted frames")]
+    Horizon {
+        /// Actions given.
+        steps: usize,
+        /// Frames available.
+        frames: usize,
+    },
+    /// The gradient buffer has the wrong length.
+    #[error("gradient buffer holds {got} actions, the sequence has {expected}")]
+    GradLength {
+        /// Actions in the sequence.
+        expected: usize,
+        /// Buffer length.
+        got: usize,
+    },
+    /// `evaluate` before `prepare`.
+    #[error("cost engine used before prepare()")]
+    NotPrepared,
+    /// A non-finite number where one is required.
+    #[error("cost input `{0}` is not finite")]
+    NotFinite(&'static str),
+    /// The discount is outside (0, 1].
+    #[error("cost discount must be in (0, 1], got {0}")]
+    Discount(f64),
+    /// Bad heatmap parameters.
+    #[error(transparent)]
+    Heatmap(#[from] HeatmapError),
+    /// Bad BEV frame.
+    #[error(transparent)]
+    Bev(#[from] BevError),
+}
+
+/// Wraps an angle to `(−π, π]`.
+pub fn wrap_angle(a: f64) -> f64 {
+    let tau = std::f64::consts::TAU;
+    let w = a - tau * (a / tau).round();
+    if w <= -std::f64::consts::PI {
+        w + tau
+    } else {
+        w
+    }
+}
+
+fn sign(a: f64) -> f64 {
+    if a > 0.0 {
+        1.0
+    } else if a < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// The cost split by class, step and term, for reporting and interpretation (thesis: "interpretable
+/// for detecting failure modes"). Buffers are reused across calls.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CostBreakdown {
+    /// Horizon T.
+    pub steps: usize,
+    /// Channels C.
+    pub channels: usize,
+    /// Raw overlaps `C_{k,t} = Σ_px H_t·M_k`, index `(t−1)·C + k` (unweighted, undiscounted).
+    pub overlap: Vec<f64>,
+    /// `Σ_t γ^(t−1) W_k C_{k,t}` per class: the classes' shares of the total.
+    pub per_class: Vec<f64>,
+    /// `Σ_k W_k C_{k,t}` per step (undiscounted).
+    pub map_per_step: Vec<f64>,
+    /// Target L1 term per step (weighted, undiscounted).
+    pub target_per_step: Vec<f64>,
+    /// Discounted map part `Σ_k per_class[k]`.
+    pub map: f64,
+    /// Discounted target part.
+    pub target: f64,
+    /// Action-jerk part.
+    pub jerk: f64,
+    /// `map + target + jerk`.
+    pub total: f64,
+}
+
+/// Evaluates C and ∇_a C for one control step's world, weights and target, in precision `R`
+/// (`f32`: the fast path planners use; `f64`: the checking path). Allocates only when the frame size
+/// or horizon grows; reuse one engine across control steps.
+#[derive(Debug, Clone)]
+pub struct CostEngine<R: Real = f32> {
+    params: CostParams,
+    maps: Vec<Vec<R>>,
+    n_maps: usize,
+    repeated: bool,
+    geom: Option<(usize, usize, usize, f64)>,
+    weights: CostWeights,
+    target: Target,
+    states: Vec<State>,
+    jacs: Vec<StepJacobian>,
+    dstate: Vec<State>,
+}
+
+impl<R: Real> CostEngine<R> {
+    /// A new engine; fails on invalid heatmap parameters or discount.
+    pub fn new(params: CostParams) -> Result<Self, CostError> {
+        params.heatmap.validate()?;
+        if !(params.discount > 0.0 && params.discount <= 1.0) {
+            return Err(CostError::Discount(params.discount));
+        }
+        Ok(Self {
+            params,
+            maps: Vec::new(),
+            n_maps: 0,
+            repeated: true,
+            geom: None,
+            weights: CostWeights::thesis_mpc(),
+            target: Target {
+                x: 0.0,
+                y: 0.0,
+                yaw: None,
+            },
+            states: Vec::new(),
+            jacs: Vec::new(),
+            dstate: Vec::new(),
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &CostParams {
+        &self.params
+    }
+
+    /// The weights of the last [`CostEngine::prepare`].
+    pub fn weights(&self) -> &CostWeights {
+        &self.weights
+    }
+
+    /// Sets the world, weights and target for the following evaluations: combines every frame into
+    /// its weighted map `M_w = Σ_k W_k M_k`.
+    pub fn prepare(
+        &mut self,
+        world: &World<'_>,
+        weights: &CostWeights,
+        target: Target,
+    ) -> Result<(), CostError> {
+        let first = world.frame(1).ok_or(CostError::NoFrames)?;
+        let shape = |f: &BevView<'_>| (f.channels(), f.height(), f.width(), f.meters_per_pixel());
+        let expected = shape(first);
+        if weights.class.len() != first.channels() {
+            return Err(CostError::WeightCount {
+                expected: first.channels(),
+                got: weights.class.len(),
+            });
+        }
+        let finite = weights.class.iter().all(|w| w.is_finite())
+            && [
+                weights.location,
+                weights.yaw,
+                weights.acc_jerk,
+                weights.steer_jerk,
+            ]
+            .iter()
+            .all(|w| w.is_finite());
+        if !finite {
+            return Err(CostError::NotFinite("weights"));
+        }
+        if !(target.x.is_finite() && target.y.is_finite() && target.yaw.is_none_or(f64::is_finite))
+        {
+            return Err(CostError::NotFinite("target"));
+        }
+        let n = world.len();
+        for t in 1..=n {
+            let f = world.frame(t).ok_or(CostError::NoFrames)?;
+            if shape(f) != expected {
+                return Err(CostError::FrameShape {
+                    index: t - 1,
+                    expected,
+                    got: shape(f),
+                });
+            }
+        }
+        let px = first.height() * first.width();
+        if self.maps.len() < n {
+            self.maps.resize_with(n, Vec::new);
+        }
+        for t in 1..=n {
+            let f = world.frame(t).ok_or(CostError::NoFrames)?;
+            let map = &mut self.maps[t - 1];
+            map.clear();
+            map.resize(px, R::ZERO);
+            combine(f, &weights.class, map);
+        }
+        self.n_maps = n;
+        self.repeated = matches!(world, World::Repeated(_));
+        self.geom = Some(expected);
+        self.weights.clone_from(weights);
+        self.target = target;
+        Ok(())
+    }
+
+    /// The predicted states `s_1 … s_T` of the last evaluation.
+    pub fn trajectory(&self) -> &[State] {
+        &self.states
+    }
+
+    /// C for an action sequence from state `s0`.
+    pub fn cost<M: EgoModel>(
+        &mut self,
+        model: &M,
+        s0: &State,
+        actions: &[Action],
+    ) -> Result<f64, CostError> {
+        self.run::<M, false>(model, s0, actions, &mut [])
+    }
+
+    /// C and `grad[t] = ∂C/∂a_t` for an action sequence from state `s0`.
+    pub fn cost_and_grad<M: EgoModel>(
+        &mut self,
+        model: &M,
+        s0: &State,
+        actions: &[Action],
+        grad: &mut [Action],
+    ) -> Result<f64, CostError> {
+        if grad.len() != actions.len() {
+            return Err(CostError::GradLength {
+                expected: actions.len(),
+                got: grad.len(),
+            });
+        }
+        self.run::<M, true>(model, s0, actions, grad)
+    }
+
+    fn run<M: EgoModel, const GRAD: bool>(
+        &mut self,
+        model: &M,
+        s0: &State,
+        actions: &[Action],
+        grad: &mut [Action],
+    ) -> Result<f64, CostError> {
+        let (_, h, w, res) = self.geom.ok_or(CostError::NotPrepared)?;
+        let t_max = actions.len();
+        if !self.repeated && t_max > self.n_maps {
+            return Err(CostError::Horizon {
+                steps: t_max,
+                frames: self.n_maps,
+            });
+        }
+        if !s0.iter().all(|v| v.is_finite()) {
+            return Err(CostError::NotFinite("state"));
+        }
+        if !actions.iter().flatten().all(|v| v.is_finite()) {
+            return Err(CostError::NotFinite("actions"));
+        }
+        let geom = MapGeom {
+            height: h,
+            width: w,
+            res,
+        };
+        let hp = self.params.heatmap;
+        let gamma = self.params.discount;
+        let wt = &self.weights;
+        let target = self.target;
+        self.states.clear();
+        self.jacs.clear();
+        self.dstate.clear();
+        let mut s = *s0;
+        let mut disc = 1.0;
+        let mut total = 0.0;
+        for (t, a) in actions.iter().enumerate() {
+            if GRAD {
+                let (n, j) = model.step_with_jacobian(&s, a);
+                s = n;
+                self.jacs.push(j);
+            } else {
+                s = model.step(&s, a);
+            }
+            self.states.push(s);
+            let map = &self.maps[if self.repeated { 0 } else { t }];
+            let term = crate::heatmap::step_term::<R, GRAD>(map, geom, &hp, &s);
+            let (ex, ey) = (s[0] - target.x, s[1] - target.y);
+            let mut step_cost = term.value + wt.location * (ex.abs() + ey.abs());
+            let mut g = term.grad;
+            if GRAD {
+                g[0] += wt.location * sign(ex);
+                g[1] += wt.location * sign(ey);
+            }
+            if let Some(yaw) = target.yaw {
+                let e = wrap_angle(s[2] - yaw);
+                step_cost += wt.yaw * e.abs();
+                if GRAD {
+                    g[2] += wt.yaw * sign(e);
+                }
+            }
+            total += disc * step_cost;
+            if GRAD {
+                self.dstate.push(g.map(|x| x * disc));
+            }
+            disc *= gamma;
+        }
+        total += jerk(actions, wt, GRAD.then_some(&mut *grad));
+        if GRAD {
+            // Adjoint pass: λ_t = ∂C/∂s_t; ∂C/∂a_t = B_tᵀλ_t; λ_{t−1} += A_tᵀλ_t.
+            let mut lam = [0.0; 4];
+            for t in (0..t_max).rev() {
+                for (l, d) in lam.iter_mut().zip(self.dstate[t]) {
+                    *l += d;
+                }
+                let j = &self.jacs[t];
+                for (c, g) in grad[t].iter_mut().enumerate() {
+                    *g += (0..4).map(|r| j.da[r][c] * lam[r]).sum::<f64>();
+                }
+                let mut prev = [0.0; 4];
+                for (c, p) in prev.iter_mut().enumerate() {
+                    *p = (0..4).map(|r| j.ds[r][c] * lam[r]).sum::<f64>();
+                }
+                lam = prev;
+            }
+        }
+        Ok(total)
+    }
+
+    /// Splits the cost of an action sequence by class and step, computing the per-class overlaps
+    /// exactly (`f64`) from the raw channels of `world` (which must be the world of the last
+    /// [`CostEngine::prepare`]). The map parts here sum to the map part of [`CostEngine::cost`] up to
+    /// the engine's precision.
+    pub fn breakdown<M: EgoModel>(
+        &mut self,
+        model: &M,
+        s0: &State,
+        actions: &[Action],
+        world: &World<'_>,
+        out: &mut CostBreakdown,
+    ) -> Result<(), CostError> {
+        let first = world.frame(1).ok_or(CostError::NoFrames)?;
+        let c = first.channels();
+        if c != self.weights.class.len() {
+            return Err(CostError::WeightCount {
+                expected: c,
+                got: self.weights.class.len(),
+            });
+        }
+        let t_max = actions.len();
+        if matches!(world, World::Predicted(_)) && t_max > world.len() {
+            return Err(CostError::Horizon {
+                steps: t_max,
+                frames: world.len(),
+            });
+        }
+        let hp = self.params.heatmap;
+        let gamma = self.params.discount;
+        out.steps = t_max;
+        out.channels = c;
+        out.overlap.clear();
+        out.overlap.resize(t_max * c, 0.0);
+        out.per_class.clear();
+        out.per_class.resize(c, 0.0);
+        out.map_per_step.clear();
+        out.target_per_step.clear();
+        let mut s = *s0;
+        let (mut map, mut tgt, mut disc) = (0.0, 0.0, 1.0);
+        for (t, a) in actions.iter().enumerate() {
+            s = model.step(&s, a);
+            let f = world.frame(t + 1).ok_or(CostError::NoFrames)?;
+            let row_overlap = &mut out.overlap[t * c..(t + 1) * c];
+            class_overlaps(f, &hp, &s, row_overlap);
+            let step_map: f64 = row_overlap
+                .iter()
+                .zip(&self.weights.class)
+                .map(|(o, w)| o * w)
+                .sum();
+            for (k, o) in row_overlap.iter().enumerate() {
+                out.per_class[k] += disc * self.weights.class[k] * o;
+            }
+            let mut step_t = self.weights.location
+                * ((s[0] - self.target.x).abs() + (s[1] - self.target.y).abs());
+            if let Some(yaw) = self.target.yaw {
+                step_t += self.weights.yaw * wrap_angle(s[2] - yaw).abs();
+            }
+            out.map_per_step.push(step_map);
+            out.target_per_step.push(step_t);
+            map += disc * step_map;
+            tgt += disc * step_t;
+            disc *= gamma;
+        }
+        out.map = out.per_class.iter().sum();
+        debug_assert!((out.map - map).abs() <= 1e-9 * (1.0 + map.abs()));
+        out.target = tgt;
+        out.jerk = jerk(actions, &self.weights, None);
+        out.total = out.map + out.target + out.jerk;
+        Ok(())
+    }
+}
+
+/// The jerk part, adding its gradient into `grad` (which it initialises) when given.
+fn jerk(actions: &[Action], w: &CostWeights, grad: Option<&mut [Action]>) -> f64 {
+    let mut total = 0.0;
+    let wj = [w.acc_jerk, w.steer_jerk];
+    if let Some(g) = grad {
+        g.iter_mut().for_each(|x| *x = [0.0; 2]);
+        for t in 1..actions.len() {
+            for c in 0..2 {
+                let d = actions[t][c] - actions[t - 1][c];
+                total += wj[c] * d * d;
+                g[t][c] += 2.0 * wj[c] * d;
+                g[t - 1][c] -= 2.0 * wj[c] * d;
+            }
+        }
+    } else {
+        for t in 1..actions.len() {
+            for c in 0..2 {
+                let d = actions[t][c] - actions[t - 1][c];
+                total += wj[c] * d * d;
+            }
+        }
+    }
+    total
+}
+
+/// `map[px] = Σ_k W_k·[M_k(px) ≠ 0]` (written to vectorise: branch-free over each channel).
+fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
+    for (k, &wk) in class_w.iter().enumerate() {
+        if wk == 0.0 {
+            continue;
+        }
+        let wr = R::from_f64(wk);
+        for (m, &b) in map.iter_mut().zip(frame.channel(k)) {
+            let on = if b != 0 { wr } else { R::ZERO };
+            *m += on;
+        }
+    }
+}
+
+/// Raw overlaps `Σ_px H·M_k` of one pose with every channel of a frame, exactly in `f64`.
+fn class_overlaps(f: &BevView<'_>, hp: &HeatmapParams, pose: &State, out: &mut [f64]) {
+    let setup = PoseSetup::new(hp, pose[2], pose[3]);
+    let (h, w, res) = (f.height(), f.width(), f.meters_per_pixel());
+    let (sn, cs) = (setup.sin * res, setup.cos * res);
+    for_each_support_row(h, w, res, pose, &setup, |i, j0, j1, al0, at0| {
+        for j in j0..j1 {
+            let jf = j as f64;
+            let hv = hp.value(al0 - jf * sn, at0 - jf * cs, pose[3]);
+            if hv == 0.0 {
+                continue;
+            }
+            for (k, o) in out.iter_mut().enumerate() {
+                if f.channel(k)[i * w + j] != 0 {
+                    *o += hv;
+                }
+            }
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrap_angle_range() {
+        use std::f64::consts::PI;
+        assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(0.5) - 0.5).abs() < 1e-15);
+        assert!((wrap_angle(-7.0) - (-7.0 + 2.0 * PI)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn jerk_by_hand() {
+        let w = CostWeights {
+            acc_jerk: 100.0,
+            steer_jerk: 10.0,
+            ..CostWeights::thesis_mpc()
+        };
+        let a = [[0.0, 0.0], [0.5, -0.2], [0.5, 0.3]];
+        // acc: 0.25·100 + 0; steer: 0.04·10 + 0.25·10
+        let mut g = [[9.0; 2]; 3];
+        let j = jerk(&a, &w, Some(&mut g));
+        assert!((j - (25.0 + 0.4 + 2.5)).abs() < 1e-12);
+        assert!((g[0][0] + 100.0).abs() < 1e-12 && (g[1][0] - 100.0).abs() < 1e-12);
+        assert!((g[1][1] - (-4.0 - 10.0)).abs() < 1e-12 && (g[2][1] - 10.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,649 @@
+//! The ego heatmap of SPEC §4 (thesis eq. 5.1–5.5, the thesis code's form) and the fused kernel that
+//! dots it with a weighted map and returns the gradient w.r.t. the predicted pose.
+//!
+//! For a pixel at offset `(a_long, a_lat)` in the frame of the predicted pose `(x, y, yaw, v)`:
+//! `d_lat = k_lat·w + b_lat + k_lat_v·v + b_lat_v`, `d_long = k_long·l + b_long + k_long_v·v + b_long_v`,
+//! `L = relu((d_lat − |a_lat|)/(d_lat − w/2))`, `G = clamp((d_long − |a_long|)/(d_long − l/2), 0, 1)`,
+//! `H = (L·G)^α`.
+//!
+//! Subgradients (used consistently by the fast kernel, the `f64` path and the breakdown):
+//! `d|a|/da = sign(a)` with `sign(0) = 0`; `relu'` and `clamp'` are 0 at and beyond their kinks
+//! (`L ≤ 0`, `G ≤ 0`, `G ≥ 1`) and 1 strictly inside. Where `L·G = 0`, `H = 0` and its gradient is taken
+//! as 0 (exact for `α > 1`, where `H` is C¹ there). Pixels outside the support `|a_lat| < d_lat`,
+//! `|a_long| < d_long` therefore contribute nothing, and the kernel visits only the support's rows and,
+//! per row, the exact column interval inside it.
+
+use serde::{Deserialize, Serialize};
+use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
+
+/// Parameters of the heatmap (SPEC §4; defaults are the thesis code's).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct HeatmapParams {
+    /// Lateral margin scale on the ego width.
+    pub k_lat: f64,
+    /// Lateral margin offset (m).
+    pub b_lat: f64,
+    /// Lateral margin growth with speed (s).
+    pub k_lat_v: f64,
+    /// Lateral speed-margin offset (m).
+    pub b_lat_v: f64,
+    /// Longitudinal margin scale on the ego length.
+    pub k_long: f64,
+    /// Longitudinal margin offset (m).
+    pub b_long: f64,
+    /// Longitudinal margin growth with speed (s): the look-ahead.
+    pub k_long_v: f64,
+    /// Longitudinal speed-margin offset (m).
+    pub b_long_v: f64,
+    /// Sharpness exponent α.
+    pub alpha: f64,
+    /// Ego length `l` (m).
+    pub length: f64,
+    /// Ego width `w` (m).
+    pub width: f64,
+}
+
+impl Default for HeatmapParams {
+    fn default() -> Self {
+        Self {
+            k_lat: 0.5,
+            b_lat: 1.0,
+            k_lat_v: 0.01,
+            b_lat_v: 0.0,
+            k_long: 1.0,
+            b_long: 0.125,
+            k_long_v: 2.0,
+            b_long_v: 0.125,
+            alpha: 1.1,
+            length: 4.9,
+            width: 2.1,
+        }
+    }
+}
+
+/// Errors of heatmap parameters.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum HeatmapError {
+    /// A parameter is not finite.
+    #[error("heatmap parameter `{0}` must be finite")]
+    NotFinite(&'static str),
+    /// `α` must be positive.
+    #[error("heatmap alpha must be positive, got {0}")]
+    Alpha(f64),
+    /// The margins must exceed the half-extents, or the heatmap's normalisation divides by ≤ 0.
+    #[error(
+        "heatmap margin {name} = {margin} m at v = {v} m/s must exceed the half-extent {half} m"
+    )]
+    Margin {
+        /// `d_lat` or `d_long`.
+        name: &'static str,
+        /// The margin's value.
+        margin: f64,
+        /// Half the ego width or length.
+        half: f64,
+        /// Speed at which it failed.
+        v: f64,
+    },
+}
+
+impl HeatmapParams {
+    /// Checks finiteness, `α > 0` and `d_lat > w/2`, `d_long > l/2` at rest (the margins only grow with
+    /// speed when `k_*_v ≥ 0`, which is also required).
+    pub fn validate(&self) -> Result<(), HeatmapError> {
+        let fields = [
+            ("k_lat", self.k_lat),
+            ("b_lat", self.b_lat),
+            ("k_lat_v", self.k_lat_v),
+            ("b_lat_v", self.b_lat_v),
+            ("k_long", self.k_long),
+            ("b_long", self.b_long),
+            ("k_long_v", self.k_long_v),
+            ("b_long_v", self.b_long_v),
+            ("alpha", self.alpha),
+            ("length", self.length),
+            ("width", self.width),
+        ];
+        for (name, v) in fields {
+            if !v.is_finite() {
+                return Err(HeatmapError::NotFinite(name));
+            }
+        }
+        if self.alpha <= 0.0 {
+            return Err(HeatmapError::Alpha(self.alpha));
+        }
+        let (dl, dg) = self.margins(0.0);
+        if dl <= self.width / 2.0 || self.k_lat_v < 0.0 {
+            return Err(HeatmapError::Margin {
+                name: "d_lat",
+                margin: dl,
+                half: self.width / 2.0,
+                v: 0.0,
+            });
+        }
+        if dg <= self.length / 2.0 || self.k_long_v < 0.0 {
+            return Err(HeatmapError::Margin {
+                name: "d_long",
+                margin: dg,
+                half: self.length / 2.0,
+                v: 0.0,
+            });
+        }
+        Ok(())
+    }
+
+    /// `(d_lat, d_long)` at speed `v`.
+    pub fn margins(&self, v: f64) -> (f64, f64) {
+        (
+            self.k_lat * self.width + self.b_lat + self.k_lat_v * v + self.b_lat_v,
+            self.k_long * self.length + self.b_long + self.k_long_v * v + self.b_long_v,
+        )
+    }
+
+    /// The heatmap value at offset `(a_long, a_lat)` from a pose moving at `v` (exact, `f64`).
+    pub fn value(&self, a_long: f64, a_lat: f64, v: f64) -> f64 {
+        let (dl, dg) = self.margins(v);
+        let l = ((dl - a_lat.abs()) / (dl - self.width / 2.0)).max(0.0);
+        let g = ((dg - a_long.abs()) / (dg - self.length / 2.0)).clamp(0.0, 1.0);
+        let p = l * g;
+        if p > 0.0 { p.powf(self.alpha) } else { 0.0 }
+    }
+}
+
+/// Floating-point type of the fused kernel: `f32` (fast path, vectorised, with an exact-to-~3e-7
+/// `powf`) or `f64` (checking path with `std`'s `powf`). Sums leave the kernel as `f64` per row.
+pub trait Real:
+    Copy
+    + Default
+    + PartialOrd
+    + Send
+    + Sync
+    + std::fmt::Debug
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+{
+    /// 0.
+    const ZERO: Self;
+    /// 1.
+    const ONE: Self;
+    /// Smallest `L·G` treated as inside the support (avoids denormals in the fast `ln`).
+    const TINY: Self;
+    /// Conversion from `f64` (rounding).
+    fn from_f64(x: f64) -> Self;
+    /// Conversion to `f64` (exact).
+    fn to_f64(self) -> f64;
+    /// `|self|`.
+    fn abs(self) -> Self;
+    /// `self^alpha` for `self ≥ TINY`.
+    fn pow_pos(self, alpha: Self) -> Self;
+}
+
+impl Real for f64 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    const TINY: Self = 0.0;
+    #[inline(always)]
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn pow_pos(self, alpha: Self) -> Self {
+        self.powf(alpha)
+    }
+}
+
+impl Real for f32 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    const TINY: Self = 1e-30;
+    #[inline(always)]
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f32::abs(self)
+    }
+    #[inline(always)]
+    fn pow_pos(self, alpha: Self) -> Self {
+        fast_exp_f32(alpha * fast_ln_f32(self))
+    }
+}
+
+/// Branch-free natural log for normal positive `f32` (written by hand so the kernel's loop
+/// vectorises; `std`'s `ln` is a scalar libm call). `x = m·2^e` with `m ∈ [√½, √2)`, then
+/// `ln m = 2·atanh(s)`, `s = (m−1)/(m+1)`, by its odd series to `s⁹` (truncation < 1e-9 since
+/// `|s| ≤ 0.172`). Relative error a few f32 ulps.
+#[inline(always)]
+pub fn fast_ln_f32(x: f32) -> f32 {
+    const SQRT2: f32 = std::f32::consts::SQRT_2;
+    let bits = x.to_bits();
+    let e = ((bits >> 23) & 0xff) as i32 - 127;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    let big = m > SQRT2;
+    let m = if big { m * 0.5 } else { m };
+    let e = (e + big as i32) as f32;
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let series = 1.0 + s2 * (1.0 / 3.0 + s2 * (1.0 / 5.0 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0))));
+    // Two-part ln 2 (as in `fast_exp_f32`) keeps `e·ln 2` exact to f32 rounding.
+    e * 0.693_359_4 + (e * -2.121_944_4e-4 + 2.0 * s * series)
+}
+
+/// Branch-free `exp` for `f32` arguments in `[-87, 88]` (the kernel's range): `exp(y) = 2^n·exp(r)`,
+/// `n = round(y/ln 2)` by the 1.5·2²³ rounding trick, `r = y − n·ln 2` with a two-part `ln 2`
+/// (Cody–Waite), `exp(r)` by Taylor to `r⁷` (truncation < 1e-8 on `|r| ≤ 0.347`).
+#[inline(always)]
+pub fn fast_exp_f32(y: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5·2^23
+    const LN2_HI: f32 = 0.693_359_4; // exactly representable with few bits
+    const LN2_LO: f32 = -2.121_944_4e-4; // ln 2 − LN2_HI
+    let y = y.clamp(-87.0, 88.0);
+    let t = y * std::f32::consts::LOG2_E + MAGIC;
+    let n = t - MAGIC;
+    let ni = (t.to_bits() as i32) - (MAGIC.to_bits() as i32);
+    let r = (y - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let scale = f32::from_bits(((ni + 127) as u32) << 23);
+    p * scale
+}
+
+/// The heatmap dot a weighted map, and its gradient w.r.t. the pose, for one predicted step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepTerm {
+    /// `Σ_px H·M_w`.
+    pub value: f64,
+    /// `∂/∂(x, y, yaw, v)` of `value`.
+    pub grad: [f64; 4],
+}
+
+/// Per-pose quantities of the kernel, in the kernel's precision.
+#[derive(Clone, Copy)]
+pub(crate) struct PoseSetup {
+    pub d_lat: f64,
+    pub d_long: f64,
+    pub inv_lat: f64,
+    pub inv_long: f64,
+    pub cos: f64,
+    pub sin: f64,
+}
+
+impl PoseSetup {
+    pub(crate) fn new(p: &HeatmapParams, yaw: f64, v: f64) -> Self {
+        let (d_lat, d_long) = p.margins(v);
+        Self {
+            d_lat,
+            d_long,
+            inv_lat: 1.0 / (d_lat - p.width / 2.0),
+            inv_long: 1.0 / (d_long - p.length / 2.0),
+            cos: yaw.cos(),
+            sin: yaw.sin(),
+        }
+    }
+}
+
+/// The rows of an `H × W` raster at `res` m/px that a pose's support can touch, and per row the
+/// column interval; calls `f(i, j0, j1, a_long0, a_lat0)` with the offsets of pixel `(i, 0)`,
+/// for `j0..j1` (exclusive) non-empty. The interval is widened by one pixel each side against
+/// rounding; the heatmap is exactly 0 there anyway.
+pub(crate) fn for_each_support_row(
+    height: usize,
+    width: usize,
+    res: f64,
+    pose: &[f64; 4],
+    s: &PoseSetup,
+    mut f: impl FnMut(usize, usize, usize, f64, f64),
+) {
+    let [x, y, ..] = *pose;
+    let (c, sn) = (s.cos, s.sin);
+    // Half-extent of the rotated support rectangle along the image's forward axis.
+    let ext_f = s.d_long * c.abs() + s.d_lat * sn.abs();
+    let h = height as f64;
+    let w2 = width as f64 / 2.0;
+    // fwd_i = (H − 0.5 − i)·res ∈ [x − ext_f, x + ext_f]
+    let i_min = (h - 0.5 - (x + ext_f) / res).floor().max(0.0);
+    let i_max = (h - 0.5 - (x - ext_f) / res).ceil().min(h - 1.0);
+    if i_min.partial_cmp(&i_max).is_none_or(|o| o.is_gt()) {
+        return;
+    }
+    let left0 = (w2 - 0.5) * res - y;
+    // Along a row, j ↦ a_long = a_long0 − j·sin·res, a_lat = a_lat0 − j·cos·res.
+    let (k_long, k_lat) = (sn * res, c * res);
+    for i in i_min as usize..=i_max as usize {
+        let dx = (h - 0.5 - i as f64) * res - x;
+        let a_long0 = c * dx + sn * left0;
+        let a_lat0 = -sn * dx + c * left0;
+        let (mut lo, mut hi) = (0.0_f64, width as f64 - 1.0);
+        for (f0, k, d) in [(a_long0, k_long, s.d_long), (a_lat0, k_lat, s.d_lat)] {
+            // |f0 − j·k| < d
+            if k.abs() < 1e-12 {
+                if f0.abs() >= d {
+                    lo = 1.0;
+                    hi = 0.0;
+                }
+            } else {
+                let (j1, j2) = ((f0 - d) / k, (f0 + d) / k);
+                lo = lo.max(j1.min(j2).floor() - 1.0);
+                hi = hi.min(j1.max(j2).ceil() + 1.0);
+            }
+        }
+        if lo <= hi {
+            f(i, lo as usize, hi as usize + 1, a_long0, a_lat0);
+        }
+    }
+}
+
+const LANES: usize = 8;
+
+/// Lane accumulators of the kernel (structure of arrays so the lane loop vectorises).
+#[derive(Clone, Copy)]
+struct Acc<R: Real> {
+    cost: [R; LANES],
+    ql_sl: [R; LANES],
+    ql_abs: [R; LANES],
+    ql: [R; LANES],
+    qg_sg: [R; LANES],
+    qg_abs: [R; LANES],
+    qg: [R; LANES],
+    qg_sg_at: [R; LANES],
+    ql_sl_al: [R; LANES],
+}
+
+impl<R: Real> Acc<R> {
+    fn zero() -> Self {
+        let z = [R::ZERO; LANES];
+        Self {
+            cost: z,
+            ql_sl: z,
+            ql_abs: z,
+            ql: z,
+            qg_sg: z,
+            qg_abs: z,
+            qg: z,
+            qg_sg_at: z,
+            ql_sl_al: z,
+        }
+    }
+}
+
+#[inline(always)]
+fn sign<R: Real>(a: R) -> R {
+    if a > R::ZERO {
+        R::ONE
+    } else if a < R::ZERO {
+        -R::ONE
+    } else {
+        R::ZERO
+    }
+}
+
+/// Constants of one pose in precision `R`.
+#[derive(Clone, Copy)]
+struct K<R> {
+    d_lat: R,
+    d_long: R,
+    inv_lat: R,
+    inv_long: R,
+    alpha: R,
+    k_long: R,
+    k_lat: R,
+}
+
+/// One pixel's contribution (lane `l` of `acc`).
+#[inline(always)]
+fn pixel<R: Real, const GRAD: bool>(acc: &mut Acc<R>, l: usize, m: R, al: R, at: R, k: &K<R>) {
+    let abs_l = al.abs();
+    let abs_t = at.abs();
+    let lv = (k.d_lat - abs_t) * k.inv_lat;
+    let lv = if lv > R::ZERO { lv } else { R::ZERO };
+    let gv = (k.d_long - abs_l) * k.inv_long;
+    let g_sat = gv >= R::ONE;
+    let gv = if gv > R::ZERO { gv } else { R::ZERO };
+    let gv = if g_sat { R::ONE } else { gv };
+    let p = lv * gv;
+    let valid = p > R::TINY;
+    let ps = if valid { p } else { R::ONE };
+    let h = ps.pow_pos(k.alpha);
+    let h = if valid { h } else { R::ZERO };
+    acc.cost[l] += m * h;
+    if GRAD {
+        let q = k.alpha * h / ps * m;
+        let ql = q * gv;
+        let qg = if g_sat { R::ZERO } else { q * lv };
+        let sl = sign(at);
+        let sg = sign(al);
+        acc.ql_sl[l] += ql * sl;
+        acc.ql_abs[l] += ql * abs_t;
+        acc.ql[l] += ql;
+        acc.qg_sg[l] += qg * sg;
+        acc.qg_abs[l] += qg * abs_l;
+        acc.qg[l] += qg;
+        acc.qg_sg_at[l] += qg * sg * at;
+        acc.ql_sl_al[l] += ql * sl * al;
+    }
+}
+
+/// Sums of the kernel in `f64`.
+#[derive(Default, Clone, Copy)]
+struct Sums {
+    cost: f64,
+    ql_sl: f64,
+    ql_abs: f64,
+    ql: f64,
+    qg_sg: f64,
+    qg_abs: f64,
+    qg: f64,
+    qg_sg_at: f64,
+    ql_sl_al: f64,
+}
+
+impl Sums {
+    fn add<R: Real>(&mut self, a: &Acc<R>) {
+        let s = |v: &[R; LANES]| v.iter().map(|x| x.to_f64()).sum::<f64>();
+        self.cost += s(&a.cost);
+        self.ql_sl += s(&a.ql_sl);
+        self.ql_abs += s(&a.ql_abs);
+        self.ql += s(&a.ql);
+        self.qg_sg += s(&a.qg_sg);
+        self.qg_abs += s(&a.qg_abs);
+        self.qg += s(&a.qg);
+        self.qg_sg_at += s(&a.qg_sg_at);
+        self.ql_sl_al += s(&a.ql_sl_al);
+    }
+}
+
+/// Geometry of a weighted map.
+#[derive(Clone, Copy)]
+pub(crate) struct MapGeom {
+    pub height: usize,
+    pub width: usize,
+    pub res: f64,
+}
+
+#[inline(always)]
+fn kernel_body<R: Real, const GRAD: bool>(
+    map: &[R],
+    geom: MapGeom,
+    hp: &HeatmapParams,
+    pose: &[f64; 4],
+) -> StepTerm {
+    let setup = PoseSetup::new(hp, pose[2], pose[3]);
+    let k = K {
+        d_lat: R::from_f64(setup.d_lat),
+        d_long: R::from_f64(setup.d_long),
+        inv_lat: R::from_f64(setup.inv_lat),
+        inv_long: R::from_f64(setup.inv_long),
+        alpha: R::from_f64(hp.alpha),
+        k_long: R::from_f64(setup.sin * geom.res),
+        k_lat: R::from_f64(setup.cos * geom.res),
+    };
+    let mut sums = Sums::default();
+    let w = geom.width;
+    for_each_support_row(
+        geom.height,
+        w,
+        geom.res,
+        pose,
+        &setup,
+        |i, j0, j1, al0, at0| {
+            let row = &map[i * w + j0..i * w + j1];
+            // Offsets relative to the first pixel of the span, so that R = f32 keeps precision.
+            let j0f = j0 as f64;
+            let al0 = R::from_f64(al0 - j0f * setup.sin * geom.res);
+            let at0 = R::from_f64(at0 - j0f * setup.cos * geom.res);
+            let mut acc = Acc::<R>::zero();
+            let mut chunks = row.chunks_exact(LANES);
+            let mut base = 0usize;
+            for chunk in &mut chunks {
+                for (l, &m) in chunk.iter().enumerate() {
+                    let jf = R::from_f64((base + l) as f64);
+                    pixel::<R, GRAD>(
+                        &mut acc,
+                        l,
+                        m,
+                        al0 - jf * k.k_long,
+                        at0 - jf * k.k_lat,
+                        &k,
+                    );
+                }
+                base += LANES;
+            }
+            for (l, &m) in chunks.remainder().iter().enumerate() {
+                let jf = R::from_f64((base + l) as f64);
+                pixel::<R, GRAD>(&mut acc, l, m, al0 - jf * k.k_long, at0 - jf * k.k_lat, &k);
+            }
+            sums.add(&acc);
+        },
+    );
+    let mut out = StepTerm {
+        value: sums.cost,
+        grad: [0.0; 4],
+    };
+    if GRAD {
+        let (c, s) = (setup.cos, setup.sin);
+        let g_long = -setup.inv_long * sums.qg_sg;
+        let g_lat = -setup.inv_lat * sums.ql_sl;
+        let g_yaw = -setup.inv_long * sums.qg_sg_at + setup.inv_lat * sums.ql_sl_al;
+        let g_dlat = setup.inv_lat * setup.inv_lat * (sums.ql_abs - hp.width / 2.0 * sums.ql);
+        let g_dlong = setup.inv_long * setup.inv_long * (sums.qg_abs - hp.length / 2.0 * sums.qg);
+        out.grad = [
+            -c * g_long + s * g_lat,
+            -s * g_long - c * g_lat,
+            g_yaw,
+            hp.k_lat_v * g_dlat + hp.k_long_v * g_dlong,
+        ];
+    }
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn kernel_avx2<R: Real, const GRAD: bool>(
+    map: &[R],
+    geom: MapGeom,
+    hp: &HeatmapParams,
+    pose: &[f64; 4],
+) -> StepTerm {
+    kernel_body::<R, GRAD>(map, geom, hp, pose)
+}
+
+/// `Σ_px H·M_w` (and with `GRAD` its pose gradient) for one pose over an `H × W` weighted map.
+/// Dispatches at run time to an AVX2 build of the same code where the CPU has it.
+pub(crate) fn step_term<R: Real, const GRAD: bool>(
+    map: &[R],
+    geom: MapGeom,
+    hp: &HeatmapParams,
+    pose: &[f64; 4],
+) -> StepTerm {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports the target features `kernel_avx2` is compiled for.
+            return unsafe { kernel_avx2::<R, GRAD>(map, geom, hp, pose) };
+        }
+    }
+    kernel_body::<R, GRAD>(map, geom, hp, pose)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_ln_exp_are_accurate() {
+        let mut worst_ln = 0.0f64;
+        let mut worst_pow = 0.0f64;
+        let mut worst_pow_small = 0.0f64;
+        let mut worst_pow_big = 0.0f64;
+        let mut x = 1e-12f64;
+        while x < 3.0 {
+            let xf = x as f32;
+            let ln = fast_ln_f32(xf) as f64;
+            let exact = (xf as f64).ln();
+            worst_ln = worst_ln.max((ln - exact).abs() / exact.abs().max(1.0));
+            let p = xf.pow_pos(1.1) as f64;
+            let pe = (xf as f64).powf(1.1);
+            if x >= 1e-2 {
+                worst_pow_big = worst_pow_big.max((p - pe).abs() / pe);
+            }
+            if x >= 1e-4 {
+                worst_pow = worst_pow.max((p - pe).abs() / pe);
+            } else {
+                worst_pow_small = worst_pow_small.max((p - pe).abs() / pe);
+            }
+            x *= 1.0007;
+        }
+        assert!(worst_ln < 3e-7, "ln worst {worst_ln}");
+        // f32 rounding of `α·ln x` limits the relative error to ~|ln x|·6e-8.
+        assert!(
+            worst_pow_big < 8e-7,
+            "pow worst above 1e-2: {worst_pow_big}"
+        );
+        assert!(worst_pow < 1.5e-6, "pow worst above 1e-4: {worst_pow}");
+        assert!(
+            worst_pow_small < 5e-6,
+            "pow worst below 1e-4: {worst_pow_small}"
+        );
+        for y in [-80.0f32, -10.0, -0.3, 0.0, 0.2, 1.0, 5.0] {
+            let rel = (fast_exp_f32(y) as f64 - (y as f64).exp()).abs() / (y as f64).exp();
+            assert!(rel < 5e-7, "exp({y}) rel {rel}");
+        }
+    }
+
+    #[test]
+    fn heatmap_shape() {
+        let p = HeatmapParams::default();
+        // Inside the body: L > 1 laterally near the centre line, G = 1 longitudinally.
+        assert!(p.value(0.0, 0.0, 0.0) > 1.0);
+        assert_eq!(p.value(5.2, 0.0, 0.0), 0.0);
+        assert_eq!(p.value(0.0, 2.06, 0.0), 0.0);
+        // Look-ahead grows with speed.
+        assert_eq!(p.value(10.0, 0.0, 1.0), 0.0);
+        assert!(p.value(10.0, 0.0, 5.0) > 0.0);
+        assert!(HeatmapParams { b_lat: -1.0, ..p }.validate().is_err());
+        assert!(p.validate().is_ok());
+    }
+}

@@ -1,0 +1,354 @@
+//! Checks of the total cost and its gradient: analytic gradient vs central finite differences, the
+//! fused support-restricted kernel vs a naive all-pixel reference written independently here, f32 vs
+//! f64 paths, the breakdown, and hand-computed discount / target / jerk cases.
+
+use proptest::prelude::*;
+use tarmac_cost::{
+    Bev, CostBreakdown, CostEngine, CostParams, CostWeights, EgoModel, HeatmapParams,
+    KinematicBicycle, State, Target, World, channel,
+};
+
+/// The naive reference: every pixel of every channel, SPEC §1/§4 formulas spelled out.
+fn naive_cost(
+    bev: &Bev,
+    params: &CostParams,
+    w: &CostWeights,
+    model: &KinematicBicycle,
+    s0: &State,
+    actions: &[[f64; 2]],
+    target: &Target,
+) -> f64 {
+    let v = bev.view();
+    let (c, h, wd, res) = (v.channels(), v.height(), v.width(), v.meters_per_pixel());
+    let hp = &params.heatmap;
+    let mut s = *s0;
+    let mut total = 0.0;
+    for (t, a) in actions.iter().enumerate() {
+        s = model.step(&s, a);
+        let [x, y, yaw, sp] = s;
+        let d_lat = hp.k_lat * hp.width + hp.b_lat + hp.k_lat_v * sp + hp.b_lat_v;
+        let d_long = hp.k_long * hp.length + hp.b_long + hp.k_long_v * sp + hp.b_long_v;
+        let mut map = 0.0;
+        for i in 0..h {
+            for j in 0..wd {
+                let fwd = (h as f64 - 0.5 - i as f64) * res;
+                let left = (wd as f64 / 2.0 - 0.5 - j as f64) * res;
+                let (dx, dy) = (fwd - x, left - y);
+                let a_long = yaw.cos() * dx + yaw.sin() * dy;
+                let a_lat = -yaw.sin() * dx + yaw.cos() * dy;
+                let lat = ((d_lat - a_lat.abs()) / (d_lat - hp.width / 2.0)).max(0.0);
+                let long = ((d_long - a_long.abs()) / (d_long - hp.length / 2.0)).clamp(0.0, 1.0);
+                let heat = (lat * long).powf(hp.alpha);
+                for k in 0..c {
+                    if v.channel(k)[i * wd + j] != 0 {
+                        map += w.class[k] * heat;
+                    }
+                }
+            }
+        }
+        let mut step = map + w.location * ((x - target.x).abs() + (y - target.y).abs());
+        if let Some(ty) = target.yaw {
+            let e = (yaw - ty).sin().atan2((yaw - ty).cos());
+            step += w.yaw * e.abs();
+        }
+        total += params.discount.powi(t as i32) * step;
+    }
+    for t in 1..actions.len() {
+        total += w.acc_jerk * (actions[t][0] - actions[t - 1][0]).powi(2)
+            + w.steer_jerk * (actions[t][1] - actions[t - 1][1]).powi(2);
+    }
+    total
+}
+
+/// A random BEV: a few random rectangles per channel plus salt noise, so that every channel and the
+/// heatmap's edges are exercised.
+fn random_bev(seed: u64, c: usize, h: usize, w: usize) -> Bev {
+    let mut rng = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut next = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    let mut bev = Bev::zeros(c, h, w, 0.2).unwrap();
+    for k in 0..c {
+        for _ in 0..3 {
+            let (i0, j0) = ((next() % h as u64) as usize, (next() % w as u64) as usize);
+            let (di, dj) = ((next() % 30) as usize + 1, (next() % 30) as usize + 1);
+            for i in i0..(i0 + di).min(h) {
+                for j in j0..(j0 + dj).min(w) {
+                    bev.set(k, i, j, 1);
+                }
+            }
+        }
+        for _ in 0..200 {
+            let (i, j) = ((next() % h as u64) as usize, (next() % w as u64) as usize);
+            bev.set(k, i, j, 1);
+        }
+    }
+    bev
+}
+
+fn weights(scale: f64) -> CostWeights {
+    let mut w = CostWeights::thesis_mpc();
+    // Make the map part comparable to the target part so both are tested.
+    for (k, x) in w.class.iter_mut().enumerate() {
+        *x = (*x + 0.3 * ((k as f64) - 5.0).sin()) * scale;
+    }
+    w
+}
+
+fn fd_grad(
+    engine: &mut CostEngine<f64>,
+    m: &KinematicBicycle,
+    s0: &State,
+    actions: &[[f64; 2]],
+) -> Vec<[f64; 2]> {
+    let h = 1e-6;
+    let mut out = vec![[0.0; 2]; actions.len()];
+    let mut a = actions.to_vec();
+    for t in 0..actions.len() {
+        for c in 0..2 {
+            a[t][c] = actions[t][c] + h;
+            let cp = engine.cost(m, s0, &a).unwrap();
+            a[t][c] = actions[t][c] - h;
+            let cm = engine.cost(m, s0, &a).unwrap();
+            a[t][c] = actions[t][c];
+            out[t][c] = (cp - cm) / (2.0 * h);
+        }
+    }
+    out
+}
+
+fn rel_err(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
+    let d: f64 = a
+        .iter()
+        .flatten()
+        .zip(b.iter().flatten())
+        .map(|(x, y)| (x - y).powi(2))
+        .sum();
+    let n: f64 = b.iter().flatten().map(|y| y * y).sum();
+    d.sqrt() / n.sqrt().max(1e-12)
+}
+
+fn case_strategy() -> impl Strategy<Value = (u64, State, Vec<[f64; 2]>, Target, f64)> {
+    (
+        any::<u64>(),
+        (-3.0f64..25.0, -8.0f64..8.0, -1.0f64..1.0, 0.0f64..12.0),
+        prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0), 1..=10),
+        (
+            -10.0f64..40.0,
+            -20.0f64..20.0,
+            prop::option::of(-4.0f64..4.0),
+        ),
+        prop::sample::select(vec![0.1, 1.0, 30.0]),
+    )
+        .prop_map(|(seed, (x, y, yaw, v), acts, (tx, ty, tyaw), scale)| {
+            (
+                seed,
+                [x, y, yaw, v],
+                acts.into_iter().map(|(a, b)| [a, b]).collect(),
+                Target {
+                    x: tx,
+                    y: ty,
+                    yaw: tyaw,
+                },
+                scale,
+            )
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    #[test]
+    fn gradient_matches_finite_differences((seed, s0, actions, target, scale) in case_strategy()) {
+        let bev = random_bev(seed, 12, 96, 96);
+        let model = KinematicBicycle::default();
+        let w = weights(scale);
+        let mut engine = CostEngine::<f64>::new(CostParams::default()).unwrap();
+        engine.prepare(&World::Repeated(bev.view()), &w, target).unwrap();
+        let mut g = vec![[0.0; 2]; actions.len()];
+        engine.cost_and_grad(&model, &s0, &actions, &mut g).unwrap();
+        let fd = fd_grad(&mut engine, &model, &s0, &actions);
+        let e = rel_err(&g, &fd);
+        prop_assert!(e < 1e-4, "relative error {e}: analytic {g:?} fd {fd:?}");
+    }
+
+    #[test]
+    fn fast_kernel_agrees_with_naive_reference((seed, s0, actions, target, scale) in case_strategy()) {
+        let bev = random_bev(seed, 12, 64, 80);
+        let model = KinematicBicycle { l_r: 1.2, wheelbase: 2.7, accel_gain: 4.0, steer_gain: 0.7, dt: 0.05 };
+        let params = CostParams {
+            heatmap: HeatmapParams { alpha: 1.3, k_lat_v: 0.05, ..HeatmapParams::default() },
+            discount: 0.9,
+        };
+        let w = weights(scale);
+        let naive = naive_cost(&bev, &params, &w, &model, &s0, &actions, &target);
+        let world = World::Repeated(bev.view());
+        let mut e64 = CostEngine::<f64>::new(params).unwrap();
+        e64.prepare(&world, &w, target).unwrap();
+        let mut g64 = vec![[0.0; 2]; actions.len()];
+        let c64 = e64.cost_and_grad(&model, &s0, &actions, &mut g64).unwrap();
+        prop_assert!((c64 - naive).abs() <= 1e-9 * (1.0 + naive.abs()), "f64 {c64} vs naive {naive}");
+        let mut e32 = CostEngine::<f32>::new(params).unwrap();
+        e32.prepare(&world, &w, target).unwrap();
+        let mut g32 = vec![[0.0; 2]; actions.len()];
+        let c32 = e32.cost_and_grad(&model, &s0, &actions, &mut g32).unwrap();
+        prop_assert!((c32 - naive).abs() <= 1e-5 * (1.0 + naive.abs()), "f32 {c32} vs naive {naive}");
+        let e = rel_err(&g32, &g64);
+        prop_assert!(e < 1e-4, "f32 grad rel error {e}: {g32:?} vs {g64:?}");
+        // The breakdown's terms add up to the total, its classes to the map part.
+        let mut b = CostBreakdown::default();
+        e64.breakdown(&model, &s0, &actions, &world, &mut b).unwrap();
+        prop_assert!((b.total - c64).abs() <= 1e-9 * (1.0 + c64.abs()));
+        let sum: f64 = b.per_class.iter().sum();
+        prop_assert!((sum - b.map).abs() <= 1e-9 * (1.0 + b.map.abs()));
+        let mut w_map = w.clone();
+        w_map.location = 0.0;
+        w_map.yaw = 0.0;
+        w_map.acc_jerk = 0.0;
+        w_map.steer_jerk = 0.0;
+        e64.prepare(&world, &w_map, target).unwrap();
+        let map_only = e64.cost(&model, &s0, &actions).unwrap();
+        prop_assert!((map_only - b.map).abs() <= 1e-9 * (1.0 + map_only.abs()));
+    }
+}
+
+#[test]
+fn predicted_frames_are_used_per_step() {
+    let model = KinematicBicycle::default();
+    let w = weights(1.0);
+    let target = Target {
+        x: 20.0,
+        y: 1.0,
+        yaw: Some(0.1),
+    };
+    let frames: Vec<Bev> = (0..4).map(|k| random_bev(100 + k, 12, 64, 64)).collect();
+    let views: Vec<_> = frames.iter().map(Bev::view).collect();
+    let s0 = [1.0, 0.5, 0.1, 6.0];
+    let actions = [[0.3, 0.2], [0.1, -0.4], [-0.5, 0.0], [0.9, 0.9]];
+    let mut engine = CostEngine::<f64>::new(CostParams::default()).unwrap();
+    engine
+        .prepare(&World::Predicted(&views), &w, target)
+        .unwrap();
+    let mut g = vec![[0.0; 2]; 4];
+    let c = engine.cost_and_grad(&model, &s0, &actions, &mut g).unwrap();
+    // Reference: sum of single-step contributions, each against its own frame.
+    let mut expect = 0.0;
+    let mut s = s0;
+    let params = CostParams::default();
+    for t in 0..4 {
+        let mut wt = w.clone();
+        wt.acc_jerk = 0.0;
+        wt.steer_jerk = 0.0;
+        // naive_cost over one step from s with this frame, then discounted.
+        expect += params.discount.powi(t as i32)
+            * naive_cost(
+                &frames[t],
+                &params,
+                &wt,
+                &model,
+                &s,
+                &actions[t..t + 1],
+                &target,
+            );
+        s = model.step(&s, &actions[t]);
+    }
+    for t in 1..4 {
+        expect += w.acc_jerk * (actions[t][0] - actions[t - 1][0]).powi(2)
+            + w.steer_jerk * (actions[t][1] - actions[t - 1][1]).powi(2);
+    }
+    assert!((c - expect).abs() < 1e-9 * expect.abs(), "{c} vs {expect}");
+    let fd = fd_grad(&mut engine, &model, &s0, &actions);
+    assert!(rel_err(&g, &fd) < 1e-4);
+    // Too few frames for the horizon is an error, not a panic.
+    assert!(engine.cost(&model, &s0, &[[0.0; 2]; 5]).is_err());
+}
+
+#[test]
+fn discount_target_and_jerk_by_hand() {
+    // Empty BEV, ego at rest with no throttle: it stays at the origin whatever the steering.
+    let bev = Bev::zeros(12, 32, 32, 0.2).unwrap();
+    let model = KinematicBicycle::default();
+    let w = CostWeights::thesis_mpc();
+    let target = Target {
+        x: 10.0,
+        y: -2.0,
+        yaw: Some(3.0),
+    };
+    let s0 = [0.0, 0.0, -3.0, 0.0];
+    let actions = [[0.0, 0.0], [0.0, 0.5], [0.0, -0.5]];
+    let mut engine = CostEngine::<f64>::new(CostParams::default()).unwrap();
+    engine
+        .prepare(&World::Repeated(bev.view()), &w, target)
+        .unwrap();
+    let c = engine.cost(&model, &s0, &actions).unwrap();
+    // Per step: 300·(10 + 2) + 100·|wrap(−3 − 3)| = 3600 + 100·(2π − 6).
+    let step = 3600.0 + 100.0 * (std::f64::consts::TAU - 6.0);
+    let discounted = step * (1.0 + 0.97 + 0.97 * 0.97);
+    let jerk = 10.0 * (0.25 + 1.0);
+    assert!(
+        (c - (discounted + jerk)).abs() < 1e-9,
+        "{c} vs {}",
+        discounted + jerk
+    );
+}
+
+#[test]
+fn discount_of_the_map_part_by_hand() {
+    // One all-ones channel with weight 1: every step sees the same overlap S at rest.
+    let mut bev = Bev::zeros(12, 60, 60, 0.2).unwrap();
+    bev.data_mut()[channel::OFFROAD * 3600..].fill(1);
+    let model = KinematicBicycle::default();
+    let mut w = CostWeights {
+        class: vec![0.0; 12],
+        location: 0.0,
+        yaw: 0.0,
+        acc_jerk: 0.0,
+        steer_jerk: 0.0,
+    };
+    w.class[channel::OFFROAD] = 1.0;
+    let params = CostParams {
+        discount: 0.5,
+        ..CostParams::default()
+    };
+    let mut engine = CostEngine::<f64>::new(params).unwrap();
+    let s0 = [6.0, 0.0, 0.0, 0.0];
+    let target = Target {
+        x: 0.0,
+        y: 0.0,
+        yaw: None,
+    };
+    engine
+        .prepare(&World::Repeated(bev.view()), &w, target)
+        .unwrap();
+    let one = engine.cost(&model, &s0, &[[0.0, 0.0]]).unwrap();
+    let three = engine.cost(&model, &s0, &[[0.0, 0.0]; 3]).unwrap();
+    assert!(one > 0.0);
+    assert!((three - one * 1.75).abs() < 1e-9 * three);
+    // At rest the heatmap is the body plus 2.7 m margins; fully inside the raster here, its integral
+    // over the plane is 4·∫∫ (L·G)^α, computed by a fine midpoint rule.
+    let hp = HeatmapParams::default();
+    let (d_lat, d_long) = hp.margins(0.0);
+    let n = 2000;
+    let mut integral = 0.0;
+    for a in 0..n {
+        for b in 0..n {
+            let (u, v) = (
+                (a as f64 + 0.5) / n as f64 * d_long,
+                (b as f64 + 0.5) / n as f64 * d_lat,
+            );
+            integral += hp.value(u, v, 0.0);
+        }
+    }
+    integral *= 4.0 * d_long * d_lat / (n * n) as f64;
+    // Pixel sum ≈ integral / pixel area.
+    assert!(
+        (one - integral / 0.04).abs() < 0.01 * one,
+        "{one} vs {}",
+        integral / 0.04
+    );
+}
