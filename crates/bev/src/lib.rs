@@ -8,16 +8,23 @@
 //! thesis legend ([`legend`]), and [`timelapse`] writes animated GIFs and PNG strips of any RGB
 //! frames for the rest of the project.
 
+pub mod compare;
 pub mod config;
 pub mod error;
 pub mod frame;
 mod fsutil;
 pub mod legend;
+pub mod map_layers;
 pub mod npy;
 pub mod raster;
+pub mod renderer;
+pub mod scene;
 pub mod static_layer;
 pub mod timelapse;
 
 pub use config::{BevConfig, Channel};
 pub use error::{BevError, Result};
 pub use frame::BevFrame;
+pub use map_layers::MapLayers;
+pub use renderer::BevRenderer;
+pub use scene::{Ego, FrameInput, LightState, Pedestrian, Scene, VehicleBox};

@@ -335,6 +335,7 @@ impl SpanSink for ClassSink<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::compare::not_within_one_pixel;
     use crate::raster::BitPlane;
     use proptest::prelude::*;
 
@@ -351,31 +352,6 @@ mod tests {
             assert_eq!(gather_bit(x, 2), pattern as u64);
             assert_eq!(gather_bit(x, 0), 0xff);
         }
-    }
-
-    /// Pixels of `other` (`H × W`) that violate "within one pixel of `exact`", where `exact` is the
-    /// exact raster of the same view with a one-pixel margin (`(H + 2) × (W + 2)`, pixel `(i, j)` of
-    /// `other` is `(i + 1, j + 1)` of `exact`): a pixel is fine when `exact` takes the same value
-    /// somewhere in its 8-neighbourhood (so `erode(exact) ⊆ other ⊆ dilate(exact)`).
-    pub(crate) fn not_within_one_pixel(
-        exact: &BevFrame,
-        c: usize,
-        other: &BevFrame,
-        oc: usize,
-    ) -> Vec<(usize, usize)> {
-        let (h, w) = (other.height(), other.width());
-        assert_eq!((exact.height(), exact.width()), (h + 2, w + 2));
-        let mut bad = Vec::new();
-        for i in 0..h {
-            for j in 0..w {
-                let o = other.get(oc, i, j);
-                let found = (0..3).any(|a| (0..3).any(|b| exact.get(c, i + a, j + b) == o));
-                if !found {
-                    bad.push((i, j));
-                }
-            }
-        }
-        bad
     }
 
     fn shapes() -> Vec<(u32, Vec<Pt>)> {

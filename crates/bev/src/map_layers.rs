@@ -1,0 +1,177 @@
+//! The static layers of one road network, built once per map and shared (`Arc`) by every renderer
+//! of a process.
+//!
+//! One [`StaticRaster`] (see [`crate::static_layer`]) holds every static shape as an item:
+//! - each driving lane (its polygon) — road, and route lane or other lane depending on the route.
+//!   Junction areas are road as the union of their connecting driving lanes, which in CARLA's towns
+//!   cover them; the map's convex-hull junction outline is not used because it also covers the kerb
+//!   corners between the arms;
+//! - every painted road mark (solid lines, and broken lines already cut into dashes by the map;
+//!   kerbs are not painted lines and are left out), stroked at `max(painted width, raster resolution)` so a line never falls between pixel
+//!   centres and vanishes;
+//! - for each traffic light, its governed lane areas (the lanes starting at its stop lines, which
+//!   in CARLA's towns are the junction's connecting lanes: the area from the stop line through the
+//!   junction) — red/yellow lanes or green lanes by its state;
+//! - for each traffic light, its stop lines, as bands [`STOP_LINE_DEPTH`] deep across the lane —
+//!   green lights or red/yellow lights by its state.
+//!
+//! Offroad is not stored: the renderer writes it as the exact complement of road.
+
+use std::collections::HashMap;
+
+use tarmac_map::{LaneId, RoadMarkType, RoadNetwork};
+
+use crate::error::Result;
+use crate::raster::Pt;
+use crate::static_layer::{StaticRaster, StaticRasterBuilder};
+
+/// Depth (m, along the lane) of the band drawn for a stop line in the light channels 8/9.
+pub const STOP_LINE_DEPTH: f64 = 1.0;
+/// Margin (m) added around the map's shapes when sizing the world raster.
+pub const MARGIN: f64 = 5.0;
+
+/// What a static item is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Item {
+    /// A driving lane's polygon.
+    Lane(LaneId),
+    /// A painted line or dash.
+    Marking,
+    /// The governed lane area of traffic light `k` (index into [`MapLayers::lights`]).
+    LightArea(usize),
+    /// The stop-line band of traffic light `k`.
+    LightStop(usize),
+}
+
+/// A traffic light as the BEV knows it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Light {
+    /// The map's signal id (the key of a scene's `lights`).
+    pub signal_id: String,
+    /// The lanes it governs (where its stop lines are).
+    pub lanes: Vec<LaneId>,
+    /// World position of the light's stop lines' centres (for culling and tests).
+    pub stop_centres: Vec<Pt>,
+}
+
+/// The static layers of one map.
+#[derive(Clone, Debug)]
+pub struct MapLayers {
+    raster: StaticRaster,
+    items: Vec<Item>,
+    lights: Vec<Light>,
+    light_index: HashMap<String, usize>,
+    num_lanes: usize,
+}
+
+impl MapLayers {
+    /// Builds the layers of `net` with a world raster of `res` metres per cell (use the BEV's
+    /// resolution: 0.2 m/px for the SPEC frame).
+    pub fn build(net: &RoadNetwork, res: f64) -> Result<MapLayers> {
+        let driving: Vec<LaneId> = net.driving_lanes().collect();
+        let polygons: Vec<Vec<Pt>> = driving.iter().map(|&id| net.lane_polygon(id)).collect();
+        let marks: Vec<_> = net
+            .road_marks()
+            .iter()
+            .filter(|m| {
+                !matches!(
+                    m.kind,
+                    RoadMarkType::Curb
+                        | RoadMarkType::None
+                        | RoadMarkType::Grass
+                        | RoadMarkType::Other
+                )
+            })
+            .collect();
+        let (mut min, mut max) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in polygons
+            .iter()
+            .flatten()
+            .chain(marks.iter().flat_map(|m| &m.points))
+        {
+            for k in 0..2 {
+                min[k] = min[k].min(p[k]);
+                max[k] = max[k].max(p[k]);
+            }
+        }
+        if !(min[0].is_finite() && max[0].is_finite()) {
+            // A network without driving lanes: a token raster, everything offroad.
+            (min, max) = ([0.0, 0.0], [1.0, 1.0]);
+        }
+        let mut builder = StaticRasterBuilder::new(
+            [min[0] - MARGIN, min[1] - MARGIN],
+            [max[0] + MARGIN, max[1] + MARGIN],
+            res,
+        )?;
+        let mut items = Vec::new();
+        for (&lane, poly) in driving.iter().zip(&polygons) {
+            builder.fill_polygon(push_item(&mut items, Item::Lane(lane)), poly);
+        }
+        let marking = push_item(&mut items, Item::Marking);
+        for m in &marks {
+            builder.stroke_polyline(marking, &m.points, m.width.max(res));
+        }
+        let mut lights = Vec::new();
+        let mut light_index = HashMap::new();
+        for signal in net.traffic_lights() {
+            let k = lights.len();
+            let area = push_item(&mut items, Item::LightArea(k));
+            let stop = push_item(&mut items, Item::LightStop(k));
+            let mut lanes = Vec::new();
+            let mut stop_centres = Vec::new();
+            for s in &signal.stops {
+                if !lanes.contains(&s.lane) {
+                    builder.fill_polygon(area, &net.lane_polygon(s.lane));
+                    lanes.push(s.lane);
+                }
+                let (l, r) = s.ends();
+                builder.stroke_polyline(stop, &[l, r], STOP_LINE_DEPTH);
+                stop_centres.push([s.pose.x, s.pose.y]);
+            }
+            light_index.insert(signal.id.clone(), k);
+            lights.push(Light {
+                signal_id: signal.id.clone(),
+                lanes,
+                stop_centres,
+            });
+        }
+        Ok(MapLayers {
+            raster: builder.build()?,
+            items,
+            lights,
+            light_index,
+            num_lanes: net.num_lanes(),
+        })
+    }
+
+    /// The world raster.
+    pub fn raster(&self) -> &StaticRaster {
+        &self.raster
+    }
+
+    /// The items, indexed by the raster's item ids.
+    pub fn items(&self) -> &[Item] {
+        &self.items
+    }
+
+    /// The traffic lights, in dense light-index order (the order of [`crate::FrameInput::lights`]).
+    pub fn lights(&self) -> &[Light] {
+        &self.lights
+    }
+
+    /// The dense light index of the light with the map's signal id `id`.
+    pub fn light_index(&self, id: &str) -> Option<usize> {
+        self.light_index.get(id).copied()
+    }
+
+    /// Number of lanes of the network (dense [`LaneId`] range), for per-lane route tables.
+    pub fn num_lanes(&self) -> usize {
+        self.num_lanes
+    }
+}
+
+/// Appends `item` and returns its raster item id.
+fn push_item(items: &mut Vec<Item>, item: Item) -> u32 {
+    items.push(item);
+    (items.len() - 1) as u32
+}

@@ -1,0 +1,331 @@
+//! The per-frame BEV renderer.
+//!
+//! ```text
+//! let layers = Arc::new(MapLayers::build(&net, 0.2)?);      // once per map (shareable)
+//! let mut r = BevRenderer::new(layers, BevConfig::default())?; // once per environment
+//! r.set_route_polyline(&net, &route_xy);                     // once per route
+//! let mut frame = BevFrame::for_config(r.config());
+//! r.render(&FrameInput { ego, vehicles, pedestrians, lights }, &mut frame)?; // every step
+//! ```
+//!
+//! A frame is: the static channels sampled from the map's world raster through the ego pose
+//! (nearest sampling, see [`crate::static_layer`]), offroad written as the exact complement of
+//! road, then the vehicles (oriented boxes), the agent (the ego's box, centred on the ego
+//! reference point — the box centre — which is the middle of the bottom edge) and the pedestrians
+//! (discs) rasterised exactly in the ego frame. After the first frames, rendering allocates
+//! nothing: the light-state table and the rasteriser's scratch keep their buffers.
+
+use std::sync::Arc;
+
+use tarmac_map::{LaneId, LaneType, RoadNetwork, Side};
+
+use crate::config::{BevConfig, Channel};
+use crate::error::{BevError, Result};
+use crate::frame::BevFrame;
+use crate::map_layers::{Item, MapLayers};
+use crate::raster::{Affine, BitPlane, Pt, Rasterizer};
+use crate::scene::{FrameInput, LightState};
+
+/// The static classes, by their bit in the world raster's lookup table.
+const STATIC_BITS: [Channel; 8] = [
+    Channel::Road,
+    Channel::RouteLanes,
+    Channel::OtherLanes,
+    Channel::RedYellowLanes,
+    Channel::GreenLanes,
+    Channel::LaneMarkings,
+    Channel::GreenLights,
+    Channel::RedYellowLights,
+];
+
+fn bit(channel: Channel) -> u8 {
+    let k = STATIC_BITS
+        .iter()
+        .position(|&c| c == channel)
+        .expect("a static channel");
+    1 << k
+}
+
+/// Spacing (m) at which a route polyline is probed for its lanes.
+pub const ROUTE_PROBE_STEP: f64 = 1.0;
+/// Largest heading difference (rad) between a route segment and a lane for the lane to count as
+/// the route's lane there (rejects crossing and oncoming lanes).
+pub const ROUTE_MAX_HEADING_ERROR: f64 = std::f64::consts::FRAC_PI_3;
+
+/// Renders BEV frames of one map for one configuration (see the module docs).
+#[derive(Debug)]
+pub struct BevRenderer {
+    layers: Arc<MapLayers>,
+    config: BevConfig,
+    static_slots: [Option<usize>; 8],
+    offroad: Option<(usize, usize)>,
+    vehicles: Option<usize>,
+    agent: Option<usize>,
+    pedestrians: Option<usize>,
+    in_route: Vec<bool>,
+    route_lanes: Vec<LaneId>,
+    light_states: Vec<LightState>,
+    lut: Vec<u8>,
+    lut_valid: bool,
+    rasterizer: Rasterizer,
+}
+
+impl BevRenderer {
+    /// A renderer of `config` frames over `layers`, with no route (every lane is an "other lane")
+    /// and every light off until the first frame says otherwise.
+    pub fn new(layers: Arc<MapLayers>, config: BevConfig) -> Result<BevRenderer> {
+        config.validate()?;
+        let mut static_slots = [None; 8];
+        for (k, &c) in STATIC_BITS.iter().enumerate() {
+            static_slots[k] = config.slot(c);
+        }
+        let offroad = config.slot(Channel::Offroad).map(|s| (0, s));
+        let n_lights = layers.lights().len();
+        Ok(BevRenderer {
+            in_route: vec![false; layers.num_lanes()],
+            vehicles: config.slot(Channel::Vehicles),
+            agent: config.slot(Channel::Agent),
+            pedestrians: config.slot(Channel::Pedestrians),
+            static_slots,
+            offroad,
+            route_lanes: Vec::new(),
+            light_states: vec![LightState::Off; n_lights],
+            lut: Vec::new(),
+            lut_valid: false,
+            rasterizer: Rasterizer::new(),
+            layers,
+            config,
+        })
+    }
+
+    /// The frame configuration.
+    pub fn config(&self) -> &BevConfig {
+        &self.config
+    }
+
+    /// The static layers.
+    pub fn layers(&self) -> &Arc<MapLayers> {
+        &self.layers
+    }
+
+    /// The current route lanes (the route's lanes plus their same-direction neighbours).
+    pub fn route_lanes(&self) -> &[LaneId] {
+        &self.route_lanes
+    }
+
+    /// Sets the route from its lanes: those lanes and, transitively, every same-direction driving
+    /// lane beside them (the lanes the ego may change into) become route lanes; all other driving
+    /// lanes are other lanes. `net` must be the network the layers were built from.
+    pub fn set_route_lanes(&mut self, net: &RoadNetwork, lanes: &[LaneId]) {
+        self.in_route.fill(false);
+        self.route_lanes.clear();
+        let mut stack: Vec<LaneId> = lanes
+            .iter()
+            .copied()
+            .filter(|l| l.index() < self.in_route.len())
+            .collect();
+        while let Some(l) = stack.pop() {
+            if std::mem::replace(&mut self.in_route[l.index()], true) {
+                continue;
+            }
+            self.route_lanes.push(l);
+            for side in [Side::Left, Side::Right] {
+                if let Some(nb) = net.neighbor(l, side)
+                    && nb.same_direction
+                    && nb.lane.index() < self.in_route.len()
+                    && net.lane(nb.lane).kind == LaneType::Driving
+                    && !self.in_route[nb.lane.index()]
+                {
+                    stack.push(nb.lane);
+                }
+            }
+        }
+        self.route_lanes.sort_unstable();
+        self.lut_valid = false;
+    }
+
+    /// Sets the route from a world polyline (e.g. the planner's dense waypoints): the polyline is
+    /// probed every [`ROUTE_PROBE_STEP`] metres, and at each probe the driving lane containing it
+    /// whose centreline heading is closest to the polyline's (within
+    /// [`ROUTE_MAX_HEADING_ERROR`]) is a route lane; then as [`BevRenderer::set_route_lanes`].
+    /// Returns the lanes found on the polyline itself, in route order.
+    pub fn set_route_polyline(&mut self, net: &RoadNetwork, pts: &[Pt]) -> Vec<LaneId> {
+        let found = route_lanes_of_polyline(&self.layers, net, pts);
+        self.set_route_lanes(net, &found);
+        found
+    }
+
+    /// Renders `input` into `frame` (which must be shaped like [`BevRenderer::config`]).
+    pub fn render(&mut self, input: &FrameInput<'_>, frame: &mut BevFrame) -> Result<()> {
+        self.update_lights(input.lights);
+        if !self.lut_valid {
+            self.rebuild_lut();
+        }
+        let c = &self.config;
+        if frame.channels() != c.num_channels()
+            || frame.height() != c.height
+            || frame.width() != c.width
+        {
+            return Err(BevError::ImageSize(format!(
+                "frame is {}×{}×{}, the renderer draws {}×{}×{}",
+                frame.channels(),
+                frame.height(),
+                frame.width(),
+                c.num_channels(),
+                c.height,
+                c.width
+            )));
+        }
+        let ego = input.ego;
+        if self.static_slots.iter().any(Option::is_some) || self.offroad.is_some() {
+            self.layers.raster().sample_into(
+                &self.lut,
+                (ego.x, ego.y, ego.yaw),
+                c,
+                &self.static_slots,
+                self.offroad,
+                frame,
+            );
+        }
+        let (h, w, res) = (c.height, c.width, c.meters_per_pixel);
+        let map = Affine::ego_bev(ego.x, ego.y, ego.yaw, h, w, res);
+        let reach = c.bounding_radius();
+        if let Some(slot) = self.vehicles {
+            frame.channel_words_mut(slot).fill(0);
+            let mut plane = BitPlane::new(frame.channel_words_mut(slot), h, w);
+            for v in input.vehicles {
+                let r = 0.5 * v.length.hypot(v.width);
+                if (v.x - ego.x).hypot(v.y - ego.y) > reach + r {
+                    continue;
+                }
+                self.rasterizer
+                    .fill_box_mapped(&mut plane, &map, v.x, v.y, v.yaw, v.length, v.width);
+            }
+        }
+        if let Some(slot) = self.agent {
+            frame.channel_words_mut(slot).fill(0);
+            let mut plane = BitPlane::new(frame.channel_words_mut(slot), h, w);
+            self.rasterizer.fill_box_mapped(
+                &mut plane, &map, ego.x, ego.y, ego.yaw, ego.length, ego.width,
+            );
+        }
+        if let Some(slot) = self.pedestrians {
+            frame.channel_words_mut(slot).fill(0);
+            let mut plane = BitPlane::new(frame.channel_words_mut(slot), h, w);
+            for p in input.pedestrians {
+                if (p.x - ego.x).hypot(p.y - ego.y) > reach + p.radius {
+                    continue;
+                }
+                self.rasterizer
+                    .fill_disc_mapped(&mut plane, &map, [p.x, p.y], p.radius);
+            }
+        }
+        Ok(())
+    }
+
+    /// Records the light states; invalidates the table when any changed.
+    fn update_lights(&mut self, lights: &[LightState]) {
+        for (k, state) in self.light_states.iter_mut().enumerate() {
+            let new = lights.get(k).copied().unwrap_or(LightState::Off);
+            if *state != new {
+                *state = new;
+                self.lut_valid = false;
+            }
+        }
+    }
+
+    fn rebuild_lut(&mut self) {
+        let items = self.layers.items();
+        let in_route = &self.in_route;
+        let lights = &self.light_states;
+        let red_lane = bit(Channel::RedYellowLanes);
+        let green_lane = bit(Channel::GreenLanes);
+        let red_light = bit(Channel::RedYellowLights);
+        let green_light = bit(Channel::GreenLights);
+        self.layers
+            .raster()
+            .build_lut(&mut self.lut, |item| match items[item as usize] {
+                Item::Lane(l) => {
+                    bit(Channel::Road)
+                        | if in_route[l.index()] {
+                            bit(Channel::RouteLanes)
+                        } else {
+                            bit(Channel::OtherLanes)
+                        }
+                }
+                Item::Marking => bit(Channel::LaneMarkings),
+                Item::LightArea(k) => match lights[k] {
+                    LightState::Red | LightState::Yellow => red_lane,
+                    LightState::Green => green_lane,
+                    LightState::Off => 0,
+                },
+                Item::LightStop(k) => match lights[k] {
+                    LightState::Red | LightState::Yellow => red_light,
+                    LightState::Green => green_light,
+                    LightState::Off => 0,
+                },
+            });
+        self.lut_valid = true;
+    }
+}
+
+/// The lanes a polyline runs along (see [`BevRenderer::set_route_polyline`]).
+fn route_lanes_of_polyline(layers: &MapLayers, net: &RoadNetwork, pts: &[Pt]) -> Vec<LaneId> {
+    let mut found: Vec<LaneId> = Vec::new();
+    let raster = layers.raster();
+    for seg in pts.windows(2) {
+        let (a, b) = (seg[0], seg[1]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if !(len > 0.0 && len.is_finite()) {
+            continue;
+        }
+        let dir = (b[1] - a[1]).atan2(b[0] - a[0]);
+        let n = (len / ROUTE_PROBE_STEP).ceil() as usize;
+        for k in 0..n {
+            let t = k as f64 / n as f64;
+            let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+            let class = raster.class_at(p[0], p[1]);
+            let mut best: Option<(f64, LaneId)> = None;
+            for &item in &raster.classes()[class as usize] {
+                let Item::Lane(lane) = layers.items()[item as usize] else {
+                    continue;
+                };
+                let Some(yaw) = nearest_heading(net, lane, p) else {
+                    continue;
+                };
+                let err = wrap_angle(yaw - dir).abs();
+                if err <= ROUTE_MAX_HEADING_ERROR && best.is_none_or(|(e, _)| err < e) {
+                    best = Some((err, lane));
+                }
+            }
+            if let Some((_, lane)) = best
+                && !found.contains(&lane)
+            {
+                found.push(lane);
+            }
+        }
+    }
+    found
+}
+
+/// Travel heading of `lane`'s centreline at its sample nearest to `p`.
+fn nearest_heading(net: &RoadNetwork, lane: LaneId, p: Pt) -> Option<f64> {
+    net.centerline(lane)
+        .iter()
+        .min_by(|a, b| {
+            let da = (a.x - p[0]).powi(2) + (a.y - p[1]).powi(2);
+            let db = (b.x - p[0]).powi(2) + (b.y - p[1]).powi(2);
+            da.total_cmp(&db)
+        })
+        .map(|c| c.yaw)
+}
+
+/// `a` wrapped into `(-π, π]`.
+fn wrap_angle(a: f64) -> f64 {
+    let t = a.rem_euclid(std::f64::consts::TAU);
+    if t > std::f64::consts::PI {
+        t - std::f64::consts::TAU
+    } else {
+        t
+    }
+}
