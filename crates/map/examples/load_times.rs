@@ -24,8 +24,51 @@ fn main() {
             net = Some(n);
         }
         let net = net.expect("loaded");
+        let t0 = Instant::now();
+        net.prepare_queries();
+        let index_ms = t0.elapsed().as_secs_f64() * 1e3;
+        // Query points: every 7th lane-centre sample, jittered by up to ±3 m (deterministic LCG).
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut jitter = || {
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 6.0
+        };
+        let points: Vec<[f64; 2]> = net
+            .lane_ids()
+            .flat_map(|l| {
+                net.centerline(l)
+                    .iter()
+                    .step_by(7)
+                    .map(|p| [p.x, p.y])
+                    .collect::<Vec<_>>()
+            })
+            .map(|[x, y]| [x + jitter(), y + jitter()])
+            .collect();
+        let t0 = Instant::now();
+        let mut acc = 0.0;
+        for p in &points {
+            acc += net.nearest_driving_lane(p[0], p[1]).map_or(0.0, |q| q.s);
+        }
+        let ns = t0.elapsed().as_secs_f64() * 1e9 / points.len() as f64;
+        let t0 = Instant::now();
+        let mut driving = 0usize;
+        for p in &points {
+            driving += usize::from(matches!(
+                net.surface_at(p[0], p[1]),
+                tarmac_map::Surface::Driving(_)
+            ));
+        }
+        let surf_ns = t0.elapsed().as_secs_f64() * 1e9 / points.len() as f64;
+        let t0 = Instant::now();
+        let marks = net.road_marks().len();
+        let marks_ms = t0.elapsed().as_secs_f64() * 1e3;
         println!(
-            "{town}: load {best:.1} ms (best of 5), {} roads, {} lanes",
+            "{town}: load {best:.1} ms (best of 5), index {index_ms:.1} ms, marks {marks_ms:.1} ms ({marks} lines); \
+             nearest_driving_lane {ns:.0} ns, surface_at {surf_ns:.0} ns over {} points \
+             ({driving} on driving lanes, checksum {acc:.0}); {} roads, {} lanes",
+            points.len(),
             net.roads().len(),
             net.num_lanes()
         );

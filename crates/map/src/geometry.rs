@@ -268,6 +268,38 @@ pub fn section_borders(
     offset
 }
 
+/// Inner and outer border offsets `((t, dt/ds), (t, dt/ds))` of one lane (`lane_id != 0`, and the
+/// lane must exist in the section), without allocating. Same rules as [`section_borders`].
+pub fn lane_inner_outer(
+    road: &Road,
+    section: &LaneSection,
+    lane_id: i32,
+    s: f64,
+    section_end: f64,
+) -> ((f64, f64), (f64, f64)) {
+    let at_end = s >= section_end && section_end > section.s;
+    let offset = eval_piecewise_at(&road.lane_offsets, s, at_end);
+    let ds = s - section.s;
+    let (lanes, sign) = if lane_id > 0 {
+        (&section.left, 1.0)
+    } else {
+        (&section.right, -1.0)
+    };
+    let n = (lane_id.unsigned_abs() as usize).min(lanes.len());
+    let (mut inner, mut cur) = (offset, offset);
+    for lane in &lanes[..n] {
+        inner = cur;
+        cur = if lane.widths.is_empty() && !lane.borders.is_empty() {
+            let (b, db) = eval_piecewise_at(&lane.borders, ds, at_end);
+            (offset.0 + b, offset.1 + db)
+        } else {
+            let (w, dw) = eval_piecewise_at(&lane.widths, ds, at_end);
+            (cur.0 + sign * w, cur.1 + sign * dw)
+        };
+    }
+    (inner, cur)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

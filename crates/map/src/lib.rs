@@ -21,15 +21,22 @@
 //! geometry (line, arc, spiral, poly3, paramPoly3, lane offsets, widths, borders) analytically.
 
 mod error;
+mod features;
 pub mod geometry;
 pub mod model;
 mod network;
 pub mod parse;
+mod query;
 
 pub use error::MapError;
+pub use features::{
+    CrosswalkArea, DEFAULT_DASH, DEFAULT_GAP, DEFAULT_MARK_WIDTH, MarkLine, SignalInfo, SignalKind,
+    StopLine,
+};
 pub use geometry::{Pose2, RefPoint};
 pub use model::{LaneType, RoadMarkColor, RoadMarkType};
 pub use network::{
     CenterPoint, LaneId, LaneInfo, LaneRef, MarkSpan, Neighbor, RoadNetwork, SAMPLE_STEP, Side,
     crossing_allowed,
 };
+pub use query::{LanePoint, Surface};

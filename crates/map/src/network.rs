@@ -3,11 +3,14 @@
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::OnceLock;
 
 use crate::error::MapError;
-use crate::geometry::{Pose2, RefPoint, ref_point, section_borders};
+use crate::features::{self, CrosswalkArea, MarkLine, SignalInfo, SignalKind};
+use crate::geometry::{Pose2, RefPoint, lane_inner_outer, ref_point, section_borders};
 use crate::model::*;
 use crate::parse;
+use crate::query::SpatialIndex;
 
 /// Maximum spacing (m) of the sampled lane centrelines and borders, measured along the lane.
 pub const SAMPLE_STEP: f64 = 0.5;
@@ -177,6 +180,11 @@ pub struct RoadNetwork {
     /// right lanes -1..-m).
     section_base: Vec<Vec<u32>>,
     road_index: HashMap<String, usize>,
+    signals: Vec<SignalInfo>,
+    crosswalks: Vec<CrosswalkArea>,
+    junction_areas: Vec<Vec<[f64; 2]>>,
+    pub(crate) index: OnceLock<SpatialIndex>,
+    marks: OnceLock<Vec<MarkLine>>,
 }
 
 impl RoadNetwork {
@@ -230,10 +238,55 @@ impl RoadNetwork {
             lanes,
             section_base,
             road_index,
+            signals: Vec::new(),
+            crosswalks: Vec::new(),
+            junction_areas: Vec::new(),
+            index: OnceLock::new(),
+            marks: OnceLock::new(),
         };
         net.link_lanes();
         net.find_neighbors();
+        net.signals = features::build_signals(&net);
+        net.crosswalks = features::build_crosswalks(&net);
+        net.junction_areas = features::build_junction_areas(&net);
         net
+    }
+
+    /// Traffic lights, stop and yield signs, in file order, with the lanes they govern.
+    pub fn signals(&self) -> &[SignalInfo] {
+        &self.signals
+    }
+
+    /// The traffic lights only.
+    pub fn traffic_lights(&self) -> impl Iterator<Item = &SignalInfo> + '_ {
+        self.signals
+            .iter()
+            .filter(|s| s.kind == SignalKind::TrafficLight)
+    }
+
+    /// The signal with the given file id.
+    pub fn signal(&self, id: &str) -> Option<&SignalInfo> {
+        self.signals.iter().find(|s| s.id == id)
+    }
+
+    /// Crosswalk polygons (world frame).
+    pub fn crosswalks(&self) -> &[CrosswalkArea] {
+        &self.crosswalks
+    }
+
+    /// The area of junction `j`: the convex hull (counter-clockwise) of the borders of its
+    /// connecting driving lanes. Empty for a junction without connecting driving lanes or a bad
+    /// index.
+    pub fn junction_area(&self, j: usize) -> &[[f64; 2]] {
+        self.junction_areas.get(j).map_or(&[], |a| a.as_slice())
+    }
+
+    /// Every painted road mark as world polylines, broken marks already cut into dashes
+    /// ([`crate::DEFAULT_DASH`] m line, [`crate::DEFAULT_GAP`] m gap unless the record's `<type><line>` says
+    /// otherwise). Marks of type `none`, `grass` and unknown types are left out; kerbs are
+    /// included (kind [`RoadMarkType::Curb`]). Computed on first call.
+    pub fn road_marks(&self) -> &[MarkLine] {
+        self.marks.get_or_init(|| features::build_marks(self))
     }
 
     /// The file name the network was loaded from.
@@ -361,19 +414,11 @@ impl RoadNetwork {
         let road = &self.odr.roads[lane.road];
         let (s0, s1) = road.section_range(lane.section);
         let s = s.clamp(s0, s1);
-        let sec = &road.sections[lane.section];
-        let (mut left, mut right) = (Vec::new(), Vec::new());
-        let off = section_borders(road, sec, s, s1, &mut left, &mut right);
-        let (side, k) = if lane.lane > 0 {
-            (&left, lane.lane as usize)
-        } else {
-            (&right, (-lane.lane) as usize)
-        };
-        let inner = if k == 1 { off } else { side[k - 2] };
+        let (inner, outer) = lane_inner_outer(road, &road.sections[lane.section], lane.lane, s, s1);
         Some(LaneT {
             reference: ref_point(road, s),
             inner,
-            outer: side[k - 1],
+            outer,
         })
     }
 
