@@ -519,14 +519,7 @@ fn kernel_body<R: Real, const GRAD: bool>(
             for chunk in &mut chunks {
                 for (l, &m) in chunk.iter().enumerate() {
                     let jf = R::from_f64((base + l) as f64);
-                    pixel::<R, GRAD>(
-                        &mut acc,
-                        l,
-                        m,
-                        al0 - jf * k.k_long,
-                        at0 - jf * k.k_lat,
-                        &k,
-                    );
+                    pixel::<R, GRAD>(&mut acc, l, m, al0 - jf * k.k_long, at0 - jf * k.k_lat, &k);
                 }
                 base += LANES;
             }

@@ -248,8 +248,10 @@ impl SituationRule {
 ///
 /// The thesis does not publish the sets' values; the defaults here are ours, built from the MPC
 /// weights of SPEC §4: `drive` is [`CostWeights::thesis_mpc`]; `stop` raises red/yellow lanes and
-/// red/yellow lights to 10 (like a vehicle, so the ego stops before the stop line) and lowers the target
-/// location pull to 30 so the target behind the junction does not drag the ego through; `turn` drops
+/// red/yellow lights to 10 (like a vehicle, so the ego stops before the stop line), raises other lanes
+/// and offroad to 2 (with the drive set's 0.05 the cheapest answer to a red lane area is to swerve
+/// around it, found in closed-loop tests) and lowers the target location pull to 30 so the target
+/// behind the junction does not drag the ego through; `turn` drops
 /// the lane-marking and other-lane weights to 0 (a turn crosses markings and, in junctions, other
 /// lanes' areas) and the yaw pull to 30.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -270,6 +272,8 @@ impl Default for SituationalWeights {
         let mut stop = drive.clone();
         stop.class[channel::RED_YELLOW_LANES] = 10.0;
         stop.class[channel::RED_YELLOW_LIGHTS] = 10.0;
+        stop.class[channel::OTHER_LANES] = 2.0;
+        stop.class[channel::OFFROAD] = 2.0;
         stop.location = 30.0;
         let mut turn = drive.clone();
         turn.class[channel::LANE_MARKINGS] = 0.0;

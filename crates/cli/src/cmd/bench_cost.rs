@@ -1,0 +1,31 @@
+//! Benchmarks of the cost and the planners (`tarmac bench cost|mpc`): single-threaded timings on a
+//! synthetic 12 × 192 × 192 frame, as SPEC §9 `bench --json` records.
+
+use serde_json::json;
+
+/// Runs the cost/planner benchmarks and returns one record per benchmark:
+/// `cost.eval` (µs per cost + gradient evaluation over T = 10), `mpc.control_step` (ms, 40 Adam
+/// iterations), `gradcem.control_step` (ms, 10 samples × 5 CEM × 8 gradient iterations) and
+/// `mpc.control_step.predicted_frames` (ms, 10 distinct frames instead of the repeated one).
+#[allow(
+    dead_code,
+    reason = "wired to `tarmac bench cost|mpc` by the bench command's owner"
+)]
+pub fn run() -> anyhow::Result<Vec<serde_json::Value>> {
+    let results = tarmac_plan::bench::run()?;
+    Ok(results
+        .into_iter()
+        .map(|r| {
+            json!({
+                "bench": r.name,
+                "value": r.value,
+                "unit": r.unit,
+                "iterations": r.gradient_evaluations,
+                "T": r.horizon,
+                "resolution": r.resolution,
+                "repetitions": r.repetitions,
+                "threads": 1,
+            })
+        })
+        .collect())
+}

@@ -1,0 +1,162 @@
+//! Single-threaded timings of the cost and the planners on a representative synthetic frame, for
+//! `tarmac bench cost|mpc` (SPEC §9 `bench --json` records) and the ignored timing test.
+
+use crate::{GradCem, GradientMpc, PlanError, Planner};
+use std::time::Instant;
+use tarmac_cost::{
+    Bev, CostEngine, CostParams, CostWeights, KinematicBicycle, Target, World, channel,
+};
+
+/// One benchmark result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchResult {
+    /// SPEC name (`cost.eval`, `mpc.control_step`, …).
+    pub name: &'static str,
+    /// Median time per operation.
+    pub value: f64,
+    /// `us` or `ms`.
+    pub unit: &'static str,
+    /// Gradient evaluations per operation.
+    pub gradient_evaluations: usize,
+    /// Horizon T.
+    pub horizon: usize,
+    /// `[C, H, W]` of the frames.
+    pub resolution: [usize; 3],
+    /// Repetitions the median is over.
+    pub repetitions: usize,
+}
+
+/// A 12 × 192 × 192, 0.2 m/px frame: a two-lane road (ego lane and oncoming lane) with markings,
+/// a lead vehicle `lead_offset` metres ahead plus two oncoming vehicles, a pedestrian on the verge,
+/// and offroad elsewhere. Shifting `lead_offset` gives distinct "predicted" frames.
+pub fn synthetic_frame(lead_offset: f64) -> Bev {
+    let (h, w, res) = (192usize, 192usize, 0.2);
+    let mut bev = Bev::zeros(channel::COUNT, h, w, res).expect("valid fixed shape");
+    let data = bev.data_mut();
+    let boxes = [
+        (channel::VEHICLES, lead_offset, 0.0, 2.45, 1.05),
+        (channel::VEHICLES, 25.0, 3.5, 2.45, 1.05),
+        (channel::VEHICLES, 33.0, 3.5, 2.45, 1.05),
+        (channel::PEDESTRIANS, 18.0, -3.0, 0.3, 0.3),
+    ];
+    for i in 0..h {
+        for j in 0..w {
+            let fwd = (h as f64 - 0.5 - i as f64) * res;
+            let left = (w as f64 / 2.0 - 0.5 - j as f64) * res;
+            let mut set = |c: usize| data[(c * h + i) * w + j] = 1;
+            if (-1.75..=5.25).contains(&left) {
+                set(channel::ROAD);
+                set(if left <= 1.75 {
+                    channel::ROUTE_LANES
+                } else {
+                    channel::OTHER_LANES
+                });
+                if (left - 1.75).abs() < 0.08 {
+                    set(channel::LANE_MARKINGS);
+                }
+            } else {
+                set(channel::OFFROAD);
+            }
+            for &(c, x, y, hl, hw) in &boxes {
+                if (fwd - x).abs() <= hl && (left - y).abs() <= hw {
+                    set(c);
+                }
+            }
+        }
+    }
+    bev
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Runs the four benchmarks (`cost.eval`, `mpc.control_step`, `gradcem.control_step`,
+/// `mpc.control_step.predicted_frames`) on the calling thread.
+pub fn run() -> Result<Vec<BenchResult>, PlanError> {
+    let model = KinematicBicycle::default();
+    let frame = synthetic_frame(20.0);
+    let res = [channel::COUNT, 192, 192];
+    let state = [0.0, 0.0, 0.0, 6.0];
+    let target = Target {
+        x: 40.0,
+        y: 0.0,
+        yaw: None,
+    };
+    let world = World::Repeated(frame.view());
+    let mut out = Vec::new();
+
+    let mut engine = CostEngine::<f32>::new(CostParams::default())?;
+    engine.prepare(&world, &CostWeights::thesis_mpc(), target)?;
+    let actions: Vec<[f64; 2]> = (0..10)
+        .map(|t| [0.5 - 0.1 * t as f64, 0.05 * t as f64])
+        .collect();
+    let mut grad = vec![[0.0; 2]; 10];
+    let reps = 200;
+    let mut times = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let t0 = Instant::now();
+        for _ in 0..10 {
+            std::hint::black_box(engine.cost_and_grad(&model, &state, &actions, &mut grad)?);
+        }
+        times.push(t0.elapsed().as_secs_f64() * 1e6 / 10.0);
+    }
+    out.push(BenchResult {
+        name: "cost.eval",
+        value: median(times),
+        unit: "us",
+        gradient_evaluations: 1,
+        horizon: 10,
+        resolution: res,
+        repetitions: reps * 10,
+    });
+
+    let control = |planner: &mut dyn Planner, world: &World<'_>| -> Result<f64, PlanError> {
+        for _ in 0..3 {
+            planner.plan(&state, world, &target)?;
+        }
+        let mut times = Vec::new();
+        for _ in 0..30 {
+            let t0 = Instant::now();
+            std::hint::black_box(planner.plan(&state, world, &target)?);
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        Ok(median(times))
+    };
+    let mut mpc = GradientMpc::thesis(model)?;
+    out.push(BenchResult {
+        name: "mpc.control_step",
+        value: control(&mut mpc, &world)?,
+        unit: "ms",
+        gradient_evaluations: 40,
+        horizon: 10,
+        resolution: res,
+        repetitions: 30,
+    });
+    let mut cem = GradCem::thesis(model)?;
+    out.push(BenchResult {
+        name: "gradcem.control_step",
+        value: control(&mut cem, &world)?,
+        unit: "ms",
+        gradient_evaluations: 10 * 5 * 8,
+        horizon: 10,
+        resolution: res,
+        repetitions: 30,
+    });
+    let frames: Vec<Bev> = (0..10)
+        .map(|t| synthetic_frame(20.0 - 0.2 * t as f64))
+        .collect();
+    let views: Vec<_> = frames.iter().map(Bev::view).collect();
+    let mut mpc = GradientMpc::thesis(model)?;
+    out.push(BenchResult {
+        name: "mpc.control_step.predicted_frames",
+        value: control(&mut mpc, &World::Predicted(&views))?,
+        unit: "ms",
+        gradient_evaluations: 40,
+        horizon: 10,
+        resolution: res,
+        repetitions: 30,
+    });
+    Ok(out)
+}
