@@ -21,12 +21,16 @@ enum Command {
     /// Inspect and render road networks.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
+    /// Evaluate the differentiable driving cost and its gradient.
+    #[command(subcommand)]
+    Cost(cmd::cost::CostCommand),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
+        Command::Cost(c) => cmd::cost::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -244,3 +244,54 @@ fn road_marks_dashes_and_solids() {
     let r = net.lane(id).lane_ref;
     assert!(net.lane_id(LaneRef { ..r }).is_some());
 }
+
+/// The hand-written fuzz seed: every geometry type inside a network, a junction, a light with a
+/// controller and a signal reference, a stop sign and a crosswalk.
+#[test]
+fn small_junction_network_with_signals() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../fuzz/seeds/junction_signals.xodr"
+    );
+    let net = RoadNetwork::from_file(path).unwrap();
+    let lane = |road: &str, section, lane| {
+        net.lane_id(LaneRef {
+            road: net.road_index(road).unwrap(),
+            section,
+            lane,
+        })
+        .unwrap()
+    };
+    let (a, c, b0, b1) = (
+        lane("1", 0, -1),
+        lane("2", 0, -1),
+        lane("3", 0, -1),
+        lane("3", 1, -1),
+    );
+    assert_eq!(net.successors(a), &[c]);
+    assert_eq!(net.successors(c), &[b0]);
+    assert_eq!(net.successors(b0), &[b1]);
+    assert_eq!(net.predecessors(b1), &[b0]);
+    // Lane 1 of road 1 runs against s: nothing leads into road 1's end from it.
+    assert!(net.successors(lane("1", 0, 1)).is_empty());
+    let light = net.signal("7").unwrap();
+    assert_eq!(light.kind, SignalKind::TrafficLight);
+    assert_eq!((light.controller, light.junction), (Some(0), Some(0)));
+    assert_eq!(light.stops.len(), 1);
+    assert_eq!(light.stops[0].lane, c);
+    let stop = net.signal("8").unwrap();
+    assert_eq!(stop.kind, SignalKind::Stop);
+    // Orientation '-': the sign faces traffic running against s.
+    let hdg = net.reference_point(0, 19.0).unwrap().hdg;
+    assert!((stop.pose.yaw - hdg - std::f64::consts::PI).abs() < 1e-9);
+    assert_eq!(net.crosswalks().len(), 1);
+    assert_eq!(net.crosswalks()[0].polygon.len(), 4);
+    // The explicit dash pattern (2 m line, 4 m gap) is used on lane -1's border of road 1.
+    let dashes: Vec<_> = net
+        .road_marks()
+        .iter()
+        .filter(|m| m.lane == Some(a) && m.dashed)
+        .collect();
+    assert_eq!(dashes.len(), 4, "20 m at a 6 m period");
+    assert!(net.junction_area(0).len() >= 3);
+}

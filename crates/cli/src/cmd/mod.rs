@@ -1,3 +1,5 @@
 //! One module per subcommand.
 
 pub mod map;
+pub mod cost;
+pub mod bench_cost;
