@@ -14,20 +14,20 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum CostIoError {
     /// The JSON file cannot be read.
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {err}")]
     Read {
         /// The file.
         path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (shown in the message, not chained, so `{:#}` prints it once).
+        err: std::io::Error,
     },
     /// The JSON is malformed or a field has the wrong type (serde names the field and position).
-    #[error("{path}: {source}")]
+    #[error("{path}: {err}")]
     Json {
         /// The file.
         path: PathBuf,
         /// The parse error.
-        source: serde_json::Error,
+        err: serde_json::Error,
     },
     /// A field has a valid type but an invalid value.
     #[error("{path}: field `{field}`: {message}")]
@@ -40,22 +40,22 @@ pub enum CostIoError {
         message: String,
     },
     /// The `.npy` BEV cannot be read.
-    #[error("{json}: field `bev`: {npy}: {source}")]
+    #[error("{json}: field `bev`: {npy}: {err}")]
     Npy {
         /// The JSON file naming it.
         json: PathBuf,
         /// The `.npy` file.
         npy: PathBuf,
         /// The reader's error.
-        source: ndarray_npy::ReadNpyError,
+        err: ndarray_npy::ReadNpyError,
     },
     /// Evaluation failed on the validated input.
-    #[error("{path}: {source}")]
+    #[error("{path}: {err}")]
     Cost {
         /// The file.
         path: PathBuf,
         /// The error.
-        source: CostError,
+        err: CostError,
     },
 }
 
@@ -194,14 +194,14 @@ pub struct CostEvalOutput {
 impl CostEvalRequest {
     /// Reads, parses and validates a request file.
     pub fn load(path: &Path) -> Result<Self, CostIoError> {
-        let text = std::fs::read_to_string(path).map_err(|source| CostIoError::Read {
+        let text = std::fs::read_to_string(path).map_err(|err| CostIoError::Read {
             path: path.to_owned(),
-            source,
+            err,
         })?;
         let input: CostEvalInput =
-            serde_json::from_str(&text).map_err(|source| CostIoError::Json {
+            serde_json::from_str(&text).map_err(|err| CostIoError::Json {
                 path: path.to_owned(),
-                source,
+                err,
             })?;
         Self::from_input(input, path)
     }
@@ -274,10 +274,10 @@ impl CostEvalRequest {
                     p
                 };
                 let arr: Array3<u8> =
-                    ndarray_npy::read_npy(&npy).map_err(|source| CostIoError::Npy {
+                    ndarray_npy::read_npy(&npy).map_err(|err| CostIoError::Npy {
                         json: path.to_owned(),
                         npy: npy.clone(),
-                        source,
+                        err,
                     })?;
                 let (c, h, w) = arr.dim();
                 let data: Vec<u8> = arr.iter().copied().collect();
@@ -316,9 +316,9 @@ impl CostEvalRequest {
 
     /// Evaluates the request exactly (`f64` engine).
     pub fn evaluate(&self, path: &Path) -> Result<CostEvalOutput, CostIoError> {
-        let err = |source| CostIoError::Cost {
+        let err = |err| CostIoError::Cost {
             path: path.to_owned(),
-            source,
+            err,
         };
         let mut engine = CostEngine::<f64>::new(self.cost).map_err(err)?;
         let world = World::Repeated(self.bev.view());
