@@ -383,7 +383,10 @@ impl LaneSection {
         match id {
             0 => self.center.as_ref(),
             i if i > 0 => self.left.get(i as usize - 1).filter(|l| l.id == i),
-            i => self.right.get((-i) as usize - 1).filter(|l| l.id == i),
+            i => self
+                .right
+                .get(i.unsigned_abs() as usize - 1)
+                .filter(|l| l.id == i),
         }
     }
 }

@@ -343,7 +343,7 @@ impl RoadNetwork {
         let nr = sec.right.len() as i32;
         let off = match r.lane {
             i if i > 0 && i <= nl => i - 1,
-            i if i < 0 && -i <= nr => nl - i - 1,
+            i if i < 0 && i.unsigned_abs() <= nr as u32 => nl + i.unsigned_abs() as i32 - 1,
             _ => return None,
         };
         Some(LaneId(base + off as u32))
@@ -732,7 +732,7 @@ fn sample_section(road: &Road, ri: usize, k: usize) -> Vec<LaneData> {
             let (side, kk) = if id > 0 {
                 (&left, id as usize)
             } else {
-                (&right, (-id) as usize)
+                (&right, id.unsigned_abs() as usize)
             };
             let inner = if kk == 1 { off } else { side[kk - 2] };
             let outer = side[kk - 1];

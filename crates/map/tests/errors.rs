@@ -147,3 +147,22 @@ fn every_shape_and_record_parses() {
     let id = net.driving_lanes().next().unwrap();
     assert!(net.lane(id).length > 59.0);
 }
+
+#[test]
+fn extreme_lane_ids_in_links_are_ignored_not_a_panic() {
+    let text = STENCIL.replace(
+        r#"<lane id="-1" type="driving" level="false">"#,
+        r#"<lane id="-1" type="driving" level="false"><link><predecessor id="-2147483648"/><successor id="2147483647"/></link>"#,
+    );
+    let net = load(&text).unwrap();
+    let id = net.driving_lanes().next().unwrap();
+    assert!(net.successors(id).is_empty() && net.predecessors(id).is_empty());
+    assert!(
+        net.lane_id(tarmac_map::LaneRef {
+            road: 0,
+            section: 0,
+            lane: i32::MIN
+        })
+        .is_none()
+    );
+}
