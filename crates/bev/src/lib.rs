@@ -7,7 +7,22 @@
 //! each frame ([`static_layer`]). Frames export to `.npy` ([`npy`]) and to colour images with the
 //! thesis legend ([`legend`]), and [`timelapse`] writes animated GIFs and PNG strips of any RGB
 //! frames for the rest of the project.
+//!
+//! Rendering a frame each simulation step:
+//!
+//! ```text
+//! let layers = Arc::new(MapLayers::build(&net, 0.2)?);          // once per map, share across threads
+//! let mut renderer = BevRenderer::new(layers, BevConfig::default())?; // once per environment
+//! renderer.set_route_polyline(&net, &route_xy);                  // once per route
+//! let mut frame = BevFrame::for_config(renderer.config());       // reuse every step
+//! renderer.render(&FrameInput { ego, vehicles: &boxes, pedestrians: &peds, lights: &states }, &mut frame)?;
+//! frame.write_dense_f32(&mut tensor_buffer);                     // or to_npy_bytes / legend::to_rgb
+//! ```
+//!
+//! `lights[k]` is the state of `layers.lights()[k]` (map a signal id once with
+//! `layers.light_index(id)`). After warm-up a frame allocates nothing.
 
+pub mod bench;
 pub mod compare;
 pub mod config;
 pub mod error;
@@ -25,6 +40,6 @@ pub mod timelapse;
 pub use config::{BevConfig, Channel};
 pub use error::{BevError, Result};
 pub use frame::BevFrame;
-pub use map_layers::MapLayers;
+pub use map_layers::{LightSpec, MapLayers, default_lights};
 pub use renderer::BevRenderer;
 pub use scene::{Ego, FrameInput, LightState, Pedestrian, Scene, VehicleBox};

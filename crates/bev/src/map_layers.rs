@@ -9,11 +9,12 @@
 //! - every painted road mark (solid lines, and broken lines already cut into dashes by the map;
 //!   kerbs are not painted lines and are left out), stroked at `max(painted width, raster resolution)` so a line never falls between pixel
 //!   centres and vanishes;
-//! - for each traffic light, its governed lane areas (the lanes starting at its stop lines, which
-//!   in CARLA's towns are the junction's connecting lanes: the area from the stop line through the
-//!   junction) — red/yellow lanes or green lanes by its state;
-//! - for each traffic light, its stop lines, as bands [`STOP_LINE_DEPTH`] deep across the lane —
-//!   green lights or red/yellow lights by its state.
+//! - for each traffic light ([`LightSpec`]; by default [`default_lights`]), its governed lane areas
+//!   (the lanes starting at its stop lines, which in CARLA's towns are the junction's connecting
+//!   lanes: the area from the stop line through the junction) — red/yellow lanes or green lanes by
+//!   its state;
+//! - for each traffic light, its stop lines (across the start of each governed lane), as bands
+//!   [`STOP_LINE_DEPTH`] deep — green lights or red/yellow lights by its state.
 //!
 //! Offroad is not stored: the renderer writes it as the exact complement of road.
 
@@ -43,6 +44,70 @@ pub enum Item {
     LightStop(usize),
 }
 
+/// A traffic light to draw: an id (the key of a scene's `lights`) and the lanes it governs; its
+/// stop lines are drawn across the start (in travel direction) of each of those lanes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LightSpec {
+    /// The light's id.
+    pub id: String,
+    /// The governed driving lanes (in CARLA's towns: a junction's connecting lanes).
+    pub lanes: Vec<LaneId>,
+}
+
+/// The traffic lights of `net`: the map's traffic-light signals (id = signal id, lanes = the lanes
+/// of their stop lines); and, for every junction that no signal governs but that has three or more
+/// incoming roads, one light per incoming road governing the junction lanes entered from it (the
+/// SPEC §2 rule for maps without signals, e.g. the bundled Town03 and Town05), with the id
+/// `"<junction id>/<incoming road id>"` the simulator also uses.
+pub fn default_lights(net: &RoadNetwork) -> Vec<LightSpec> {
+    let mut specs: Vec<LightSpec> = net
+        .traffic_lights()
+        .map(|s| LightSpec {
+            id: s.id.clone(),
+            lanes: s.stops.iter().map(|st| st.lane).collect(),
+        })
+        .filter(|s| !s.lanes.is_empty())
+        .collect();
+    let governed: Vec<Option<usize>> = specs
+        .iter()
+        .flat_map(|s| s.lanes.iter().map(|&l| net.lane(l).junction))
+        .collect();
+    for (j, junction) in net.junctions().iter().enumerate() {
+        if governed.contains(&Some(j)) {
+            continue;
+        }
+        let members: Vec<LaneId> = net
+            .driving_lanes()
+            .filter(|&l| net.lane(l).junction == Some(j))
+            .collect();
+        // The incoming (non-junction) road of each member lane's predecessors.
+        let from_road = |l: LaneId| -> Vec<usize> {
+            net.predecessors(l)
+                .iter()
+                .filter(|&&p| net.lane(p).junction.is_none())
+                .map(|&p| net.lane(p).lane_ref.road)
+                .collect()
+        };
+        let mut incoming: Vec<usize> = members.iter().flat_map(|&l| from_road(l)).collect();
+        incoming.sort_unstable();
+        incoming.dedup();
+        if incoming.len() < 3 {
+            continue;
+        }
+        for road in incoming {
+            specs.push(LightSpec {
+                id: format!("{}/{}", junction.id, net.roads()[road].id),
+                lanes: members
+                    .iter()
+                    .copied()
+                    .filter(|&l| from_road(l).contains(&road))
+                    .collect(),
+            });
+        }
+    }
+    specs
+}
+
 /// A traffic light as the BEV knows it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Light {
@@ -66,8 +131,19 @@ pub struct MapLayers {
 
 impl MapLayers {
     /// Builds the layers of `net` with a world raster of `res` metres per cell (use the BEV's
-    /// resolution: 0.2 m/px for the SPEC frame).
+    /// resolution: 0.2 m/px for the SPEC frame), with the lights of [`default_lights`].
     pub fn build(net: &RoadNetwork, res: f64) -> Result<MapLayers> {
+        MapLayers::build_with_lights(net, res, &default_lights(net))
+    }
+
+    /// Builds the layers with the given traffic lights (e.g. the simulator's own light list, so
+    /// light indices and ids agree with it). Lanes that are not in `net` are skipped, and a
+    /// repeated id keeps its first definition.
+    pub fn build_with_lights(
+        net: &RoadNetwork,
+        res: f64,
+        specs: &[LightSpec],
+    ) -> Result<MapLayers> {
         let driving: Vec<LaneId> = net.driving_lanes().collect();
         let polygons: Vec<Vec<Pt>> = driving.iter().map(|&id| net.lane_polygon(id)).collect();
         let marks: Vec<_> = net
@@ -113,24 +189,33 @@ impl MapLayers {
         }
         let mut lights = Vec::new();
         let mut light_index = HashMap::new();
-        for signal in net.traffic_lights() {
+        for spec in specs {
+            if light_index.contains_key(&spec.id) {
+                continue;
+            }
             let k = lights.len();
             let area = push_item(&mut items, Item::LightArea(k));
             let stop = push_item(&mut items, Item::LightStop(k));
             let mut lanes = Vec::new();
             let mut stop_centres = Vec::new();
-            for s in &signal.stops {
-                if !lanes.contains(&s.lane) {
-                    builder.fill_polygon(area, &net.lane_polygon(s.lane));
-                    lanes.push(s.lane);
+            for &lane in &spec.lanes {
+                if lane.index() >= net.num_lanes() || lanes.contains(&lane) {
+                    continue;
                 }
-                let (l, r) = s.ends();
-                builder.stroke_polyline(stop, &[l, r], STOP_LINE_DEPTH);
-                stop_centres.push([s.pose.x, s.pose.y]);
+                builder.fill_polygon(area, &net.lane_polygon(lane));
+                if let Some(p) = net.centerline(lane).first() {
+                    // The stop line runs across the lane where it starts (travel direction).
+                    let (sn, cs) = p.yaw.sin_cos();
+                    let h = 0.5 * p.width;
+                    let ends = [[p.x - h * sn, p.y + h * cs], [p.x + h * sn, p.y - h * cs]];
+                    builder.stroke_polyline(stop, &ends, STOP_LINE_DEPTH);
+                    stop_centres.push([p.x, p.y]);
+                }
+                lanes.push(lane);
             }
-            light_index.insert(signal.id.clone(), k);
+            light_index.insert(spec.id.clone(), k);
             lights.push(Light {
-                signal_id: signal.id.clone(),
+                signal_id: spec.id.clone(),
                 lanes,
                 stop_centres,
             });

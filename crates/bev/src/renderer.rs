@@ -15,6 +15,7 @@
 //! (discs) rasterised exactly in the ego frame. After the first frames, rendering allocates
 //! nothing: the light-state table and the rasteriser's scratch keep their buffers.
 
+use std::path::Path;
 use std::sync::Arc;
 
 use tarmac_map::{LaneId, LaneType, RoadNetwork, Side};
@@ -24,7 +25,7 @@ use crate::error::{BevError, Result};
 use crate::frame::BevFrame;
 use crate::map_layers::{Item, MapLayers};
 use crate::raster::{Affine, BitPlane, Pt, Rasterizer};
-use crate::scene::{FrameInput, LightState};
+use crate::scene::{FrameInput, LightState, Scene};
 
 /// The static classes, by their bit in the world raster's lookup table.
 const STATIC_BITS: [Channel; 8] = [
@@ -194,8 +195,9 @@ impl BevRenderer {
             frame.channel_words_mut(slot).fill(0);
             let mut plane = BitPlane::new(frame.channel_words_mut(slot), h, w);
             for v in input.vehicles {
-                let r = 0.5 * v.length.hypot(v.width);
-                if (v.x - ego.x).hypot(v.y - ego.y) > reach + r {
+                let r = reach + 0.5 * v.length.hypot(v.width);
+                let (dx, dy) = (v.x - ego.x, v.y - ego.y);
+                if dx * dx + dy * dy > r * r {
                     continue;
                 }
                 self.rasterizer
@@ -213,7 +215,8 @@ impl BevRenderer {
             frame.channel_words_mut(slot).fill(0);
             let mut plane = BitPlane::new(frame.channel_words_mut(slot), h, w);
             for p in input.pedestrians {
-                if (p.x - ego.x).hypot(p.y - ego.y) > reach + p.radius {
+                let (dx, dy, r) = (p.x - ego.x, p.y - ego.y, reach + p.radius);
+                if dx * dx + dy * dy > r * r {
                     continue;
                 }
                 self.rasterizer
@@ -221,6 +224,50 @@ impl BevRenderer {
             }
         }
         Ok(())
+    }
+
+    /// Renders a [`Scene`] (SPEC §9 scene JSON read from `path`, which errors name): sets the route
+    /// from `scene.route` (no route when empty), maps `scene.lights` from signal ids to light
+    /// indices, and renders. `net` must be the network the layers were built from. Allocates; for
+    /// per-step rendering use [`BevRenderer::render`].
+    pub fn render_scene(
+        &mut self,
+        net: &RoadNetwork,
+        scene: &Scene,
+        path: &Path,
+        frame: &mut BevFrame,
+    ) -> Result<()> {
+        let mut lights = vec![LightState::Off; self.layers.lights().len()];
+        for (id, &state) in &scene.lights {
+            let Some(k) = self.layers.light_index(id) else {
+                let known: Vec<&str> = self
+                    .layers
+                    .lights()
+                    .iter()
+                    .take(8)
+                    .map(|l| l.signal_id.as_str())
+                    .collect();
+                return Err(BevError::Scene {
+                    path: path.to_path_buf(),
+                    place: format!("lights.{id}"),
+                    reason: format!(
+                        "no traffic light with signal id '{id}' in {} ({} lights, e.g. {})",
+                        net.file_name(),
+                        self.layers.lights().len(),
+                        known.join(", ")
+                    ),
+                });
+            };
+            lights[k] = state;
+        }
+        self.set_route_polyline(net, &scene.route);
+        let input = FrameInput {
+            ego: scene.ego,
+            vehicles: &scene.vehicles,
+            pedestrians: &scene.pedestrians,
+            lights: &lights,
+        };
+        self.render(&input, frame)
     }
 
     /// Records the light states; invalidates the table when any changed.

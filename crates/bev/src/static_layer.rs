@@ -29,7 +29,7 @@ use crate::frame::BevFrame;
 use crate::raster::{Affine, Pt, Rasterizer, SpanSink};
 
 /// Largest accepted raster (cells), to turn a unit mistake into an error instead of an OOM.
-pub const MAX_CELLS: usize = 400_000_000;
+pub const MAX_CELLS: usize = 150_000_000;
 
 /// An axis-aligned world raster of static-item classes (see the module docs).
 #[derive(Clone, Debug)]
@@ -140,16 +140,34 @@ impl StaticRaster {
             let py = ey + fwd * s + left * c;
             let mut u = ((px - self.x0) / self.res * ONE).floor() as i64;
             let mut v = ((py - self.y0) / self.res * ONE).floor() as i64;
+            // When both ends of the row fall inside the grid, every pixel between does (the
+            // grid is convex and the steps are exact integers): skip the per-pixel bounds test.
+            let inside = |u: i64, v: i64| ((u >> 32) as u64) < cols && ((v >> 32) as u64) < rows;
+            let last = (w as i64 - 1).max(0);
+            let all_inside = inside(u, v)
+                && inside(
+                    u.wrapping_add(du.wrapping_mul(last)),
+                    v.wrapping_add(dv.wrapping_mul(last)),
+                );
             for word in 0..wpr {
                 let n = (w - word * 64).min(64);
                 let mut bytes = [0u8; 64];
-                for byte in bytes.iter_mut().take(n) {
-                    let (cu, cv) = ((u >> 32) as u64, (v >> 32) as u64);
-                    if cu < cols && cv < rows {
-                        *byte = lut[self.cells[(cv * cols + cu) as usize] as usize];
+                if all_inside {
+                    for byte in bytes.iter_mut().take(n) {
+                        let (cu, cv) = ((u >> 32) as usize, (v >> 32) as usize);
+                        *byte = lut[self.cells[cv * self.cols + cu] as usize];
+                        u = u.wrapping_add(du);
+                        v = v.wrapping_add(dv);
                     }
-                    u = u.wrapping_add(du);
-                    v = v.wrapping_add(dv);
+                } else {
+                    for byte in bytes.iter_mut().take(n) {
+                        if inside(u, v) {
+                            let (cu, cv) = ((u >> 32) as usize, (v >> 32) as usize);
+                            *byte = lut[self.cells[cv * self.cols + cu] as usize];
+                        }
+                        u = u.wrapping_add(du);
+                        v = v.wrapping_add(dv);
+                    }
                 }
                 let mut lanes = [0u64; 8];
                 let mut comp = 0u64;

@@ -1,0 +1,70 @@
+//! Lights on a map without traffic-light signals (Town03): one inferred light per incoming road of
+//! each junction, with the simulator's ids; and scene JSON rendering with light ids.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use tarmac_bev::{BevConfig, BevFrame, BevRenderer, Channel, MapLayers, Scene, default_lights};
+use tarmac_map::RoadNetwork;
+
+#[test]
+fn town03_lights_are_inferred_per_incoming_road() {
+    let net = RoadNetwork::from_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/maps/Town03.xodr"
+    ))
+    .unwrap();
+    assert_eq!(
+        net.traffic_lights().count(),
+        0,
+        "this Town03 revision has no light signals"
+    );
+    let specs = default_lights(&net);
+    assert!(specs.len() >= 20, "{} lights", specs.len());
+    for s in &specs {
+        let (junction, road) = s.id.split_once('/').expect("'<junction>/<road>' id");
+        assert!(net.junctions().iter().any(|j| j.id == junction));
+        assert!(net.road_index(road).is_some());
+        assert!(!s.lanes.is_empty());
+        for &l in &s.lanes {
+            assert!(
+                net.lane(l).junction.is_some(),
+                "{} governs junction lanes",
+                s.id
+            );
+        }
+    }
+
+    // A scene with that light red, the ego 6 m before its first stop line.
+    let layers = Arc::new(MapLayers::build(&net, 0.2).unwrap());
+    let light = &layers.lights()[0];
+    let start = net.centerline(light.lanes[0])[0];
+    let (sn, cs) = start.yaw.sin_cos();
+    let json = format!(
+        r#"{{"town": "Town03", "ego": {{"x": {}, "y": {}, "yaw": {}}}, "lights": {{"{}": "red"}}}}"#,
+        start.x - 6.0 * cs,
+        start.y - 6.0 * sn,
+        start.yaw,
+        light.signal_id
+    );
+    let scene = Scene::from_json(&json, Path::new("scene.json")).unwrap();
+    let mut r = BevRenderer::new(layers.clone(), BevConfig::default()).unwrap();
+    let mut f = BevFrame::for_config(r.config());
+    r.render_scene(&net, &scene, Path::new("scene.json"), &mut f)
+        .unwrap();
+    assert!(f.count(Channel::RedYellowLanes.index()) > 100);
+    assert!(f.count(Channel::RedYellowLights.index()) > 5);
+    assert_eq!(f.count(Channel::GreenLanes.index()), 0);
+
+    // An unknown id is an error naming the file and the key.
+    let bad = Scene::from_json(
+        r#"{"town": "Town03", "ego": {"x": 0, "y": 0, "yaw": 0}, "lights": {"nope": "green"}}"#,
+        Path::new("bad.json"),
+    )
+    .unwrap();
+    let e = r
+        .render_scene(&net, &bad, Path::new("bad.json"), &mut f)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bad.json") && e.contains("lights.nope"), "{e}");
+}
