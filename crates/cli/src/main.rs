@@ -24,6 +24,8 @@ enum Command {
     /// Evaluate the differentiable driving cost and its gradient.
     #[command(subcommand)]
     Cost(cmd::cost::CostCommand),
+    /// Closed-loop evaluation on route suites (Leaderboard 1.0 scores), and `eval merge`.
+    Eval(cmd::eval::EvalArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -31,6 +33,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
         Command::Cost(c) => cmd::cost::run(c),
+        Command::Eval(c) => cmd::eval::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

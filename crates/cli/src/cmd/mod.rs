@@ -3,3 +3,4 @@
 pub mod map;
 pub mod cost;
 pub mod bench_cost;
+pub mod eval;
