@@ -1,0 +1,121 @@
+//! The error type of `tarmac-learn`: every variant names the file (or directory) it is about, so a
+//! corrupted dataset or checkpoint is reported where it is, never as a panic.
+
+use std::path::PathBuf;
+
+/// Errors from reading or writing datasets, models and checkpoints, and from training.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// An operating-system I/O failure on `path`.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory being read or written.
+        path: PathBuf,
+        /// The underlying failure.
+        source: std::io::Error,
+    },
+    /// A `.npz` archive that cannot be opened or whose array cannot be decoded (truncated or
+    /// corrupted file, wrong dtype, missing array).
+    #[error("{path}: cannot read npz array `{array}`: {message}")]
+    NpzRead {
+        /// The `.npz` file.
+        path: PathBuf,
+        /// The array being read (empty when the archive itself is unreadable).
+        array: String,
+        /// What went wrong, from the decoder.
+        message: String,
+    },
+    /// A `.npz` archive that could not be written.
+    #[error("{path}: cannot write npz: {message}")]
+    NpzWrite {
+        /// The `.npz` file.
+        path: PathBuf,
+        /// What went wrong, from the encoder.
+        message: String,
+    },
+    /// An array with the wrong shape, or inconsistent with the other arrays of its episode.
+    #[error("{path}: array `{array}`: {message}")]
+    BadShape {
+        /// The `.npz` file.
+        path: PathBuf,
+        /// The offending array.
+        array: String,
+        /// Expected versus found.
+        message: String,
+    },
+    /// A NaN or infinite value in a sample.
+    #[error("{path}: array `{array}` row {row} column {column} is not finite ({value})")]
+    NonFinite {
+        /// The `.npz` file.
+        path: PathBuf,
+        /// The offending array.
+        array: String,
+        /// Row (time step) of the bad value.
+        row: usize,
+        /// Column of the bad value.
+        column: usize,
+        /// The value itself.
+        value: f64,
+    },
+    /// A malformed JSON document (manifest, parameters, checkpoint state).
+    #[error("{path}: invalid JSON: {source}")]
+    Json {
+        /// The JSON file.
+        path: PathBuf,
+        /// The parser's error, with line and column.
+        source: serde_json::Error,
+    },
+    /// A malformed TOML training configuration.
+    #[error("{path}: invalid training config: {message}")]
+    Config {
+        /// The TOML file.
+        path: PathBuf,
+        /// The parser's error, with line and column.
+        message: String,
+    },
+    /// A manifest that is well-formed JSON but inconsistent (missing episode file, bad split).
+    #[error("{path}: {message}")]
+    Manifest {
+        /// The `manifest.json` file.
+        path: PathBuf,
+        /// What is inconsistent.
+        message: String,
+    },
+    /// A model or checkpoint file that burn's store cannot read, or whose contents do not match.
+    #[error("{path}: cannot load model: {message}")]
+    Model {
+        /// The safetensors/burnpack/JSON model file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// A dataset without enough data for the requested operation (e.g. no training windows).
+    #[error("{path}: {message}")]
+    Dataset {
+        /// The dataset directory.
+        path: PathBuf,
+        /// What is missing.
+        message: String,
+    },
+    /// Training diverged (a non-finite loss or parameter).
+    #[error("training diverged at step {step}: {message}")]
+    Diverged {
+        /// Optimiser step at which it happened.
+        step: usize,
+        /// What became non-finite.
+        message: String,
+    },
+}
+
+/// The result type of `tarmac-learn`.
+pub type Result<T> = std::result::Result<T, LearnError>;
+
+impl LearnError {
+    /// Wraps an I/O error with the path it concerns.
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Self::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

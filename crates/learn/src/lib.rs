@@ -1,0 +1,58 @@
+//! Learned forward models of Tarmac (SPEC §3, §8; thesis ch. 4), trained with burn.
+//!
+//! The ego forward model is the kinematic bicycle of thesis eq. 4.4–4.12 with learnable
+//! `θ = (l_r, wheelbase, accel_gain, steer_gain)`. Its single definition is
+//! [`tarmac_cost::ego::KinematicBicycle`], which the planners unroll in plain Rust;
+//! [`model::BurnBicycle`] is the batched, differentiable mirror used for fitting, kept equal to it
+//! by tests. The pipeline:
+//!
+//! 1. [`collect`]: random-action episodes from an [`collect::EgoTruth`] (the simulator's dynamic
+//!    single-track model, see [`truth`]) into a [`data`] set (`.npz` per episode + manifest);
+//! 2. [`train`]: Adam on the unrolled L1 loss of eq. 4.13–4.17, with checkpoints and resume;
+//! 3. [`eval`]: location / rotation MAE over the horizon, by horizon, speed and steering;
+//! 4. [`plot`]: the thesis's Fig. 4.2, 4.4 and 4.5 as PNG.
+//!
+//! Backends: burn's `flex` CPU backend with autodiff by default; `cuda` / `wgpu` cargo features
+//! add burn's GPU backends (they compile without a GPU).
+
+pub mod atomic;
+pub mod collect;
+pub mod data;
+pub mod error;
+pub mod eval;
+pub mod model;
+pub mod plot;
+pub mod train;
+pub mod truth;
+
+pub use error::{LearnError, Result};
+
+/// The simulation time step (s), SPEC §1.
+pub const DT: f64 = tarmac_sim::DT;
+
+/// The ego model the project ships (`assets/models/ego/ego.json`), compiled in so that every
+/// tool and planner can use it without locating the assets directory.
+pub const SHIPPED_EGO_JSON: &str = include_str!("../../../assets/models/ego/ego.json");
+
+/// Parses [`SHIPPED_EGO_JSON`] (checked by a test, so this fails only on a hand-edited build).
+pub fn shipped_ego_model() -> Result<tarmac_cost::ego::KinematicBicycle> {
+    let path = std::path::PathBuf::from("assets/models/ego/ego.json");
+    let model: tarmac_cost::ego::KinematicBicycle = serde_json::from_str(SHIPPED_EGO_JSON)
+        .map_err(|source| LearnError::Json {
+            path: path.clone(),
+            source,
+        })?;
+    model.validate().map_err(|e| LearnError::Model {
+        path,
+        message: e.to_string(),
+    })?;
+    Ok(model)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn shipped_model_parses_and_is_valid() {
+        super::shipped_ego_model().expect("shipped ego.json parses and is valid");
+    }
+}
