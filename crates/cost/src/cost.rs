@@ -11,7 +11,7 @@
 
 use crate::bev::{BevError, BevView};
 use crate::ego::{Action, EgoModel, State, StepJacobian};
-use crate::heatmap::{HeatmapError, HeatmapParams, MapGeom, PoseSetup, Real, for_each_support_row};
+use crate::heatmap::{HeatmapError, HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, SupportRows};
 use crate::weights::CostWeights;
 use serde::{Deserialize, Serialize};
 
@@ -539,10 +539,17 @@ fn class_overlaps(f: &BevView<'_>, hp: &HeatmapParams, pose: &State, out: &mut [
     let setup = PoseSetup::new(hp, pose[2], pose[3]);
     let (h, w, res) = (f.height(), f.width(), f.meters_per_pixel());
     let (sn, cs) = (setup.sin * res, setup.cos * res);
-    for_each_support_row(h, w, res, pose, &setup, |i, j0, j1, al0, at0| {
+    for RowSpan {
+        i,
+        j0,
+        j1,
+        a_long0,
+        a_lat0,
+    } in SupportRows::new(h, w, res, pose, &setup)
+    {
         for j in j0..j1 {
             let jf = j as f64;
-            let hv = hp.value(al0 - jf * sn, at0 - jf * cs, pose[3]);
+            let hv = hp.value(a_long0 - jf * sn, a_lat0 - jf * cs, pose[3]);
             if hv == 0.0 {
                 continue;
             }
@@ -552,7 +559,7 @@ fn class_overlaps(f: &BevView<'_>, hp: &HeatmapParams, pose: &State, out: &mut [
                 }
             }
         }
-    });
+    }
 }
 
 #[cfg(test)]

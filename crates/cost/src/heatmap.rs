@@ -304,76 +304,137 @@ impl PoseSetup {
     }
 }
 
-/// The rows of an `H × W` raster at `res` m/px that a pose's support can touch, and per row the
-/// column interval; calls `f(i, j0, j1, a_long0, a_lat0)` with the offsets of pixel `(i, 0)`,
-/// for `j0..j1` (exclusive) non-empty. The interval is widened by one pixel each side against
-/// rounding; the heatmap is exactly 0 there anyway.
-pub(crate) fn for_each_support_row(
-    height: usize,
+/// One row of a pose's support: row `i`, columns `j0..j1` (exclusive), and the offsets
+/// `(a_long0, a_lat0)` of pixel `(i, 0)` in the pose frame; along the row, pixel `j` has
+/// `a_long = a_long0 − j·sin(yaw)·res`, `a_lat = a_lat0 − j·cos(yaw)·res`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RowSpan {
+    pub i: usize,
+    pub j0: usize,
+    pub j1: usize,
+    pub a_long0: f64,
+    pub a_lat0: f64,
+}
+
+/// The rows of an `H × W` raster at `res` m/px that a pose's support can touch, each with the column
+/// interval inside the support. The interval is widened by one pixel each side against rounding; the
+/// heatmap is exactly 0 there anyway. (An iterator rather than a callback so the kernel's body stays
+/// in the caller and is compiled with its target features.)
+pub(crate) struct SupportRows {
+    i: usize,
+    i_end: usize,
     width: usize,
+    h: f64,
     res: f64,
-    pose: &[f64; 4],
-    s: &PoseSetup,
-    mut f: impl FnMut(usize, usize, usize, f64, f64),
-) {
-    let [x, y, ..] = *pose;
-    let (c, sn) = (s.cos, s.sin);
-    // Half-extent of the rotated support rectangle along the image's forward axis.
-    let ext_f = s.d_long * c.abs() + s.d_lat * sn.abs();
-    let h = height as f64;
-    let w2 = width as f64 / 2.0;
-    // fwd_i = (H − 0.5 − i)·res ∈ [x − ext_f, x + ext_f]
-    let i_min = (h - 0.5 - (x + ext_f) / res).floor().max(0.0);
-    let i_max = (h - 0.5 - (x - ext_f) / res).ceil().min(h - 1.0);
-    if i_min.partial_cmp(&i_max).is_none_or(|o| o.is_gt()) {
-        return;
+    x: f64,
+    left0: f64,
+    cos: f64,
+    sin: f64,
+    d_lat: f64,
+    d_long: f64,
+}
+
+impl SupportRows {
+    #[inline(always)]
+    pub(crate) fn new(
+        height: usize,
+        width: usize,
+        res: f64,
+        pose: &[f64; 4],
+        s: &PoseSetup,
+    ) -> Self {
+        let [x, y, ..] = *pose;
+        // Half-extent of the rotated support rectangle along the image's forward axis.
+        let ext_f = s.d_long * s.cos.abs() + s.d_lat * s.sin.abs();
+        let h = height as f64;
+        // fwd_i = (H − 0.5 − i)·res ∈ [x − ext_f, x + ext_f]
+        let i_min = (h - 0.5 - (x + ext_f) / res).floor().max(0.0);
+        let i_max = (h - 0.5 - (x - ext_f) / res).ceil().min(h - 1.0);
+        let (i, i_end) = if i_min <= i_max {
+            (i_min as usize, i_max as usize + 1)
+        } else {
+            (0, 0)
+        };
+        Self {
+            i,
+            i_end,
+            width,
+            h,
+            res,
+            x,
+            left0: (width as f64 / 2.0 - 0.5) * res - y,
+            cos: s.cos,
+            sin: s.sin,
+            d_lat: s.d_lat,
+            d_long: s.d_long,
+        }
     }
-    let left0 = (w2 - 0.5) * res - y;
-    // Along a row, j ↦ a_long = a_long0 − j·sin·res, a_lat = a_lat0 − j·cos·res.
-    let (k_long, k_lat) = (sn * res, c * res);
-    for i in i_min as usize..=i_max as usize {
-        let dx = (h - 0.5 - i as f64) * res - x;
-        let a_long0 = c * dx + sn * left0;
-        let a_lat0 = -sn * dx + c * left0;
-        let (mut lo, mut hi) = (0.0_f64, width as f64 - 1.0);
-        for (f0, k, d) in [(a_long0, k_long, s.d_long), (a_lat0, k_lat, s.d_lat)] {
-            // |f0 − j·k| < d
-            if k.abs() < 1e-12 {
-                if f0.abs() >= d {
-                    lo = 1.0;
-                    hi = 0.0;
+}
+
+impl Iterator for SupportRows {
+    type Item = RowSpan;
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<RowSpan> {
+        while self.i < self.i_end {
+            let i = self.i;
+            self.i += 1;
+            let dx = (self.h - 0.5 - i as f64) * self.res - self.x;
+            let a_long0 = self.cos * dx + self.sin * self.left0;
+            let a_lat0 = -self.sin * dx + self.cos * self.left0;
+            let (mut lo, mut hi) = (0.0_f64, self.width as f64 - 1.0);
+            let spans = [
+                (a_long0, self.sin * self.res, self.d_long),
+                (a_lat0, self.cos * self.res, self.d_lat),
+            ];
+            for (f0, k, d) in spans {
+                // |f0 − j·k| < d
+                if k.abs() < 1e-12 {
+                    if f0.abs() >= d {
+                        lo = 1.0;
+                        hi = 0.0;
+                    }
+                } else {
+                    let (j1, j2) = ((f0 - d) / k, (f0 + d) / k);
+                    lo = lo.max(j1.min(j2).floor() - 1.0);
+                    hi = hi.min(j1.max(j2).ceil() + 1.0);
                 }
-            } else {
-                let (j1, j2) = ((f0 - d) / k, (f0 + d) / k);
-                lo = lo.max(j1.min(j2).floor() - 1.0);
-                hi = hi.min(j1.max(j2).ceil() + 1.0);
+            }
+            if lo <= hi {
+                return Some(RowSpan {
+                    i,
+                    j0: lo as usize,
+                    j1: hi as usize + 1,
+                    a_long0,
+                    a_lat0,
+                });
             }
         }
-        if lo <= hi {
-            f(i, lo as usize, hi as usize + 1, a_long0, a_lat0);
-        }
+        None
     }
 }
 
-const LANES: usize = 8;
+/// Pixels per block of the kernel: each block is computed element-wise into stack arrays (a loop the
+/// compiler vectorises), accumulated lane-wise and flushed to `f64` every `FLUSH_ROWS` rows.
+const BLOCK: usize = 16;
 
-/// Lane accumulators of the kernel (structure of arrays so the lane loop vectorises).
-#[derive(Clone, Copy)]
-struct Acc<R: Real> {
-    cost: [R; LANES],
-    ql_sl: [R; LANES],
-    ql_abs: [R; LANES],
-    ql: [R; LANES],
-    qg_sg: [R; LANES],
-    qg_abs: [R; LANES],
-    qg: [R; LANES],
-    qg_sg_at: [R; LANES],
-    ql_sl_al: [R; LANES],
+/// Per-lane partial sums of the kernel (structure of arrays, one lane per block position), flushed
+/// to `f64` every few rows.
+struct Block<R> {
+    cost: [R; BLOCK],
+    ql_sl: [R; BLOCK],
+    ql_abs: [R; BLOCK],
+    ql: [R; BLOCK],
+    qg_sg: [R; BLOCK],
+    qg_abs: [R; BLOCK],
+    qg: [R; BLOCK],
+    qg_sg_at: [R; BLOCK],
+    ql_sl_al: [R; BLOCK],
 }
 
-impl<R: Real> Acc<R> {
-    fn zero() -> Self {
-        let z = [R::ZERO; LANES];
+impl<R: Real> Block<R> {
+    fn new() -> Self {
+        let z = [R::ZERO; BLOCK];
         Self {
             cost: z,
             ql_sl: z,
@@ -388,15 +449,12 @@ impl<R: Real> Acc<R> {
     }
 }
 
+/// `sign(a)` with `sign(0) = 0`, as selects.
 #[inline(always)]
 fn sign<R: Real>(a: R) -> R {
-    if a > R::ZERO {
-        R::ONE
-    } else if a < R::ZERO {
-        -R::ONE
-    } else {
-        R::ZERO
-    }
+    let p = if a > R::ZERO { R::ONE } else { R::ZERO };
+    let n = if a < R::ZERO { R::ONE } else { R::ZERO };
+    p - n
 }
 
 /// Constants of one pose in precision `R`.
@@ -411,39 +469,61 @@ struct K<R> {
     k_lat: R,
 }
 
-/// One pixel's contribution (lane `l` of `acc`).
+/// Adds one block into the lane sums: pixel `l` has weighted-map value `m[l]` and offsets
+/// `al0 − l·k_long`, `at0 − l·k_lat`. Element-wise and branch-free (selects only), so it vectorises.
 #[inline(always)]
-fn pixel<R: Real, const GRAD: bool>(acc: &mut Acc<R>, l: usize, m: R, al: R, at: R, k: &K<R>) {
-    let abs_l = al.abs();
-    let abs_t = at.abs();
-    let lv = (k.d_lat - abs_t) * k.inv_lat;
-    let lv = if lv > R::ZERO { lv } else { R::ZERO };
-    let gv = (k.d_long - abs_l) * k.inv_long;
-    let g_sat = gv >= R::ONE;
-    let gv = if gv > R::ZERO { gv } else { R::ZERO };
-    let gv = if g_sat { R::ONE } else { gv };
-    let p = lv * gv;
-    let valid = p > R::TINY;
-    let ps = if valid { p } else { R::ONE };
-    let h = ps.pow_pos(k.alpha);
-    let h = if valid { h } else { R::ZERO };
-    acc.cost[l] += m * h;
-    if GRAD {
-        let q = k.alpha * h / ps * m;
-        let ql = q * gv;
-        let qg = if g_sat { R::ZERO } else { q * lv };
-        let sl = sign(at);
-        let sg = sign(al);
-        acc.ql_sl[l] += ql * sl;
-        acc.ql_abs[l] += ql * abs_t;
-        acc.ql[l] += ql;
-        acc.qg_sg[l] += qg * sg;
-        acc.qg_abs[l] += qg * abs_l;
-        acc.qg[l] += qg;
-        acc.qg_sg_at[l] += qg * sg * at;
-        acc.ql_sl_al[l] += ql * sl * al;
+fn block<R: Real, const GRAD: bool>(
+    out: &mut Block<R>,
+    m: &[R; BLOCK],
+    idx: &[R; BLOCK],
+    al0: R,
+    at0: R,
+    k: &K<R>,
+) {
+    for l in 0..BLOCK {
+        let al = al0 - idx[l] * k.k_long;
+        let at = at0 - idx[l] * k.k_lat;
+        let abs_l = al.abs();
+        let abs_t = at.abs();
+        let lv = (k.d_lat - abs_t) * k.inv_lat;
+        let lv = if lv > R::ZERO { lv } else { R::ZERO };
+        let gv = (k.d_long - abs_l) * k.inv_long;
+        let g_sat = gv >= R::ONE;
+        let gv = if gv > R::ZERO { gv } else { R::ZERO };
+        let gv = if g_sat { R::ONE } else { gv };
+        let p = lv * gv;
+        let valid = p > R::TINY;
+        let ps = if valid { p } else { R::ONE };
+        let h = ps.pow_pos(k.alpha);
+        let h = if valid { h } else { R::ZERO };
+        out.cost[l] += m[l] * h;
+        if GRAD {
+            let q = k.alpha * h / ps * m[l];
+            let ql = q * gv;
+            let qg = if g_sat { R::ZERO } else { q * lv };
+            let sl = sign(at);
+            let sg = sign(al);
+            out.ql_sl[l] += ql * sl;
+            out.ql_abs[l] += ql * abs_t;
+            out.ql[l] += ql;
+            out.qg_sg[l] += qg * sg;
+            out.qg_abs[l] += qg * abs_l;
+            out.qg[l] += qg;
+            out.qg_sg_at[l] += qg * sg * at;
+            out.ql_sl_al[l] += ql * sl * al;
+        }
     }
 }
+
+/// Sum of a lane array in `f64`.
+#[inline(always)]
+fn block_sum<R: Real>(v: &[R; BLOCK]) -> f64 {
+    v.iter().map(|x| x.to_f64()).sum()
+}
+
+/// Rows accumulated in the kernel's precision before the lane sums are flushed to `f64` (bounds the
+/// `f32` rounding error of long sums).
+const FLUSH_ROWS: usize = 8;
 
 /// Sums of the kernel in `f64`.
 #[derive(Default, Clone, Copy)]
@@ -460,17 +540,20 @@ struct Sums {
 }
 
 impl Sums {
-    fn add<R: Real>(&mut self, a: &Acc<R>) {
-        let s = |v: &[R; LANES]| v.iter().map(|x| x.to_f64()).sum::<f64>();
-        self.cost += s(&a.cost);
-        self.ql_sl += s(&a.ql_sl);
-        self.ql_abs += s(&a.ql_abs);
-        self.ql += s(&a.ql);
-        self.qg_sg += s(&a.qg_sg);
-        self.qg_abs += s(&a.qg_abs);
-        self.qg += s(&a.qg);
-        self.qg_sg_at += s(&a.qg_sg_at);
-        self.ql_sl_al += s(&a.ql_sl_al);
+    #[inline(always)]
+    fn flush<R: Real, const GRAD: bool>(&mut self, b: &mut Block<R>) {
+        self.cost += block_sum(&b.cost);
+        if GRAD {
+            self.ql_sl += block_sum(&b.ql_sl);
+            self.ql_abs += block_sum(&b.ql_abs);
+            self.ql += block_sum(&b.ql);
+            self.qg_sg += block_sum(&b.qg_sg);
+            self.qg_abs += block_sum(&b.qg_abs);
+            self.qg += block_sum(&b.qg);
+            self.qg_sg_at += block_sum(&b.qg_sg_at);
+            self.ql_sl_al += block_sum(&b.ql_sl_al);
+        }
+        *b = Block::new();
     }
 }
 
@@ -501,35 +584,45 @@ fn kernel_body<R: Real, const GRAD: bool>(
     };
     let mut sums = Sums::default();
     let w = geom.width;
-    for_each_support_row(
-        geom.height,
-        w,
-        geom.res,
-        pose,
-        &setup,
-        |i, j0, j1, al0, at0| {
-            let row = &map[i * w + j0..i * w + j1];
-            // Offsets relative to the first pixel of the span, so that R = f32 keeps precision.
-            let j0f = j0 as f64;
-            let al0 = R::from_f64(al0 - j0f * setup.sin * geom.res);
-            let at0 = R::from_f64(at0 - j0f * setup.cos * geom.res);
-            let mut acc = Acc::<R>::zero();
-            let mut chunks = row.chunks_exact(LANES);
-            let mut base = 0usize;
-            for chunk in &mut chunks {
-                for (l, &m) in chunk.iter().enumerate() {
-                    let jf = R::from_f64((base + l) as f64);
-                    pixel::<R, GRAD>(&mut acc, l, m, al0 - jf * k.k_long, at0 - jf * k.k_lat, &k);
-                }
-                base += LANES;
-            }
-            for (l, &m) in chunks.remainder().iter().enumerate() {
-                let jf = R::from_f64((base + l) as f64);
-                pixel::<R, GRAD>(&mut acc, l, m, al0 - jf * k.k_long, at0 - jf * k.k_lat, &k);
-            }
-            sums.add(&acc);
-        },
-    );
+    let mut blk = Block::<R>::new();
+    let mut rows = 0usize;
+    let mut idx = [R::ZERO; BLOCK];
+    for (l, x) in idx.iter_mut().enumerate() {
+        *x = R::from_f64(l as f64);
+    }
+    for span in SupportRows::new(geom.height, w, geom.res, pose, &setup) {
+        let RowSpan {
+            i,
+            j0,
+            j1,
+            a_long0,
+            a_lat0,
+        } = span;
+        let row = &map[i * w + j0..i * w + j1];
+        // Offsets relative to the first pixel of the span, so that R = f32 keeps precision.
+        let j0f = j0 as f64;
+        let al0 = R::from_f64(a_long0 - j0f * setup.sin * geom.res);
+        let at0 = R::from_f64(a_lat0 - j0f * setup.cos * geom.res);
+        for (bi, chunk) in row.chunks(BLOCK).enumerate() {
+            // Pad the last block with zero map values: their contributions are exactly 0.
+            let mut m = [R::ZERO; BLOCK];
+            m[..chunk.len()].copy_from_slice(chunk);
+            let off = R::from_f64((bi * BLOCK) as f64);
+            block::<R, GRAD>(
+                &mut blk,
+                &m,
+                &idx,
+                al0 - off * k.k_long,
+                at0 - off * k.k_lat,
+                &k,
+            );
+        }
+        rows += 1;
+        if rows.is_multiple_of(FLUSH_ROWS) {
+            sums.flush::<R, GRAD>(&mut blk);
+        }
+    }
+    sums.flush::<R, GRAD>(&mut blk);
     let mut out = StepTerm {
         value: sums.cost,
         grad: [0.0; 4],

@@ -12,8 +12,12 @@ use tarmac_cost::{
 pub struct BenchResult {
     /// SPEC name (`cost.eval`, `mpc.control_step`, …).
     pub name: &'static str,
-    /// Median time per operation.
+    /// Median wall-clock time per operation.
     pub value: f64,
+    /// Mean on-CPU time of the benchmarking thread per operation over all repetitions (same unit;
+    /// Linux only, from `/proc/thread-self/schedstat`), which discounts time the thread waited for a
+    /// core on a loaded machine.
+    pub cpu_value: Option<f64>,
     /// `us` or `ms`.
     pub unit: &'static str,
     /// Gradient evaluations per operation.
@@ -67,6 +71,38 @@ pub fn synthetic_frame(lead_offset: f64) -> Bev {
     bev
 }
 
+/// Nanoseconds this thread has run on a CPU, where the OS reports it.
+fn thread_cpu_ns() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
+
+/// Times `reps` runs of `f` (each `inner` operations), returning the median wall time and the mean
+/// CPU time per operation, scaled by `unit` (1e6 for µs, 1e3 for ms). The CPU clock advances only at
+/// scheduler events, so it is averaged over the whole run rather than taken per repetition.
+fn time<E>(
+    reps: usize,
+    inner: usize,
+    unit: f64,
+    mut f: impl FnMut() -> Result<(), E>,
+) -> Result<(f64, Option<f64>), E> {
+    let mut wall = Vec::with_capacity(reps);
+    let c0 = thread_cpu_ns();
+    for _ in 0..reps {
+        let t0 = Instant::now();
+        for _ in 0..inner {
+            f()?;
+        }
+        wall.push(t0.elapsed().as_secs_f64() * unit / inner as f64);
+    }
+    let ops = (reps * inner) as f64;
+    let cpu = match (c0, thread_cpu_ns()) {
+        (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 * 1e-9 * unit / ops),
+        _ => None,
+    };
+    Ok((median(wall), cpu))
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -94,17 +130,14 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         .collect();
     let mut grad = vec![[0.0; 2]; 10];
     let reps = 200;
-    let mut times = Vec::with_capacity(reps);
-    for _ in 0..reps {
-        let t0 = Instant::now();
-        for _ in 0..10 {
-            std::hint::black_box(engine.cost_and_grad(&model, &state, &actions, &mut grad)?);
-        }
-        times.push(t0.elapsed().as_secs_f64() * 1e6 / 10.0);
-    }
+    let (value, cpu_value) = time(reps, 10, 1e6, || {
+        std::hint::black_box(engine.cost_and_grad(&model, &state, &actions, &mut grad)?);
+        Ok::<(), PlanError>(())
+    })?;
     out.push(BenchResult {
         name: "cost.eval",
-        value: median(times),
+        value,
+        cpu_value,
         unit: "us",
         gradient_evaluations: 1,
         horizon: 10,
@@ -112,22 +145,22 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         repetitions: reps * 10,
     });
 
-    let control = |planner: &mut dyn Planner, world: &World<'_>| -> Result<f64, PlanError> {
-        for _ in 0..3 {
-            planner.plan(&state, world, &target)?;
-        }
-        let mut times = Vec::new();
-        for _ in 0..30 {
-            let t0 = Instant::now();
-            std::hint::black_box(planner.plan(&state, world, &target)?);
-            times.push(t0.elapsed().as_secs_f64() * 1e3);
-        }
-        Ok(median(times))
-    };
+    let control =
+        |planner: &mut dyn Planner, world: &World<'_>| -> Result<(f64, Option<f64>), PlanError> {
+            for _ in 0..3 {
+                planner.plan(&state, world, &target)?;
+            }
+            time(30, 1, 1e3, || {
+                std::hint::black_box(planner.plan(&state, world, &target)?);
+                Ok(())
+            })
+        };
     let mut mpc = GradientMpc::thesis(model)?;
+    let (value, cpu_value) = control(&mut mpc, &world)?;
     out.push(BenchResult {
         name: "mpc.control_step",
-        value: control(&mut mpc, &world)?,
+        value,
+        cpu_value,
         unit: "ms",
         gradient_evaluations: 40,
         horizon: 10,
@@ -135,9 +168,11 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         repetitions: 30,
     });
     let mut cem = GradCem::thesis(model)?;
+    let (value, cpu_value) = control(&mut cem, &world)?;
     out.push(BenchResult {
         name: "gradcem.control_step",
-        value: control(&mut cem, &world)?,
+        value,
+        cpu_value,
         unit: "ms",
         gradient_evaluations: 10 * 5 * 8,
         horizon: 10,
@@ -149,9 +184,11 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         .collect();
     let views: Vec<_> = frames.iter().map(Bev::view).collect();
     let mut mpc = GradientMpc::thesis(model)?;
+    let (value, cpu_value) = control(&mut mpc, &World::Predicted(&views))?;
     out.push(BenchResult {
         name: "mpc.control_step.predicted_frames",
-        value: control(&mut mpc, &World::Predicted(&views))?,
+        value,
+        cpu_value,
         unit: "ms",
         gradient_evaluations: 40,
         horizon: 10,

@@ -5,9 +5,16 @@
 #[ignore = "timing run; use --release -- --ignored --nocapture"]
 fn print_timings() {
     for r in tarmac_plan::bench::run().unwrap() {
+        let cpu = r.cpu_value.map_or("n/a".to_owned(), |c| format!("{c:.3}"));
         println!(
-            "{} {:.3} {} (grad evals {}, T {}, {:?}, reps {}, threads 1)",
-            r.name, r.value, r.unit, r.gradient_evaluations, r.horizon, r.resolution, r.repetitions
+            "{} wall {:.3} {u}, cpu {cpu} {u} (grad evals {}, T {}, {:?}, reps {}, threads 1)",
+            r.name,
+            r.value,
+            r.gradient_evaluations,
+            r.horizon,
+            r.resolution,
+            r.repetitions,
+            u = r.unit,
         );
     }
 }

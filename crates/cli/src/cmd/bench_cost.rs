@@ -20,6 +20,7 @@ pub fn run() -> anyhow::Result<Vec<serde_json::Value>> {
                 "bench": r.name,
                 "value": r.value,
                 "unit": r.unit,
+                "cpu_value": r.cpu_value,
                 "iterations": r.gradient_evaluations,
                 "T": r.horizon,
                 "resolution": r.resolution,
