@@ -21,19 +21,34 @@ enum Command {
     /// Inspect and render road networks.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
+    /// Render bird's-eye-view frames of described scenes.
+    #[command(subcommand)]
+    Bev(cmd::bev::BevCommand),
     /// Evaluate the differentiable driving cost and its gradient.
     #[command(subcommand)]
     Cost(cmd::cost::CostCommand),
     /// Closed-loop evaluation on route suites (Leaderboard 1.0 scores), and `eval merge`.
     Eval(cmd::eval::EvalArgs),
+    /// Collect training data (random-action ego episodes).
+    #[command(subcommand)]
+    Collect(cmd::collect::CollectCommand),
+    /// Train forward models (the ego kinematic bicycle).
+    #[command(subcommand)]
+    Train(cmd::train::TrainCommand),
+    /// Evaluate an ego forward model: location / rotation MAE over the horizon (SPEC §9).
+    EvalEgo(cmd::eval_ego::EvalEgoArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
+        Command::Bev(c) => cmd::bev::run(c),
         Command::Cost(c) => cmd::cost::run(c),
         Command::Eval(c) => cmd::eval::run(c),
+        Command::Collect(c) => cmd::collect::run(c),
+        Command::Train(c) => cmd::train::run(c),
+        Command::EvalEgo(c) => cmd::eval_ego::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,6 +1,12 @@
 //! One module per subcommand.
 
 pub mod map;
+pub mod bev;
+pub mod bench_bev;
 pub mod cost;
 pub mod bench_cost;
 pub mod eval;
+pub mod collect;
+pub mod train;
+pub mod eval_ego;
+pub mod bench_train;

@@ -1,0 +1,102 @@
+//! `bench bev`: BEV frames per second on one core (SPEC §9 bench shape), and allocations per frame.
+//!
+//! The scenario is [`tarmac_bev::bench::FrameBench`] on Town03: a full 12 × 192 × 192 frame with
+//! the 40 nearest vehicles (≈ 39 inside the frame's radius), 10 pedestrians and cycling lights,
+//! the ego driving a 500 m route; plus the world model's 8-class 96² frame.
+//!
+//! Allocations are counted by the binary's global allocator, [`CountingAllocator`]: the system
+//! allocator plus one thread-local increment per call (no shared counter, so no contention in
+//! multi-threaded commands).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::Result;
+use tarmac_bev::bench::FrameBench;
+use tarmac_bev::{BevConfig, MapLayers};
+use tarmac_map::RoadNetwork;
+
+use crate::town::resolve_town;
+
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+/// The system allocator, counting allocations per thread (see the module docs).
+pub struct CountingAllocator;
+
+// SAFETY: every call is forwarded unchanged to the system allocator; counting touches only a
+// const-initialised thread-local `Cell`, which never allocates.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+/// Allocations made so far by the calling thread.
+pub fn thread_allocations() -> u64 {
+    ALLOCATIONS.with(Cell::get)
+}
+
+/// Runs the BEV benchmarks; one JSON object per result.
+pub fn run() -> Result<Vec<serde_json::Value>> {
+    let net = RoadNetwork::from_file(resolve_town("Town03")?)?;
+    let mut out = Vec::new();
+    for (name, config) in [
+        ("bev.frame", BevConfig::default()),
+        (
+            "bev.frame.world_model_hard_96",
+            BevConfig::world_model_hard(96)?,
+        ),
+    ] {
+        let t = Instant::now();
+        let layers = Arc::new(MapLayers::build(&net, config.meters_per_pixel)?);
+        let build_ms = t.elapsed().as_secs_f64() * 1e3;
+        if name == "bev.frame" {
+            out.push(serde_json::json!({
+                "bench": "bev.static_layers.Town03",
+                "value": build_ms,
+                "unit": "ms",
+                "meters_per_pixel": config.meters_per_pixel,
+                "bytes": layers.raster().byte_len(),
+                "classes": layers.raster().classes().len(),
+            }));
+        }
+        let mut bench = FrameBench::new(&net, layers, config.clone(), 40, 10)?;
+        let r = bench.run(2.0, &thread_allocations)?;
+        out.push(serde_json::json!({
+            "bench": name,
+            "value": r.frames_per_second(),
+            "unit": "frames/s",
+            "channels": config.num_channels(),
+            "size": config.height,
+            "threads": 1,
+            "allocations_per_frame": r.allocations as f64 / r.frames.max(1) as f64,
+            "vehicles_in_view": r.vehicles_in_view,
+            "frames": r.frames,
+            "town": "Town03",
+        }));
+    }
+    Ok(out)
+}
