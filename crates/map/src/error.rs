@@ -45,6 +45,15 @@ pub enum MapError {
         /// The XML parser's description.
         message: String,
     },
+    /// The network is valid but far larger than any real map (see
+    /// [`crate::MAX_LANE_SAMPLES`]).
+    #[error("{file}: network too large: {message}")]
+    TooLarge {
+        /// The file name.
+        file: String,
+        /// What exceeded the bound.
+        message: String,
+    },
     /// The XML is well-formed but not valid OpenDRIVE as this loader needs it.
     #[error("{file}:{line}: {element}: {message}")]
     Invalid {

@@ -124,7 +124,8 @@ pub fn geometry_at(g: &Geometry, ds: f64) -> RefPoint {
             };
             let theta = |t: f64| t * (curv_start + 0.5 * c * t);
             let turn = curv_start.abs() * ds + 0.5 * c.abs() * ds * ds;
-            let n = ((turn / 0.25).ceil() as usize).clamp(1, 100_000);
+            // Capped: only absurd curvatures (radius below a millimetre over a road) reach the cap.
+            let n = ((turn / 0.25).ceil() as usize).clamp(1, 10_000);
             let u = integrate(0.0, ds, n, |t| theta(t).cos());
             let v = integrate(0.0, ds, n, |t| theta(t).sin());
             let (x, y) = local(u, v);

@@ -36,7 +36,7 @@ pub use features::{
 pub use geometry::{Pose2, RefPoint};
 pub use model::{LaneType, RoadMarkColor, RoadMarkType};
 pub use network::{
-    CenterPoint, LaneId, LaneInfo, LaneRef, MarkSpan, Neighbor, RoadNetwork, SAMPLE_STEP, Side,
-    crossing_allowed,
+    CenterPoint, LaneId, LaneInfo, LaneRef, MAX_LANE_SAMPLES, MarkSpan, Neighbor, RoadNetwork,
+    SAMPLE_STEP, Side, crossing_allowed,
 };
 pub use query::{LanePoint, Surface};

@@ -15,6 +15,15 @@ use crate::query::SpatialIndex;
 /// Maximum spacing (m) of the sampled lane centrelines and borders, measured along the lane.
 pub const SAMPLE_STEP: f64 = 0.5;
 
+/// Most lane samples (points per lane, summed over all lanes) a network may need. The largest
+/// bundled town needs about 1 % of it; the bound stops a small hostile file from asking for
+/// gigabytes.
+pub const MAX_LANE_SAMPLES: usize = 10_000_000;
+
+/// Cap on the curve-length factor `1 + κ·t` used to choose the sampling step: beyond it the
+/// lane border folds over itself anyway.
+const MAX_STRETCH: f64 = 20.0;
+
 /// A lane named by its place in the file: road index (into [`RoadNetwork::roads`]), lane-section
 /// index within the road, and OpenDRIVE lane id (> 0 left, < 0 right of the reference line).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -202,17 +211,18 @@ impl RoadNetwork {
     /// Loads from raw bytes; `name` is the file name used in error messages.
     pub fn from_bytes(bytes: &[u8], name: &str) -> Result<RoadNetwork, MapError> {
         let odr = parse::parse_bytes(bytes, name)?;
-        Ok(RoadNetwork::build(odr, name))
+        RoadNetwork::build(odr, name)
     }
 
     /// Loads from XML text; `name` is the file name used in error messages.
     pub fn from_xodr_str(text: &str, name: &str) -> Result<RoadNetwork, MapError> {
         let odr = parse::parse_str(text, name)?;
-        Ok(RoadNetwork::build(odr, name))
+        RoadNetwork::build(odr, name)
     }
 
-    /// Derives lanes, samples and the lane graph from a parsed file.
-    pub fn build(odr: OpenDrive, name: &str) -> RoadNetwork {
+    /// Derives lanes, samples and the lane graph from a parsed (hence validated) file.
+    fn build(odr: OpenDrive, name: &str) -> Result<RoadNetwork, MapError> {
+        let mut budget = MAX_LANE_SAMPLES;
         let mut section_base = Vec::with_capacity(odr.roads.len());
         let mut lanes = Vec::new();
         let mut next = 0u32;
@@ -220,7 +230,19 @@ impl RoadNetwork {
             let mut bases = Vec::with_capacity(road.sections.len());
             for k in 0..road.sections.len() {
                 bases.push(next);
-                let sampled = sample_section(road, ri, k);
+                let n = section_steps(road, k);
+                let sec = &road.sections[k];
+                budget = budget.saturating_sub((n + 1) * (sec.left.len() + sec.right.len()));
+                if budget == 0 {
+                    return Err(MapError::TooLarge {
+                        file: name.to_string(),
+                        message: format!(
+                            "sampling the lanes every {SAMPLE_STEP} m needs more than {MAX_LANE_SAMPLES} points (at road {})",
+                            road.id
+                        ),
+                    });
+                }
+                let sampled = sample_section(road, ri, k, n);
                 next += sampled.len() as u32;
                 lanes.extend(sampled);
             }
@@ -249,7 +271,7 @@ impl RoadNetwork {
         net.signals = features::build_signals(&net);
         net.crosswalks = features::build_crosswalks(&net);
         net.junction_areas = features::build_junction_areas(&net);
-        net
+        Ok(net)
     }
 
     /// Traffic lights, stop and yield signs, in file order, with the lanes they govern.
@@ -658,7 +680,9 @@ fn wrap_angle(a: f64) -> f64 {
 }
 
 /// Samples every lane of section `k` of road `ri` (left lanes 1..n, then right lanes -1..-m).
-fn sample_section(road: &Road, ri: usize, k: usize) -> Vec<LaneData> {
+/// Number of sample intervals for section `k` of `road`: the reference length stretched by the
+/// outermost border's extra length on curves (capped at [`MAX_STRETCH`]), over [`SAMPLE_STEP`].
+fn section_steps(road: &Road, k: usize) -> usize {
     let sec = &road.sections[k];
     let (s0, s1) = road.section_range(k);
     let (mut left, mut right) = (Vec::new(), Vec::new());
@@ -684,7 +708,16 @@ fn sample_section(road: &Road, ri: usize, k: usize) -> Vec<LaneData> {
             .fold(0.0, f64::max);
         stretch = stretch.max(1.0 + kmax * tmax);
     }
-    let n = (((s1 - s0) * stretch / (SAMPLE_STEP * 0.98)).ceil() as usize).max(1);
+    let stretch = stretch.min(MAX_STRETCH);
+    (((s1 - s0) * stretch / (SAMPLE_STEP * 0.98)).ceil() as usize).max(1)
+}
+
+/// Samples every lane of section `k` of road `ri` (left lanes 1..n, then right lanes -1..-m) with
+/// `n` intervals.
+fn sample_section(road: &Road, ri: usize, k: usize, n: usize) -> Vec<LaneData> {
+    let sec = &road.sections[k];
+    let (s0, s1) = road.section_range(k);
+    let (mut left, mut right) = (Vec::new(), Vec::new());
     let junction = road.junction;
     let lane_ids: Vec<i32> = sec.left.iter().chain(&sec.right).map(|l| l.id).collect();
     let mut out: Vec<LaneData> = lane_ids

@@ -15,6 +15,11 @@ use crate::model::*;
 /// road is at most a few hundred metres, and the bound keeps sampling finite on hostile input.
 pub const MAX_ROAD_LENGTH: f64 = 100_000.0;
 
+/// Largest magnitude accepted for any number in the file. Real maps stay far below it (world
+/// coordinates of a few km, small polynomial coefficients); the bound keeps every derived
+/// quantity finite.
+pub const MAX_ABS_VALUE: f64 = 1e9;
+
 /// Parses raw file bytes. `file` is the name used in error messages.
 pub fn parse_bytes(bytes: &[u8], file: &str) -> Result<OpenDrive, MapError> {
     let text = std::str::from_utf8(bytes).map_err(|e| MapError::NotUtf8 {
@@ -104,7 +109,14 @@ impl<'a, 'input> Parser<'a, 'input> {
 
     fn to_num(&self, node: Node, place: &str, name: &str, raw: &str) -> Result<f64, MapError> {
         match raw.trim().parse::<f64>() {
-            Ok(v) if v.is_finite() => Ok(v),
+            Ok(v) if v.is_finite() && v.abs() <= MAX_ABS_VALUE => Ok(v),
+            Ok(v) if v.is_finite() => Err(self.err(
+                node,
+                place,
+                format!(
+                    "attribute '{name}' is out of range (|value| > {MAX_ABS_VALUE:e}): '{raw}'"
+                ),
+            )),
             _ => Err(self.err(
                 node,
                 place,

@@ -41,6 +41,8 @@ fn unparsable_and_non_finite_numbers() {
     );
     let text = STENCIL.replace(r#"x="0.0000000000000000e+0""#, r#"x="NaN""#);
     assert!(err(&text).contains("attribute 'x' is not a finite number: 'NaN'"));
+    let text = STENCIL.replace(r#"x="0.0000000000000000e+0""#, r#"x="1e300""#);
+    assert!(err(&text).contains("attribute 'x' is out of range"));
     let text = STENCIL.replace(r#"<lane id="-1""#, r#"<lane id="-1.5""#);
     assert!(err(&text).contains("attribute 'id' is not an integer"));
 }
@@ -165,4 +167,17 @@ fn extreme_lane_ids_in_links_are_ignored_not_a_panic() {
         })
         .is_none()
     );
+}
+
+#[test]
+fn huge_networks_are_refused() {
+    // 100 km of road with 60 lanes would need 12 million samples.
+    let lanes: String = (1..=60)
+        .map(|i| format!(r#"<lane id="-{i}" type="driving"><width sOffset="0" a="3" b="0" c="0" d="0"/></lane>"#))
+        .collect();
+    let text = format!(
+        r#"<OpenDRIVE><road id="1" length="100000" junction="-1"><planView><geometry s="0" x="0" y="0" hdg="0" length="100000"><line/></geometry></planView><lanes><laneSection s="0"><right>{lanes}</right></laneSection></lanes></road></OpenDRIVE>"#
+    );
+    let e = err(&text);
+    assert!(e.starts_with("test.xodr: network too large"), "{e}");
 }
