@@ -151,7 +151,11 @@ where
     let in_shard = mine.len();
     let mut pending = Vec::new();
     for t in mine {
-        if t.path.exists() {
+        let exists = t
+            .path
+            .try_exists()
+            .map_err(|e| EvalError::io("cannot read", &t.path, e))?;
+        if exists {
             RouteResult::read(&t.path)?;
         } else {
             pending.push(t);
