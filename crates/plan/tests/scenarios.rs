@@ -281,3 +281,64 @@ fn sampling_planners_are_deterministic_per_seed() {
         assert!(p.first_action[0] < 0.0, "{:?}", p.first_action);
     }
 }
+
+/// The Fig. 5.8 setting: the target is past a left corner, with offroad on the inside of the corner
+/// (and a wall of offroad ahead). With our kinematic world plain gradient MPC does **not** get stuck
+/// here, nor do GradCEM or multi-start (all three take the same path in exploratory runs with offroad
+/// weights 0.5 and 2 and starts 6 and 12 m before the corner). Why: the target's L1 term has a
+/// constant-magnitude gradient (300 per metre per step, whatever the distance), always with a forward
+/// and a leftward component, while the offroad cost on the inside of the corner only acts on the
+/// heatmap's 2 m lateral margin; the corner's offroad can bend the path but never cancel the pull. The
+/// thesis's trap (Fig. 5.8) came with a learned world model and offroad in front of a slow ego, where
+/// the speed-dependent look-ahead (`k_long_v = 2 m per m/s`) makes every throttle raise the offroad
+/// cost; with a perfect world and a target whose bearing keeps a forward component, the ego keeps
+/// moving. What the runs do show is the sparse-target failure the thesis also reports: the ego
+/// passes the target at speed (the 0.5 s horizon sees the target only when it is within ~7 m) and
+/// then stops beyond it, unable to turn back; the test stops before that.
+#[test]
+fn corner_with_offroad_inside_is_not_a_local_optimum_here() {
+    let mut scene = Scene::default();
+    scene
+        .add(channel::ROAD, Rect::aabb(-30.0, 6.0, -1.75, 1.75))
+        .add(channel::ROAD, Rect::aabb(-1.0, 6.0, -1.75, 60.0))
+        .add(channel::ROUTE_LANES, Rect::aabb(-30.0, 6.0, -1.75, 1.75))
+        .add(channel::ROUTE_LANES, Rect::aabb(-1.0, 6.0, -1.75, 60.0));
+    let in_road = |s: &tarmac_cost::State| {
+        let (x, y) = (s[0], s[1]);
+        (x < 6.0 && y.abs() < 1.75) || (x > -1.0 && x < 6.0 && y > -1.75)
+    };
+    let m = KinematicBicycle::default();
+    let planners: Vec<Box<dyn Planner>> = vec![
+        Box::new(lane_keeping_mpc()),
+        Box::new(
+            GradCem::new(
+                m,
+                CostParams::default(),
+                Box::new(ConstantWeights(lane_keeping_weights())),
+                GradCemConfig::default(),
+            )
+            .unwrap(),
+        ),
+    ];
+    for mut p in planners {
+        let run = closed_loop(
+            p.as_mut(),
+            &scene,
+            [-6.0, 0.0, 0.0, 0.0],
+            (2.5, 25.0, None),
+            80,
+        );
+        let last = run.last().unwrap().state;
+        assert!(
+            last[1] > 15.0 && last[3] > 3.0,
+            "{} stuck at {last:?}",
+            p.name()
+        );
+        let outside = run.iter().filter(|s| !in_road(&s.state)).count();
+        assert!(
+            outside <= 12,
+            "{} cut the corner for {outside} steps",
+            p.name()
+        );
+    }
+}
