@@ -423,11 +423,9 @@ const BLOCK: usize = 16;
 struct Block<R> {
     cost: [R; BLOCK],
     ql_sl: [R; BLOCK],
-    ql_abs: [R; BLOCK],
-    ql: [R; BLOCK],
+    ql_dm: [R; BLOCK],
     qg_sg: [R; BLOCK],
-    qg_abs: [R; BLOCK],
-    qg: [R; BLOCK],
+    qg_dm: [R; BLOCK],
     qg_sg_at: [R; BLOCK],
     ql_sl_al: [R; BLOCK],
 }
@@ -438,11 +436,9 @@ impl<R: Real> Block<R> {
         Self {
             cost: z,
             ql_sl: z,
-            ql_abs: z,
-            ql: z,
+            ql_dm: z,
             qg_sg: z,
-            qg_abs: z,
-            qg: z,
+            qg_dm: z,
             qg_sg_at: z,
             ql_sl_al: z,
         }
@@ -467,6 +463,8 @@ struct K<R> {
     alpha: R,
     k_long: R,
     k_lat: R,
+    half_w: R,
+    half_l: R,
 }
 
 /// Adds one block into the lane sums: pixel `l` has weighted-map value `m[l]` and offsets
@@ -504,11 +502,9 @@ fn block<R: Real, const GRAD: bool>(
             let sl = sign(at);
             let sg = sign(al);
             out.ql_sl[l] += ql * sl;
-            out.ql_abs[l] += ql * abs_t;
-            out.ql[l] += ql;
+            out.ql_dm[l] += ql * (abs_t - k.half_w);
             out.qg_sg[l] += qg * sg;
-            out.qg_abs[l] += qg * abs_l;
-            out.qg[l] += qg;
+            out.qg_dm[l] += qg * (abs_l - k.half_l);
             out.qg_sg_at[l] += qg * sg * at;
             out.ql_sl_al[l] += ql * sl * al;
         }
@@ -530,11 +526,11 @@ const FLUSH_ROWS: usize = 8;
 struct Sums {
     cost: f64,
     ql_sl: f64,
-    ql_abs: f64,
-    ql: f64,
+    /// `Σ q_L·(|a_lat| − w/2)`
+    ql_dm: f64,
     qg_sg: f64,
-    qg_abs: f64,
-    qg: f64,
+    /// `Σ q_G·(|a_long| − l/2)`
+    qg_dm: f64,
     qg_sg_at: f64,
     ql_sl_al: f64,
 }
@@ -545,11 +541,9 @@ impl Sums {
         self.cost += block_sum(&b.cost);
         if GRAD {
             self.ql_sl += block_sum(&b.ql_sl);
-            self.ql_abs += block_sum(&b.ql_abs);
-            self.ql += block_sum(&b.ql);
+            self.ql_dm += block_sum(&b.ql_dm);
             self.qg_sg += block_sum(&b.qg_sg);
-            self.qg_abs += block_sum(&b.qg_abs);
-            self.qg += block_sum(&b.qg);
+            self.qg_dm += block_sum(&b.qg_dm);
             self.qg_sg_at += block_sum(&b.qg_sg_at);
             self.ql_sl_al += block_sum(&b.ql_sl_al);
         }
@@ -581,6 +575,8 @@ fn kernel_body<R: Real, const GRAD: bool>(
         alpha: R::from_f64(hp.alpha),
         k_long: R::from_f64(setup.sin * geom.res),
         k_lat: R::from_f64(setup.cos * geom.res),
+        half_w: R::from_f64(hp.width / 2.0),
+        half_l: R::from_f64(hp.length / 2.0),
     };
     let mut sums = Sums::default();
     let w = geom.width;
@@ -603,11 +599,30 @@ fn kernel_body<R: Real, const GRAD: bool>(
         let j0f = j0 as f64;
         let al0 = R::from_f64(a_long0 - j0f * setup.sin * geom.res);
         let at0 = R::from_f64(a_lat0 - j0f * setup.cos * geom.res);
-        for (bi, chunk) in row.chunks(BLOCK).enumerate() {
+        let mut chunks = row.chunks_exact(BLOCK);
+        let mut off = R::ZERO;
+        let step = R::from_f64(BLOCK as f64);
+        for chunk in &mut chunks {
+            let m: &[R; BLOCK] = chunk
+                .try_into()
+                .expect("chunks_exact yields BLOCK elements");
+            block::<R, GRAD>(
+                &mut blk,
+                m,
+                &idx,
+                al0 - off * k.k_long,
+                at0 - off * k.k_lat,
+                &k,
+            );
+            off += step;
+        }
+        let rest = chunks.remainder();
+        if !rest.is_empty() {
             // Pad the last block with zero map values: their contributions are exactly 0.
             let mut m = [R::ZERO; BLOCK];
-            m[..chunk.len()].copy_from_slice(chunk);
-            let off = R::from_f64((bi * BLOCK) as f64);
+            for (d, &v) in m.iter_mut().zip(rest) {
+                *d = v;
+            }
             block::<R, GRAD>(
                 &mut blk,
                 &m,
@@ -632,8 +647,8 @@ fn kernel_body<R: Real, const GRAD: bool>(
         let g_long = -setup.inv_long * sums.qg_sg;
         let g_lat = -setup.inv_lat * sums.ql_sl;
         let g_yaw = -setup.inv_long * sums.qg_sg_at + setup.inv_lat * sums.ql_sl_al;
-        let g_dlat = setup.inv_lat * setup.inv_lat * (sums.ql_abs - hp.width / 2.0 * sums.ql);
-        let g_dlong = setup.inv_long * setup.inv_long * (sums.qg_abs - hp.length / 2.0 * sums.qg);
+        let g_dlat = setup.inv_lat * setup.inv_lat * sums.ql_dm;
+        let g_dlong = setup.inv_long * setup.inv_long * sums.qg_dm;
         out.grad = [
             -c * g_long + s * g_lat,
             -s * g_long - c * g_lat,
