@@ -25,7 +25,7 @@ pub trait EgoTruth {
     fn town(&self) -> String;
     /// Starts a new episode from a random spawn drawn from `rng`; returns the ego state
     /// `(x, y, yaw, v)`.
-    fn reset(&mut self, rng: &mut ChaCha8Rng) -> [f64; 4];
+    fn reset(&mut self, rng: &mut ChaCha8Rng) -> Result<[f64; 4]>;
     /// Applies `control` for one time step.
     fn step(&mut self, control: Control) -> TruthStep;
     /// A description of the truth for the manifest (model and parameters).
@@ -84,9 +84,13 @@ pub fn episode_seed(seed: u64, i: usize) -> u64 {
 }
 
 /// Drives one random-action episode on `truth`, seeded by `seed`.
-pub fn collect_episode<T: EgoTruth>(truth: &mut T, config: &CollectConfig, seed: u64) -> Episode {
+pub fn collect_episode<T: EgoTruth>(
+    truth: &mut T,
+    config: &CollectConfig,
+    seed: u64,
+) -> Result<Episode> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut state = truth.reset(&mut rng);
+    let mut state = truth.reset(&mut rng)?;
     let (mut states, mut actions, mut controls) = (Vec::new(), Vec::new(), Vec::new());
     let mut collided = false;
     let mut held = 0usize;
@@ -119,12 +123,12 @@ pub fn collect_episode<T: EgoTruth>(truth: &mut T, config: &CollectConfig, seed:
             break;
         }
     }
-    Episode {
+    Ok(Episode {
         states: Array2::from_shape_fn((states.len(), 4), |(i, j)| states[i][j]),
         actions: Array2::from_shape_fn((actions.len(), 2), |(i, j)| actions[i][j]),
         controls: Array2::from_shape_fn((controls.len(), 3), |(i, j)| controls[i][j]),
         collided,
-    }
+    })
 }
 
 /// Collects `config.episodes` episodes into `out` (`episode_NNNN.npz` + `manifest.json`, all
@@ -140,7 +144,7 @@ pub fn collect<T: EgoTruth>(
     let mut entries = Vec::with_capacity(config.episodes);
     for (i, split) in splits.iter().enumerate() {
         let seed = episode_seed(config.seed, i);
-        let ep = collect_episode(truth, config, seed);
+        let ep = collect_episode(truth, config, seed)?;
         let file = format!("episode_{i:04}.npz");
         ep.write_npz(&out.join(&file))?;
         entries.push(EpisodeEntry {

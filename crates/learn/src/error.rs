@@ -97,6 +97,14 @@ pub enum LearnError {
         /// What is missing.
         message: String,
     },
+    /// The simulator could not start an episode (no route could be planned, bad scenario).
+    #[error("simulator ({town}): {message}")]
+    Truth {
+        /// The map.
+        town: String,
+        /// What failed.
+        message: String,
+    },
     /// Training diverged (a non-finite loss or parameter).
     #[error("training diverged at step {step}: {message}")]
     Diverged {

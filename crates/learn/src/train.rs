@@ -531,14 +531,14 @@ mod tests {
         fn town(&self) -> String {
             "kinematic".into()
         }
-        fn reset(&mut self, rng: &mut ChaCha8Rng) -> [f64; 4] {
+        fn reset(&mut self, rng: &mut ChaCha8Rng) -> crate::Result<[f64; 4]> {
             self.state = [
                 rng.random_range(-50.0..50.0),
                 rng.random_range(-50.0..50.0),
                 rng.random_range(-3.0..3.0),
                 rng.random_range(0.0..10.0),
             ];
-            self.state
+            Ok(self.state)
         }
         fn step(&mut self, c: Control) -> TruthStep {
             let acc = if c.brake > 0.0 { -c.brake } else { c.throttle };

@@ -1,0 +1,86 @@
+//! `tarmac train ego --data DIR --out DIR [--config FILE.toml] [--resume]`: fit the ego forward
+//! model (Adam on the unrolled L1 loss of thesis eq. 4.13–4.17), with a progress bar.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use tarmac_learn::data::Dataset;
+use tarmac_learn::train::{TrainConfig, train};
+
+/// What to train.
+#[derive(Subcommand)]
+pub enum TrainCommand {
+    /// Fit the ego model (kinematic bicycle) to a dataset from `tarmac collect ego`.
+    Ego(TrainEgoArgs),
+}
+
+/// Arguments of `tarmac train ego`.
+#[derive(Args)]
+pub struct TrainEgoArgs {
+    /// Dataset directory (with manifest.json).
+    #[arg(long)]
+    data: PathBuf,
+    /// Output directory: ego.json, ego.safetensors, training.json, checkpoint/.
+    #[arg(long)]
+    out: PathBuf,
+    /// Training configuration (TOML; fields epochs, batch_size, learning_rate, horizon, seed,
+    /// [init]); defaults otherwise.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue from OUT/checkpoint (same configuration; more epochs allowed).
+    #[arg(long)]
+    resume: bool,
+    /// Print the training report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `tarmac train`.
+pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
+    match cmd {
+        TrainCommand::Ego(args) => ego(args),
+    }
+}
+
+fn ego(args: TrainEgoArgs) -> anyhow::Result<()> {
+    let config = match &args.config {
+        Some(path) => TrainConfig::from_toml_file(path)?,
+        None => TrainConfig::default(),
+    };
+    let data = Dataset::load(&args.data)?;
+    let bar = ProgressBar::new(config.epochs as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} epoch {pos}/{len} [{elapsed_precise}] {msg}")
+            .context("progress bar template")?,
+    );
+    let report = train(&data, &args.out, &config, args.resume, &mut |p| {
+        bar.set_position(p.epoch as u64 - 1);
+        bar.set_message(format!("batch {}/{} loss {:.4}", p.batch, p.batches, p.loss));
+    })?;
+    bar.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        let best = &report.best;
+        println!(
+            "fitted on {} windows ({} val), best epoch {}: l_r {:.4} m, wheelbase {:.4} m, accel_gain {:.4} m/s², steer_gain {:.4} rad",
+            report.train_windows,
+            report.val_windows,
+            report.best_epoch,
+            best.l_r,
+            best.wheelbase,
+            best.accel_gain,
+            best.steer_gain
+        );
+        if let Some(last) = report.history.last() {
+            println!(
+                "final train loss {:.5}, val loss {:.5}; {:.0} windows/s",
+                last.train_loss, last.val_loss, report.windows_per_s
+            );
+        }
+        println!("wrote {}", args.out.join("ego.json").display());
+    }
+    Ok(())
+}
