@@ -56,11 +56,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut bench = FrameBench::new(&net, layers.clone(), config.clone(), 40, 10)?;
         let r = bench.run(seconds, &|| ALLOCATIONS.load(Ordering::Relaxed))?;
         println!(
-            "{{\"bench\": \"{name}\", \"value\": {:.1}, \"unit\": \"frames/s\", \"channels\": {}, \"size\": {}, \"threads\": 1, \"allocations_per_frame\": {}, \"vehicles_in_view\": {:.1}, \"static_layers_ms\": {build_ms:.1}, \"static_raster_bytes\": {}, \"classes\": {}}}",
+            "{{\"bench\": \"{name}\", \"value\": {:.1}, \"unit\": \"frames/s\", \"channels\": {}, \"size\": {}, \"threads\": 1, \"allocations_per_frame\": {}, \"cpu_frames_per_s\": {:.1}, \"vehicles_in_view\": {:.1}, \"static_layers_ms\": {build_ms:.1}, \"static_raster_bytes\": {}, \"classes\": {}}}",
             r.frames_per_second(),
             config.num_channels(),
             config.height,
             r.allocations as f64 / r.frames as f64,
+            r.frames_per_cpu_second().unwrap_or(f64::NAN),
             r.vehicles_in_view,
             layers.raster().byte_len(),
             layers.raster().classes().len(),

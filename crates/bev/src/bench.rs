@@ -52,12 +52,21 @@ pub struct FrameBenchResult {
     pub allocations: u64,
     /// Mean number of vehicles per frame within the frame's bounding radius.
     pub vehicles_in_view: f64,
+    /// CPU time the rendering thread actually ran during the timed loop (s), from Linux's
+    /// `/proc/thread-self/schedstat`; `None` elsewhere. On a busy machine this, not `seconds`,
+    /// is the one-core cost.
+    pub cpu_seconds: Option<f64>,
 }
 
 impl FrameBenchResult {
-    /// Frames per second.
+    /// Frames per second of wall time.
     pub fn frames_per_second(&self) -> f64 {
         self.frames as f64 / self.seconds
+    }
+
+    /// Frames per second of the thread's CPU time, when known.
+    pub fn frames_per_cpu_second(&self) -> Option<f64> {
+        self.cpu_seconds.map(|c| self.frames as f64 / c)
     }
 }
 
@@ -185,6 +194,7 @@ impl FrameBench {
                     .count()
             })
             .sum();
+        let cpu0 = thread_cpu_ns();
         let a0 = allocations();
         let start = Instant::now();
         let mut n = 0;
@@ -199,11 +209,16 @@ impl FrameBench {
         }
         let seconds = start.elapsed().as_secs_f64();
         let allocations = allocations() - a0;
+        let cpu_seconds = match (cpu0, thread_cpu_ns()) {
+            (Some(a), Some(b)) => Some((b - a) as f64 * 1e-9),
+            _ => None,
+        };
         Ok(FrameBenchResult {
             frames: n,
             seconds,
             allocations,
             vehicles_in_view: in_view as f64 / self.frames.len().max(1) as f64,
+            cpu_seconds,
         })
     }
 
@@ -211,6 +226,13 @@ impl FrameBench {
     pub fn last_frame(&self) -> &BevFrame {
         &self.frame
     }
+}
+
+/// Nanoseconds the calling thread has run on a CPU (first field of
+/// `/proc/thread-self/schedstat`), if the file exists.
+fn thread_cpu_ns() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    text.split_whitespace().next()?.parse().ok()
 }
 
 fn input(f: &BenchFrame) -> FrameInput<'_> {

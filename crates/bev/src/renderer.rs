@@ -26,6 +26,7 @@ use crate::frame::BevFrame;
 use crate::map_layers::{Item, MapLayers};
 use crate::raster::{Affine, BitPlane, Pt, Rasterizer};
 use crate::scene::{FrameInput, LightState, Scene};
+use crate::static_layer::Lut;
 
 /// The static classes, by their bit in the world raster's lookup table.
 const STATIC_BITS: [Channel; 8] = [
@@ -66,7 +67,7 @@ pub struct BevRenderer {
     in_route: Vec<bool>,
     route_lanes: Vec<LaneId>,
     light_states: Vec<LightState>,
-    lut: Vec<u8>,
+    lut: Lut,
     lut_valid: bool,
     rasterizer: Rasterizer,
 }
@@ -91,7 +92,7 @@ impl BevRenderer {
             offroad,
             route_lanes: Vec::new(),
             light_states: vec![LightState::Off; n_lights],
-            lut: Vec::new(),
+            lut: Lut::default(),
             lut_valid: false,
             rasterizer: Rasterizer::new(),
             layers,

@@ -82,15 +82,13 @@ impl StaticRaster {
         &self.classes
     }
 
-    /// Fills `lut` (resized to the number of classes) with, for each class, the OR of
-    /// `item_bits(item)` over its members. Reuses `lut`'s allocation.
-    pub fn build_lut(&self, lut: &mut Vec<u8>, mut item_bits: impl FnMut(u32) -> u8) {
-        lut.clear();
-        lut.extend(
-            self.classes
-                .iter()
-                .map(|items| items.iter().fold(0u8, |acc, &it| acc | item_bits(it))),
-        );
+    /// Fills `lut` with, for each class, the OR of `item_bits(item)` over its members (classes
+    /// past the raster's count get 0). Allocation-free.
+    pub fn build_lut(&self, lut: &mut Lut, mut item_bits: impl FnMut(u32) -> u8) {
+        lut.0.fill(0);
+        for (entry, items) in lut.0.iter_mut().zip(&self.classes) {
+            *entry = items.iter().fold(0u8, |acc, &it| acc | item_bits(it));
+        }
     }
 
     /// Samples the raster into `frame` for an ego at `(x, y)` heading `yaw`, frame geometry from
@@ -100,18 +98,14 @@ impl StaticRaster {
     /// [`StaticRaster::build_lut`] on this raster.
     pub fn sample_into(
         &self,
-        lut: &[u8],
+        lut: &Lut,
         pose: (f64, f64, f64),
         config: &BevConfig,
         slots: &[Option<usize>; 8],
         complement: Option<(usize, usize)>,
         frame: &mut BevFrame,
     ) {
-        assert_eq!(
-            lut.len(),
-            self.classes.len(),
-            "lut built for another raster"
-        );
+        let lut = &*lut.0;
         assert!(frame.height() == config.height && frame.width() == config.width);
         let (ex, ey, yaw) = pose;
         let (s, c) = yaw.sin_cos();
@@ -189,6 +183,24 @@ impl StaticRaster {
                 }
             }
         }
+    }
+}
+
+/// A class → output-bits table for [`StaticRaster::sample_into`]: one byte for every possible
+/// class id (64 KiB), so the per-pixel lookup needs no bounds check.
+#[derive(Clone, Debug)]
+pub struct Lut(Box<[u8; 1 << 16]>);
+
+impl Default for Lut {
+    fn default() -> Lut {
+        Lut(Box::new([0; 1 << 16]))
+    }
+}
+
+impl Lut {
+    /// The bits of class `class`.
+    pub fn get(&self, class: u16) -> u8 {
+        self.0[class as usize]
     }
 }
 
@@ -425,7 +437,7 @@ mod tests {
         ) {
             let config = BevConfig::new(96, 96, 0.2, vec![crate::Channel::Road]).unwrap();
             let raster = build(if fine { 0.1 } else { 0.2 });
-            let mut lut = Vec::new();
+            let mut lut = Lut::default();
             for item in 0..3u32 {
                 raster.build_lut(&mut lut, |it| u8::from(it == item));
                 let mut sampled = BevFrame::for_config(&config);
@@ -455,7 +467,7 @@ mod tests {
         )
         .unwrap();
         let raster = build(0.25);
-        let mut lut = Vec::new();
+        let mut lut = Lut::default();
         raster.build_lut(&mut lut, |_| 1);
         let mut f = BevFrame::for_config(&config);
         let mut slots = [None; 8];

@@ -4,6 +4,9 @@
 //! the 40 nearest vehicles (≈ 39 inside the frame's radius), 10 pedestrians and cycling lights,
 //! the ego driving a 500 m route; plus the world model's 8-class 96² frame.
 //!
+//! `value` is frames per second of wall time; `cpu_frames_per_s` divides by the CPU time the
+//! thread really ran (Linux), the fairer one-core figure on a busy machine.
+//!
 //! Allocations are counted by the binary's global allocator, [`CountingAllocator`]: the system
 //! allocator plus one thread-local increment per call (no shared counter, so no contention in
 //! multi-threaded commands).
@@ -93,6 +96,7 @@ pub fn run() -> Result<Vec<serde_json::Value>> {
             "size": config.height,
             "threads": 1,
             "allocations_per_frame": r.allocations as f64 / r.frames.max(1) as f64,
+            "cpu_frames_per_s": r.frames_per_cpu_second(),
             "vehicles_in_view": r.vehicles_in_view,
             "frames": r.frames,
             "town": "Town03",
