@@ -1,5 +1,7 @@
 //! Errors of the evaluation harness. Every variant names the file, route, argument or
-//! environment variable at fault, so the CLI can print it as is.
+//! environment variable at fault, so the CLI can print it as is. The underlying error is part of
+//! the message (fields named `cause`, not exposed as `source()`), so that printing the error
+//! chain does not repeat it.
 
 use std::path::PathBuf;
 
@@ -51,24 +53,22 @@ pub enum EvalError {
         file: String,
     },
     /// Reading or planning a route failed (the message names file, line and waypoint).
-    #[error("{context}: {source}")]
+    #[error("{context}: {cause}")]
     Route {
         /// Which suite route was being prepared.
         context: String,
         /// The routing error (boxed: it is large).
-        #[source]
-        source: Box<tarmac_route::RouteError>,
+        cause: Box<tarmac_route::RouteError>,
     },
     /// A town's map could not be loaded.
-    #[error("town {town} ({}): {source}", path.display())]
+    #[error("town {town} ({}): {cause}", path.display())]
     Map {
         /// The town name.
         town: String,
         /// The map file.
         path: PathBuf,
         /// The loader's error (boxed: it is large).
-        #[source]
-        source: Box<tarmac_map::MapError>,
+        cause: Box<tarmac_map::MapError>,
     },
     /// A `--shard` value or a shard environment variable is malformed or out of range.
     #[error("bad shard {source_name} = '{value}': {what}")]
@@ -89,15 +89,14 @@ pub enum EvalError {
         what: String,
     },
     /// A file-system operation failed.
-    #[error("{op} {}: {source}", path.display())]
+    #[error("{op} {}: {cause}", path.display())]
     Io {
         /// What was being done ("cannot read", "cannot write", ...).
         op: &'static str,
         /// The path.
         path: PathBuf,
         /// The I/O error.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A result file exists but is not a valid result.
     #[error("{}: not a valid result file ({what}); delete it to run that route again", path.display())]
@@ -135,11 +134,11 @@ pub enum EvalError {
 
 impl EvalError {
     /// An [`EvalError::Io`] for `path`.
-    pub(crate) fn io(op: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub(crate) fn io(op: &'static str, path: impl Into<PathBuf>, cause: std::io::Error) -> Self {
         EvalError::Io {
             op,
             path: path.into(),
-            source,
+            cause,
         }
     }
 }

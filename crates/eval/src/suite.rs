@@ -219,7 +219,7 @@ impl Suite {
                             })
                             .map_err(|source| EvalError::Route {
                                 context: format!("{name}: route {i}"),
-                                source: Box::new(source),
+                                cause: Box::new(source),
                             })
                     })
                     .collect::<Result<Vec<_>, _>>()?;
@@ -251,7 +251,7 @@ impl Suite {
                     })
                     .map_err(|source| EvalError::Route {
                         context: format!("{name}: route {}", s.id),
-                        source: Box::new(source),
+                        cause: Box::new(source),
                     })
             })
             .collect::<Result<Vec<_>, _>>()?;
@@ -263,7 +263,7 @@ fn read_file(path: &Path, id: Option<&str>) -> Result<Vec<RouteSpec>, EvalError>
     let file = path.display().to_string();
     let specs = lb1::load_routes(path).map_err(|source| EvalError::Route {
         context: "reading routes".into(),
-        source: Box::new(source),
+        cause: Box::new(source),
     })?;
     if specs.is_empty() {
         return Err(EvalError::NoRoutes { file });
@@ -288,7 +288,7 @@ fn load_map(assets: &Assets, town: &str) -> Result<Arc<RoadNetwork>, EvalError> 
         .map_err(|source| EvalError::Map {
             town: town.into(),
             path,
-            source: Box::new(source),
+            cause: Box::new(source),
         })
 }
 
