@@ -52,6 +52,18 @@ fn main() {
             acc += net.nearest_driving_lane(p[0], p[1]).map_or(0.0, |q| q.s);
         }
         let ns = t0.elapsed().as_secs_f64() * 1e9 / points.len() as f64;
+        // The same, split into points on a driving lane and points off every driving lane.
+        let (on, off): (Vec<[f64; 2]>, Vec<[f64; 2]>) = points
+            .iter()
+            .partition(|p| matches!(net.surface_at(p[0], p[1]), tarmac_map::Surface::Driving(_)));
+        let per = |pts: &[[f64; 2]]| {
+            let t0 = Instant::now();
+            for p in pts {
+                std::hint::black_box(net.nearest_driving_lane(p[0], p[1]));
+            }
+            t0.elapsed().as_secs_f64() * 1e9 / pts.len().max(1) as f64
+        };
+        let (on_ns, off_ns) = (per(&on), per(&off));
         let t0 = Instant::now();
         let mut driving = 0usize;
         for p in &points {
@@ -66,7 +78,7 @@ fn main() {
         let marks_ms = t0.elapsed().as_secs_f64() * 1e3;
         println!(
             "{town}: load {best:.1} ms (best of 5), index {index_ms:.1} ms, marks {marks_ms:.1} ms ({marks} lines); \
-             nearest_driving_lane {ns:.0} ns, surface_at {surf_ns:.0} ns over {} points \
+             nearest_driving_lane {ns:.0} ns (on a driving lane {on_ns:.0} ns, off {off_ns:.0} ns), surface_at {surf_ns:.0} ns over {} points \
              ({driving} on driving lanes, checksum {acc:.0}); {} roads, {} lanes",
             points.len(),
             net.roads().len(),

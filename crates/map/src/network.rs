@@ -418,7 +418,12 @@ impl RoadNetwork {
     /// Inner and outer border offsets `(t_inner, t_outer)` of a lane at road s (clamped to its
     /// section), evaluated analytically. Inner is the side towards the reference line.
     pub fn lane_borders(&self, lane: LaneRef, s: f64) -> Option<(f64, f64)> {
-        self.lane_t(lane, s).map(|b| (b.inner.0, b.outer.0))
+        self.lane_id(lane)?;
+        let road = &self.odr.roads[lane.road];
+        let (s0, s1) = road.section_range(lane.section);
+        let s = s.clamp(s0, s1);
+        let (inner, outer) = lane_inner_outer(road, &road.sections[lane.section], lane.lane, s, s1);
+        Some((inner.0, outer.0))
     }
 
     /// Centre point of a lane at road s (clamped to its section), with the heading of the

@@ -368,7 +368,7 @@ impl RoadNetwork {
             let along = ex * cs + ey * sn;
             let scale = (1.0 - rp.curvature * t).max(0.1);
             let next = (s + along / scale).clamp(info.s_start, info.s_end);
-            let done = (next - s).abs() < 1e-9;
+            let done = (next - s).abs() < 1e-7;
             s = next;
             if done {
                 break;
