@@ -129,19 +129,26 @@ impl PlanOptions {
 /// The outcome of a search: the legs, which start and which goal candidate they join.
 pub(crate) struct Found {
     pub(crate) legs: Vec<Leg>,
+    /// Index of the start candidate the path leaves from.
     pub(crate) start: usize,
-    pub(crate) goal: usize,
+    /// Total cost including the start's initial cost (m).
+    pub(crate) cost: f64,
 }
 
+/// After the first goal candidate is reached, the search goes on until the queue's best estimate
+/// exceeds that cost by this much (m), to price the other goal candidates too.
+pub(crate) const CANDIDATE_MARGIN: f64 = 50.0;
+
 impl RoutePlanner {
-    /// The cheapest path from any of `starts` to any of `goals` (candidate snaps of the same
-    /// two poses), or `None` when no goal is reachable.
+    /// The cheapest paths from the `starts` (candidate snaps of one pose, each with an initial
+    /// cost) to each of the `goals` (candidate snaps of the next pose): one entry per goal, `None`
+    /// for goals unreachable or more than [`CANDIDATE_MARGIN`] dearer than the cheapest.
     pub(crate) fn search(
         &self,
-        starts: &[LanePosition],
+        starts: &[(LanePosition, f64)],
         goals: &[LanePosition],
         opts: &PlanOptions,
-    ) -> Option<Found> {
+    ) -> Vec<Option<Found>> {
         let mut labels: Vec<Label> = Vec::with_capacity(256);
         let mut heap = BinaryHeap::new();
         let mut closed = vec![false; self.net.num_lanes()];
@@ -152,27 +159,39 @@ impl RoutePlanner {
                 .map(|g| (p.x - g.x).hypot(p.y - g.y))
                 .fold(f64::INFINITY, f64::min)
         };
-        for (k, st) in starts.iter().enumerate() {
+        let mut found: Vec<Option<Found>> = goals.iter().map(|_| None).collect();
+        let mut best = f64::INFINITY;
+        for (k, (st, g0)) in starts.iter().enumerate() {
             labels.push(Label {
                 lane: st.lane,
                 pos: st.dist,
-                g: 0.0,
+                g: *g0,
                 parent: usize::MAX,
                 via: Via::Start(k),
                 goal: None,
             });
             let idx = labels.len() - 1;
             heap.push(Entry {
-                f: h(st.lane, st.dist),
+                f: g0 + h(st.lane, st.dist),
                 label: idx,
             });
             self.goal_check(&mut labels, &mut heap, idx, goals);
         }
 
-        while let Some(Entry { label, .. }) = heap.pop() {
+        while let Some(Entry { f, label }) = heap.pop() {
+            if f > best + CANDIDATE_MARGIN {
+                break;
+            }
             let cur = labels[label];
-            if cur.goal.is_some() {
-                return Some(self.found(&labels, label));
+            if let Some(k) = cur.goal {
+                if found[k].is_none() {
+                    best = best.min(cur.g);
+                    found[k] = Some(self.found(&labels, label));
+                    if found.iter().all(Option::is_some) {
+                        break;
+                    }
+                }
+                continue;
             }
             if closed[cur.lane.index()] {
                 continue;
@@ -208,7 +227,7 @@ impl RoutePlanner {
                 self.arrive(&mut labels, &mut heap, &closed, goals, l, &h);
             }
         }
-        None
+        found
     }
 
     /// Records an arrival label, queues it unless its lane is done, and queues every goal
@@ -354,7 +373,7 @@ impl RoutePlanner {
         Found {
             legs,
             start,
-            goal: labels[goal].goal.unwrap_or(0),
+            cost: labels[goal].g,
         }
     }
 }

@@ -4,7 +4,7 @@ use std::collections::BTreeSet;
 
 use tarmac_map::{LaneId, RoadNetwork, Side};
 
-use crate::astar::{Leg, PlanOptions};
+use crate::astar::{Found, Leg, PlanOptions};
 use crate::error::RouteError;
 use crate::graph::{LanePosition, RoutePlanner, lerp_angle, wrap_angle};
 
@@ -241,30 +241,62 @@ impl RoutePlanner {
         Ok(self.build_route(&start, &legs))
     }
 
-    /// Legs between consecutive snapped poses (each a list of candidate snaps), the chosen first
-    /// position, or the index of the pair that could not be connected.
+    /// Legs through consecutive poses, each given as its snap candidates, and the chosen first
+    /// position; on failure the index of the pair that could not be connected.
+    ///
+    /// A Viterbi pass over the candidates: each search starts from all candidates of one pose
+    /// (with their best cost so far) and prices every candidate of the next, so a tie at a
+    /// junction entry (the incoming lane's end and several connecting lanes' starts coincide) is
+    /// settled by what comes after, not greedily.
     pub(crate) fn legs_through(
         &self,
         cands: &[Vec<LanePosition>],
         opts: &PlanOptions,
     ) -> Result<(LanePosition, Vec<Leg>), (usize, RouteError)> {
-        let mut legs = Vec::new();
-        let mut from: Vec<LanePosition> = cands[0].clone();
-        let mut first = None;
+        // steps[i][j]: how candidate j of pose i+1 is best reached (from candidate `start` of pose i).
+        let mut steps: Vec<Vec<Option<Found>>> = Vec::with_capacity(cands.len());
+        let mut costs: Vec<Option<f64>> = cands[0].iter().map(|_| Some(0.0)).collect();
         for i in 0..cands.len() - 1 {
-            let to = &cands[i + 1];
-            let found = self.search(&from, to, opts).ok_or((
-                i,
-                RouteError::NoRoute {
-                    from: [from[0].x, from[0].y],
-                    to: [to[0].x, to[0].y],
-                },
-            ))?;
-            first.get_or_insert(from[found.start]);
-            legs.extend(found.legs);
-            from = vec![to[found.goal]];
+            let (starts, index): (Vec<(LanePosition, f64)>, Vec<usize>) = cands[i]
+                .iter()
+                .zip(&costs)
+                .enumerate()
+                .filter_map(|(k, (c, g))| g.map(|g| ((*c, g), k)))
+                .unzip();
+            let mut found = self.search(&starts, &cands[i + 1], opts);
+            for f in found.iter_mut().flatten() {
+                f.start = index[f.start];
+            }
+            costs = found.iter().map(|f| f.as_ref().map(|f| f.cost)).collect();
+            if costs.iter().all(Option::is_none) {
+                let (a, b) = (&cands[i][0], &cands[i + 1][0]);
+                return Err((
+                    i,
+                    RouteError::NoRoute {
+                        from: [a.x, a.y],
+                        to: [b.x, b.y],
+                    },
+                ));
+            }
+            steps.push(found);
         }
-        Ok((first.unwrap_or(cands[0][0]), legs))
+        // Backtrack from the cheapest candidate of the last pose.
+        let mut j = costs
+            .iter()
+            .enumerate()
+            .filter_map(|(j, c)| c.map(|c| (j, c)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(0, |(j, _)| j);
+        let mut parts = Vec::with_capacity(steps.len());
+        for step in steps.iter_mut().rev() {
+            let Some(f) = step[j].take() else {
+                break;
+            };
+            j = f.start;
+            parts.push(f.legs);
+        }
+        let legs = parts.into_iter().rev().flatten().collect();
+        Ok((cands[0][j], legs))
     }
 
     /// Turns legs into the dense, annotated [`Route`].

@@ -80,7 +80,11 @@ impl RoutePlanner {
             if (a.x - b.x).hypot(a.y - b.y) > max_len_m {
                 continue;
             }
-            let Some(found) = self.search(&[a], &[b], &PlanOptions::STRICT) else {
+            let Some(found) = self
+                .search(&[(a, 0.0)], &[b], &PlanOptions::STRICT)
+                .pop()
+                .flatten()
+            else {
                 continue;
             };
             let route = self.build_route(&a, &found.legs);
