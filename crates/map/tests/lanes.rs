@@ -136,3 +136,26 @@ fn crossing_rules_follow_lane_change_attribute_then_type() {
     let dec = mark(RoadMarkType::BrokenSolid, Some(LaneChange::Decrease));
     assert!(crossing_allowed(&dec, 2, 1) && !crossing_allowed(&dec, 1, 2));
 }
+
+#[test]
+fn network_is_shareable_across_threads() {
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<RoadNetwork>();
+    // Lazily built parts (query index, road marks) are built once even when raced.
+    let net = std::sync::Arc::new(load("Town01"));
+    let id = net.driving_lanes().next().unwrap();
+    let p = net.centerline(id)[3];
+    let handles: Vec<_> = (0..4)
+        .map(|_| {
+            let net = net.clone();
+            std::thread::spawn(move || {
+                (
+                    net.nearest_driving_lane(p.x, p.y).unwrap().lane,
+                    net.road_marks().len(),
+                )
+            })
+        })
+        .collect();
+    let results: Vec<_> = handles.into_iter().map(|h| h.join().unwrap()).collect();
+    assert!(results.iter().all(|r| *r == results[0] && r.0 == id));
+}
