@@ -14,12 +14,12 @@ pub enum BevError {
     #[error("invalid BEV configuration: {0}")]
     Config(String),
     /// Reading or writing a file failed.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The underlying I/O error.
-        source: std::io::Error,
+        /// The underlying I/O error (shown in the message, not chained, so it prints once).
+        error: std::io::Error,
     },
     /// An `.npy` file does not hold a `[C, H, W]` array of 0/1 bytes.
     #[error("{}: not a BEV .npy array: {reason}", path.display())]

@@ -11,9 +11,9 @@ pub(crate) fn write_atomic<F>(path: &Path, fill: F) -> Result<()>
 where
     F: FnOnce(&mut std::io::BufWriter<std::fs::File>) -> Result<()>,
 {
-    let io_err = |source| BevError::Io {
+    let io_err = |error| BevError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     };
     let file_name = path
         .file_name()

@@ -47,9 +47,9 @@ impl BevFrame {
     pub fn write_npy(&self, path: &Path) -> Result<()> {
         let bytes = self.to_npy_bytes();
         write_atomic(path, |w| {
-            w.write_all(&bytes).map_err(|source| BevError::Io {
+            w.write_all(&bytes).map_err(|error| BevError::Io {
                 path: path.to_path_buf(),
-                source,
+                error,
             })
         })
     }
@@ -58,9 +58,9 @@ impl BevFrame {
     /// values that are all 0 or 1 (what [`BevFrame::write_npy`] writes, or NumPy's
     /// `np.save(path, bev.astype(np.uint8))`).
     pub fn read_npy(path: &Path) -> Result<BevFrame> {
-        let bytes = std::fs::read(path).map_err(|source| BevError::Io {
+        let bytes = std::fs::read(path).map_err(|error| BevError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         BevFrame::from_npy_bytes(&bytes).map_err(|reason| BevError::Npy {
             path: path.to_path_buf(),

@@ -74,7 +74,9 @@ pub struct BevRenderer {
 
 impl BevRenderer {
     /// A renderer of `config` frames over `layers`, with no route (every lane is an "other lane")
-    /// and every light off until the first frame says otherwise.
+    /// and every light off until the first frame says otherwise. Build `layers` at the frame's
+    /// resolution (`config.meters_per_pixel`): the static channels are then within one pixel of
+    /// exact filling; a coarser world raster makes them proportionally blockier.
     pub fn new(layers: Arc<MapLayers>, config: BevConfig) -> Result<BevRenderer> {
         config.validate()?;
         let mut static_slots = [None; 8];

@@ -159,9 +159,9 @@ impl Scene {
 
     /// Reads a scene file.
     pub fn from_file(path: &Path) -> Result<Scene> {
-        let text = std::fs::read_to_string(path).map_err(|source| BevError::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| BevError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         Scene::from_json(&text, path)
     }

@@ -47,9 +47,9 @@ impl GifWriter {
             path: path.to_path_buf(),
             reason: e.to_string(),
         };
-        let file = File::create(&tmp).map_err(|source| BevError::Io {
+        let file = File::create(&tmp).map_err(|error| BevError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         let mut encoder = gif::Encoder::new(BufWriter::new(file), w, h, &[]).map_err(gif_err)?;
         encoder.set_repeat(gif::Repeat::Infinite).map_err(gif_err)?;
@@ -134,9 +134,9 @@ impl GifWriter {
 
     /// Finishes the file and moves it into place.
     pub fn finish(mut self) -> Result<()> {
-        let io_err = |source| BevError::Io {
+        let io_err = |error| BevError::Io {
             path: self.path.clone(),
-            source,
+            error,
         };
         let encoder = self.encoder.take().expect("encoder lives until finish");
         let mut w = encoder.into_inner().map_err(|e| BevError::Image {
