@@ -117,35 +117,54 @@ impl BevRenderer {
         &self.route_lanes
     }
 
-    /// Sets the route from its lanes: those lanes and, transitively, every same-direction driving
-    /// lane beside them (the lanes the ego may change into) become route lanes; all other driving
-    /// lanes are other lanes. `net` must be the network the layers were built from.
-    pub fn set_route_lanes(&mut self, net: &RoadNetwork, lanes: &[LaneId]) {
+    /// Sets the route lanes to exactly `lanes` (e.g. `tarmac_route::Route::route_lanes`, which
+    /// already holds the lane-change targets), so channel 1 agrees with the simulator's "outside
+    /// route lanes" test. Lanes not in the network are ignored.
+    pub fn set_route_lane_set(&mut self, lanes: &[LaneId]) {
         self.in_route.fill(false);
         self.route_lanes.clear();
-        let mut stack: Vec<LaneId> = lanes
-            .iter()
-            .copied()
-            .filter(|l| l.index() < self.in_route.len())
-            .collect();
+        for &l in lanes {
+            if l.index() < self.in_route.len()
+                && !std::mem::replace(&mut self.in_route[l.index()], true)
+            {
+                self.route_lanes.push(l);
+            }
+        }
+        self.route_lanes.sort_unstable();
+        self.lut_valid = false;
+    }
+
+    /// Sets the route from the lanes it drives on: those lanes plus, transitively from every
+    /// non-junction lane, the same-direction driving lanes beside it that a lane change may reach
+    /// (the shared border has no mark, or a mark that allows crossing somewhere) — the definition
+    /// `tarmac-route` uses. All other driving lanes are other lanes. `net` must be the network the
+    /// layers were built from.
+    pub fn set_route_lanes(&mut self, net: &RoadNetwork, lanes: &[LaneId]) {
+        let n = self.in_route.len();
+        let mut set: Vec<LaneId> = Vec::new();
+        let mut seen = vec![false; n];
+        let mut stack: Vec<LaneId> = lanes.iter().copied().filter(|l| l.index() < n).collect();
         while let Some(l) = stack.pop() {
-            if std::mem::replace(&mut self.in_route[l.index()], true) {
+            if std::mem::replace(&mut seen[l.index()], true) {
                 continue;
             }
-            self.route_lanes.push(l);
+            set.push(l);
+            if net.lane(l).junction.is_some() {
+                continue;
+            }
             for side in [Side::Left, Side::Right] {
                 if let Some(nb) = net.neighbor(l, side)
                     && nb.same_direction
-                    && nb.lane.index() < self.in_route.len()
+                    && (nb.marks.is_empty() || nb.marks.iter().any(|m| m.crossing_allowed))
+                    && nb.lane.index() < n
                     && net.lane(nb.lane).kind == LaneType::Driving
-                    && !self.in_route[nb.lane.index()]
+                    && !seen[nb.lane.index()]
                 {
                     stack.push(nb.lane);
                 }
             }
         }
-        self.route_lanes.sort_unstable();
-        self.lut_valid = false;
+        self.set_route_lane_set(&set);
     }
 
     /// Sets the route from a world polyline (e.g. the planner's dense waypoints): the polyline is

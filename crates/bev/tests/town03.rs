@@ -1,11 +1,12 @@
-//! Lights on a map without traffic-light signals (Town03): one inferred light per incoming road of
-//! each junction, with the simulator's ids; and scene JSON rendering with light ids.
+//! Town03: lights on a map without traffic-light signals (one inferred light per incoming road of
+//! each junction, with the simulator's ids), scene JSON rendering with light ids, and route lanes
+//! on multi-lane roads.
 
 use std::path::Path;
 use std::sync::Arc;
 
 use tarmac_bev::{BevConfig, BevFrame, BevRenderer, Channel, MapLayers, Scene, default_lights};
-use tarmac_map::RoadNetwork;
+use tarmac_map::{LaneType, RoadNetwork, Side};
 
 #[test]
 fn town03_lights_are_inferred_per_incoming_road() {
@@ -67,4 +68,57 @@ fn town03_lights_are_inferred_per_incoming_road() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("bad.json") && e.contains("lights.nope"), "{e}");
+}
+
+#[test]
+fn route_lanes_include_lane_change_targets() {
+    let net = RoadNetwork::from_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/maps/Town03.xodr"
+    ))
+    .unwrap();
+    // A non-junction driving lane with a same-direction driving neighbour it may change into.
+    let (lane, target) = net
+        .driving_lanes()
+        .filter(|&l| net.lane(l).junction.is_none())
+        .find_map(|l| {
+            let nb = net.neighbor(l, Side::Left)?;
+            let ok = nb.same_direction
+                && net.lane(nb.lane).kind == LaneType::Driving
+                && nb.marks.iter().any(|m| m.crossing_allowed);
+            ok.then_some((l, nb.lane))
+        })
+        .expect("Town03 has multi-lane carriageways");
+    let layers = Arc::new(MapLayers::build(&net, 0.2).unwrap());
+    let mut r = BevRenderer::new(layers, BevConfig::default()).unwrap();
+    r.set_route_lanes(&net, &[lane]);
+    assert!(r.route_lanes().contains(&lane) && r.route_lanes().contains(&target));
+    for &l in r.route_lanes() {
+        assert_eq!(net.lane(l).kind, LaneType::Driving);
+    }
+    r.set_route_lane_set(&[lane]);
+    assert_eq!(r.route_lanes(), &[lane]);
+
+    // Rendered from the lane's middle: the neighbour's pixels are route lanes when it is a target.
+    let c = net.centerline(lane);
+    let p = c[c.len() / 2];
+    let ego = tarmac_bev::Ego::new(p.x, p.y, p.yaw);
+    let input = tarmac_bev::FrameInput {
+        ego,
+        vehicles: &[],
+        pedestrians: &[],
+        lights: &[],
+    };
+    let mut only = BevFrame::for_config(r.config());
+    r.render(&input, &mut only).unwrap();
+    r.set_route_lanes(&net, &[lane]);
+    let mut with = BevFrame::for_config(r.config());
+    r.render(&input, &mut with).unwrap();
+    let route = Channel::RouteLanes.index();
+    assert!(
+        with.count(route) > only.count(route) + 500,
+        "{} vs {}",
+        with.count(route),
+        only.count(route)
+    );
 }
