@@ -47,6 +47,9 @@ pub enum BevError {
         /// The encoder's message.
         reason: String,
     },
+    /// A frame's dynamic input is unusable (a non-finite ego pose or size).
+    #[error("invalid frame input: {0}")]
+    Input(String),
     /// Frames given to one image or timelapse do not have the same size, or a size is unusable.
     #[error("image size mismatch: {0}")]
     ImageSize(String),

@@ -178,8 +178,19 @@ impl BevRenderer {
         found
     }
 
-    /// Renders `input` into `frame` (which must be shaped like [`BevRenderer::config`]).
+    /// Renders `input` into `frame` (which must be shaped like [`BevRenderer::config`]). A
+    /// non-finite ego pose is an error; actors with non-finite coordinates are not drawn.
     pub fn render(&mut self, input: &FrameInput<'_>, frame: &mut BevFrame) -> Result<()> {
+        let e = &input.ego;
+        if ![e.x, e.y, e.yaw, e.length, e.width]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            return Err(BevError::Input(format!(
+                "ego pose ({}, {}, {}) size {}×{} is not finite",
+                e.x, e.y, e.yaw, e.length, e.width
+            )));
+        }
         self.update_lights(input.lights);
         if !self.lut_valid {
             self.rebuild_lut();

@@ -394,6 +394,31 @@ fn offroad_is_the_exact_complement_of_road_everywhere() {
 }
 
 #[test]
+fn non_finite_ego_is_an_error_and_bad_actors_are_skipped() {
+    let fx = fixture();
+    let mut r = BevRenderer::new(fx.layers.clone(), BevConfig::default()).unwrap();
+    let mut f = BevFrame::for_config(r.config());
+    assert!(
+        r.render(&input(Ego::new(f64::NAN, 0.0, 0.0)), &mut f)
+            .is_err()
+    );
+    let (_, x, y, yaw) = straight_pose(&fx.net);
+    let bad = [VehicleBox {
+        x: f64::NAN,
+        y,
+        yaw,
+        length: 4.0,
+        width: 2.0,
+    }];
+    let inp = FrameInput {
+        vehicles: &bad,
+        ..input(Ego::new(x, y, yaw))
+    };
+    r.render(&inp, &mut f).unwrap();
+    assert_eq!(f.count(Channel::Vehicles.index()), 0);
+}
+
+#[test]
 fn coarse_render_equals_fine_render_downsampled() {
     let fx = fixture();
     let (lane, x, y, yaw) = straight_pose(&fx.net);
