@@ -21,6 +21,8 @@ enum Command {
     /// Inspect and render road networks.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
+    /// Drive one episode with an agent on a route (writes DIR/summary.json).
+    Drive(cmd::drive::DriveArgs),
     /// Render bird's-eye-view frames of described scenes.
     #[command(subcommand)]
     Bev(cmd::bev::BevCommand),
@@ -43,6 +45,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
+        Command::Drive(a) => cmd::drive::run(a),
         Command::Bev(c) => cmd::bev::run(c),
         Command::Cost(c) => cmd::cost::run(c),
         Command::Eval(c) => cmd::eval::run(c),

@@ -6,13 +6,19 @@
 //! controllers ([`lights`]), CARLA Leaderboard 1.0 scoring ([`scoring`]) and the state hash used
 //! by determinism tests ([`hash`]).
 
+pub mod agent;
 pub mod collision;
 pub mod control;
 pub mod dynamics;
+pub mod episode;
+pub mod expert;
 pub mod hash;
 pub mod lights;
 pub mod radar;
+pub mod roads;
+pub mod scenario;
 pub mod scoring;
+pub mod world;
 
 pub use control::{Control, ControlWarning};
 pub use dynamics::{Vehicle, VehicleParams, VehicleState};

@@ -1,0 +1,250 @@
+//! The expert: a privileged autopilot for the ego (CARLA's Autopilot / the thesis's data
+//! collector). It reads the world directly — route, vehicles, pedestrians, light states, the
+//! junction manager — and drives the dynamic ego model with:
+//!
+//! * **Lateral**: pure pursuit on the dense route from the rear axle, look-ahead
+//!   `clamp(3 + 0.35·v, 4, 10)` m, converted to the steering command through the car's maximum
+//!   road-wheel angle.
+//! * **Speed limit**: 8 m/s on straight road, capped by the route's curvature at 2.5 m/s²
+//!   lateral and reached with ≤ 2 m/s² of braking ahead of each curve.
+//! * **Obstacles**: IDM (time gap 1 s, jam gap 2 m) behind the nearest of: a vehicle whose box
+//!   comes within the ego's half width + 0.5 m of the route ahead (crossing traffic in the
+//!   junction included, its speed projected on the route); a pedestrian within the half width
+//!   plus 0.7 m of it; the stop line of the next junction while its light is red, or yellow and
+//!   stoppable at 3.5 m/s²; the same stop line while the junction manager has not let the ego in
+//!   (first come, first served with the NPCs).
+//! * **Pedals**: the IDM acceleration is turned into throttle or brake through the vehicle's own
+//!   force map (drive force limit, power limit, rolling resistance, drag, brake force): privileged
+//!   feed-forward, with the actuator lags left to the vehicle.
+
+use std::sync::Arc;
+
+use tarmac_route::Route;
+
+use crate::agent::{Agent, Observation};
+use crate::collision::Disc;
+use crate::control::Control;
+use crate::dynamics::GRAVITY;
+
+/// Cruising speed on straight road (m/s).
+pub const EXPERT_SPEED: f64 = 8.0;
+const LATERAL_ACCEL: f64 = 2.5;
+const BRAKE_PLAN: f64 = 2.0;
+const HEADWAY: f64 = 1.0;
+const ACCEL: f64 = 1.5;
+const DECEL: f64 = 2.5;
+const JAM_GAP: f64 = 2.0;
+
+/// The privileged expert (see the module docs).
+#[derive(Debug, Clone, Default)]
+pub struct Expert {
+    route: Option<Arc<Route>>,
+    speed_cap: Vec<f64>,
+    progress: usize,
+}
+
+impl Expert {
+    /// A fresh expert; it picks up the world's route at its first step.
+    pub fn new() -> Expert {
+        Expert::default()
+    }
+
+    fn prepare(&mut self, route: &Arc<Route>) {
+        if self.route.as_ref().is_some_and(|r| Arc::ptr_eq(r, route)) {
+            return;
+        }
+        let pts = &route.points;
+        let mut cap = vec![EXPERT_SPEED; pts.len()];
+        for (i, c) in cap.iter_mut().enumerate() {
+            // Curvature from the heading change over ±2 points.
+            let (a, b) = (i.saturating_sub(2), (i + 2).min(pts.len() - 1));
+            let ds = pts[b].dist - pts[a].dist;
+            if ds > 0.5 {
+                let dyaw = wrap(pts[b].yaw - pts[a].yaw).abs();
+                let kappa = dyaw / ds;
+                if kappa > 1e-6 {
+                    *c = c.min((LATERAL_ACCEL / kappa).sqrt());
+                }
+            }
+        }
+        self.speed_cap = cap;
+        self.route = Some(Arc::clone(route));
+        self.progress = 0;
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+fn idm(v: f64, v0: f64, gap: f64, v_lead: f64) -> f64 {
+    let free = 1.0 - (v / v0.max(0.1)).powi(4);
+    if !gap.is_finite() {
+        return ACCEL * free;
+    }
+    let s_star =
+        JAM_GAP + (v * HEADWAY + v * (v - v_lead) / (2.0 * (ACCEL * DECEL).sqrt())).max(0.0);
+    ACCEL * (free - (s_star / gap.max(0.05)).powi(2))
+}
+
+impl Agent for Expert {
+    fn name(&self) -> &str {
+        "expert"
+    }
+
+    fn act(&mut self, obs: &Observation<'_>) -> Control {
+        let world = obs.world;
+        let (Some(route), Some(vehicle)) = (world.route(), world.ego_vehicle()) else {
+            return Control::BRAKE;
+        };
+        self.prepare(route);
+        let route = Arc::clone(route);
+        let pts = &route.points;
+        let p = &vehicle.params;
+        let ego = obs.ego;
+        let v = ego.v;
+        let Some(loc) = route.locate(ego.x, ego.y, self.progress.saturating_sub(2), 40) else {
+            return Control::BRAKE;
+        };
+        self.progress = loc.index;
+        let here = loc.dist;
+
+        // Lateral: pure pursuit from the rear axle.
+        let look = (3.0 + 0.35 * v).clamp(4.0, 10.0);
+        let mut k = loc.index;
+        while k + 1 < pts.len() && pts[k].dist < here + look {
+            k += 1;
+        }
+        let (sy, cy) = ego.yaw.sin_cos();
+        let rear = [ego.x - cy * p.lr, ego.y - sy * p.lr];
+        let (dx, dy) = (pts[k].x - rear[0], pts[k].y - rear[1]);
+        let (fx, fy) = (dx * cy + dy * sy, -dx * sy + dy * cy);
+        let ld = fx.hypot(fy).max(1.0);
+        let alpha = fy.atan2(fx);
+        let delta = (2.0 * p.wheelbase() * alpha.sin() / ld).atan();
+        let steer = (delta / p.max_steer).clamp(-1.0, 1.0);
+
+        // Speed limit from the curvature ahead.
+        let mut v_allowed = EXPERT_SPEED;
+        let horizon = v * v / (2.0 * BRAKE_PLAN) + 10.0;
+        for (pt, &cap) in pts.iter().zip(&self.speed_cap).skip(loc.index) {
+            let d = pt.dist - here;
+            if d > horizon {
+                break;
+            }
+            v_allowed = v_allowed.min((cap * cap + 2.0 * BRAKE_PLAN * d.max(0.0)).sqrt());
+        }
+
+        // Obstacles along the route ahead.
+        let half_len = 0.5 * p.length;
+        let half_wid = 0.5 * p.width;
+        let look_obs = (3.0 * v + 15.0).max(20.0);
+        let mut gap = f64::INFINITY;
+        let mut v_lead = 0.0;
+        for veh in world.vehicles() {
+            let o = &veh.obb;
+            if (o.x - ego.x).hypot(o.y - ego.y) > look_obs + half_len + o.bounding_radius() {
+                continue;
+            }
+            for pt in &pts[loc.index..] {
+                let d = pt.dist - here;
+                if d > look_obs {
+                    break;
+                }
+                let disc = Disc {
+                    x: pt.x,
+                    y: pt.y,
+                    radius: half_wid + 0.5,
+                };
+                if o.overlaps_disc(&disc) {
+                    let g = d - half_len;
+                    if g < gap {
+                        gap = g;
+                        v_lead = (veh.speed * (o.yaw - pt.yaw).cos()).max(0.0);
+                    }
+                    break;
+                }
+            }
+        }
+        for ped in world.pedestrians() {
+            let c = &ped.disc;
+            if (c.x - ego.x).hypot(c.y - ego.y) > look_obs + half_len {
+                continue;
+            }
+            for pt in &pts[loc.index..] {
+                let d = pt.dist - here;
+                if d > look_obs {
+                    break;
+                }
+                if (pt.x - c.x).hypot(pt.y - c.y) < half_wid + c.radius + 0.7 {
+                    let g = d - half_len - c.radius;
+                    if g < gap {
+                        gap = g;
+                        v_lead = 0.0;
+                    }
+                    break;
+                }
+            }
+        }
+        // Next junction: lights and the junction manager.
+        let roads = world.roads();
+        let current_in_junction = pts
+            .get(loc.index)
+            .and_then(|pt| roads.index_of(pt.lane))
+            .is_some_and(|l| roads.lanes[l as usize].junction.is_some());
+        if !current_in_junction {
+            for pt in &pts[loc.index..] {
+                let d = pt.dist - here;
+                if d > 50.0 {
+                    break;
+                }
+                let Some(lane) = roads.index_of(pt.lane) else {
+                    continue;
+                };
+                if roads.lanes[lane as usize].junction.is_none() {
+                    continue;
+                }
+                let stop_gap = d - half_len;
+                let light_stop = match world.lane_light(lane) {
+                    Some(crate::lights::LightState::Red) => true,
+                    Some(crate::lights::LightState::Yellow) => stop_gap > v * v / (2.0 * 3.5),
+                    _ => false,
+                };
+                let wait = light_stop || !world.ego_may_enter(lane);
+                if wait && stop_gap > -1.0 && stop_gap < gap {
+                    gap = stop_gap.max(0.0);
+                    v_lead = 0.0;
+                }
+                break;
+            }
+        }
+
+        let a = idm(v, v_allowed, gap, v_lead).clamp(-8.0, ACCEL);
+        // Pedals through the vehicle's force map.
+        let resist =
+            p.rolling_resistance * p.mass * GRAVITY + 0.5 * p.air_density * p.drag_area * v * v;
+        let force = p.mass * a + if v > 0.05 { resist } else { 0.0 };
+        let remaining = pts.last().map_or(0.0, |l| l.dist) - here;
+        if (v < 0.05 && a < 0.05) || remaining < 0.5 {
+            return Control {
+                throttle: 0.0,
+                brake: 1.0,
+                steer,
+            };
+        }
+        if force >= 0.0 {
+            let drive_max = p.max_drive_force.min(p.max_power / v.max(1.0));
+            Control {
+                throttle: (force / drive_max).clamp(0.0, 1.0),
+                brake: 0.0,
+                steer,
+            }
+        } else {
+            Control {
+                throttle: 0.0,
+                brake: (-force / p.max_brake_force).clamp(0.0, 1.0),
+                steer,
+            }
+        }
+    }
+}

@@ -1,0 +1,546 @@
+//! The simulator's precomputed view of a road network: driving lanes with their centrelines,
+//! successors, speed caps and junction conflicts, the traffic lights, and sidewalks.
+//!
+//! Built once per map (share it between worlds with `Arc`); everything the step needs is a plain
+//! indexed array so the hot loop never hashes or allocates.
+//!
+//! **Traffic lights.** One controller per junction that has three or more incoming roads, with
+//! one light group per incoming road; the stop line of a group is the start of each junction lane
+//! entered from that road (the end of the incoming lane), and the group's light governs those
+//! junction lanes. This is SPEC §2's rule for maps without signals (the bundled Town03 and Town05
+//! revisions); it is applied to every town because the map crate does not yet expose signals with
+//! their governed lanes and stop lines (the OpenDRIVE controllers of the other towns describe the
+//! same junctions with one light per incoming road, so the layout agrees; only the ids differ).
+//! Light ids are `"<junction id>/<incoming road id>"`.
+//!
+//! **Junction conflicts.** Two lanes of the same junction conflict when their centrelines come
+//! closer than [`CONFLICT_DISTANCE`] anywhere (crossing, merging or diverging paths). Vehicles
+//! reserve their junction lanes before entering (see `traffic`), which is what keeps NPCs from
+//! colliding inside junctions.
+
+use std::sync::Arc;
+
+use tarmac_map::{LaneId, LaneType, RoadNetwork};
+
+/// Centrelines of two junction lanes closer than this (m) conflict: a vehicle width (2.1 m) plus
+/// margin.
+pub const CONFLICT_DISTANCE: f64 = 2.8;
+
+/// Lateral acceleration (m/s²) the NPCs accept in curves, which caps their speed per lane.
+pub const COMFORT_LATERAL_ACCEL: f64 = 2.0;
+
+/// Index of a driving lane in [`Roads::lanes`] (not the map's [`LaneId`]).
+pub type LaneIx = u32;
+
+/// A point of a lane centreline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathPoint {
+    /// x (m).
+    pub x: f64,
+    /// y (m).
+    pub y: f64,
+    /// Travel heading (rad).
+    pub yaw: f64,
+    /// Distance from the lane start (m).
+    pub dist: f64,
+    /// Lane width (m).
+    pub width: f64,
+}
+
+/// One driving lane as the simulator sees it.
+#[derive(Debug, Clone)]
+pub struct Lane {
+    /// The map's id.
+    pub id: LaneId,
+    /// Centreline in travel direction.
+    pub points: Vec<PathPoint>,
+    /// Length (m).
+    pub length: f64,
+    /// Driving successors.
+    pub successors: Vec<LaneIx>,
+    /// Driving predecessors.
+    pub predecessors: Vec<LaneIx>,
+    /// Junction index (map's) if the lane is inside a junction.
+    pub junction: Option<usize>,
+    /// Speed cap from curvature, m/s.
+    pub speed_cap: f64,
+    /// For junction lanes: the light `(index into Roads::lights)` governing entry, if any.
+    pub light: Option<u32>,
+    /// For junction lanes: the other lanes of the same junction it conflicts with (sorted).
+    pub conflicts: Vec<LaneIx>,
+    /// Same-direction driving neighbours `(left, right)` a lane change may target, with whether
+    /// the marking allows the change (checked at the lane's middle).
+    pub change_targets: [Option<LaneIx>; 2],
+    /// Road index and OpenDRIVE lane id sign (for "same road, same direction" tests).
+    pub road: usize,
+    /// Whether traffic runs with increasing road s.
+    pub forward: bool,
+}
+
+/// A stop line: the start of a junction lane, across its width.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopLine {
+    /// The junction lane it guards.
+    pub lane: LaneIx,
+    /// Left end (world).
+    pub left: [f64; 2],
+    /// Right end (world).
+    pub right: [f64; 2],
+    /// Travel heading across it.
+    pub yaw: f64,
+}
+
+/// One light: a group of one junction's controller.
+#[derive(Debug, Clone)]
+pub struct Light {
+    /// Id, `"<junction id>/<incoming road id>"`.
+    pub id: String,
+    /// Controller index (into [`Roads::controllers`]).
+    pub controller: u32,
+    /// Group within the controller.
+    pub group: u32,
+    /// Its stop lines (one per governed junction lane).
+    pub stop_lines: Vec<StopLine>,
+}
+
+/// A junction's controller: which lights it cycles, in group order.
+#[derive(Debug, Clone)]
+pub struct ControllerInfo {
+    /// The map's junction index.
+    pub junction: usize,
+    /// Light indices, one per group.
+    pub lights: Vec<u32>,
+}
+
+/// A sidewalk lane for pedestrians.
+#[derive(Debug, Clone)]
+pub struct Sidewalk {
+    /// The map's id.
+    pub id: LaneId,
+    /// Centreline (direction as the map gives it; pedestrians walk both ways).
+    pub points: Vec<PathPoint>,
+    /// Length (m).
+    pub length: f64,
+    /// Sidewalks continuing at the end.
+    pub next: Vec<u32>,
+    /// Sidewalks continuing at the start.
+    pub prev: Vec<u32>,
+    /// The sidewalk on the other side of the same road (same section), for crossing.
+    pub opposite: Option<u32>,
+    /// Per centreline point: whether it lies on a driving lane (sidewalk lanes that cross the
+    /// carriageway inside junctions, as Town03's do).
+    pub on_road: Vec<bool>,
+}
+
+/// The precomputed view (see the module docs).
+#[derive(Debug)]
+pub struct Roads {
+    /// The map.
+    pub net: Arc<RoadNetwork>,
+    /// Driving lanes.
+    pub lanes: Vec<Lane>,
+    /// Map lane id → driving lane index.
+    pub lane_index: Vec<Option<LaneIx>>,
+    /// Lights.
+    pub lights: Vec<Light>,
+    /// Controllers.
+    pub controllers: Vec<ControllerInfo>,
+    /// Sidewalks.
+    pub sidewalks: Vec<Sidewalk>,
+    /// Total driving-lane length outside junctions, km.
+    pub lane_km: f64,
+    /// World bounds `[min_x, min_y, max_x, max_y]` of all lanes, with a margin.
+    pub bounds: [f64; 4],
+}
+
+fn path_points(net: &RoadNetwork, id: LaneId) -> Vec<PathPoint> {
+    net.centerline(id)
+        .iter()
+        .map(|c| PathPoint {
+            x: c.x,
+            y: c.y,
+            yaw: c.yaw,
+            dist: c.dist,
+            width: c.width,
+        })
+        .collect()
+}
+
+fn min_distance(a: &[PathPoint], b: &[PathPoint]) -> f64 {
+    let bbox = |p: &[PathPoint]| {
+        p.iter()
+            .fold([f64::MAX, f64::MAX, f64::MIN, f64::MIN], |m, q| {
+                [m[0].min(q.x), m[1].min(q.y), m[2].max(q.x), m[3].max(q.y)]
+            })
+    };
+    let (ba, bb) = (bbox(a), bbox(b));
+    let gap = (ba[0] - bb[2])
+        .max(bb[0] - ba[2])
+        .max(ba[1] - bb[3])
+        .max(bb[1] - ba[3]);
+    if gap > CONFLICT_DISTANCE {
+        return f64::INFINITY;
+    }
+    let mut best = f64::INFINITY;
+    for p in a {
+        for q in b {
+            best = best.min((p.x - q.x).hypot(p.y - q.y));
+        }
+    }
+    best
+}
+
+fn speed_cap(points: &[PathPoint]) -> f64 {
+    // Curvature from heading change over ~2 m windows.
+    let mut kappa: f64 = 0.0;
+    for w in points.windows(5) {
+        let ds = w[4].dist - w[0].dist;
+        if ds > 0.5 {
+            let mut dyaw = w[4].yaw - w[0].yaw;
+            dyaw = (dyaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            kappa = kappa.max(dyaw.abs() / ds);
+        }
+    }
+    if kappa > 1e-6 {
+        (COMFORT_LATERAL_ACCEL / kappa).sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
+impl Roads {
+    /// Builds the view of `net`.
+    pub fn new(net: Arc<RoadNetwork>) -> Roads {
+        net.prepare_queries();
+        let mut lane_index = vec![None; net.num_lanes()];
+        let mut lanes = Vec::new();
+        for id in net.driving_lanes() {
+            let points = path_points(&net, id);
+            if points.len() < 2 {
+                continue;
+            }
+            lane_index[id.index()] = Some(lanes.len() as LaneIx);
+            let info = net.lane(id);
+            lanes.push(Lane {
+                id,
+                length: points[points.len() - 1].dist,
+                speed_cap: speed_cap(&points),
+                points,
+                successors: Vec::new(),
+                predecessors: Vec::new(),
+                junction: info.junction,
+                light: None,
+                conflicts: Vec::new(),
+                change_targets: [None, None],
+                road: info.lane_ref.road,
+                forward: info.forward,
+            });
+        }
+        for lane in &mut lanes {
+            let id = lane.id;
+            let succ: Vec<LaneIx> = net
+                .successors(id)
+                .iter()
+                .filter_map(|s| lane_index[s.index()])
+                .collect();
+            let pred: Vec<LaneIx> = net
+                .predecessors(id)
+                .iter()
+                .filter_map(|s| lane_index[s.index()])
+                .collect();
+            let mut targets = [None, None];
+            for (k, side) in [tarmac_map::Side::Left, tarmac_map::Side::Right]
+                .into_iter()
+                .enumerate()
+            {
+                if let Some(nb) = net.neighbor(id, side) {
+                    let info = net.lane(id);
+                    let mid = 0.5 * (info.s_start + info.s_end);
+                    if net.lane(nb.lane).kind == LaneType::Driving && nb.change_allowed_at(mid) {
+                        targets[k] = lane_index[nb.lane.index()];
+                    }
+                }
+            }
+            lane.successors = succ;
+            lane.predecessors = pred;
+            lane.change_targets = if lane.junction.is_some() {
+                [None, None]
+            } else {
+                targets
+            };
+        }
+
+        // Junction conflicts.
+        let mut by_junction: Vec<Vec<LaneIx>> = vec![Vec::new(); net.junctions().len()];
+        for (ix, lane) in lanes.iter().enumerate() {
+            if let Some(j) = lane.junction
+                && j < by_junction.len()
+            {
+                by_junction[j].push(ix as LaneIx);
+            }
+        }
+        for members in &by_junction {
+            for (i, &a) in members.iter().enumerate() {
+                for &b in &members[i + 1..] {
+                    if min_distance(&lanes[a as usize].points, &lanes[b as usize].points)
+                        < CONFLICT_DISTANCE
+                    {
+                        lanes[a as usize].conflicts.push(b);
+                        lanes[b as usize].conflicts.push(a);
+                    }
+                }
+            }
+        }
+        for lane in &mut lanes {
+            lane.conflicts.sort_unstable();
+        }
+
+        // Lights: one controller per junction with ≥ 3 incoming roads, one group per road.
+        let mut lights = Vec::new();
+        let mut controllers = Vec::new();
+        for (j, members) in by_junction.iter().enumerate() {
+            let mut incoming: Vec<usize> = Vec::new();
+            for &m in members {
+                for &p in &lanes[m as usize].predecessors {
+                    let pl = &lanes[p as usize];
+                    if pl.junction.is_none() && !incoming.contains(&pl.road) {
+                        incoming.push(pl.road);
+                    }
+                }
+            }
+            incoming.sort_unstable();
+            if incoming.len() < 3 {
+                continue;
+            }
+            let controller = controllers.len() as u32;
+            let mut group_lights = Vec::new();
+            for (g, &road) in incoming.iter().enumerate() {
+                let light_ix = lights.len() as u32;
+                let mut stop_lines = Vec::new();
+                for &m in members {
+                    let from_road = lanes[m as usize].predecessors.iter().any(|&p| {
+                        lanes[p as usize].road == road && lanes[p as usize].junction.is_none()
+                    });
+                    if !from_road {
+                        continue;
+                    }
+                    let p0 = lanes[m as usize].points[0];
+                    let (s, c) = p0.yaw.sin_cos();
+                    let hw = 0.5 * p0.width;
+                    stop_lines.push(StopLine {
+                        lane: m,
+                        left: [p0.x - s * hw, p0.y + c * hw],
+                        right: [p0.x + s * hw, p0.y - c * hw],
+                        yaw: p0.yaw,
+                    });
+                    lanes[m as usize].light = Some(light_ix);
+                }
+                lights.push(Light {
+                    id: format!("{}/{}", net.junctions()[j].id, net.roads()[road].id),
+                    controller,
+                    group: g as u32,
+                    stop_lines,
+                });
+                group_lights.push(light_ix);
+            }
+            controllers.push(ControllerInfo {
+                junction: j,
+                lights: group_lights,
+            });
+        }
+
+        // Sidewalks.
+        let mut side_index = vec![None; net.num_lanes()];
+        let mut sidewalks = Vec::new();
+        for id in net.lane_ids() {
+            if net.lane(id).kind != LaneType::Sidewalk {
+                continue;
+            }
+            let points = path_points(&net, id);
+            if points.len() < 2 {
+                continue;
+            }
+            side_index[id.index()] = Some(sidewalks.len() as u32);
+            let on_road = points
+                .iter()
+                .map(|q| {
+                    net.lanes_at(q.x, q.y)
+                        .iter()
+                        .any(|&l| net.lane(l).kind == LaneType::Driving)
+                })
+                .collect();
+            sidewalks.push(Sidewalk {
+                id,
+                on_road,
+                length: points[points.len() - 1].dist,
+                points,
+                next: Vec::new(),
+                prev: Vec::new(),
+                opposite: None,
+            });
+        }
+        for walk in &mut sidewalks {
+            let id = walk.id;
+            walk.next = net
+                .successors(id)
+                .iter()
+                .filter_map(|s| side_index[s.index()])
+                .collect();
+            walk.prev = net
+                .predecessors(id)
+                .iter()
+                .filter_map(|s| side_index[s.index()])
+                .collect();
+            let r = net.lane(id).lane_ref;
+            // The outermost sidewalk on the other side of the same section.
+            let opposite = (1..=20).rev().find_map(|n| {
+                let lane = if r.lane > 0 { -n } else { n };
+                let other = net.lane_id(tarmac_map::LaneRef { lane, ..r })?;
+                side_index[other.index()]
+            });
+            walk.opposite = opposite;
+        }
+
+        let lane_km = lanes
+            .iter()
+            .filter(|l| l.junction.is_none())
+            .map(|l| l.length)
+            .sum::<f64>()
+            / 1000.0;
+        let mut bounds = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
+        for p in lanes
+            .iter()
+            .flat_map(|l| l.points.iter())
+            .chain(sidewalks.iter().flat_map(|s| s.points.iter()))
+        {
+            bounds = [
+                bounds[0].min(p.x),
+                bounds[1].min(p.y),
+                bounds[2].max(p.x),
+                bounds[3].max(p.y),
+            ];
+        }
+        if lanes.is_empty() {
+            bounds = [0.0, 0.0, 1.0, 1.0];
+        }
+        let margin = 50.0;
+        let bounds = [
+            bounds[0] - margin,
+            bounds[1] - margin,
+            bounds[2] + margin,
+            bounds[3] + margin,
+        ];
+        Roads {
+            net,
+            lanes,
+            lane_index,
+            lights,
+            controllers,
+            sidewalks,
+            lane_km,
+            bounds,
+        }
+    }
+
+    /// The driving-lane index of a map lane, if it is a driving lane.
+    pub fn index_of(&self, id: LaneId) -> Option<LaneIx> {
+        self.lane_index.get(id.index()).copied().flatten()
+    }
+
+    /// Pose `(x, y, yaw)` at distance `s` along lane `lane`, with `cursor` a hint (the segment
+    /// index used last time) that makes sequential lookups O(1).
+    pub fn pose_at(&self, lane: LaneIx, s: f64, cursor: &mut u32) -> (f64, f64, f64) {
+        pose_on(&self.lanes[lane as usize].points, s, cursor)
+    }
+}
+
+/// Pose `(x, y, yaw)` at distance `s` along a centreline, `cursor` being a segment hint.
+pub fn pose_on(points: &[PathPoint], s: f64, cursor: &mut u32) -> (f64, f64, f64) {
+    let n = points.len();
+    let mut i = (*cursor as usize).min(n - 2);
+    while i + 2 < n && points[i + 1].dist < s {
+        i += 1;
+    }
+    while i > 0 && points[i].dist > s {
+        i -= 1;
+    }
+    *cursor = i as u32;
+    let (a, b) = (points[i], points[i + 1]);
+    let seg = b.dist - a.dist;
+    let u = if seg > 1e-9 {
+        ((s - a.dist) / seg).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mut dyaw = b.yaw - a.yaw;
+    dyaw = (dyaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    (
+        a.x + u * (b.x - a.x),
+        a.y + u * (b.y - a.y),
+        a.yaw + u * dyaw,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn town(name: &str) -> Arc<RoadNetwork> {
+        let path = format!(
+            "{}/../../assets/maps/{name}.xodr",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        Arc::new(RoadNetwork::from_file(path).expect("bundled town loads"))
+    }
+
+    #[test]
+    fn town01_view_has_lanes_lights_and_conflicts() {
+        let roads = Roads::new(town("Town01"));
+        assert!(roads.lanes.len() > 100);
+        assert!(!roads.lights.is_empty());
+        // Every light belongs to a controller with at least 3 groups.
+        for c in &roads.controllers {
+            assert!(c.lights.len() >= 3);
+        }
+        // Conflicts are symmetric and only within junctions.
+        for (i, l) in roads.lanes.iter().enumerate() {
+            for &c in &l.conflicts {
+                assert!(
+                    roads.lanes[c as usize]
+                        .conflicts
+                        .binary_search(&(i as u32))
+                        .is_ok()
+                );
+                assert_eq!(roads.lanes[c as usize].junction, l.junction);
+            }
+        }
+        // Successor chains connect: each lane's end meets its successor's start.
+        for l in &roads.lanes {
+            let end = l.points[l.points.len() - 1];
+            for &s in &l.successors {
+                let st = roads.lanes[s as usize].points[0];
+                assert!((end.x - st.x).hypot(end.y - st.y) < 0.05);
+            }
+        }
+        assert!(roads.lane_km > 3.0, "{}", roads.lane_km);
+    }
+
+    #[test]
+    fn pose_lookup_interpolates_with_a_cursor() {
+        let pts: Vec<PathPoint> = (0..5)
+            .map(|i| PathPoint {
+                x: i as f64,
+                y: 0.0,
+                yaw: 0.0,
+                dist: i as f64,
+                width: 3.0,
+            })
+            .collect();
+        let mut c = 0;
+        assert_eq!(pose_on(&pts, 2.5, &mut c), (2.5, 0.0, 0.0));
+        assert_eq!(c, 2);
+        assert_eq!(pose_on(&pts, 0.5, &mut c).0, 0.5);
+        assert_eq!(pose_on(&pts, 9.0, &mut c).0, 4.0);
+    }
+}

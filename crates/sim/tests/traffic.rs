@@ -1,0 +1,250 @@
+//! Closed-loop checks of the world on the bundled towns: determinism, traffic safety, the
+//! expert, infractions and bad input.
+
+use std::sync::Arc;
+
+use tarmac_map::RoadNetwork;
+use tarmac_route::RoutePlanner;
+use tarmac_sim::Control;
+use tarmac_sim::agent::{Agent, Observation};
+use tarmac_sim::episode::{EpisodeOptions, run_episode};
+use tarmac_sim::expert::Expert;
+use tarmac_sim::hash::Fnv1a;
+use tarmac_sim::roads::Roads;
+use tarmac_sim::scenario::{RouteSpec, Scenario, ScenarioError, TrafficLevel};
+use tarmac_sim::scoring::InfractionKind;
+use tarmac_sim::world::World;
+
+fn town(name: &str) -> (Arc<Roads>, RoutePlanner) {
+    let path = format!(
+        "{}/../../assets/maps/{name}.xodr",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let net = Arc::new(RoadNetwork::from_file(path).expect("bundled town loads"));
+    (
+        Arc::new(Roads::new(Arc::clone(&net))),
+        RoutePlanner::new(net),
+    )
+}
+
+/// Hash of every state of a 2,000-step episode of the expert in regular traffic.
+fn episode_hash(roads: &Arc<Roads>, planner: &RoutePlanner, seed: u64) -> u64 {
+    let scenario = Scenario {
+        route: RouteSpec::Random {
+            min_length_m: 800.0,
+            max_length_m: 2000.0,
+        },
+        ..Scenario::default()
+    };
+    let route = scenario.plan_route(planner, seed).unwrap();
+    let mut world = World::new(Arc::clone(roads), &scenario, seed, route).unwrap();
+    let mut expert = Expert::new();
+    let mut h = Fnv1a::new();
+    for _ in 0..2000 {
+        let control = expert.act(&Observation::of(&world).unwrap());
+        world.step(control);
+        h.u64(world.state_hash());
+    }
+    h.finish()
+}
+
+#[test]
+fn same_seed_gives_a_bit_identical_episode_whatever_the_thread_count() {
+    let (roads, planner) = town("Town03");
+    let reference: Vec<u64> = (0..2).map(|s| episode_hash(&roads, &planner, s)).collect();
+    assert_ne!(reference[0], reference[1], "different seeds should differ");
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let hashes: Vec<u64> = pool.install(|| {
+            use rayon::prelude::*;
+            (0..2u64)
+                .into_par_iter()
+                .map(|s| episode_hash(&roads, &planner, s))
+                .collect()
+        });
+        assert_eq!(hashes, reference, "{threads} threads");
+    }
+}
+
+/// 10,000 NPC-only steps of dense traffic on Town03: no NPC–NPC contact, nobody stands still
+/// for more than 60 s (red lights included).
+#[test]
+fn dense_town03_traffic_is_collision_free_and_keeps_moving() {
+    let (roads, _) = town("Town03");
+    let scenario = Scenario {
+        traffic: TrafficLevel::Dense,
+        route: RouteSpec::None,
+        ..Scenario::default()
+    };
+    let mut world = World::new(Arc::clone(&roads), &scenario, 7, None).unwrap();
+    assert_eq!(world.vehicles().count(), 80);
+    for _ in 0..10_000 {
+        world.step(Control::BRAKE);
+    }
+    let stats = world.stats();
+    let vehicle_contacts = world
+        .npc_contacts()
+        .iter()
+        .filter(|&&(_, a, b)| a <= 80 && b <= 80)
+        .count();
+    assert_eq!(vehicle_contacts, 0, "{stats:?}");
+    assert_eq!(stats.npc_collisions, 0, "{stats:?}");
+    assert!(stats.max_npc_still_s <= 60.0, "{stats:?}");
+    assert!(stats.lane_changes > 0 && stats.crossings > 0, "{stats:?}");
+}
+
+/// The expert completes random Town01 routes in regular traffic without causing a collision.
+#[test]
+fn expert_completes_town01_routes_in_regular_traffic() {
+    let (roads, planner) = town("Town01");
+    for seed in 0..4 {
+        let scenario = Scenario::default();
+        let route = scenario.plan_route(&planner, seed).unwrap();
+        let mut world = World::new(Arc::clone(&roads), &scenario, seed, route).unwrap();
+        let summary = run_episode(
+            &mut world,
+            &mut Expert::new(),
+            EpisodeOptions::default(),
+            |_, _| {},
+        )
+        .unwrap();
+        assert_eq!(summary.route_completion, 100.0, "seed {seed}: {summary:?}");
+        assert!(!summary.collided, "seed {seed}: {:?}", summary.infractions);
+        assert!(
+            summary
+                .infractions
+                .iter()
+                .all(|i| i.kind != InfractionKind::RedLight),
+            "seed {seed}: {:?}",
+            summary.infractions
+        );
+    }
+}
+
+/// A route follower blind to lights and traffic: it runs red lights and hits things, and the
+/// world reports both.
+struct Blind;
+
+impl Agent for Blind {
+    fn name(&self) -> &str {
+        "blind"
+    }
+    fn act(&mut self, obs: &Observation<'_>) -> Control {
+        let route = obs.world.route().unwrap();
+        let loc = route.locate(obs.ego.x, obs.ego.y, 0, usize::MAX).unwrap();
+        let target = route
+            .points
+            .iter()
+            .find(|p| p.dist > loc.dist + 6.0)
+            .unwrap_or(route.points.last().unwrap());
+        let heading = (target.y - obs.ego.y).atan2(target.x - obs.ego.x);
+        let err = (heading - obs.ego.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        Control {
+            throttle: if obs.ego.v < 7.0 { 0.6 } else { 0.0 },
+            brake: 0.0,
+            steer: (2.0 * err).clamp(-1.0, 1.0),
+        }
+    }
+}
+
+#[test]
+fn running_red_lights_and_collisions_are_reported_and_scored() {
+    let (roads, planner) = town("Town01");
+    let mut reds = 0;
+    let mut collisions = 0;
+    for seed in 0..4 {
+        let scenario = Scenario {
+            traffic: TrafficLevel::Dense,
+            ..Scenario::default()
+        };
+        let route = scenario.plan_route(&planner, seed).unwrap();
+        let mut world = World::new(Arc::clone(&roads), &scenario, seed, route).unwrap();
+        let s = run_episode(&mut world, &mut Blind, EpisodeOptions::default(), |_, _| {}).unwrap();
+        let n_red = s
+            .infractions
+            .iter()
+            .filter(|i| i.kind == InfractionKind::RedLight)
+            .count();
+        let n_col = s.infractions.iter().filter(|i| i.other.is_some()).count();
+        reds += n_red;
+        collisions += n_col;
+        let expected: f64 = s.infractions.iter().map(|i| i.factor()).product();
+        assert!((s.infraction_penalty - expected).abs() < 1e-12);
+        assert!((s.driving_score - s.route_completion * s.infraction_penalty).abs() < 1e-9);
+    }
+    assert!(
+        reds > 0,
+        "a blind driver runs some red light in four routes"
+    );
+    assert!(
+        collisions > 0,
+        "a blind driver hits something in dense traffic"
+    );
+}
+
+#[test]
+fn halting_at_the_first_collision_stops_the_episode() {
+    let (roads, planner) = town("Town01");
+    let scenario = Scenario {
+        traffic: TrafficLevel::Dense,
+        ..Scenario::default()
+    };
+    for seed in 0..6 {
+        let route = scenario.plan_route(&planner, seed).unwrap();
+        let mut world = World::new(Arc::clone(&roads), &scenario, seed, route).unwrap();
+        let options = EpisodeOptions {
+            halt_on_collision: true,
+            max_steps: None,
+        };
+        let s = run_episode(&mut world, &mut Blind, options, |_, _| {}).unwrap();
+        if s.collided {
+            assert!(s.halted_on_collision);
+            let last = s
+                .infractions
+                .iter()
+                .rev()
+                .find(|i| i.other.is_some())
+                .unwrap();
+            assert!((last.t - s.sim_time_s).abs() < 1e-9);
+            return;
+        }
+    }
+    panic!("no seed produced a collision");
+}
+
+#[test]
+fn spawn_off_road_is_a_clear_error() {
+    let (_, planner) = town("Town01");
+    let scenario = Scenario {
+        route: RouteSpec::Waypoints {
+            points: vec![vec![5000.0, 5000.0], vec![100.0, -2.0]],
+        },
+        ..Scenario::default()
+    };
+    let err = scenario.plan_route(&planner, 0).unwrap_err();
+    assert!(matches!(err, ScenarioError::SpawnOffRoad { .. }), "{err}");
+    assert!(err.to_string().contains("off-road"), "{err}");
+}
+
+#[test]
+fn nan_controls_are_repaired_and_flagged() {
+    let (roads, planner) = town("Town01");
+    let scenario = Scenario {
+        traffic: TrafficLevel::Empty,
+        ..Scenario::default()
+    };
+    let route = scenario.plan_route(&planner, 3).unwrap();
+    let mut world = World::new(roads, &scenario, 3, route).unwrap();
+    let r = world.step(Control {
+        throttle: f64::NAN,
+        brake: -3.0,
+        steer: f64::INFINITY,
+    });
+    assert!(r.warning.non_finite && r.warning.out_of_range);
+    let e = r.ego.unwrap();
+    assert!(e.x.is_finite() && e.y.is_finite() && e.yaw.is_finite() && e.v.is_finite());
+}
