@@ -338,6 +338,10 @@ impl Dataset {
     }
 }
 
+/// Actions before a window's start that it carries (for models with action memory, such as the
+/// residual correction): 10 steps = 0.5 s, longer than the truth's actuator lags.
+pub const PAST_ACTIONS: usize = 10;
+
 /// A training/evaluation window: `horizon` transitions starting at one step of one episode,
 /// translated so that the first state is at the origin (the model is translation invariant, and
 /// local coordinates keep `f32` precise far from the map origin).
@@ -345,6 +349,9 @@ impl Dataset {
 pub struct Window {
     /// `(0, 0, yaw_0, v_0)`.
     pub start: [f64; 4],
+    /// The [`PAST_ACTIONS`] actions before the start, oldest first; before the episode's first
+    /// step they are `(0, 0)` (the car spawned at rest with released pedals and straight wheels).
+    pub past: Vec<[f64; 2]>,
     /// `horizon` actions `(acc, steer)`.
     pub actions: Vec<[f64; 2]>,
     /// `horizon` true states after each action, in the same translated frame.
@@ -365,8 +372,18 @@ pub fn windows(episodes: &[&Episode], horizon: usize) -> Vec<Window> {
                 let s = ep.states.row(t);
                 [s[0] - x0, s[1] - y0, s[2], s[3]]
             };
+            let past = (t0 as isize - PAST_ACTIONS as isize..t0 as isize)
+                .map(|t| {
+                    if t < 0 {
+                        [0.0, 0.0]
+                    } else {
+                        [ep.actions[[t as usize, 0]], ep.actions[[t as usize, 1]]]
+                    }
+                })
+                .collect();
             out.push(Window {
                 start: local(t0),
+                past,
                 actions: (t0..t0 + horizon)
                     .map(|t| [ep.actions[[t, 0]], ep.actions[[t, 1]]])
                     .collect(),
@@ -528,6 +545,12 @@ mod tests {
         assert_eq!(w[1].start[2], ep.states[[1, 2]]);
         assert!((w[1].targets[0][0] - (ep.states[[2, 0]] - ep.states[[1, 0]])).abs() < 1e-12);
         assert_eq!(w[1].actions[9], [ep.actions[[10, 0]], ep.actions[[10, 1]]]);
+        assert_eq!(w[1].past.len(), PAST_ACTIONS);
+        assert_eq!(
+            w[1].past[PAST_ACTIONS - 1],
+            [ep.actions[[0, 0]], ep.actions[[0, 1]]]
+        );
+        assert_eq!(w[1].past[0], [0.0, 0.0]);
         assert!(windows(&[&ep], 12).is_empty());
     }
 }

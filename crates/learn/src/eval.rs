@@ -1,7 +1,8 @@
 //! Evaluating an ego model against recorded truth (thesis eq. 4.18; SPEC §3 and §9).
 //!
 //! Every window of `h` transitions is unrolled open-loop from its first true state under the
-//! recorded actions, in `f64` through [`EgoModel::step`] — exactly what the planners execute.
+//! recorded actions, in `f64` through [`Predictor::step`] (for the bicycle [`EgoModel::step`], exactly what the
+//! planners execute).
 //! Per predicted step the errors are
 //! - **location**: the Euclidean distance `‖(x, y) − (x̂, ŷ)‖` in metres (`location_mae_m`), and,
 //!   for comparison with the thesis code's `F.l1_loss` on locations, the mean absolute error per
@@ -13,9 +14,66 @@
 //! An MAE is the mean over all windows and all `h` steps of the window (eq. 4.18 with `N = h`).
 
 use serde::{Deserialize, Serialize};
-use tarmac_cost::ego::EgoModel;
+use tarmac_cost::ego::{EgoModel, KinematicBicycle};
 
 use crate::data::{Dataset, Split, Window, windows};
+use crate::residual::{HIDDEN, ResidualBicycle};
+use crate::train::LoadedModel;
+
+/// An open-loop ego predictor in plain Rust (`f64`): what the evaluation unrolls.
+pub trait Predictor {
+    /// The states after each of `actions`, from `start`, the actions before it being `past`
+    /// (oldest first; models without action memory ignore them).
+    fn rollout(&self, start: [f64; 4], past: &[[f64; 2]], actions: &[[f64; 2]]) -> Vec<[f64; 4]>;
+    /// Named parameters for the report.
+    fn describe(&self) -> Vec<(String, f64)>;
+}
+
+impl Predictor for KinematicBicycle {
+    fn rollout(&self, start: [f64; 4], _past: &[[f64; 2]], actions: &[[f64; 2]]) -> Vec<[f64; 4]> {
+        let mut s = start;
+        actions
+            .iter()
+            .map(|a| {
+                s = EgoModel::step(self, &s, a);
+                s
+            })
+            .collect()
+    }
+    fn describe(&self) -> Vec<(String, f64)> {
+        self.param_names()
+            .iter()
+            .map(|n| n.to_string())
+            .zip(self.params())
+            .collect()
+    }
+}
+
+impl Predictor for ResidualBicycle {
+    fn rollout(&self, start: [f64; 4], past: &[[f64; 2]], actions: &[[f64; 2]]) -> Vec<[f64; 4]> {
+        ResidualBicycle::rollout(self, start, past, actions)
+    }
+    fn describe(&self) -> Vec<(String, f64)> {
+        let mut d = self.bicycle.describe();
+        d.push(("residual_mlp_hidden".into(), HIDDEN as f64));
+        d
+    }
+}
+
+impl Predictor for LoadedModel {
+    fn rollout(&self, start: [f64; 4], past: &[[f64; 2]], actions: &[[f64; 2]]) -> Vec<[f64; 4]> {
+        match self {
+            LoadedModel::Bicycle(m) => Predictor::rollout(m, start, past, actions),
+            LoadedModel::Residual(m) => Predictor::rollout(m, start, past, actions),
+        }
+    }
+    fn describe(&self) -> Vec<(String, f64)> {
+        match self {
+            LoadedModel::Bicycle(m) => m.describe(),
+            LoadedModel::Residual(m) => m.describe(),
+        }
+    }
+}
 
 /// Mean errors over a set of windows.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -47,10 +105,9 @@ struct Acc {
 }
 
 impl Acc {
-    fn add<M: EgoModel>(&mut self, model: &M, w: &Window) {
-        let mut s = w.start;
-        for (a, y) in w.actions.iter().zip(&w.targets) {
-            s = model.step(&s, a);
+    fn add<M: Predictor>(&mut self, model: &M, w: &Window) {
+        let pred = model.rollout(w.start, &w.past, &w.actions);
+        for (s, y) in pred.iter().zip(&w.targets) {
             let (dx, dy) = (s[0] - y[0], s[1] - y[1]);
             let d = dx.hypot(dy);
             self.loc += d;
@@ -59,7 +116,7 @@ impl Acc {
             self.speed += (s[3] - y[3]).abs();
             self.steps += 1;
         }
-        if let Some(y) = w.targets.last() {
+        if let (Some(s), Some(y)) = (pred.last(), w.targets.last()) {
             self.last += (s[0] - y[0]).hypot(s[1] - y[1]);
         }
         self.windows += 1;
@@ -79,7 +136,7 @@ impl Acc {
 }
 
 /// Metrics of `model` over `ws`.
-pub fn metrics<M: EgoModel>(model: &M, ws: &[Window]) -> Metrics {
+pub fn metrics<M: Predictor>(model: &M, ws: &[Window]) -> Metrics {
     let mut acc = Acc::default();
     for w in ws {
         acc.add(model, w);
@@ -90,30 +147,36 @@ pub fn metrics<M: EgoModel>(model: &M, ws: &[Window]) -> Metrics {
 /// An open-loop rollout of `model` over `steps` transitions of `ep` from step `t0` under the
 /// recorded actions: `(truth, predicted)`, each `steps + 1` states starting with the true state at
 /// `t0`, in the world frame. `steps` is cut to what the episode has.
-pub fn rollout<M: EgoModel>(
+pub fn rollout<M: Predictor>(
     model: &M,
     ep: &crate::data::Episode,
     t0: usize,
     steps: usize,
 ) -> (Vec<[f64; 4]>, Vec<[f64; 4]>) {
+    if t0 >= ep.len() {
+        return (Vec::new(), Vec::new());
+    }
     let steps = steps.min(ep.transitions().saturating_sub(t0));
     let row = |t: usize| {
         let s = ep.states.row(t);
         [s[0], s[1], s[2], s[3]]
     };
-    let mut truth = Vec::with_capacity(steps + 1);
-    let mut pred = Vec::with_capacity(steps + 1);
-    if t0 >= ep.len() {
-        return (truth, pred);
-    }
-    let mut s = row(t0);
-    truth.push(s);
-    pred.push(s);
-    for t in t0..t0 + steps {
-        s = model.step(&s, &[ep.actions[[t, 0]], ep.actions[[t, 1]]]);
-        truth.push(row(t + 1));
-        pred.push(s);
-    }
+    let action = |t: isize| {
+        if t < 0 {
+            [0.0, 0.0]
+        } else {
+            [ep.actions[[t as usize, 0]], ep.actions[[t as usize, 1]]]
+        }
+    };
+    let t0i = t0 as isize;
+    let past: Vec<[f64; 2]> = (t0i - crate::data::PAST_ACTIONS as isize..t0i)
+        .map(action)
+        .collect();
+    let actions: Vec<[f64; 2]> = (t0i..t0i + steps as isize).map(action).collect();
+    let start = row(t0);
+    let truth: Vec<[f64; 4]> = (t0..=t0 + steps).map(row).collect();
+    let mut pred = vec![start];
+    pred.extend(model.rollout(start, &past, &actions));
     (truth, pred)
 }
 
@@ -168,6 +231,10 @@ pub struct EvalReport {
     pub by_steer: Vec<Row>,
     /// Names and values of the evaluated model's parameters.
     pub params: Vec<(String, f64)>,
+    /// At the main horizon on episodes of the simulator's expert (realistic actions), when
+    /// requested.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expert: Option<Metrics>,
 }
 
 /// Speed bands (m/s) of the breakdown: lower bounds, the last open-ended.
@@ -188,7 +255,7 @@ fn band_of(bounds: &[f64], value: f64) -> usize {
     bounds.iter().rposition(|&lo| value >= lo).unwrap_or(0)
 }
 
-fn banded<M: EgoModel>(
+fn banded<M: Predictor>(
     model: &M,
     train: &[Window],
     test: &[Window],
@@ -215,7 +282,7 @@ fn banded<M: EgoModel>(
 }
 
 /// Evaluates `model` on `data` with main horizon `horizon`.
-pub fn evaluate<M: EgoModel>(model: &M, data: &Dataset, horizon: usize) -> EvalReport {
+pub fn evaluate<M: Predictor>(model: &M, data: &Dataset, horizon: usize) -> EvalReport {
     let (train_eps, val_eps, test_eps) = (
         data.split(Split::Train),
         data.split(Split::Val),
@@ -267,12 +334,8 @@ pub fn evaluate<M: EgoModel>(model: &M, data: &Dataset, horizon: usize) -> EvalR
         ),
         main,
         by_horizon,
-        params: model
-            .param_names()
-            .iter()
-            .map(|n| n.to_string())
-            .zip(model.params())
-            .collect(),
+        params: model.describe(),
+        expert: None,
     }
 }
 
@@ -317,6 +380,17 @@ impl EvalReport {
             t
         };
         s.push_str(&table("horizon", std::slice::from_ref(&self.main)));
+        if let Some(e) = &self.expert {
+            s.push_str(&format!(
+                "Expert actions, {}-step horizon: location MAE {:.2} cm (per-coord {:.2} cm), rotation MAE {:.4}, speed MAE {:.3} m/s ({} windows)\n\n",
+                self.horizon,
+                e.location_mae_m * 100.0,
+                e.location_mae_xy_m * 100.0,
+                e.rotation_mae,
+                e.speed_mae_mps,
+                e.windows
+            ));
+        }
         s.push_str(&table("by horizon", &self.by_horizon));
         s.push_str(&table(
             &format!("speed (h={})", self.horizon),
@@ -341,15 +415,17 @@ mod tests {
         let mut s = [0.0, 0.0, 0.3, 4.0];
         let mut w = Window {
             start: s,
+            past: vec![],
             actions: vec![],
             targets: vec![],
         };
         for k in 0..10 {
             let a = [0.3, 0.1 * k as f64 - 0.5];
-            s = m.step(&s, &a);
+            s = EgoModel::step(&m, &s, &a);
             w.actions.push(a);
             w.targets.push(s);
         }
+        w.past = vec![[0.0, 0.0]; crate::data::PAST_ACTIONS];
         let r = metrics(&m, std::slice::from_ref(&w));
         assert!(r.location_mae_m < 1e-12 && r.rotation_mae < 1e-12 && r.windows == 1);
         let off = KinematicBicycle {

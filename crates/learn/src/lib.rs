@@ -22,6 +22,7 @@ pub mod error;
 pub mod eval;
 pub mod model;
 pub mod plot;
+pub mod residual;
 pub mod train;
 pub mod truth;
 

@@ -65,7 +65,21 @@ impl BurnBicycle {
             dt,
         }
     }
+}
 
+/// A batched, differentiable ego model that the trainer can fit: the bicycle alone or with a
+/// residual correction ([`crate::residual`]).
+pub trait BurnEgo: Module + Clone + std::fmt::Debug {
+    /// Unrolls `actions [B, T, 2]` from `start [B, 4]`, returning the predicted states
+    /// `[B, T, 4]` after each action. `past [B, K, 2]` are the actions before the start, oldest
+    /// first (models without action memory ignore them).
+    fn unroll(&self, start: Tensor<2>, past: Tensor<3>, actions: Tensor<3>, dt: f64) -> Tensor<3>;
+
+    /// The kinematic part (for reporting its parameters).
+    fn bicycle(&self) -> &BurnBicycle;
+}
+
+impl BurnBicycle {
     /// One batched step: `state [B, 4]` = `(x, y, yaw, v)`, `action [B, 2]` = `(acc, steer)` →
     /// next state `[B, 4]`, exactly the arithmetic of `KinematicBicycle::step` (explicit Euler
     /// from the old state; speed clamped at 0).
@@ -91,19 +105,29 @@ impl BurnBicycle {
         let v1 = relu(v + a.mul_scalar(dt));
         Tensor::cat(vec![x1, y1, yaw1, v1], 1)
     }
+}
 
-    /// Unrolls `actions [B, T, 2]` from `start [B, 4]`, returning the predicted states
-    /// `[B, T, 4]` after each action.
-    pub fn unroll(&self, start: Tensor<2>, actions: Tensor<3>, dt: f64) -> Tensor<3> {
-        let [b, t, _] = actions.dims();
+/// Splits `actions [B, T, 2]` into `T` tensors `[B, 2]`.
+pub(crate) fn action_steps(actions: &Tensor<3>) -> Vec<Tensor<2>> {
+    let [b, t, _] = actions.dims();
+    (0..t)
+        .map(|k| actions.clone().narrow(1, k, 1).reshape([b, 2]))
+        .collect()
+}
+
+impl BurnEgo for BurnBicycle {
+    fn unroll(&self, start: Tensor<2>, _past: Tensor<3>, actions: Tensor<3>, dt: f64) -> Tensor<3> {
         let mut s = start;
-        let mut out = Vec::with_capacity(t);
-        for k in 0..t {
-            let a = actions.clone().narrow(1, k, 1).reshape([b, 2]);
+        let mut out = Vec::new();
+        for a in action_steps(&actions) {
             s = self.step(s, a, dt);
             out.push(s.clone().unsqueeze_dim::<3>(1));
         }
         Tensor::cat(out, 1)
+    }
+
+    fn bicycle(&self) -> &BurnBicycle {
+        self
     }
 }
 
@@ -147,8 +171,9 @@ mod tests {
             let a_flat: Vec<f32> = actions.iter().flatten().map(|&v| v as f32).collect();
             let start = Tensor::<2>::from_data(TensorData::new(s_flat, [b, 4]), &device);
             let acts = Tensor::<3>::from_data(TensorData::new(a_flat, [b, t, 2]), &device);
+            let past = Tensor::<3>::zeros([b, 1, 2], &device);
             let pred = model
-                .unroll(start, acts, plain.dt)
+                .unroll(start, past, acts, plain.dt)
                 .to_data()
                 .try_to_vec::<f32>()
                 .unwrap();
@@ -208,16 +233,16 @@ mod tests {
                 &model.accel_gain,
                 &model.steer_gain,
             ];
-            for (p, param) in params.iter().enumerate() {
+            for (param, jac_p) in params.iter().zip(&jac) {
                 let g = param
                     .val()
                     .grad(&grads)
                     .map(|g| f64::from(g.to_data().try_to_vec::<f32>().unwrap()[0]))
                     .unwrap_or(0.0);
                 assert!(
-                    (g - jac[p][r]).abs() < 1e-4 * (1.0 + jac[p][r].abs()),
-                    "d s'[{r}] / d θ[{p}]: burn {g} vs analytic {}",
-                    jac[p][r]
+                    (g - jac_p[r]).abs() < 1e-4 * (1.0 + jac_p[r].abs()),
+                    "d s'[{r}] / d θ: burn {g} vs analytic {}",
+                    jac_p[r]
                 );
             }
         }

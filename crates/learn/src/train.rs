@@ -4,18 +4,22 @@
 //! model is unrolled from the window's first true state under the recorded actions, and
 //! `J = Σ_t |x_t − x̂_t| + |y_t − ŷ_t| + |cos ψ_t − cos ψ̂_t| + |sin ψ_t − sin ψ̂_t|` is summed over
 //! the horizon (eq. 4.17); a batch's loss is the mean of `J` over its windows. After every epoch
-//! the validation split's mean `J` is measured; the parameters with the lowest validation loss are
-//! the result.
+//! the validation split's mean `J` is measured; the model with the lowest validation loss is the
+//! result (the last epoch's when there is no validation split).
+//!
+//! With `residual = true` the fitted model is the bicycle plus the MLP correction of
+//! [`crate::residual`], trained jointly from `init`.
 //!
 //! Output directory (everything written atomically):
-//! - `ego.json` — the fitted [`KinematicBicycle`] (what planners load; `tarmac-cost`'s serde form);
-//! - `ego.safetensors` — the same parameters through burn's store (tensors `l_r`, `wheelbase`,
-//!   `accel_gain`, `steer_gain`, each `float32 [1]`);
+//! - `ego.json` — the fitted [`KinematicBicycle`] (what planners load; `tarmac-cost`'s serde form),
+//!   or `ego_residual.json` — the [`ResidualBicycle`];
+//! - `ego.safetensors` / `ego_residual.safetensors` — the same parameters through burn's store
+//!   (bicycle tensors `l_r`, `wheelbase`, `accel_gain`, `steer_gain`, each `float32 [1]`);
 //! - `training.json` — [`TrainReport`]: configuration, per-epoch losses, throughput;
 //! - `checkpoint/` — the state after the last finished epoch: `state.json` naming
-//!   `model-eNNNN.safetensors` and `optim-eNNNN.bpk` (Adam's moments, burn's burnpack) with
-//!   their checksums. `--resume` continues from it and reproduces the uninterrupted run
-//!   exactly, because each epoch's shuffle is seeded by `(seed, epoch)` alone.
+//!   `model-eNNNN.safetensors`, `optim-eNNNN.bpk` (Adam's moments, burn's burnpack) and the best
+//!   model so far, with their checksums. `--resume` continues from it and reproduces the
+//!   uninterrupted run exactly, because each epoch's shuffle is seeded by `(seed, epoch)` alone.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -32,7 +36,8 @@ use tarmac_cost::ego::KinematicBicycle;
 use crate::atomic::{read_json, write_atomic, write_json_atomic};
 use crate::data::{Dataset, Split, Window, windows};
 use crate::error::{LearnError, Result};
-use crate::model::BurnBicycle;
+use crate::model::{BurnBicycle, BurnEgo};
+use crate::residual::{BurnResidualBicycle, MlpWeights, ResidualBicycle};
 
 /// Training hyper-parameters (`--config FILE.toml`; every field optional).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -42,14 +47,16 @@ pub struct TrainConfig {
     pub epochs: usize,
     /// Windows per Adam step.
     pub batch_size: usize,
-    /// Adam's learning rate (parameters are in physical units, so this is roughly the largest
-    /// change per step in metres / m·s⁻² / rad).
+    /// Adam's learning rate (the bicycle's parameters are in physical units, so this is roughly
+    /// the largest change per step in metres / m·s⁻² / rad).
     pub learning_rate: f64,
     /// Unroll length of the loss (thesis: 10 steps).
     pub horizon: usize,
-    /// Seed of the per-epoch shuffles.
+    /// Seed of the per-epoch shuffles (and of the residual MLP's initial weights).
     pub seed: u64,
-    /// Initial parameters (the `tarmac-cost` defaults unless given).
+    /// Fit the bicycle plus a residual MLP ([`crate::residual`]) instead of the bicycle alone.
+    pub residual: bool,
+    /// Initial bicycle parameters (the `tarmac-cost` defaults unless given).
     pub init: KinematicBicycle,
 }
 
@@ -61,6 +68,7 @@ impl Default for TrainConfig {
             learning_rate: 0.02,
             horizon: 10,
             seed: 0,
+            residual: false,
             init: KinematicBicycle::default(),
         }
     }
@@ -103,9 +111,9 @@ pub struct EpochLog {
     pub epoch: usize,
     /// Mean training loss `J` (eq. 4.17) over the epoch's batches.
     pub train_loss: f64,
-    /// Mean validation loss `J` at the end of the epoch (NaN-free; 0 windows gives 0).
+    /// Mean validation loss `J` at the end of the epoch (0 without validation windows).
     pub val_loss: f64,
-    /// Parameters at the end of the epoch.
+    /// Bicycle parameters at the end of the epoch.
     pub params: KinematicBicycle,
 }
 
@@ -137,10 +145,12 @@ pub struct TrainReport {
     pub val_windows: usize,
     /// Per-epoch losses (all epochs, including those before a resume).
     pub history: Vec<EpochLog>,
-    /// The selected parameters (lowest validation loss).
+    /// Bicycle parameters of the selected model (lowest validation loss).
     pub best: KinematicBicycle,
-    /// Epoch of the selected parameters.
+    /// Epoch of the selected model.
     pub best_epoch: usize,
+    /// The file the selected model was written to (`ego.json` or `ego_residual.json`).
+    pub model_file: PathBuf,
     /// Training windows per second in this process's epochs (one window = `horizon` transitions).
     pub windows_per_s: f64,
 }
@@ -154,6 +164,9 @@ struct CheckpointState {
     model_fnv1a: String,
     optim_file: String,
     optim_fnv1a: String,
+    best_epoch: usize,
+    best_file: String,
+    best_fnv1a: String,
     history: Vec<EpochLog>,
 }
 
@@ -167,22 +180,22 @@ fn fnv1a(bytes: &[u8]) -> String {
     format!("{h:016x}")
 }
 
-/// Serialises `model`'s parameters as safetensors bytes.
-pub fn model_to_safetensors(model: &BurnBicycle) -> Result<Vec<u8>> {
+/// Serialises a model's parameters as safetensors bytes.
+pub fn model_to_safetensors<M: Module>(model: &M) -> Result<Vec<u8>> {
+    let err = |e: String| LearnError::Model {
+        path: PathBuf::from("<memory>"),
+        message: e,
+    };
     let mut store = SafetensorsStore::from_bytes(None).metadata("format", "tarmac.ego.v1");
-    model.save_into(&mut store).map_err(|e| LearnError::Model {
-        path: PathBuf::from("<memory>"),
-        message: e.to_string(),
-    })?;
-    store.get_bytes().map_err(|e| LearnError::Model {
-        path: PathBuf::from("<memory>"),
-        message: e.to_string(),
-    })
+    model
+        .save_into(&mut store)
+        .map_err(|e| err(e.to_string()))?;
+    store.get_bytes().map_err(|e| err(e.to_string()))
 }
 
-/// Loads parameters from safetensors `bytes` (read from `path`) into `model`, requiring all four
-/// tensors and finite, valid values.
-pub fn load_safetensors_into(model: &mut BurnBicycle, bytes: Vec<u8>, path: &Path) -> Result<()> {
+/// Loads parameters from safetensors `bytes` (read from `path`) into `model`, requiring every
+/// tensor the model has.
+pub fn load_safetensors_into<M: Module>(model: &mut M, bytes: Vec<u8>, path: &Path) -> Result<()> {
     let bad = |message: String| LearnError::Model {
         path: path.to_path_buf(),
         message,
@@ -198,27 +211,75 @@ pub fn load_safetensors_into(model: &mut BurnBicycle, bytes: Vec<u8>, path: &Pat
             applied.errors
         )));
     }
-    model
-        .to_plain(crate::DT)
-        .validate()
-        .map_err(|e| bad(e.to_string()))
+    Ok(())
 }
 
-/// Reads a model file: `.json` (the `KinematicBicycle` serde form) or `.safetensors`.
-pub fn load_model_file(path: &Path) -> Result<KinematicBicycle> {
-    let model: KinematicBicycle = if path.extension().is_some_and(|e| e == "safetensors") {
-        let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
-        let mut m = BurnBicycle::new(&KinematicBicycle::default(), &Device::flex());
-        load_safetensors_into(&mut m, bytes, path)?;
-        m.to_plain(crate::DT)
-    } else {
-        read_json(path)?
-    };
-    model.validate().map_err(|e| LearnError::Model {
+/// A model file that [`load_model_file`] read: the bicycle, or the bicycle with a residual.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LoadedModel {
+    /// `ego.json` / `ego.safetensors`.
+    Bicycle(KinematicBicycle),
+    /// `ego_residual.json` / `ego_residual.safetensors`.
+    Residual(ResidualBicycle),
+}
+
+fn model_error(path: &Path, message: String) -> LearnError {
+    LearnError::Model {
         path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    Ok(model)
+        message,
+    }
+}
+
+/// Reads a model file: `.json` (a [`KinematicBicycle`] or a [`ResidualBicycle`]) or
+/// `.safetensors` (a bicycle, or a residual model when the name contains `residual`); checks the
+/// values.
+pub fn load_model_file(path: &Path) -> Result<LoadedModel> {
+    let is_st = path.extension().is_some_and(|e| e == "safetensors");
+    let residual_name = path
+        .file_name()
+        .is_some_and(|n| n.to_string_lossy().contains("residual"));
+    let loaded = if is_st {
+        let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
+        let device = Device::flex();
+        if residual_name {
+            let init = ResidualBicycle {
+                bicycle: KinematicBicycle::default(),
+                residual: MlpWeights::init(0),
+            };
+            let mut m = BurnResidualBicycle::new(&init, &device);
+            load_safetensors_into(&mut m, bytes, path)?;
+            LoadedModel::Residual(m.to_plain(crate::DT))
+        } else {
+            let mut m = BurnBicycle::new(&KinematicBicycle::default(), &device);
+            load_safetensors_into(&mut m, bytes, path)?;
+            LoadedModel::Bicycle(m.to_plain(crate::DT))
+        }
+    } else {
+        let value: serde_json::Value = read_json(path)?;
+        let parsed = if value.get("residual").is_some() {
+            serde_json::from_value(value).map(LoadedModel::Residual)
+        } else {
+            serde_json::from_value(value).map(LoadedModel::Bicycle)
+        };
+        parsed.map_err(|source| LearnError::Json {
+            path: path.to_path_buf(),
+            source,
+        })?
+    };
+    let (bicycle, mlp_ok) = match &loaded {
+        LoadedModel::Bicycle(b) => (b, true),
+        LoadedModel::Residual(r) => (&r.bicycle, r.residual.is_valid()),
+    };
+    bicycle
+        .validate()
+        .map_err(|e| model_error(path, e.to_string()))?;
+    if !mlp_ok {
+        return Err(model_error(
+            path,
+            "residual MLP weights have wrong sizes or non-finite values".into(),
+        ));
+    }
+    Ok(loaded)
 }
 
 /// Writes `model` as `ego.json` + `ego.safetensors` into `dir` (atomically).
@@ -228,28 +289,103 @@ pub fn save_model(dir: &Path, model: &KinematicBicycle) -> Result<()> {
     write_atomic(&dir.join("ego.safetensors"), &model_to_safetensors(&burn)?)
 }
 
-/// Packs windows `idx` into tensors: start `[B, 4]`, actions `[B, T, 2]`, targets `[B, T, 4]`.
-fn batch_tensors(
-    ws: &[Window],
-    idx: &[usize],
-    device: &Device,
-) -> (Tensor<2>, Tensor<3>, Tensor<3>) {
+/// Writes a residual model as `ego_residual.json` + `ego_residual.safetensors` into `dir`.
+pub fn save_residual_model(dir: &Path, model: &ResidualBicycle) -> Result<()> {
+    write_json_atomic(&dir.join("ego_residual.json"), model)?;
+    let burn = BurnResidualBicycle::new(model, &Device::flex());
+    write_atomic(
+        &dir.join("ego_residual.safetensors"),
+        &model_to_safetensors(&burn)?,
+    )
+}
+
+/// What the trainer needs from a model kind beyond [`BurnEgo`].
+trait Fittable: BurnEgo {
+    /// The initial model of `config` on `device`.
+    fn initial(config: &TrainConfig, device: &Device) -> Self;
+    /// Whether the parameters are still usable (finite, positive wheelbase, ...).
+    fn check(&self, dt: f64) -> std::result::Result<(), String>;
+    /// Writes the output model files into `dir`; returns the JSON file's path.
+    fn save(&self, dir: &Path, dt: f64) -> Result<PathBuf>;
+}
+
+impl Fittable for BurnBicycle {
+    fn initial(config: &TrainConfig, device: &Device) -> Self {
+        BurnBicycle::new(&config.init, device)
+    }
+    fn check(&self, dt: f64) -> std::result::Result<(), String> {
+        self.to_plain(dt).validate().map_err(|e| e.to_string())
+    }
+    fn save(&self, dir: &Path, dt: f64) -> Result<PathBuf> {
+        save_model(dir, &self.to_plain(dt))?;
+        Ok(dir.join("ego.json"))
+    }
+}
+
+impl Fittable for BurnResidualBicycle {
+    fn initial(config: &TrainConfig, device: &Device) -> Self {
+        let init = ResidualBicycle {
+            bicycle: config.init,
+            residual: MlpWeights::init(config.seed),
+        };
+        BurnResidualBicycle::new(&init, device)
+    }
+    fn check(&self, dt: f64) -> std::result::Result<(), String> {
+        let plain = self.to_plain(dt);
+        plain.bicycle.validate().map_err(|e| e.to_string())?;
+        if plain.residual.is_valid() {
+            Ok(())
+        } else {
+            Err("residual weights became non-finite".into())
+        }
+    }
+    fn save(&self, dir: &Path, dt: f64) -> Result<PathBuf> {
+        save_residual_model(dir, &self.to_plain(dt))?;
+        Ok(dir.join("ego_residual.json"))
+    }
+}
+
+/// A batch as tensors: start `[B, 4]`, past actions `[B, K, 2]`, actions `[B, T, 2]`, targets
+/// `[B, T, 4]`.
+struct Batch {
+    start: Tensor<2>,
+    past: Tensor<3>,
+    actions: Tensor<3>,
+    targets: Tensor<3>,
+}
+
+impl Batch {
+    /// Mean `J` of `model` on the batch.
+    fn loss<M: BurnEgo>(self, model: &M, dt: f64) -> Tensor<1> {
+        unrolled_l1(
+            model.unroll(self.start, self.past, self.actions, dt),
+            self.targets,
+        )
+    }
+}
+
+/// Packs windows `idx` into a [`Batch`].
+fn batch_tensors(ws: &[Window], idx: &[usize], device: &Device) -> Batch {
     let b = idx.len();
     let t = ws[idx[0]].actions.len();
+    let k = ws[idx[0]].past.len();
+    let mut p = Vec::with_capacity(b * k * 2);
     let mut s = Vec::with_capacity(b * 4);
     let mut a = Vec::with_capacity(b * t * 2);
     let mut y = Vec::with_capacity(b * t * 4);
     for &i in idx {
         let w = &ws[i];
         s.extend(w.start.iter().map(|&v| v as f32));
+        p.extend(w.past.iter().flatten().map(|&v| v as f32));
         a.extend(w.actions.iter().flatten().map(|&v| v as f32));
         y.extend(w.targets.iter().flatten().map(|&v| v as f32));
     }
-    (
-        Tensor::from_data(TensorData::new(s, [b, 4]), device),
-        Tensor::from_data(TensorData::new(a, [b, t, 2]), device),
-        Tensor::from_data(TensorData::new(y, [b, t, 4]), device),
-    )
+    Batch {
+        start: Tensor::from_data(TensorData::new(s, [b, 4]), device),
+        past: Tensor::from_data(TensorData::new(p, [b, k, 2]), device),
+        actions: Tensor::from_data(TensorData::new(a, [b, t, 2]), device),
+        targets: Tensor::from_data(TensorData::new(y, [b, t, 4]), device),
+    }
 }
 
 /// Mean over the batch of `J` (eq. 4.13–4.17) for predictions and targets `[B, T, 4]`.
@@ -265,38 +401,42 @@ fn unrolled_l1(pred: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
 }
 
 /// Mean `J` over `ws` without gradients (batched).
-fn mean_loss(model: &BurnBicycle, ws: &[Window], dt: f64, device: &Device) -> f64 {
+fn mean_loss<M: BurnEgo>(model: &M, ws: &[Window], dt: f64, device: &Device) -> f64 {
     if ws.is_empty() {
         return 0.0;
     }
     let idx: Vec<usize> = (0..ws.len()).collect();
     let mut total = 0.0;
     for chunk in idx.chunks(4096) {
-        let (s, a, y) = batch_tensors(ws, chunk, device);
-        let l = unrolled_l1(model.unroll(s, a, dt), y).into_scalar::<f32>();
+        let l = batch_tensors(ws, chunk, device)
+            .loss(model, dt)
+            .into_scalar::<f32>();
         total += f64::from(l) * chunk.len() as f64;
     }
     total / ws.len() as f64
 }
 
 /// A fitting run in progress.
-struct Run {
+struct Run<M: Fittable> {
     config: TrainConfig,
     device: Device,
-    model: BurnBicycle,
+    model: M,
     optim: ModuleOptimizer,
     history: Vec<EpochLog>,
+    /// The best model so far: epoch and safetensors bytes.
+    best: Option<(usize, Vec<u8>)>,
 }
 
-impl Run {
+impl<M: Fittable> Run<M> {
     fn fresh(config: &TrainConfig) -> Self {
         let device = Device::flex().autodiff();
         Self {
             config: config.clone(),
-            model: BurnBicycle::new(&config.init, &device),
+            model: M::initial(config, &device),
             optim: AdamConfig::new().init(),
             device,
             history: Vec::new(),
+            best: None,
         }
     }
 
@@ -309,30 +449,32 @@ impl Run {
             ..state.config.clone()
         };
         if same != *config {
-            return Err(LearnError::Model {
-                path: state_path,
-                message: "the checkpoint was trained with a different configuration; \
-                          pass the same --config (or none) to resume"
+            return Err(model_error(
+                &state_path,
+                "the checkpoint was trained with a different configuration; \
+                 pass the same --config (or none) to resume"
                     .into(),
-            });
+            ));
         }
-        if state.epochs_done > config.epochs {
-            return Err(LearnError::Model {
-                path: state_path,
-                message: format!(
-                    "the checkpoint has {} epochs, more than the {} asked for",
-                    state.epochs_done, config.epochs
+        if state.epochs_done > config.epochs || state.history.len() != state.epochs_done {
+            return Err(model_error(
+                &state_path,
+                format!(
+                    "the checkpoint has {} epochs ({} logged), the run asks for {}",
+                    state.epochs_done,
+                    state.history.len(),
+                    config.epochs
                 ),
-            });
+            ));
         }
         let read_checked = |file: &str, want: &str| -> Result<Vec<u8>> {
             let path = dir.join(file);
             let bytes = std::fs::read(&path).map_err(|e| LearnError::io(&path, e))?;
             if fnv1a(&bytes) != want {
-                return Err(LearnError::Model {
-                    path,
-                    message: "checksum mismatch (truncated or corrupted checkpoint)".into(),
-                });
+                return Err(model_error(
+                    &path,
+                    "checksum mismatch (truncated or corrupted checkpoint)".into(),
+                ));
             }
             Ok(bytes)
         };
@@ -343,63 +485,81 @@ impl Run {
         run.optim = AdamConfig::new()
             .init()
             .from_bytes(burn::tensor::Bytes::from_bytes_vec(optim_bytes))
-            .map_err(|e| LearnError::Model {
-                path: dir.join(&state.optim_file),
-                message: e.to_string(),
-            })?;
-        if state.history.len() != state.epochs_done {
-            return Err(LearnError::Model {
-                path: state_path,
-                message: "history does not match epochs_done".into(),
-            });
-        }
+            .map_err(|e| model_error(&dir.join(&state.optim_file), e.to_string()))?;
+        let best_bytes = read_checked(&state.best_file, &state.best_fnv1a)?;
+        run.best = Some((state.best_epoch, best_bytes));
         run.history = state.history;
         Ok(run)
     }
 
     fn checkpoint(&self, dir: &Path) -> Result<()> {
         let e = self.history.len();
+        let Some((best_epoch, best_bytes)) = &self.best else {
+            return Ok(());
+        };
         let model_file = format!("model-e{e:04}.safetensors");
         let optim_file = format!("optim-e{e:04}.bpk");
+        let best_file = format!("best-e{best_epoch:04}.safetensors");
         let model_bytes = model_to_safetensors(&self.model)?;
         let optim_bytes: Vec<u8> = self
             .optim
             .into_bytes()
-            .map_err(|err| LearnError::Model {
-                path: dir.join(&optim_file),
-                message: err.to_string(),
-            })?
+            .map_err(|err| model_error(&dir.join(&optim_file), err.to_string()))?
             .to_vec();
         write_atomic(&dir.join(&model_file), &model_bytes)?;
         write_atomic(&dir.join(&optim_file), &optim_bytes)?;
+        write_atomic(&dir.join(&best_file), best_bytes)?;
         let state = CheckpointState {
             config: self.config.clone(),
             epochs_done: e,
             model_fnv1a: fnv1a(&model_bytes),
-            model_file,
+            model_file: model_file.clone(),
             optim_fnv1a: fnv1a(&optim_bytes),
-            optim_file,
+            optim_file: optim_file.clone(),
+            best_epoch: *best_epoch,
+            best_fnv1a: fnv1a(best_bytes),
+            best_file: best_file.clone(),
             history: self.history.clone(),
         };
         write_json_atomic(&dir.join("state.json"), &state)?;
-        // The previous epoch's files are superseded once state.json points at the new ones.
-        if e > 1 {
-            for old in [
-                format!("model-e{:04}.safetensors", e - 1),
-                format!("optim-e{:04}.bpk", e - 1),
-            ] {
-                let _ = std::fs::remove_file(dir.join(old));
+        // Files that state.json no longer names are superseded.
+        let keep = [model_file, optim_file, best_file, "state.json".to_string()];
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            for entry in entries.flatten() {
+                let name = entry.file_name().to_string_lossy().into_owned();
+                let ours = name.starts_with("model-e")
+                    || name.starts_with("optim-e")
+                    || name.starts_with("best-e");
+                if ours && !keep.contains(&name) {
+                    // Best effort: a stale checkpoint file is harmless.
+                    let _ = std::fs::remove_file(entry.path());
+                }
             }
         }
         Ok(())
     }
 }
 
-/// Fits the ego model on `data`'s training split, writing results and checkpoints under `out`.
+/// Fits the ego model (the bicycle, or bicycle + residual with `config.residual`) on `data`'s
+/// training split, writing results and checkpoints under `out`.
 ///
-/// With `resume`, continues from `out/checkpoint` (which must exist and match `config`);
-/// `progress` is called after every batch. Stops after `config.epochs` epochs in total.
+/// With `resume`, continues from `out/checkpoint` (which must exist and match `config`, except
+/// for a larger `epochs`); `progress` is called after every batch.
 pub fn train(
+    data: &Dataset,
+    out: &Path,
+    config: &TrainConfig,
+    resume: bool,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<TrainReport> {
+    if config.residual {
+        fit::<BurnResidualBicycle>(data, out, config, resume, progress)
+    } else {
+        fit::<BurnBicycle>(data, out, config, resume, progress)
+    }
+}
+
+fn fit<M: Fittable>(
     data: &Dataset,
     out: &Path,
     config: &TrainConfig,
@@ -424,9 +584,9 @@ pub fn train(
     }
     let ckpt = out.join("checkpoint");
     let mut run = if resume {
-        Run::resume(&ckpt, config)?
+        Run::<M>::resume(&ckpt, config)?
     } else {
-        Run::fresh(config)
+        Run::<M>::fresh(config)
     };
     let batches = train_w.len().div_ceil(config.batch_size);
     let started = Instant::now();
@@ -439,8 +599,7 @@ pub fn train(
         order.shuffle(&mut rng);
         let mut epoch_loss = 0.0;
         for (bi, idx) in order.chunks(config.batch_size).enumerate() {
-            let (s, a, y) = batch_tensors(&train_w, idx, &run.device);
-            let loss = unrolled_l1(run.model.unroll(s, a, dt), y);
+            let loss = batch_tensors(&train_w, idx, &run.device).loss(&run.model, dt);
             let value = f64::from(loss.clone().into_scalar::<f32>());
             let step = (epoch - 1) * batches + bi;
             if !value.is_finite() {
@@ -461,47 +620,50 @@ pub fn train(
                 loss: value,
             });
         }
-        let params = run.model.to_plain(dt);
-        if params.validate().is_err() {
-            return Err(LearnError::Diverged {
+        run.model
+            .check(dt)
+            .map_err(|message| LearnError::Diverged {
                 step: epoch * batches,
-                message: format!("parameters became invalid: {params:?}"),
-            });
-        }
+                message,
+            })?;
         let val_loss = mean_loss(&run.model.valid(), &val_w, dt, &Device::flex());
+        let improved = match (
+            &run.best,
+            run.history.iter().map(|h| h.val_loss).reduce(f64::min),
+        ) {
+            (None, _) | (_, None) => true,
+            (Some(_), Some(best)) => val_w.is_empty() || val_loss < best,
+        };
         run.history.push(EpochLog {
             epoch,
             train_loss: epoch_loss / train_w.len() as f64,
             val_loss,
-            params,
+            params: run.model.bicycle().to_plain(dt),
         });
+        if improved {
+            run.best = Some((epoch, model_to_safetensors(&run.model)?));
+        }
         run.checkpoint(&ckpt)?;
     }
     let elapsed = started.elapsed().as_secs_f64();
-    let best_log = run
-        .history
-        .iter()
-        .min_by(|a, b| a.val_loss.total_cmp(&b.val_loss))
-        .cloned()
-        .ok_or_else(|| LearnError::Dataset {
+    let Some((best_epoch, best_bytes)) = run.best.take() else {
+        return Err(LearnError::Dataset {
             path: data.dir.clone(),
             message: "no epoch was trained".into(),
-        })?;
-    // Without validation data every val_loss is 0 and the last epoch is taken.
-    let best_log = if val_w.is_empty() {
-        run.history.last().cloned().unwrap_or(best_log)
-    } else {
-        best_log
+        });
     };
-    save_model(out, &best_log.params)?;
+    let mut best = M::initial(config, &Device::flex());
+    load_safetensors_into(&mut best, best_bytes, &ckpt.join("state.json"))?;
+    let model_file = best.save(out, dt)?;
     let report = TrainReport {
         config: config.clone(),
         data: data.dir.clone(),
         train_windows: train_w.len(),
         val_windows: val_w.len(),
         history: run.history,
-        best: best_log.params,
-        best_epoch: best_log.epoch,
+        best: best.bicycle().to_plain(dt),
+        best_epoch,
+        model_file,
         windows_per_s: if elapsed > 0.0 {
             windows_done as f64 / elapsed
         } else {
@@ -615,7 +777,11 @@ mod tests {
             eval.location_mae_m
         );
         assert!(dir.join("out/ego.json").is_file() && dir.join("out/ego.safetensors").is_file());
-        let loaded = load_model_file(&dir.join("out/ego.safetensors")).unwrap();
+        let LoadedModel::Bicycle(loaded) =
+            load_model_file(&dir.join("out/ego.safetensors")).unwrap()
+        else {
+            panic!("a bicycle file loads as a bicycle");
+        };
         assert!((loaded.wheelbase - got.wheelbase).abs() < 1e-5);
         std::fs::remove_dir_all(&dir).unwrap();
     }

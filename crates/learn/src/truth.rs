@@ -71,8 +71,8 @@ impl WorldTruth {
         Ok(Self::new(town, roads, planner, scenario))
     }
 
-    /// Builds a world seeded from `rng` with the ego at the start of a random route.
-    fn spawn(&self, rng: &mut ChaCha8Rng) -> Result<World> {
+    /// Builds a world seeded from `rng` with the ego at the start of a random route (at rest).
+    pub fn spawn(&self, rng: &mut ChaCha8Rng) -> Result<World> {
         let mut last = String::new();
         for _ in 0..ROUTE_TRIES {
             let seed: u64 = rng.random();
@@ -113,10 +113,13 @@ impl EgoTruth for WorldTruth {
 
     fn reset(&mut self, rng: &mut ChaCha8Rng) -> Result<[f64; 4]> {
         let world = self.spawn(rng)?;
-        let state = world.ego_state().map(world_state).ok_or_else(|| LearnError::Truth {
-            town: self.town.clone(),
-            message: "the world has no ego".into(),
-        })?;
+        let state = world
+            .ego_state()
+            .map(world_state)
+            .ok_or_else(|| LearnError::Truth {
+                town: self.town.clone(),
+                message: "the world has no ego".into(),
+            })?;
         self.world = Some(world);
         Ok(state)
     }

@@ -1,14 +1,19 @@
 //! `tarmac eval-ego --data DIR [--model FILE] [--json]`: location and rotation MAE of an ego model
-//! over a 10-step horizon on the train and test splits, by horizon, speed and steering (SPEC §9),
-//! and optionally the rollout figures of thesis Fig. 4.2 / 4.4.
+//! over a 10-step horizon on the train and test splits, by horizon, speed and steering (SPEC §9);
+//! optionally under the simulator expert's actions, and the figures of thesis Fig. 4.2, 4.4, 4.5.
 
 use std::path::PathBuf;
 
 use clap::Args;
-use tarmac_learn::data::{Dataset, Split};
-use tarmac_learn::eval::{evaluate, rollout, sequence_mae};
+use rand::SeedableRng;
+use tarmac_learn::data::{Dataset, Episode, Split, windows};
+use tarmac_learn::eval::{evaluate, metrics, rollout, sequence_mae};
 use tarmac_learn::plot::{plot_episode, plot_rollout};
-use tarmac_learn::train::load_model_file;
+use tarmac_learn::train::{LoadedModel, load_model_file};
+use tarmac_learn::truth::{WorldTruth, expert_episode};
+use tarmac_sim::scenario::Scenario;
+
+use crate::town::resolve_town;
 
 /// Arguments of `tarmac eval-ego`.
 #[derive(Args)]
@@ -16,15 +21,22 @@ pub struct EvalEgoArgs {
     /// Dataset directory (with manifest.json).
     #[arg(long)]
     data: PathBuf,
-    /// Model file (`ego.json` or `ego.safetensors`); defaults to the shipped
-    /// assets/models/ego/ego.json.
+    /// Model file (`ego.json`, `ego.safetensors`, `ego_residual.json`, ...); defaults to the
+    /// shipped assets/models/ego/ego.json.
     #[arg(long)]
     model: Option<PathBuf>,
     /// Main horizon in steps.
     #[arg(long, default_value_t = 10)]
     horizon: usize,
-    /// Also write figures into this directory: a test episode (Fig. 4.2) and a 3 s open-loop
-    /// rollout under its random actions (Fig. 4.4).
+    /// Also evaluate on this many episodes of the simulator's expert driving random routes
+    /// (realistic actions; 400 steps each) in --expert-town.
+    #[arg(long, default_value_t = 0)]
+    expert_episodes: usize,
+    /// Town of the expert episodes and of the expert rollout figure.
+    #[arg(long, default_value = "Town01")]
+    expert_town: String,
+    /// Write figures into this directory: the longest test episode (Fig. 4.2), a 3 s open-loop
+    /// rollout under its random actions (Fig. 4.4) and one under the expert's actions (Fig. 4.5).
     #[arg(long)]
     plots: Option<PathBuf>,
     /// Print one JSON object (`location_mae_m`, `rotation_mae`, `horizon`, `samples`, breakdowns)
@@ -33,39 +45,101 @@ pub struct EvalEgoArgs {
     json: bool,
 }
 
+/// Steps of each expert episode.
+const EXPERT_STEPS: usize = 400;
+/// Steps of the rollout figures (3 s).
+const ROLLOUT_STEPS: usize = 60;
+
+fn expert_episodes(town: &str, n: usize) -> anyhow::Result<Vec<Episode>> {
+    let xodr = resolve_town(town)?;
+    let truth = WorldTruth::load(town.to_string(), &xodr, Scenario::default())?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xe4be_27);
+    (0..n)
+        .map(|_| {
+            let mut world = truth.spawn(&mut rng)?;
+            Ok(expert_episode(&mut world, EXPERT_STEPS))
+        })
+        .collect()
+}
+
+fn rollout_figure(
+    model: &LoadedModel,
+    ep: &Episode,
+    t0: usize,
+    dt: f64,
+    what: &str,
+    path: &std::path::Path,
+) -> anyhow::Result<()> {
+    let (truth, pred) = rollout(model, ep, t0, ROLLOUT_STEPS);
+    let (loc, rot) = sequence_mae(&truth, &pred);
+    plot_rollout(
+        &truth,
+        &pred,
+        dt,
+        &format!(
+            "ego model vs truth, {what}, {:.1} s open loop: location MAE {:.2} cm, rotation MAE {:.4}",
+            truth.len().saturating_sub(1) as f64 * dt,
+            loc * 100.0,
+            rot
+        ),
+        path,
+    )?;
+    Ok(())
+}
+
 /// Runs `tarmac eval-ego`.
 pub fn run(args: EvalEgoArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.horizon > 0, "--horizon must be positive");
     let model = match &args.model {
         Some(path) => load_model_file(path)?,
-        None => tarmac_learn::shipped_ego_model()?,
+        None => LoadedModel::Bicycle(tarmac_learn::shipped_ego_model()?),
     };
     let data = Dataset::load(&args.data)?;
-    let report = evaluate(&model, &data, args.horizon);
+    let mut report = evaluate(&model, &data, args.horizon);
     anyhow::ensure!(
         report.samples > 0,
         "{}: no test window of {} steps",
         args.data.display(),
         args.horizon
     );
+    let want_expert = args.expert_episodes.max(usize::from(args.plots.is_some()));
+    let experts = if want_expert > 0 {
+        expert_episodes(&args.expert_town, want_expert)?
+    } else {
+        Vec::new()
+    };
+    if args.expert_episodes > 0 {
+        let eps: Vec<&Episode> = experts.iter().collect();
+        report.expert = Some(metrics(&model, &windows(&eps, args.horizon)));
+    }
     if let Some(dir) = &args.plots {
-        let test = data.split(Split::Test);
         let dt = data.manifest.dt;
-        if let Some(ep) = test.iter().max_by_key(|e| e.len()) {
-            plot_episode(ep, dt, "random-action episode (test split)", &dir.join("episode.png"))?;
-            let (truth, pred) = rollout(&model, ep, 0, 60);
-            let (loc, rot) = sequence_mae(&truth, &pred);
-            plot_rollout(
-                &truth,
-                &pred,
+        if let Some(ep) = data.split(Split::Test).into_iter().max_by_key(|e| e.len()) {
+            plot_episode(
+                ep,
                 dt,
-                &format!(
-                    "ego model vs truth, random actions, {:.1} s open loop: location MAE {:.2} cm, rotation MAE {:.4}",
-                    (truth.len().saturating_sub(1)) as f64 * dt,
-                    loc * 100.0,
-                    rot
-                ),
+                "random-action episode (test split)",
+                &dir.join("episode.png"),
+            )?;
+            rollout_figure(
+                &model,
+                ep,
+                0,
+                dt,
+                "random actions",
                 &dir.join("rollout_random.png"),
+            )?;
+        }
+        if let Some(ep) = experts.first() {
+            // From 5 s in, when the expert is under way.
+            let t0 = 100.min(ep.transitions().saturating_sub(ROLLOUT_STEPS));
+            rollout_figure(
+                &model,
+                ep,
+                t0,
+                dt,
+                "expert actions",
+                &dir.join("rollout_expert.png"),
             )?;
         }
     }
@@ -73,6 +147,9 @@ pub fn run(args: EvalEgoArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         print!("{}", report.to_markdown());
+        if let Some(dir) = &args.plots {
+            println!("figures in {}", dir.display());
+        }
     }
     Ok(())
 }

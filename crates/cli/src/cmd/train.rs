@@ -57,7 +57,10 @@ fn ego(args: TrainEgoArgs) -> anyhow::Result<()> {
     );
     let report = train(&data, &args.out, &config, args.resume, &mut |p| {
         bar.set_position(p.epoch as u64 - 1);
-        bar.set_message(format!("batch {}/{} loss {:.4}", p.batch, p.batches, p.loss));
+        bar.set_message(format!(
+            "batch {}/{} loss {:.4}",
+            p.batch, p.batches, p.loss
+        ));
     })?;
     bar.finish_and_clear();
     if args.json {
@@ -80,7 +83,7 @@ fn ego(args: TrainEgoArgs) -> anyhow::Result<()> {
                 last.train_loss, last.val_loss, report.windows_per_s
             );
         }
-        println!("wrote {}", args.out.join("ego.json").display());
+        println!("wrote {}", report.model_file.display());
     }
     Ok(())
 }
