@@ -21,6 +21,9 @@ enum Command {
     /// Inspect and render road networks.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
+    /// Plan routes over the lane graph (A*): dense waypoints, commands, sparse targets.
+    #[command(subcommand)]
+    Route(cmd::route::RouteCommand),
     /// Drive one episode with an agent on a route (writes DIR/summary.json).
     Drive(cmd::drive::DriveArgs),
     /// Render bird's-eye-view frames of described scenes.
@@ -45,6 +48,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
+        Command::Route(c) => cmd::route::run(c),
         Command::Drive(a) => cmd::drive::run(a),
         Command::Bev(c) => cmd::bev::run(c),
         Command::Cost(c) => cmd::cost::run(c),

@@ -1,6 +1,8 @@
 //! One module per subcommand.
 
 pub mod map;
+pub mod route;
+pub mod bench_map;
 pub mod drive;
 pub mod bench_sim;
 pub mod bev;
