@@ -7,7 +7,8 @@
 //!   cover them; the map's convex-hull junction outline is not used because it also covers the kerb
 //!   corners between the arms;
 //! - every painted road mark (solid lines, and broken lines already cut into dashes by the map;
-//!   kerbs are not painted lines and are left out), stroked at `max(painted width, raster resolution)` so a line never falls between pixel
+//!   kerbs are not painted lines and are left out, and so are lines that do not run along a
+//!   driving lane, e.g. around parking bays), stroked at `max(painted width, raster resolution)` so a line never falls between pixel
 //!   centres and vanishes;
 //! - for each traffic light ([`LightSpec`]; by default [`default_lights`]), its governed lane areas
 //!   (the lanes starting at its stop lines, which in CARLA's towns are the junction's connecting
@@ -184,8 +185,11 @@ impl MapLayers {
             builder.fill_polygon(push_item(&mut items, Item::Lane(lane)), poly);
         }
         let marking = push_item(&mut items, Item::Marking);
+        let lane_items = driving.len() as u32;
         for m in &marks {
-            builder.stroke_polyline(marking, &m.points, m.width.max(res));
+            if borders_road(&builder, lane_items, &m.points) {
+                builder.stroke_polyline(marking, &m.points, m.width.max(res));
+            }
         }
         let mut lights = Vec::new();
         let mut light_index = HashMap::new();
@@ -253,6 +257,33 @@ impl MapLayers {
     pub fn num_lanes(&self) -> usize {
         self.num_lanes
     }
+}
+
+/// Offset (m) to either side of a painted line at which [`borders_road`] looks for a driving lane.
+const MARK_PROBE: f64 = 0.3;
+
+/// Whether the painted line `pts` runs along a driving lane: at at least half of its points, the
+/// point [`MARK_PROBE`] metres to its left or right lies in a driving lane (item ids below
+/// `lane_items`). Lines painted only between non-driving lanes (parking bays, shoulders, medians)
+/// are not lane markings of the BEV.
+fn borders_road(builder: &StaticRasterBuilder, lane_items: u32, pts: &[Pt]) -> bool {
+    let mut hits = 0;
+    for (k, p) in pts.iter().enumerate() {
+        let (a, b) = (pts[k.saturating_sub(1)], pts[(k + 1).min(pts.len() - 1)]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if len <= 0.0 {
+            continue;
+        }
+        let n = [
+            -(b[1] - a[1]) / len * MARK_PROBE,
+            (b[0] - a[0]) / len * MARK_PROBE,
+        ];
+        let on_road = |q: Pt| builder.items_at(q[0], q[1]).iter().any(|&i| i < lane_items);
+        if on_road([p[0] + n[0], p[1] + n[1]]) || on_road([p[0] - n[0], p[1] - n[1]]) {
+            hits += 1;
+        }
+    }
+    2 * hits >= pts.len()
 }
 
 /// Appends `item` and returns its raster item id.

@@ -280,6 +280,11 @@ impl StaticRasterBuilder {
         self.rasterizer = rz;
     }
 
+    /// The items already drawn at world point `(x, y)` (empty outside the grid).
+    pub fn items_at(&self, x: f64, y: f64) -> &[u32] {
+        &self.raster.classes[self.raster.class_at(x, y) as usize]
+    }
+
     /// The finished raster; fails when the shapes produced more than 65,535 distinct classes.
     pub fn build(self) -> Result<StaticRaster> {
         match self.error {
