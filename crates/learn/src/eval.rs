@@ -180,6 +180,32 @@ pub fn rollout<M: Predictor>(
     (truth, pred)
 }
 
+/// The start step of the `steps`-long stretch of `ep` with the most turning, and that turning
+/// (sum of absolute heading changes, rad), for rollout figures that show more than a straight
+/// line.
+pub fn most_turning_start(ep: &crate::data::Episode, steps: usize) -> (usize, f64) {
+    let yaw = ep.states.column(2);
+    let turn: Vec<f64> = (1..ep.len())
+        .map(|t| {
+            let d = yaw[t] - yaw[t - 1];
+            d.sin().atan2(d.cos()).abs()
+        })
+        .collect();
+    if turn.len() <= steps {
+        return (0, turn.iter().sum());
+    }
+    let mut window: f64 = turn[..steps].iter().sum();
+    let (mut best, mut best_t) = (window, 0);
+    for t in 1..=turn.len() - steps {
+        window += turn[t + steps - 1] - turn[t - 1];
+        if window > best {
+            best = window;
+            best_t = t;
+        }
+    }
+    (best_t, best)
+}
+
 /// Location and rotation MAE (as in [`Metrics`]) between two equally long state sequences,
 /// skipping the shared first state.
 pub fn sequence_mae(truth: &[[f64; 4]], pred: &[[f64; 4]]) -> (f64, f64) {
@@ -438,5 +464,20 @@ mod tests {
         assert_eq!(band_of(&SPEED_BANDS, 3.0), 1);
         assert_eq!(band_of(&SPEED_BANDS, 30.0), 4);
         assert_eq!(band_label(&SPEED_BANDS, 4, " m/s", ""), "≥12 m/s");
+        let ep = crate::data::Episode {
+            states: ndarray::Array2::from_shape_fn((30, 4), |(i, j)| {
+                if j == 2 && (10..15).contains(&i) {
+                    0.1 * (i - 9) as f64
+                } else if j == 2 && i >= 15 {
+                    0.6
+                } else {
+                    0.0
+                }
+            }),
+            actions: ndarray::Array2::zeros((30, 2)),
+            controls: ndarray::Array2::zeros((30, 3)),
+            collided: false,
+        };
+        assert_eq!(most_turning_start(&ep, 5).0, 9);
     }
 }

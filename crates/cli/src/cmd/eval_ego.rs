@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use clap::Args;
 use rand::SeedableRng;
 use tarmac_learn::data::{Dataset, Episode, Split, windows};
-use tarmac_learn::eval::{evaluate, metrics, rollout, sequence_mae};
+use tarmac_learn::eval::{evaluate, metrics, most_turning_start, rollout, sequence_mae};
 use tarmac_learn::plot::{plot_episode, plot_rollout};
 use tarmac_learn::train::{LoadedModel, load_model_file};
 use tarmac_learn::truth::{WorldTruth, expert_episode};
@@ -36,7 +36,9 @@ pub struct EvalEgoArgs {
     #[arg(long, default_value = "Town01")]
     expert_town: String,
     /// Write figures into this directory: the longest test episode (Fig. 4.2), a 3 s open-loop
-    /// rollout under its random actions (Fig. 4.4) and one under the expert's actions (Fig. 4.5).
+    /// rollout under its random actions (Fig. 4.4) and one under the expert's actions (Fig. 4.5),
+    /// each over the stretch with the most turning (among the test episodes, and among at least 5
+    /// expert episodes).
     #[arg(long)]
     plots: Option<PathBuf>,
     /// Print one JSON object (`location_mae_m`, `rotation_mae`, `horizon`, `samples`, breakdowns)
@@ -47,13 +49,17 @@ pub struct EvalEgoArgs {
 
 /// Steps of each expert episode.
 const EXPERT_STEPS: usize = 400;
+/// Expert episodes searched for the expert rollout figure.
+const PLOT_EXPERT_EPISODES: usize = 5;
+/// Seed of the expert episodes' routes and traffic.
+const EXPERT_SEED: u64 = 0x00e4_be27;
 /// Steps of the rollout figures (3 s).
 const ROLLOUT_STEPS: usize = 60;
 
 fn expert_episodes(town: &str, n: usize) -> anyhow::Result<Vec<Episode>> {
     let xodr = resolve_town(town)?;
     let truth = WorldTruth::load(town.to_string(), &xodr, Scenario::default())?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xe4be_27);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(EXPERT_SEED);
     (0..n)
         .map(|_| {
             let mut world = truth.spawn(&mut rng)?;
@@ -87,6 +93,16 @@ fn rollout_figure(
     Ok(())
 }
 
+/// The episode and start of the `ROLLOUT_STEPS` stretch with the most turning among `eps`.
+fn most_turning<'a>(eps: impl Iterator<Item = &'a Episode>) -> Option<(&'a Episode, usize)> {
+    eps.map(|ep| {
+        let (t0, turn) = most_turning_start(ep, ROLLOUT_STEPS);
+        (ep, t0, turn)
+    })
+    .max_by(|a, b| a.2.total_cmp(&b.2))
+    .map(|(ep, t0, _)| (ep, t0))
+}
+
 /// Runs `tarmac eval-ego`.
 pub fn run(args: EvalEgoArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.horizon > 0, "--horizon must be positive");
@@ -102,7 +118,11 @@ pub fn run(args: EvalEgoArgs) -> anyhow::Result<()> {
         args.data.display(),
         args.horizon
     );
-    let want_expert = args.expert_episodes.max(usize::from(args.plots.is_some()));
+    let want_expert = if args.plots.is_some() {
+        args.expert_episodes.max(PLOT_EXPERT_EPISODES)
+    } else {
+        args.expert_episodes
+    };
     let experts = if want_expert > 0 {
         expert_episodes(&args.expert_town, want_expert)?
     } else {
@@ -114,25 +134,26 @@ pub fn run(args: EvalEgoArgs) -> anyhow::Result<()> {
     }
     if let Some(dir) = &args.plots {
         let dt = data.manifest.dt;
-        if let Some(ep) = data.split(Split::Test).into_iter().max_by_key(|e| e.len()) {
+        let test = data.split(Split::Test);
+        if let Some(ep) = test.iter().max_by_key(|e| e.len()) {
             plot_episode(
                 ep,
                 dt,
                 "random-action episode (test split)",
                 &dir.join("episode.png"),
             )?;
+        }
+        if let Some((ep, t0)) = most_turning(test.iter().copied()) {
             rollout_figure(
                 &model,
                 ep,
-                0,
+                t0,
                 dt,
                 "random actions",
                 &dir.join("rollout_random.png"),
             )?;
         }
-        if let Some(ep) = experts.first() {
-            // From 5 s in, when the expert is under way.
-            let t0 = 100.min(ep.transitions().saturating_sub(ROLLOUT_STEPS));
+        if let Some((ep, t0)) = most_turning(experts.iter()) {
             rollout_figure(
                 &model,
                 ep,
