@@ -219,6 +219,46 @@ impl Agent for Expert {
             }
         }
 
+        // Any red or yellow stop line the route crosses ahead (also those of overlapping lanes
+        // that are not the route's own, which the red-light check counts too).
+        for (light, state) in world.lights() {
+            if !state.is_stop() {
+                continue;
+            }
+            for sl in &light.stop_lines {
+                let mid = [
+                    0.5 * (sl.left[0] + sl.right[0]),
+                    0.5 * (sl.left[1] + sl.right[1]),
+                ];
+                if (mid[0] - ego.x).hypot(mid[1] - ego.y) > 50.0 || (sl.yaw - ego.yaw).cos() < 0.0 {
+                    continue;
+                }
+                let front = [ego.x + cy * half_len, ego.y + sy * half_len];
+                let mut prev = front;
+                for pt in &pts[loc.index..] {
+                    let d = pt.dist - here;
+                    if d > 50.0 {
+                        break;
+                    }
+                    let cur = [
+                        pt.x + pt.yaw.cos() * half_len,
+                        pt.y + pt.yaw.sin() * half_len,
+                    ];
+                    if crate::world::segments_cross(prev, cur, sl.left, sl.right) {
+                        let stop_gap = d;
+                        let stop = state == crate::lights::LightState::Red
+                            || stop_gap > v * v / (2.0 * 3.5);
+                        if stop && stop_gap < gap {
+                            gap = stop_gap.max(0.0);
+                            v_lead = 0.0;
+                        }
+                        break;
+                    }
+                    prev = cur;
+                }
+            }
+        }
+
         let a = idm(v, v_allowed, gap, v_lead).clamp(-8.0, ACCEL);
         // Pedals through the vehicle's force map.
         let resist =

@@ -350,6 +350,34 @@ impl Roads {
             });
         }
 
+        // Junction lanes leaving an incoming lane whose other junction lanes have a light share
+        // it (Town03 puts some right-turn lanes in a separate, controller-less junction whose
+        // entry coincides with the lit one's stop line).
+        for p in 0..lanes.len() {
+            if lanes[p].junction.is_some() {
+                continue;
+            }
+            let succ = lanes[p].successors.clone();
+            let Some(light) = succ.iter().find_map(|&q| lanes[q as usize].light) else {
+                continue;
+            };
+            for &q in &succ {
+                let lane = &mut lanes[q as usize];
+                if lane.junction.is_some() && lane.light.is_none() {
+                    lane.light = Some(light);
+                    let p0 = lane.points[0];
+                    let (sn, cs) = p0.yaw.sin_cos();
+                    let hw = 0.5 * p0.width;
+                    lights[light as usize].stop_lines.push(StopLine {
+                        lane: q,
+                        left: [p0.x - sn * hw, p0.y + cs * hw],
+                        right: [p0.x + sn * hw, p0.y - cs * hw],
+                        yaw: p0.yaw,
+                    });
+                }
+            }
+        }
+
         // Sidewalks.
         let mut side_index = vec![None; net.num_lanes()];
         let mut sidewalks = Vec::new();
