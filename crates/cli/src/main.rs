@@ -21,11 +21,11 @@ enum Command {
     /// Inspect and render road networks.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
+    /// Drive one episode with an agent on a route (writes DIR/summary.json).
+    Drive(cmd::drive::DriveArgs),
     /// Plan routes over the lane graph (A*): dense waypoints, commands, sparse targets.
     #[command(subcommand)]
     Route(cmd::route::RouteCommand),
-    /// Drive one episode with an agent on a route (writes DIR/summary.json).
-    Drive(cmd::drive::DriveArgs),
     /// Render bird's-eye-view frames of described scenes.
     #[command(subcommand)]
     Bev(cmd::bev::BevCommand),
@@ -42,20 +42,24 @@ enum Command {
     Train(cmd::train::TrainCommand),
     /// Evaluate an ego forward model: location / rotation MAE over the horizon (SPEC §9).
     EvalEgo(cmd::eval_ego::EvalEgoArgs),
+    /// Benchmark a hot path; `--json` prints one object per result.
+    Bench(cmd::bench::BenchArgs),
 }
 
 fn main() -> std::process::ExitCode {
+    restore_default_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
-        Command::Route(c) => cmd::route::run(c),
         Command::Drive(a) => cmd::drive::run(a),
+        Command::Route(c) => cmd::route::run(c),
         Command::Bev(c) => cmd::bev::run(c),
         Command::Cost(c) => cmd::cost::run(c),
         Command::Eval(c) => cmd::eval::run(c),
         Command::Collect(c) => cmd::collect::run(c),
         Command::Train(c) => cmd::train::run(c),
         Command::EvalEgo(c) => cmd::eval_ego::run(c),
+        Command::Bench(a) => cmd::bench::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -63,5 +67,15 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {err:#}");
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// Lets `tarmac … | head` end quietly, as other Unix tools do, instead of panicking in `println!`
+/// when the reader closes the pipe (Rust ignores SIGPIPE by default).
+fn restore_default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called first thing in `main`, before any thread exists; SIG_DFL is a valid handler.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }

@@ -7,10 +7,6 @@ use serde_json::json;
 /// `cost.eval` (µs per cost + gradient evaluation over T = 10), `mpc.control_step` (ms, 40 Adam
 /// iterations), `gradcem.control_step` (ms, 10 samples × 5 CEM × 8 gradient iterations) and
 /// `mpc.control_step.predicted_frames` (ms, 10 distinct frames instead of the repeated one).
-#[allow(
-    dead_code,
-    reason = "wired to `tarmac bench cost|mpc` by the bench command's owner"
-)]
 pub fn run() -> anyhow::Result<Vec<serde_json::Value>> {
     let results = tarmac_plan::bench::run()?;
     Ok(results

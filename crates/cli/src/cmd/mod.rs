@@ -1,10 +1,11 @@
 //! One module per subcommand.
 
+pub mod bench;
 pub mod map;
-pub mod route;
-pub mod bench_map;
 pub mod drive;
 pub mod bench_sim;
+pub mod route;
+pub mod bench_map;
 pub mod bev;
 pub mod bench_bev;
 pub mod cost;
