@@ -16,8 +16,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tarmac_sim::Control;
 
-use crate::data::{Episode, EpisodeEntry, MANIFEST_FORMAT, Manifest, assign_splits};
-use crate::error::Result;
+use crate::data::{Episode, EpisodeEntry, MANIFEST_FILE, MANIFEST_FORMAT, Manifest, assign_splits};
+use crate::error::{LearnError, Result};
 
 /// The ego "truth" that data collection drives: the simulator (or, in tests, a known model).
 pub trait EgoTruth {
@@ -132,14 +132,22 @@ pub fn collect_episode<T: EgoTruth>(
 }
 
 /// Collects `config.episodes` episodes into `out` (`episode_NNNN.npz` + `manifest.json`, all
-/// written atomically, the manifest last), calling `progress(done, total)` after each.
+/// written atomically, the manifest last), calling `progress(done, total)` after each. Refuses a
+/// directory that already holds a dataset, so an earlier set is never overwritten.
 pub fn collect<T: EgoTruth>(
     truth: &mut T,
     config: &CollectConfig,
     out: &Path,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Manifest> {
-    std::fs::create_dir_all(out).map_err(|e| crate::error::LearnError::io(out, e))?;
+    if out.join(MANIFEST_FILE).exists() {
+        return Err(LearnError::Dataset {
+            path: out.to_path_buf(),
+            message: "already holds a dataset (manifest.json); choose another output directory"
+                .into(),
+        });
+    }
+    std::fs::create_dir_all(out).map_err(|e| LearnError::io(out, e))?;
     let splits = assign_splits(config.episodes, config.seed);
     let mut entries = Vec::with_capacity(config.episodes);
     for (i, split) in splits.iter().enumerate() {
@@ -170,4 +178,61 @@ pub fn collect<T: EgoTruth>(
     };
     manifest.write(out)?;
     Ok(manifest)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::truth::PlaneTruth;
+
+    fn tmp(tag: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("tarmac-collect-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// One seed reproduces the whole set bit for bit; a second collection into the same
+    /// directory is refused; actions are held within the configured range.
+    #[test]
+    fn collection_is_reproducible_and_never_overwrites() {
+        let (a, b) = (tmp("a"), tmp("b"));
+        let config = CollectConfig {
+            episodes: 3,
+            seed: 11,
+            max_steps: 60,
+            ..CollectConfig::default()
+        };
+        collect(&mut PlaneTruth::default(), &config, &a, &mut |_, _| {}).unwrap();
+        collect(&mut PlaneTruth::default(), &config, &b, &mut |_, _| {}).unwrap();
+        for f in ["manifest.json", "episode_0000.npz", "episode_0002.npz"] {
+            assert_eq!(
+                std::fs::read(a.join(f)).unwrap(),
+                std::fs::read(b.join(f)).unwrap(),
+                "{f}"
+            );
+        }
+        let err = collect(&mut PlaneTruth::default(), &config, &a, &mut |_, _| {}).unwrap_err();
+        assert!(err.to_string().contains("already holds a dataset"), "{err}");
+        let ep = Episode::read_npz(&a.join("episode_0001.npz")).unwrap();
+        assert_eq!(ep.len(), 60);
+        // Runs of equal actions are between hold_min and hold_max long (the last may be cut).
+        let mut run = 1;
+        let mut runs = Vec::new();
+        for t in 1..ep.len() {
+            if ep.actions.row(t) == ep.actions.row(t - 1) {
+                run += 1;
+            } else {
+                runs.push(run);
+                run = 1;
+            }
+        }
+        assert!(!runs.is_empty());
+        assert!(
+            runs.iter()
+                .all(|&r| (config.hold_min..=config.hold_max).contains(&r)),
+            "{runs:?}"
+        );
+        std::fs::remove_dir_all(&a).unwrap();
+        std::fs::remove_dir_all(&b).unwrap();
+    }
 }

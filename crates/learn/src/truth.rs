@@ -258,3 +258,39 @@ impl EgoTruth for PlaneTruth {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::collect::{CollectConfig, collect_episode};
+
+    /// Random-action episodes in Town01 with traffic: the ego starts at rest on a lane, moves,
+    /// and an episode ends by the step limit, a collision or the route's end; the expert drives.
+    #[test]
+    fn world_truth_collects_on_town01() {
+        let xodr = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/maps/Town01.xodr");
+        let mut truth = WorldTruth::load(
+            "Town01".into(),
+            std::path::Path::new(xodr),
+            Scenario::default(),
+        )
+        .unwrap();
+        let config = CollectConfig {
+            max_steps: 120,
+            ..CollectConfig::default()
+        };
+        for seed in 0..3 {
+            let ep = collect_episode(&mut truth, &config, seed).unwrap();
+            assert!(ep.len() > 10 && ep.len() <= 120, "{}", ep.len());
+            assert_eq!(ep.states[[0, 3]], 0.0);
+            let moved = (ep.states[[ep.len() - 1, 0]] - ep.states[[0, 0]])
+                .hypot(ep.states[[ep.len() - 1, 1]] - ep.states[[0, 1]]);
+            assert!(moved > 0.5, "moved {moved} m");
+        }
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(4);
+        let mut world = truth.spawn(&mut rng).unwrap();
+        let ep = expert_episode(&mut world, 200);
+        assert!(ep.len() > 100);
+        assert!(ep.states[[ep.len() - 1, 3]] > 1.0, "the expert drives off");
+    }
+}
