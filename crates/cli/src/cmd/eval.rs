@@ -130,11 +130,10 @@ fn run_suite(a: RunArgs) -> Result<()> {
             "wall_s": wall_s,
             "out": out,
         });
-        println!("{v}");
-        return Ok(());
+        return emit(&format!("{v}\n"));
     }
-    println!(
-        "{agent} on {} ({} routes x {} seeds, {} traffic), shard {shard}: ran {}, skipped {} already done, of {} in this shard; {wall_s:.1} s",
+    let mut text = format!(
+        "{agent} on {} ({} routes x {} seeds, {} traffic), shard {shard}: ran {}, skipped {} already done, of {} in this shard; {wall_s:.1} s\n",
         suite.name,
         suite.routes.len(),
         seeds.len(),
@@ -143,34 +142,43 @@ fn run_suite(a: RunArgs) -> Result<()> {
         summary.skipped,
         summary.in_shard,
     );
-    println!("results: {}", out.join(RUNS_DIR).display());
+    text += &format!("results: {}\n", out.join(RUNS_DIR).display());
     if shard.count == 1 {
         let report = merge_dir(&out)?;
-        print!("{}", markdown(&report));
-        println!("tables: {}", out.join(RESULTS_MD).display());
+        text += &markdown(&report);
+        text += &format!("tables: {}\n", out.join(RESULTS_MD).display());
     } else {
-        println!(
-            "when every shard has finished: tarmac eval merge {}",
+        text += &format!(
+            "when every shard has finished: tarmac eval merge {}\n",
             out.display()
         );
     }
-    Ok(())
+    emit(&text)
 }
 
 fn merge(m: MergeArgs) -> Result<()> {
     let report = merge_dir(&m.dir)?;
     if m.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        emit(&format!("{}\n", serde_json::to_string_pretty(&report)?))
     } else {
-        print!("{}", markdown(&report));
-        println!(
-            "{} result files; wrote {}, {} and {} in {}",
+        emit(&format!(
+            "{}{} result files; wrote {}, {} and {} in {}\n",
+            markdown(&report),
             report.files,
             RESULTS_MD,
             RESULTS_CSV,
             RESULTS_JSON,
             m.dir.display()
-        );
+        ))
     }
-    Ok(())
+}
+
+/// Writes `text` to stdout; a closed pipe (`| head`) is not an error.
+fn emit(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
 }
