@@ -129,7 +129,12 @@ pub fn check_output_dir(out: &Path) -> Result<(), EvalError> {
             std::io::Error::new(std::io::ErrorKind::PermissionDenied, "write test failed"),
         )
     })?;
-    std::fs::remove_file(&probe).map_err(|e| EvalError::io("cannot remove", &probe, e))
+    match std::fs::remove_file(&probe) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            Err(EvalError::io("cannot remove", &probe, e))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// Runs this shard's missing tasks with `episode`, writing one result file per task.
