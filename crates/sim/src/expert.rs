@@ -41,6 +41,8 @@ pub struct Expert {
     route: Option<Arc<Route>>,
     speed_cap: Vec<f64>,
     progress: usize,
+    /// The stop sign (index into `Roads::stop_signs`) it has already stopped for.
+    sign_done: Option<u32>,
 }
 
 impl Expert {
@@ -219,42 +221,60 @@ impl Agent for Expert {
             }
         }
 
-        // Any red or yellow stop line the route crosses ahead (also those of overlapping lanes
-        // that are not the route's own, which the red-light check counts too).
+        // Any red or yellow light's stop line, or stop sign's line, that the route crosses ahead
+        // (also those of overlapping lanes that are not the route's own: the infraction checks
+        // count them too). A stop sign is passed after standing still within 4 m of its line.
+        let front = [ego.x + cy * half_len, ego.y + sy * half_len];
+        let crossing = |sl: &crate::roads::StopLine| -> Option<f64> {
+            let mid = [
+                0.5 * (sl.left[0] + sl.right[0]),
+                0.5 * (sl.left[1] + sl.right[1]),
+            ];
+            if (mid[0] - ego.x).hypot(mid[1] - ego.y) > 50.0 || (sl.yaw - ego.yaw).cos() < 0.0 {
+                return None;
+            }
+            let mut prev = front;
+            for pt in &pts[loc.index..] {
+                let d = pt.dist - here;
+                if d > 50.0 {
+                    return None;
+                }
+                let cur = [
+                    pt.x + pt.yaw.cos() * half_len,
+                    pt.y + pt.yaw.sin() * half_len,
+                ];
+                if crate::world::segments_cross(prev, cur, sl.left, sl.right) {
+                    return Some(d.max(0.0));
+                }
+                prev = cur;
+            }
+            None
+        };
         for (light, state) in world.lights() {
             if !state.is_stop() {
                 continue;
             }
             for sl in &light.stop_lines {
-                let mid = [
-                    0.5 * (sl.left[0] + sl.right[0]),
-                    0.5 * (sl.left[1] + sl.right[1]),
-                ];
-                if (mid[0] - ego.x).hypot(mid[1] - ego.y) > 50.0 || (sl.yaw - ego.yaw).cos() < 0.0 {
-                    continue;
+                if let Some(d) = crossing(sl) {
+                    let stop = state == crate::lights::LightState::Red || d > v * v / (2.0 * 3.5);
+                    if stop && d < gap {
+                        gap = d;
+                        v_lead = 0.0;
+                    }
                 }
-                let front = [ego.x + cy * half_len, ego.y + sy * half_len];
-                let mut prev = front;
-                for pt in &pts[loc.index..] {
-                    let d = pt.dist - here;
-                    if d > 50.0 {
-                        break;
+            }
+        }
+        for (k, sign) in roads.stop_signs.iter().enumerate() {
+            let k = k as u32;
+            for sl in &sign.stop_lines {
+                if let Some(d) = crossing(sl) {
+                    if v < 0.1 && d < 4.0 {
+                        self.sign_done = Some(k);
                     }
-                    let cur = [
-                        pt.x + pt.yaw.cos() * half_len,
-                        pt.y + pt.yaw.sin() * half_len,
-                    ];
-                    if crate::world::segments_cross(prev, cur, sl.left, sl.right) {
-                        let stop_gap = d;
-                        let stop = state == crate::lights::LightState::Red
-                            || stop_gap > v * v / (2.0 * 3.5);
-                        if stop && stop_gap < gap {
-                            gap = stop_gap.max(0.0);
-                            v_lead = 0.0;
-                        }
-                        break;
+                    if self.sign_done != Some(k) && d < gap {
+                        gap = d;
+                        v_lead = 0.0;
                     }
-                    prev = cur;
                 }
             }
         }

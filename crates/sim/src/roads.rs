@@ -20,7 +20,7 @@
 
 use std::sync::Arc;
 
-use tarmac_map::{LaneId, LaneType, RoadNetwork};
+use tarmac_map::{LaneId, LaneType, RoadNetwork, SignalKind};
 
 /// Centrelines of two junction lanes closer than this (m) conflict: a vehicle width (2.1 m) plus
 /// margin.
@@ -66,6 +66,8 @@ pub struct Lane {
     pub speed_cap: f64,
     /// For junction lanes: the light `(index into Roads::lights)` governing entry, if any.
     pub light: Option<u32>,
+    /// Index into [`Roads::stop_signs`] of a stop sign at this lane's start, if any.
+    pub stop_sign: Option<u32>,
     /// For junction lanes: the other lanes of the same junction it conflicts with (sorted).
     pub conflicts: Vec<LaneIx>,
     /// Same-direction driving neighbours `(left, right)` a lane change may target, with whether
@@ -101,12 +103,24 @@ pub struct Light {
     pub group: u32,
     /// Its stop lines (one per governed junction lane).
     pub stop_lines: Vec<StopLine>,
+    /// Ids of the map's traffic-light signals that show this light's state (the keys the BEV
+    /// scene format uses); empty where the map has no signals (Town03, Town05).
+    pub signal_ids: Vec<String>,
+}
+
+/// A stop sign from the map: vehicles must come to a standstill before crossing its lines.
+#[derive(Debug, Clone)]
+pub struct StopSign {
+    /// The map's signal id.
+    pub id: String,
+    /// Its stop lines (the starts of the governed lanes).
+    pub stop_lines: Vec<StopLine>,
 }
 
 /// A junction's controller: which lights it cycles, in group order.
 #[derive(Debug, Clone)]
 pub struct ControllerInfo {
-    /// The map's junction index.
+    /// The map's junction index (`usize::MAX` for signals the map ties to no junction).
     pub junction: usize,
     /// Light indices, one per group.
     pub lights: Vec<u32>,
@@ -145,6 +159,8 @@ pub struct Roads {
     pub lights: Vec<Light>,
     /// Controllers.
     pub controllers: Vec<ControllerInfo>,
+    /// Stop signs.
+    pub stop_signs: Vec<StopSign>,
     /// Sidewalks.
     pub sidewalks: Vec<Sidewalk>,
     /// Total driving-lane length outside junctions, km.
@@ -231,6 +247,7 @@ impl Roads {
                 predecessors: Vec::new(),
                 junction: info.junction,
                 light: None,
+                stop_sign: None,
                 conflicts: Vec::new(),
                 change_targets: [None, None],
                 road: info.lane_ref.road,
@@ -299,7 +316,12 @@ impl Roads {
         // Lights: one controller per junction with ≥ 3 incoming roads, one group per road.
         let mut lights = Vec::new();
         let mut controllers = Vec::new();
+        let mut stop_signs = Vec::new();
+        let map_has_signals = net.signals().iter().any(|sig| !sig.stops.is_empty());
         for (j, members) in by_junction.iter().enumerate() {
+            if map_has_signals {
+                break;
+            }
             let mut incoming: Vec<usize> = Vec::new();
             for &m in members {
                 for &p in &lanes[m as usize].predecessors {
@@ -341,6 +363,7 @@ impl Roads {
                     controller,
                     group: g as u32,
                     stop_lines,
+                    signal_ids: Vec::new(),
                 });
                 group_lights.push(light_ix);
             }
@@ -348,6 +371,106 @@ impl Roads {
                 junction: j,
                 lights: group_lights,
             });
+        }
+
+        // The map's traffic-light signals show the state of the light that governs their lanes;
+        // signals on lanes no inferred light governs (junctions with fewer than three incoming
+        // roads) get a controller of their own per junction, one group per signal.
+        let stop_line_of = |lane: &Lane, q: LaneIx| {
+            let p0 = lane.points[0];
+            let (sn, cs) = p0.yaw.sin_cos();
+            let hw = 0.5 * p0.width;
+            StopLine {
+                lane: q,
+                left: [p0.x - sn * hw, p0.y + cs * hw],
+                right: [p0.x + sn * hw, p0.y - cs * hw],
+                yaw: p0.yaw,
+            }
+        };
+        let mut orphans: Vec<(Option<usize>, Option<usize>, usize)> = Vec::new();
+        for (si, sig) in net.signals().iter().enumerate() {
+            let governed: Vec<LaneIx> = sig
+                .stops
+                .iter()
+                .filter_map(|st| lane_index[st.lane.index()])
+                .collect();
+            match sig.kind {
+                SignalKind::TrafficLight => {
+                    match governed.iter().find_map(|&q| lanes[q as usize].light) {
+                        Some(l) => lights[l as usize].signal_ids.push(sig.id.clone()),
+                        None if !governed.is_empty() => {
+                            orphans.push((sig.junction, sig.controller, si))
+                        }
+                        None => {}
+                    }
+                }
+                SignalKind::Stop => {
+                    let k = stop_signs.len() as u32;
+                    let mut lines = Vec::new();
+                    for &q in &governed {
+                        if lanes[q as usize].light.is_none() {
+                            lanes[q as usize].stop_sign = Some(k);
+                            lines.push(stop_line_of(&lanes[q as usize], q));
+                        }
+                    }
+                    if !lines.is_empty() {
+                        stop_signs.push(StopSign {
+                            id: sig.id.clone(),
+                            stop_lines: lines,
+                        });
+                    }
+                }
+                SignalKind::Yield => {}
+            }
+        }
+        orphans.sort();
+        let mut k = 0;
+        while k < orphans.len() {
+            let junction = orphans[k].0;
+            let controller = controllers.len() as u32;
+            let mut group_lights: Vec<u32> = Vec::new();
+            while k < orphans.len() && orphans[k].0 == junction {
+                // Signals of one OpenDRIVE controller switch together: one group.
+                let group_controller = orphans[k].1;
+                let light_ix = lights.len() as u32;
+                let mut stop_lines = Vec::new();
+                let mut ids = Vec::new();
+                while k < orphans.len()
+                    && orphans[k].0 == junction
+                    && orphans[k].1 == group_controller
+                {
+                    let sig = &net.signals()[orphans[k].2];
+                    for st in &sig.stops {
+                        if let Some(q) = lane_index[st.lane.index()]
+                            && lanes[q as usize].light.is_none()
+                        {
+                            lanes[q as usize].light = Some(light_ix);
+                            stop_lines.push(stop_line_of(&lanes[q as usize], q));
+                        }
+                    }
+                    ids.push(sig.id.clone());
+                    k += 1;
+                    if group_controller.is_none() {
+                        break;
+                    }
+                }
+                if !stop_lines.is_empty() {
+                    lights.push(Light {
+                        id: format!("signal/{}", ids.join("+")),
+                        controller,
+                        group: group_lights.len() as u32,
+                        stop_lines,
+                        signal_ids: ids,
+                    });
+                    group_lights.push(light_ix);
+                }
+            }
+            if !group_lights.is_empty() {
+                controllers.push(ControllerInfo {
+                    junction: junction.unwrap_or(usize::MAX),
+                    lights: group_lights,
+                });
+            }
         }
 
         // Junction lanes leaving an incoming lane whose other junction lanes have a light share
@@ -465,6 +588,7 @@ impl Roads {
             lane_index,
             lights,
             controllers,
+            stop_signs,
             sidewalks,
             lane_km,
             bounds,
@@ -552,6 +676,30 @@ mod tests {
             }
         }
         assert!(roads.lane_km > 3.0, "{}", roads.lane_km);
+        // Every one of Town01's 36 map lights shows some light's state.
+        let mapped: usize = roads.lights.iter().map(|l| l.signal_ids.len()).sum();
+        assert_eq!(mapped, net_signals(&roads));
+    }
+
+    fn net_signals(roads: &Roads) -> usize {
+        roads
+            .net
+            .traffic_lights()
+            .filter(|s| !s.stops.is_empty())
+            .count()
+    }
+
+    #[test]
+    fn town07_has_stop_signs_on_junction_lanes() {
+        let roads = Roads::new(town("Town07"));
+        assert!(!roads.stop_signs.is_empty());
+        for (k, sign) in roads.stop_signs.iter().enumerate() {
+            for sl in &sign.stop_lines {
+                assert_eq!(roads.lanes[sl.lane as usize].stop_sign, Some(k as u32));
+            }
+        }
+        let mapped: usize = roads.lights.iter().map(|l| l.signal_ids.len()).sum();
+        assert_eq!(mapped, net_signals(&roads));
     }
 
     #[test]

@@ -178,6 +178,8 @@ struct Npc {
     n_exits: usize,
     request_since: f64,
     still_since: f64,
+    /// Has stopped at the stop sign of the next junction entry.
+    sign_ok: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -239,6 +241,8 @@ struct Ego {
     n_held: usize,
     exit: LaneIx,
     request_since: f64,
+    /// Where the ego's front was when it last stood still (< 0.1 m/s), for stop signs.
+    last_stop_front: Option<[f64; 2]>,
 }
 
 /// The simulated world (see the module docs).
@@ -397,6 +401,7 @@ impl World {
                 n_exits: 0,
                 request_since: -1.0,
                 still_since: 0.0,
+                sign_ok: false,
             };
             world.place(&mut npc, 20.0);
             world.npcs.push(npc);
@@ -455,6 +460,7 @@ impl World {
             n_held: 0,
             exit: NONE,
             request_since: -1.0,
+            last_stop_front: None,
         })
     }
 
@@ -574,6 +580,13 @@ impl World {
             .lights
             .iter()
             .zip(self.light_states.iter().copied())
+    }
+
+    /// The state of every map traffic-light signal, by the map's signal id (what the BEV scene
+    /// format keys lights by). Empty for maps without signals (Town03, Town05).
+    pub fn signal_states(&self) -> impl Iterator<Item = (&str, LightState)> + '_ {
+        self.lights()
+            .flat_map(|(l, st)| l.signal_ids.iter().map(move |id| (id.as_str(), st)))
     }
 
     /// The light governing entry into junction lane `lane`, if any.
@@ -867,11 +880,12 @@ impl World {
             } else {
                 None
             };
+            let sign = is_entry && self.roads.lanes[n.path[k] as usize].stop_sign.is_some();
             let stop_needed = match light {
                 Some(LightState::Red) => true,
                 Some(LightState::Yellow) => can_stop(d),
                 _ => false,
-            };
+            } || (sign && !n.sign_ok);
             let reach = (2.5 * n.v + 10.0).max(15.0);
             // Only the first vehicle of a queue asks: a reservation held by someone stuck
             // behind a waiting leader would block that leader forever.
@@ -1035,8 +1049,10 @@ impl World {
                     let held = n.held[..n.n_held].contains(&lane);
                     let light = l.light.map(|x| self.light_states[x as usize]);
                     let can_stop = d > n.v * n.v / (2.0 * YELLOW_STOP_DECEL);
-                    let stop =
-                        !held || (is_entry && light.is_some_and(LightState::is_stop) && can_stop);
+                    let sign = is_entry && l.stop_sign.is_some() && !n.sign_ok;
+                    let stop = !held
+                        || sign
+                        || (is_entry && light.is_some_and(LightState::is_stop) && can_stop);
                     if stop && d > -1.0 {
                         stopped = true;
                         if d < best.0 {
@@ -1204,6 +1220,7 @@ impl World {
                     n.n_exits -= 1;
                 }
                 n.cursor = 0;
+                n.sign_ok = false;
                 Self::extend_path(&roads, &mut self.rng, n);
             }
             // Release junction lanes once driven through and clear of them (in path order, so
@@ -1242,6 +1259,14 @@ impl World {
             n.x = x - sn * n.lat;
             n.y = y + cs * n.lat;
             n.yaw = yaw;
+            // Standing at a stop sign's line: may go on (after the junction grants it).
+            if n.v < 0.1
+                && let Some((k, d)) = next_entry(&roads, &n.path[..n.n_path], n.s)
+                && roads.lanes[n.path[k] as usize].stop_sign.is_some()
+                && d - 0.5 * n.length < 4.0
+            {
+                n.sign_ok = true;
+            }
             self.maybe_change_lane(i);
         }
     }
@@ -1355,6 +1380,7 @@ impl World {
             npc.n_exits = 0;
             npc.request_since = -1.0;
             npc.still_since = self.t;
+            npc.sign_ok = false;
             Self::extend_path(&self.roads, &mut self.rng, npc);
             return;
         }
@@ -1403,6 +1429,49 @@ impl World {
                     break;
                 }
             }
+        }
+        // Stop signs: crossing a stop line is an infraction unless the ego last stood still
+        // (< 0.1 m/s, Leaderboard 1.0's threshold) with its front within 4 m before that line.
+        if s.speed() < 0.1 {
+            e.last_stop_front = Some(front);
+        }
+        let mut crossed_sign = false;
+        let mut ran_sign = false;
+        for sign in &roads.stop_signs {
+            for sl in &sign.stop_lines {
+                let mid = [
+                    0.5 * (sl.left[0] + sl.right[0]),
+                    0.5 * (sl.left[1] + sl.right[1]),
+                ];
+                if (mid[0] - front[0]).abs() > 10.0 || (mid[1] - front[1]).abs() > 10.0 {
+                    continue;
+                }
+                if (s.yaw - sl.yaw).cos() <= 0.0
+                    || !segments_cross(e.front, front, sl.left, sl.right)
+                {
+                    continue;
+                }
+                crossed_sign = true;
+                let (sy, cy) = sl.yaw.sin_cos();
+                let stopped = e.last_stop_front.is_some_and(|f| {
+                    let ahead = (mid[0] - f[0]) * cy + (mid[1] - f[1]) * sy;
+                    let across = (-(mid[0] - f[0]) * sy + (mid[1] - f[1]) * cy).abs();
+                    (-0.5..4.0).contains(&ahead) && across < 2.5
+                });
+                ran_sign |= !stopped;
+            }
+        }
+        if ran_sign {
+            // One event per crossing, however many overlapping lanes' lines were crossed.
+            events.push(Infraction::new(
+                InfractionKind::StopInfraction,
+                t_next,
+                s.x,
+                s.y,
+            ));
+        }
+        if crossed_sign {
+            e.last_stop_front = None;
         }
         e.front = front;
         // Lanes under the box.

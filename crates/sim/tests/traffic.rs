@@ -248,3 +248,47 @@ fn nan_controls_are_repaired_and_flagged() {
     let e = r.ego.unwrap();
     assert!(e.x.is_finite() && e.y.is_finite() && e.yaw.is_finite() && e.v.is_finite());
 }
+
+/// Town07's stop signs: a blind driver runs some, the expert stops at every one.
+#[test]
+fn stop_signs_are_obeyed_by_the_expert_and_reported_for_others() {
+    let (roads, planner) = town("Town07");
+    assert!(!roads.stop_signs.is_empty());
+    let scenario = Scenario {
+        traffic: TrafficLevel::Empty,
+        route: RouteSpec::Random {
+            min_length_m: 500.0,
+            max_length_m: 1500.0,
+        },
+        ..Scenario::default()
+    };
+    let mut blind_stops = 0;
+    for seed in 0..6 {
+        let route = scenario.plan_route(&planner, seed).unwrap();
+        let mut world = World::new(Arc::clone(&roads), &scenario, seed, route.clone()).unwrap();
+        let s = run_episode(&mut world, &mut Blind, EpisodeOptions::default(), |_, _| {}).unwrap();
+        blind_stops += s
+            .infractions
+            .iter()
+            .filter(|i| i.kind == InfractionKind::StopInfraction)
+            .count();
+        let mut world = World::new(Arc::clone(&roads), &scenario, seed, route).unwrap();
+        let s = run_episode(
+            &mut world,
+            &mut Expert::new(),
+            EpisodeOptions::default(),
+            |_, _| {},
+        )
+        .unwrap();
+        assert!(
+            s.infractions
+                .iter()
+                .all(|i| i.kind != InfractionKind::StopInfraction
+                    && i.kind != InfractionKind::RedLight),
+            "seed {seed}: {:?}",
+            s.infractions
+        );
+        assert_eq!(s.route_completion, 100.0, "seed {seed}: {s:?}");
+    }
+    assert!(blind_stops > 0, "six routes on Town07 pass some stop sign");
+}
