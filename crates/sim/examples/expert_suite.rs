@@ -1,6 +1,7 @@
 //! Runs the expert on the Leaderboard 1.0 Town01 routes (devtest + training) and on seeded
 //! random routes of Town02 and Town03, regular traffic, and prints route completion, collisions
-//! and time per route: `cargo run --release -p tarmac-sim --example expert_suite [N_RANDOM]`.
+//! and time per route: `cargo run --release -p tarmac-sim --example expert_suite [N_RANDOM]
+//! [empty|regular|dense]`.
 
 use std::sync::Arc;
 
@@ -9,7 +10,7 @@ use tarmac_route::RoutePlanner;
 use tarmac_sim::episode::{EpisodeOptions, EpisodeSummary, run_episode};
 use tarmac_sim::expert::Expert;
 use tarmac_sim::roads::Roads;
-use tarmac_sim::scenario::{RouteSpec, Scenario};
+use tarmac_sim::scenario::{RouteSpec, Scenario, TrafficLevel};
 use tarmac_sim::scoring::InfractionKind;
 use tarmac_sim::world::World;
 
@@ -51,7 +52,14 @@ fn main() {
         .nth(1)
         .and_then(|a| a.parse().ok())
         .unwrap_or(20);
-    let scenario = Scenario::default();
+    let traffic: TrafficLevel = std::env::args()
+        .nth(2)
+        .map_or(Ok(TrafficLevel::Regular), |a| a.parse())
+        .unwrap();
+    let scenario = Scenario {
+        traffic,
+        ..Scenario::default()
+    };
     let mut table = Vec::new();
     let (roads, planner) = load("Town01");
     for file in ["lb1_routes_devtest.xml", "lb1_routes_training.xml"] {
@@ -91,6 +99,7 @@ fn main() {
                 min_length_m: 300.0,
                 max_length_m: 1500.0,
             },
+            traffic,
             ..Scenario::default()
         };
         let mut runs = Vec::new();

@@ -10,7 +10,8 @@
 //! * **Obstacles**: IDM (time gap 1 s, jam gap 2 m) behind the nearest of: a vehicle whose box
 //!   comes within the ego's half width + 0.5 m of the route ahead (crossing traffic in the
 //!   junction included, its speed projected on the route); a pedestrian within the half width
-//!   plus 0.7 m of it; the stop line of the next junction while its light is red, or yellow and
+//!   plus 0.7 m of it, now or (on the road) where it walks to by the time the ego arrives; the
+//!   stop line of the next junction while its light is red, or yellow and
 //!   stoppable at 3.5 m/s²; the same stop line while the junction manager has not let the ego in
 //!   (first come, first served with the NPCs).
 //! * **Pedals**: the IDM acceleration is turned into throttle or brake through the vehicle's own
@@ -178,7 +179,20 @@ impl Agent for Expert {
                 if d > look_obs {
                     break;
                 }
-                if (pt.x - c.x).hypot(pt.y - c.y) < half_wid + c.radius + 0.7 {
+                // Where a pedestrian on the road will be when the ego gets there (at most 4 s
+                // ahead), as well as where it is now.
+                let t_reach = (d / v.max(2.0)).min(4.0);
+                let (vy_p, vx_p) = ped.yaw.sin_cos();
+                let (px, py) = if ped.on_road {
+                    (
+                        c.x + vx_p * ped.speed * t_reach,
+                        c.y + vy_p * ped.speed * t_reach,
+                    )
+                } else {
+                    (c.x, c.y)
+                };
+                let reach = half_wid + c.radius + 0.7;
+                if (pt.x - c.x).hypot(pt.y - c.y) < reach || (pt.x - px).hypot(pt.y - py) < reach {
                     let g = d - half_len - c.radius;
                     if g < gap {
                         gap = g;
