@@ -141,7 +141,7 @@ pub fn collect<T: EgoTruth>(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Manifest> {
     if out.join(MANIFEST_FILE).exists() {
-        return Err(LearnError::Dataset {
+        return Err(LearnError::WouldOverwrite {
             path: out.to_path_buf(),
             message: "already holds a dataset (manifest.json); choose another output directory"
                 .into(),

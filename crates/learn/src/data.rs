@@ -90,7 +90,7 @@ impl Episode {
         let file = File::open(path).map_err(|e| LearnError::io(path, e))?;
         let mut npz = NpzReader::new(BufReader::new(file)).map_err(|e| LearnError::NpzRead {
             path: path.to_path_buf(),
-            array: String::new(),
+            what: "npz archive".into(),
             message: e.to_string(),
         })?;
         let mut read2 = |name: &str, cols: usize| -> Result<Array2<f64>> {
@@ -98,7 +98,7 @@ impl Episode {
                 npz.by_name::<OwnedRepr<f64>, Ix2>(name)
                     .map_err(|e| LearnError::NpzRead {
                         path: path.to_path_buf(),
-                        array: name.to_string(),
+                        what: format!("npz array `{name}`"),
                         message: e.to_string(),
                     })?;
             if a.ncols() != cols {
@@ -118,7 +118,7 @@ impl Episode {
             npz.by_name::<OwnedRepr<u8>, Ix0>("collision")
                 .map_err(|e| LearnError::NpzRead {
                     path: path.to_path_buf(),
-                    array: "collision".to_string(),
+                    what: "npz array `collision`".into(),
                     message: e.to_string(),
                 })?;
         for (name, rows) in [("actions", actions.nrows()), ("controls", controls.nrows())] {

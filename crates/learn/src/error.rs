@@ -16,12 +16,12 @@ pub enum LearnError {
     },
     /// A `.npz` archive that cannot be opened or whose array cannot be decoded (truncated or
     /// corrupted file, wrong dtype, missing array).
-    #[error("{path}: cannot read npz array `{array}`: {message}")]
+    #[error("{path}: cannot read {what}: {message}")]
     NpzRead {
         /// The `.npz` file.
         path: PathBuf,
-        /// The array being read (empty when the archive itself is unreadable).
-        array: String,
+        /// What was being read: `npz archive` or ``npz array `NAME` ``.
+        what: String,
         /// What went wrong, from the decoder.
         message: String,
     },
@@ -95,6 +95,14 @@ pub enum LearnError {
         /// The dataset directory.
         path: PathBuf,
         /// What is missing.
+        message: String,
+    },
+    /// An output that would overwrite an earlier dataset or training run.
+    #[error("{path}: {message}")]
+    WouldOverwrite {
+        /// The existing file or directory.
+        path: PathBuf,
+        /// What exists and what to do instead.
         message: String,
     },
     /// The simulator could not start an episode (no route could be planned, bad scenario).

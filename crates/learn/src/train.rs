@@ -584,12 +584,12 @@ fn fit<M: Fittable>(
     }
     let ckpt = out.join("checkpoint");
     if !resume && ckpt.join("state.json").exists() {
-        return Err(model_error(
-            &ckpt.join("state.json"),
-            "a training run is already checkpointed here; pass --resume to continue it or choose \
-             another output directory"
+        return Err(LearnError::WouldOverwrite {
+            path: ckpt.join("state.json"),
+            message: "a training run is already checkpointed here; pass --resume to continue it \
+                      or choose another output directory"
                 .into(),
-        ));
+        });
     }
     let mut run = if resume {
         Run::<M>::resume(&ckpt, config)?
