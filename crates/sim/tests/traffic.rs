@@ -292,3 +292,76 @@ fn stop_signs_are_obeyed_by_the_expert_and_reported_for_others() {
     }
     assert!(blind_stops > 0, "six routes on Town07 pass some stop sign");
 }
+
+/// An agent that leaves the road: steering hard left at walking pace.
+struct Leaver;
+
+impl Agent for Leaver {
+    fn name(&self) -> &str {
+        "leaver"
+    }
+    fn act(&mut self, obs: &Observation<'_>) -> Control {
+        Control {
+            throttle: if obs.ego.v < 3.0 { 0.3 } else { 0.0 },
+            brake: 0.0,
+            steer: if obs.t > 3.0 { 1.0 } else { 0.0 },
+        }
+    }
+}
+
+#[test]
+fn leaving_the_route_lanes_is_measured_and_ends_in_deviation_or_timeout() {
+    let (roads, planner) = town("Town01");
+    let scenario = Scenario {
+        traffic: TrafficLevel::Empty,
+        ..Scenario::default()
+    };
+    let route = scenario.plan_route(&planner, 5).unwrap();
+    let mut world = World::new(roads, &scenario, 5, route).unwrap();
+    let mut outside_steps = 0;
+    let s = run_episode(
+        &mut world,
+        &mut Leaver,
+        EpisodeOptions::default(),
+        |_, r| {
+            outside_steps += usize::from(r.outside_route_lanes);
+        },
+    )
+    .unwrap();
+    assert!(outside_steps > 0);
+    let event = s
+        .infractions
+        .iter()
+        .find(|i| i.kind == InfractionKind::OutsideRouteLanes)
+        .expect("an outside-route-lanes summary");
+    let pct = event.percentage.unwrap();
+    assert!(pct > 0.0 && pct <= 100.0, "{pct}");
+    assert!(
+        (s.infraction_penalty - (1.0 - pct / 100.0)).abs() < 1e-9,
+        "{s:?}"
+    );
+    assert!(s.route_completion < 100.0);
+}
+
+#[test]
+fn radar_sees_the_vehicles_around_the_ego() {
+    let (roads, planner) = town("Town03");
+    let scenario = Scenario {
+        traffic: TrafficLevel::Dense,
+        ..Scenario::default()
+    };
+    let route = scenario.plan_route(&planner, 2).unwrap();
+    let mut world = World::new(roads, &scenario, 2, route).unwrap();
+    let mut expert = Expert::new();
+    let mut hits = 0;
+    for _ in 0..2000 {
+        let obs = Observation::of(&world).unwrap();
+        for &d in &obs.radar {
+            assert!(d == 0.0 || (0.0..=10.0).contains(&d), "{d}");
+            hits += usize::from(d > 0.0);
+        }
+        let c = expert.act(&obs);
+        world.step(c);
+    }
+    assert!(hits > 0, "dense traffic passes within 10 m of some radar");
+}
