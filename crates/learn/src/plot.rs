@@ -104,6 +104,7 @@ fn panel(
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
+        .light_line_style(WHITE)
         .x_desc(xlabel)
         .y_desc(ylabel)
         .label_style((FONT, 13))
