@@ -225,7 +225,7 @@ pub fn sequence_mae(truth: &[[f64; 4]], pred: &[[f64; 4]]) -> (f64, f64) {
 /// One row of a breakdown: a horizon, or a band of a window property.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Row {
-    /// What the row covers (`"h=5"`, `"2-5 m/s"`, `"|steer| 0.25-0.5"`).
+    /// What the row covers (`"h=5"`, `"2-5 m/s"`, `"0.25-0.5"` of mean |steer|).
     pub label: String,
     /// On the training split.
     pub train: Metrics,
@@ -389,16 +389,35 @@ impl EvalReport {
                 "| {title} | train loc (cm) | test loc (cm) | test loc per-coord (cm) | train rot | test rot | test speed (m/s) | test final loc (cm) | test windows |\n|---|---|---|---|---|---|---|---|---|\n"
             );
             for r in rows {
+                let cm = |m: &Metrics, v: f64| {
+                    if m.windows == 0 {
+                        "–".to_string()
+                    } else {
+                        format!("{:.2}", v * 100.0)
+                    }
+                };
+                let rot = |m: &Metrics| {
+                    if m.windows == 0 {
+                        "–".to_string()
+                    } else {
+                        format!("{:.4}", m.rotation_mae)
+                    }
+                };
+                let speed = if r.test.windows == 0 {
+                    "–".to_string()
+                } else {
+                    format!("{:.3}", r.test.speed_mae_mps)
+                };
                 t.push_str(&format!(
-                    "| {} | {:.2} | {:.2} | {:.2} | {:.4} | {:.4} | {:.3} | {:.2} | {} |\n",
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                     r.label,
-                    r.train.location_mae_m * 100.0,
-                    r.test.location_mae_m * 100.0,
-                    r.test.location_mae_xy_m * 100.0,
-                    r.train.rotation_mae,
-                    r.test.rotation_mae,
-                    r.test.speed_mae_mps,
-                    r.test.final_location_error_m * 100.0,
+                    cm(&r.train, r.train.location_mae_m),
+                    cm(&r.test, r.test.location_mae_m),
+                    cm(&r.test, r.test.location_mae_xy_m),
+                    rot(&r.train),
+                    rot(&r.test),
+                    speed,
+                    cm(&r.test, r.test.final_location_error_m),
                     r.test.windows
                 ));
             }
