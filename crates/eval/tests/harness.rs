@@ -10,7 +10,7 @@ use std::time::SystemTime;
 
 use tarmac_eval::{
     AgentRegistry, Assets, EvalError, MergeReport, Protocol, RouteResult, RunConfig, SeedRange,
-    Shard, Suite, SuiteSpec, evaluate, load_results, merge_dir,
+    Shard, Suite, SuiteSpec, evaluate, load_results, merge_dir, tasks,
 };
 use tarmac_sim::expert::Expert;
 use tarmac_sim::scenario::{Scenario, TrafficLevel};
@@ -96,6 +96,24 @@ fn sharded_runs_merge_to_the_unsharded_table_whatever_the_thread_count() {
     let suite = small_suite();
     let scenario = Scenario::default();
     let (registry, _) = counting_registry();
+
+    // The fixed task order: routes in suite order, seeds within a route.
+    let order: Vec<(usize, usize, u64)> =
+        tasks(&suite, &config(Path::new("/x"), Shard::default(), 1))
+            .into_iter()
+            .map(|t| (t.number, t.route, t.seed))
+            .collect();
+    assert_eq!(
+        order,
+        vec![
+            (0, 0, 0),
+            (1, 0, 1),
+            (2, 1, 0),
+            (3, 1, 1),
+            (4, 2, 0),
+            (5, 2, 1)
+        ]
+    );
 
     let whole = scratch("whole");
     let s = evaluate(
