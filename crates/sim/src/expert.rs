@@ -144,7 +144,14 @@ impl Agent for Expert {
         let look_obs = (3.0 * v + 15.0).max(20.0);
         let mut gap = f64::INFINITY;
         let mut v_lead = 0.0;
-        for veh in world.vehicles() {
+        let parked = world
+            .static_obstacles()
+            .map(|(id, obb)| crate::world::VehicleView {
+                id,
+                obb,
+                speed: 0.0,
+            });
+        for veh in world.vehicles().chain(parked) {
             let o = &veh.obb;
             if (o.x - ego.x).hypot(o.y - ego.y) > look_obs + half_len + o.bounding_radius() {
                 continue;

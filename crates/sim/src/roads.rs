@@ -165,6 +165,9 @@ pub struct Roads {
     pub sidewalks: Vec<Sidewalk>,
     /// Total driving-lane length outside junctions, km.
     pub lane_km: f64,
+    /// Places a parked car fits `(x, y, yaw)`: every 7 m along parking lanes (≥ 2 m wide) and
+    /// shoulders (≥ 2.2 m wide), where a 4.5 × 1.9 m car reaches onto no driving lane.
+    pub parking_spots: Vec<[f64; 3]>,
     /// World bounds `[min_x, min_y, max_x, max_y]` of all lanes, with a margin.
     pub bounds: [f64; 4],
 }
@@ -553,6 +556,33 @@ impl Roads {
             walk.opposite = opposite;
         }
 
+        let mut parking_spots = Vec::new();
+        for id in net.lane_ids() {
+            let kind = &net.lane(id).kind;
+            if !matches!(kind, LaneType::Parking | LaneType::Shoulder) {
+                continue;
+            }
+            let min_width = if *kind == LaneType::Parking { 2.0 } else { 2.2 };
+            let pts = net.centerline(id);
+            let mut next = 4.0;
+            for c in pts {
+                if c.dist >= next && c.dist + 4.0 <= pts[pts.len() - 1].dist {
+                    // The car's box (4.5 × 1.9 m) must not reach onto any driving lane.
+                    let car = crate::collision::Obb::new(c.x, c.y, c.yaw, 4.5, 1.9);
+                    let mut probes = car.corners().to_vec();
+                    probes.push([c.x, c.y]);
+                    let on_driving = probes.iter().any(|q| {
+                        net.lanes_at(q[0], q[1])
+                            .iter()
+                            .any(|&l| net.lane(l).kind == LaneType::Driving)
+                    });
+                    if c.width >= min_width && !on_driving {
+                        parking_spots.push([c.x, c.y, c.yaw]);
+                    }
+                    next = c.dist + 7.0;
+                }
+            }
+        }
         let lane_km = lanes
             .iter()
             .filter(|l| l.junction.is_none())
@@ -591,6 +621,7 @@ impl Roads {
             stop_signs,
             sidewalks,
             lane_km,
+            parking_spots,
             bounds,
         }
     }

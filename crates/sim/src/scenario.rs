@@ -16,6 +16,8 @@ pub const TOWN03_LANE_KM: f64 = 8.99;
 pub const REGULAR_VEHICLES_TOWN03: f64 = 40.0;
 /// Vehicles of "dense" traffic on Town03.
 pub const DENSE_VEHICLES_TOWN03: f64 = 80.0;
+/// Most parked cars of regular traffic (dense: twice as many).
+pub const REGULAR_PARKED_MAX: usize = 20;
 /// Pedestrians per lane-km in regular traffic (dense: twice as many).
 pub const REGULAR_PEDESTRIANS_PER_KM: f64 = 3.0;
 
@@ -107,6 +109,10 @@ pub struct Scenario {
     pub vehicle_density: Option<f64>,
     /// Explicit pedestrian count (overrides `traffic`).
     pub pedestrians: Option<usize>,
+    /// Explicit count of parked cars (static obstacles) on parking lanes and wide shoulders
+    /// (default: none in empty traffic, a quarter of the spots in regular and half in dense, at
+    /// most [`REGULAR_PARKED_MAX`] and twice that).
+    pub parked_vehicles: Option<usize>,
     /// Probability that a pedestrian is a jaywalker (crosses mid-block, accepts shorter gaps).
     pub jaywalk_probability: f64,
     /// NPC cruising speed on straight roads, m/s (8.33 = 30 km/h, CARLA's town speed limit).
@@ -128,6 +134,7 @@ impl Default for Scenario {
             vehicles: None,
             vehicle_density: None,
             pedestrians: None,
+            parked_vehicles: None,
             jaywalk_probability: 0.1,
             npc_speed: 8.33,
             lights: LightTimings::default(),
@@ -322,6 +329,16 @@ impl Scenario {
             .vehicle_density
             .unwrap_or_else(|| self.traffic.vehicles_per_km());
         (density * lane_km).round() as usize
+    }
+
+    /// Parked-car count for a town with `spots` parking spots.
+    pub fn parked_count(&self, spots: usize) -> usize {
+        let default = match self.traffic {
+            TrafficLevel::Empty => 0,
+            TrafficLevel::Regular => (spots / 4).min(REGULAR_PARKED_MAX),
+            TrafficLevel::Dense => (spots / 2).min(2 * REGULAR_PARKED_MAX),
+        };
+        self.parked_vehicles.unwrap_or(default).min(spots)
     }
 
     /// Pedestrian count for a town with `lane_km` km of driving lanes.

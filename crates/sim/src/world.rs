@@ -137,7 +137,7 @@ pub struct StepResult {
 /// Running counters about the traffic (for tests and benchmarks).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TrafficStats {
-    /// NPC–NPC contacts begun.
+    /// NPC–NPC and NPC–parked-car contacts begun.
     pub npc_collisions: u64,
     /// NPC–pedestrian contacts begun.
     pub npc_pedestrian_collisions: u64,
@@ -277,6 +277,8 @@ pub struct World {
     infractions: Vec<Infraction>,
     stats: TrafficStats,
     contact_log: Vec<(f64, u32, u32)>,
+    parked: Vec<Obb>,
+    parked_first_id: u32,
 }
 
 fn wrap(a: f64) -> f64 {
@@ -362,6 +364,8 @@ impl World {
             infractions: Vec::new(),
             stats: TrafficStats::default(),
             contact_log: Vec::new(),
+            parked: Vec::new(),
+            parked_first_id: 0,
             roads,
             scenario: scenario.clone(),
             rng: ChaCha8Rng::seed_from_u64(0),
@@ -415,6 +419,26 @@ impl World {
             let ped = world.spawn_ped(1 + n_vehicles as u32 + j as u32);
             world.peds.push(ped);
         }
+        // Parked cars: distinct random spots, clear of the ego's start.
+        let spots = &world.roads.parking_spots;
+        let n_parked = scenario.parked_count(spots.len());
+        let mut order: Vec<usize> = (0..spots.len()).collect();
+        for k in 0..n_parked {
+            let pick = world.rng.random_range(k..order.len());
+            order.swap(k, pick);
+        }
+        let ego_xy = world
+            .ego
+            .as_ref()
+            .map(|e| (e.vehicle.state.x, e.vehicle.state.y));
+        for &k in &order[..n_parked] {
+            let [x, y, yaw] = world.roads.parking_spots[k];
+            if ego_xy.is_some_and(|(ex, ey)| (ex - x).hypot(ey - y) < 6.0) {
+                continue;
+            }
+            world.parked.push(Obb::new(x, y, yaw, 4.5, 1.9));
+        }
+        world.parked_first_id = 1 + (n_vehicles + n_peds) as u32;
         world.accel = vec![0.0; world.npcs.len()];
         world.rebuild_occupancy();
         world.rebuild_bodies();
@@ -548,6 +572,14 @@ impl World {
             obb: Obb::new(n.x, n.y, n.yaw, n.length, n.width),
             speed: n.v,
         })
+    }
+
+    /// Static obstacles (parked cars), with their actor ids.
+    pub fn static_obstacles(&self) -> impl Iterator<Item = (u32, Obb)> + '_ {
+        self.parked
+            .iter()
+            .enumerate()
+            .map(|(k, o)| (self.parked_first_id + k as u32, *o))
     }
 
     /// Pedestrians.
@@ -1851,6 +1883,13 @@ impl World {
                 }),
             ));
         }
+        for (k, o) in self.parked.iter().enumerate() {
+            self.bodies.push((
+                self.parked_first_id + k as u32,
+                ObjectKind::Static,
+                Shape::Box(*o),
+            ));
+        }
     }
 
     fn detect_collisions(&mut self, events: &mut Vec<Infraction>) {
@@ -1887,6 +1926,10 @@ impl World {
             fill[k as usize] += 1;
         }
         for (i, body) in self.bodies.iter().enumerate() {
+            // Parked cars come last: their pairs are found from the moving side.
+            if body.1 == ObjectKind::Static {
+                break;
+            }
             let (x, y) = centre(&body.2);
             let (cx, cy) = cell(x, y);
             for ny in cy.saturating_sub(1)..=(cy + 1).min(gh - 1) {
@@ -1900,7 +1943,16 @@ impl World {
                             continue;
                         }
                         let other = &self.bodies[j];
-                        if body.1 == ObjectKind::Pedestrian && other.1 == ObjectKind::Pedestrian {
+                        // Pedestrians pass each other and step around parked cars (not
+                        // simulated); parked cars never touch each other.
+                        let kinds = (body.1, other.1);
+                        if matches!(
+                            kinds,
+                            (ObjectKind::Pedestrian, ObjectKind::Pedestrian)
+                                | (ObjectKind::Pedestrian, ObjectKind::Static)
+                                | (ObjectKind::Static, ObjectKind::Pedestrian)
+                                | (ObjectKind::Static, ObjectKind::Static)
+                        ) {
                             continue;
                         }
                         if body.2.overlaps(&other.2) {
@@ -1938,7 +1990,7 @@ impl World {
                 if log.len() < CONTACT_LOG_LEN {
                     log.push((t, a, b));
                 }
-                if ka == ObjectKind::Vehicle && kb == ObjectKind::Vehicle {
+                if ka != ObjectKind::Pedestrian && kb != ObjectKind::Pedestrian {
                     stats.npc_collisions += 1;
                 } else {
                     stats.npc_pedestrian_collisions += 1;

@@ -81,6 +81,8 @@ fn dense_town03_traffic_is_collision_free_and_keeps_moving() {
     };
     let mut world = World::new(Arc::clone(&roads), &scenario, 7, None).unwrap();
     assert_eq!(world.vehicles().count(), 80);
+    // Parked cars line Town03's parking lanes; NPCs must not touch them either.
+    assert!(world.static_obstacles().count() > 10);
     for _ in 0..10_000 {
         world.step(Control::BRAKE);
     }
