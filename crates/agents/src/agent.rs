@@ -1,0 +1,464 @@
+//! The planning agents: each control step renders the ego's BEV, picks a target on the route,
+//! plans with a planner over the differentiable cost (last frame repeated over the horizon, as the
+//! thesis's MPC ran "for computational efficiency", §5.2.4) and executes the first action.
+//!
+//! # Frames and signs
+//! The planner works in the BEV's ego frame: the ego's reference point (the box centre, which is
+//! also the simulator's centre of gravity) at the origin, x forward, y left, so the state is
+//! `(0, 0, 0, v)` and a world target `(x*, y*, ψ*)` becomes `R(−ψ)·(x* − x, y* − y)` with heading
+//! `wrap(ψ* − ψ)`. The model action `(acc, steer)` maps to the simulator's control by SPEC §1
+//! ([`Control::from_action`]: `acc > 0` throttle, `acc < 0` brake); both the cost crate's ego model
+//! and the simulator take `steer > 0` as a left (counter-clockwise) turn, and the kinematic model's
+//! `steer_gain` (0.6 rad) matches the simulator's full-lock road-wheel angle (0.611 rad), so
+//! `steer` passes through unchanged.
+//!
+//! # Targets
+//! - [`TargetMode::Sparse`] (the thesis): the route's next sparse target (§3.1), with its heading.
+//! - [`TargetMode::Lookahead`] (default): the dense route's point `max(min_lookahead,
+//!   lookahead_time · v_des)` metres ahead of the ego's progress, with its heading.
+//!
+//! The target's L1 pull has the same magnitude at any distance (SPEC §4: 300 per metre and step),
+//! so with a far sparse target nothing in the cost limits speed: the ego accelerates until the
+//! road's own costs stop it, and in the simulator that ends in the first bend. A near look-ahead
+//! point regulates speed by itself — the summed L1 over the horizon is smallest when the predicted
+//! positions straddle the point, so the ego settles at roughly `distance / lookahead_time` — and it
+//! also pulls the ego back onto the route line. Both modes share a speed governor: above the
+//! desired speed `v_des = min(cruise_speed, √(lateral_accel / κ))` (κ the route's largest curvature
+//! within the braking distance ahead) the throttle is cut (the plan may still brake).
+
+use tarmac_bev::{BevConfig, BevFrame};
+use tarmac_cost::{
+    CostParams, KinematicBicycle, Situation, SituationalWeights, Target, WeightContext, World,
+    wrap_angle,
+};
+use tarmac_plan::{
+    GradCem, GradCemConfig, GradientMpc, MpcConfig, Mppi, MppiConfig, Plan, Planner,
+};
+use tarmac_route::Route;
+use tarmac_sim::Control;
+use tarmac_sim::agent::{Agent, Observation};
+use tarmac_sim::world::{EgoState, World as SimWorld};
+
+use crate::error::AgentError;
+use crate::script::ScriptedActors;
+use crate::view::SimView;
+use crate::weights::RouteSituationalWeights;
+
+/// Which planner drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlannerKind {
+    /// Gradient MPC, Algorithm 1 (T = 10, n = 40 Adam steps, warm start).
+    Mpc,
+    /// GradCEM: 10 samples × 5 CEM × 8 gradient iterations, top 4 (the thesis code's trial).
+    GradCem,
+    /// MPPI (sampling only).
+    Mppi,
+}
+
+impl PlannerKind {
+    /// The agent name (`mpc`, `gradcem`, `mppi`).
+    pub fn name(self) -> &'static str {
+        match self {
+            PlannerKind::Mpc => "mpc",
+            PlannerKind::GradCem => "gradcem",
+            PlannerKind::Mppi => "mppi",
+        }
+    }
+}
+
+/// How the planning target is chosen (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TargetMode {
+    /// The route's next sparse target (thesis §3.1).
+    Sparse,
+    /// A point on the dense route a speed-dependent distance ahead.
+    Lookahead,
+}
+
+/// Settings of a [`PlannerAgent`]. Defaults: see each field.
+#[derive(Debug, Clone)]
+pub struct AgentConfig {
+    /// The planner.
+    pub planner: PlannerKind,
+    /// How the target is chosen (default [`TargetMode::Lookahead`]).
+    pub target: TargetMode,
+    /// Desired speed on straight roads, m/s (7.0, a little under the NPCs' 8.33 m/s town speed).
+    pub cruise_speed: f64,
+    /// Lateral acceleration allowed in bends, m/s² (2.0, the NPCs' comfort value).
+    pub lateral_accel: f64,
+    /// Lateral acceleration the steering is limited to, m/s² (4.0: the simulator's front tyres
+    /// saturate near 9 m/s², and a plan that asks for more makes the car plough straight on).
+    pub max_lateral_accel: f64,
+    /// Look-ahead time of [`TargetMode::Lookahead`], s (0.8).
+    pub lookahead_time: f64,
+    /// Smallest look-ahead distance, m (6.0: from a standstill a nearer point at a junction's turn
+    /// lies inside the ego's turning circle and cannot be reached).
+    pub min_lookahead: f64,
+    /// Seed of the sampling planners.
+    pub seed: u64,
+    /// The BEV (default: SPEC §1's 12 × 192 × 192 at 0.2 m/px).
+    pub bev: BevConfig,
+    /// The ego forward model (default: the shipped `assets/models/ego/ego.json`).
+    pub ego_model: KinematicBicycle,
+    /// The weights: the thesis code's situational drive / stop / turn sets (default: the cost
+    /// crate's [`SituationalWeights`] with [`AgentConfig::lane_keeping`] applied), chosen each step
+    /// by [`RouteSituationalWeights`]' rule.
+    pub weights: SituationalWeights,
+    /// Heatmap and discount (default: the thesis code's).
+    pub cost: CostParams,
+}
+
+impl AgentConfig {
+    /// The defaults for `planner` (see the fields), with the shipped ego model.
+    pub fn new(planner: PlannerKind) -> Result<AgentConfig, AgentError> {
+        let mut weights = SituationalWeights::default();
+        Self::lane_keeping(&mut weights);
+        Ok(AgentConfig {
+            planner,
+            target: TargetMode::Lookahead,
+            cruise_speed: 7.0,
+            lateral_accel: 2.0,
+            max_lateral_accel: 4.0,
+            lookahead_time: 0.8,
+            min_lookahead: 6.0,
+            seed: 0,
+            bev: BevConfig::default(),
+            ego_model: crate::shipped_ego_model()?,
+            weights,
+            cost: CostParams::default(),
+        })
+    }
+
+    /// Raises the drive set's other-lanes and offroad weights from the thesis's 0.05 to 1.0 (the
+    /// stop set keeps its 2.0, the turn set its 0 for other lanes, since a turn crosses them). With 0.05 the cheapest answer to a slower car ahead is to
+    /// overtake through the oncoming lane (the plan crate's tests found the same); with 1.0 the ego
+    /// brakes behind it and still edges over a lane marking to pass an obstacle partly in its lane.
+    pub fn lane_keeping(weights: &mut SituationalWeights) {
+        use tarmac_cost::channel::{OFFROAD, OTHER_LANES};
+        let set = &mut weights.drive;
+        set.class[OTHER_LANES] = set.class[OTHER_LANES].max(1.0);
+        set.class[OFFROAD] = set.class[OFFROAD].max(1.0);
+    }
+
+    fn validate(&self) -> Result<(), AgentError> {
+        let positive = |field: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(AgentError::Option {
+                    field,
+                    reason: format!("{v} must be a positive number"),
+                })
+            }
+        };
+        positive("cruise_speed", self.cruise_speed)?;
+        positive("lateral_accel", self.lateral_accel)?;
+        positive("max_lateral_accel", self.max_lateral_accel)?;
+        positive("lookahead_time", self.lookahead_time)?;
+        positive("min_lookahead", self.min_lookahead)?;
+        self.ego_model.validate().map_err(|e| AgentError::Option {
+            field: "ego_model",
+            reason: e.to_string(),
+        })?;
+        self.bev.validate()?;
+        Ok(())
+    }
+}
+
+/// Counters of an agent's episode.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AgentStats {
+    /// Control steps.
+    pub steps: u64,
+    /// Steps the planner or renderer failed on (the agent braked instead).
+    pub failures: u64,
+    /// Steps planned with each situation's weights: drive, stop at red, turn.
+    pub situations: [u64; 3],
+}
+
+/// What a recorder sees after each control step (for GIFs and timelapses).
+#[derive(Debug, Clone, Copy)]
+pub struct Snapshot<'a> {
+    /// Simulation time, s.
+    pub t: f64,
+    /// The ego in the world frame.
+    pub ego: EgoState,
+    /// The BEV the plan was made on.
+    pub frame: &'a BevFrame,
+    /// Its configuration.
+    pub config: &'a BevConfig,
+    /// The plan (trajectory in the BEV's ego frame, per-class breakdown).
+    pub plan: &'a Plan,
+    /// The target, ego frame.
+    pub target: Target,
+    /// The control sent.
+    pub control: Control,
+    /// The desired speed of this step, m/s.
+    pub desired_speed: f64,
+    /// The weight set the rule picked.
+    pub situation: Situation,
+    /// The heatmap parameters (to draw the heatmaps).
+    pub cost: &'a CostParams,
+}
+
+/// A recorder called after every control step.
+pub type Recorder = Box<dyn FnMut(&Snapshot<'_>)>;
+
+/// A driving agent around one of the planners (see the module docs).
+pub struct PlannerAgent {
+    cfg: AgentConfig,
+    /// A copy of the planner's weight rule, to report the situation of each step.
+    rule: RouteSituationalWeights,
+    planner: Box<dyn Planner + Send>,
+    view: Option<SimView>,
+    script: Option<ScriptedActors>,
+    recorder: Option<Recorder>,
+    stats: AgentStats,
+    last_error: Option<String>,
+    /// Whether the last executed plan braked.
+    braking: bool,
+}
+
+/// Speed under which the ego counts as standing, m/s.
+const STANDSTILL: f64 = 0.1;
+
+impl std::fmt::Debug for PlannerAgent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PlannerAgent")
+            .field("cfg", &self.cfg)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PlannerAgent {
+    /// An agent with `cfg` (validated).
+    pub fn new(cfg: AgentConfig) -> Result<PlannerAgent, AgentError> {
+        cfg.validate()?;
+        let model = cfg.ego_model;
+        let weights = Box::new(RouteSituationalWeights {
+            sets: cfg.weights.clone(),
+        });
+        let rule = RouteSituationalWeights {
+            sets: cfg.weights.clone(),
+        };
+        let planner: Box<dyn Planner + Send> = match cfg.planner {
+            PlannerKind::Mpc => Box::new(GradientMpc::new(
+                model,
+                cfg.cost,
+                weights,
+                MpcConfig::default(),
+            )?),
+            PlannerKind::GradCem => Box::new(GradCem::new(
+                model,
+                cfg.cost,
+                weights,
+                GradCemConfig {
+                    seed: cfg.seed,
+                    ..GradCemConfig::default()
+                },
+            )?),
+            PlannerKind::Mppi => Box::new(Mppi::new(
+                model,
+                cfg.cost,
+                weights,
+                MppiConfig {
+                    seed: cfg.seed,
+                    ..MppiConfig::default()
+                },
+            )?),
+        };
+        Ok(PlannerAgent {
+            cfg,
+            rule,
+            planner,
+            view: None,
+            script: None,
+            recorder: None,
+            stats: AgentStats::default(),
+            last_error: None,
+            braking: false,
+        })
+    }
+
+    /// Adds scripted actors the agent sees in its BEV (the scenario tests' workaround for a
+    /// simulator without scripted actors, see [`crate::script`]).
+    pub fn with_script(mut self, script: ScriptedActors) -> PlannerAgent {
+        self.script = Some(script);
+        self
+    }
+
+    /// Calls `recorder` after every control step.
+    pub fn set_recorder(&mut self, recorder: Recorder) {
+        self.recorder = Some(recorder);
+    }
+
+    /// Removes the recorder.
+    pub fn clear_recorder(&mut self) {
+        self.recorder = None;
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &AgentConfig {
+        &self.cfg
+    }
+
+    /// The episode's counters.
+    pub fn stats(&self) -> AgentStats {
+        self.stats
+    }
+
+    /// The last planner or renderer error, if any step failed.
+    pub fn last_error(&self) -> Option<&str> {
+        self.last_error.as_deref()
+    }
+
+    /// The steer magnitude whose kinematic lateral acceleration `v²·tan(δ)/L` is
+    /// [`AgentConfig::max_lateral_accel`] at speed `v` (full lock at low speed).
+    fn steer_limit(&self, v: f64) -> f64 {
+        let m = &self.cfg.ego_model;
+        if v < 0.5 {
+            return 1.0;
+        }
+        let delta = (m.wheelbase * self.cfg.max_lateral_accel / (v * v)).atan();
+        (delta / m.steer_gain).clamp(0.05, 1.0)
+    }
+
+    /// The desired speed at route distance `dist` for the ego now at speed `v` (module docs).
+    fn desired_speed(&self, route: &Route, dist: f64, v: f64) -> f64 {
+        let pts = &route.points;
+        let reach = 10.0 + v * v / (2.0 * 3.0);
+        let start = pts.partition_point(|p| p.dist < dist);
+        let mut kappa: f64 = 0.0;
+        let mut k = start;
+        while k + 4 < pts.len() && pts[k].dist < dist + reach {
+            let ds = pts[k + 4].dist - pts[k].dist;
+            if ds > 1.0 {
+                kappa = kappa.max(wrap_angle(pts[k + 4].yaw - pts[k].yaw).abs() / ds);
+            }
+            k += 1;
+        }
+        let cap = if kappa > 1e-6 {
+            (self.cfg.lateral_accel / kappa).sqrt()
+        } else {
+            f64::INFINITY
+        };
+        self.cfg.cruise_speed.min(cap).max(1.5)
+    }
+
+    /// The world-frame target `(x, y, yaw)` and the desired speed.
+    fn world_target(&self, obs: &Observation<'_>) -> Option<([f64; 3], f64)> {
+        let world = obs.world;
+        let route = world.route()?;
+        let dist = world.monitor().map_or(0.0, |m| m.progress().1);
+        let v_des = self.desired_speed(route, dist, obs.ego.v);
+        let target = match self.cfg.target {
+            TargetMode::Sparse => {
+                let t = obs.target?;
+                [t.x, t.y, t.yaw]
+            }
+            TargetMode::Lookahead => {
+                let ahead = (self.cfg.lookahead_time * v_des).max(self.cfg.min_lookahead);
+                let pts = &route.points;
+                // Progress is the last passed waypoint; measure the look-ahead from the ego's own
+                // projection, which is within a waypoint spacing of it.
+                let s = dist + ahead;
+                let k = pts.partition_point(|p| p.dist < s).min(pts.len() - 1);
+                let p = &pts[k];
+                [p.x, p.y, p.yaw]
+            }
+        };
+        Some((target, v_des))
+    }
+
+    fn step(&mut self, obs: &Observation<'_>) -> Result<Control, AgentError> {
+        let world: &SimWorld = obs.world;
+        if !self.view.as_ref().is_some_and(|v| v.is_for(world.roads())) {
+            self.view = Some(SimView::new(world.roads(), self.cfg.bev.clone())?);
+            self.planner.reset();
+        }
+        let Some(view) = self.view.as_mut() else {
+            return Ok(Control::BRAKE);
+        };
+        if !view.render(world, self.script.as_ref())? {
+            return Ok(Control::BRAKE);
+        }
+        let Some((tw, v_des)) = self.world_target(obs) else {
+            return Ok(Control::BRAKE);
+        };
+        let ego = obs.ego;
+        let (sn, cs) = ego.yaw.sin_cos();
+        let (dx, dy) = (tw[0] - ego.x, tw[1] - ego.y);
+        let target = Target {
+            x: cs * dx + sn * dy,
+            y: -sn * dx + cs * dy,
+            yaw: Some(wrap_angle(tw[2] - ego.yaw)),
+        };
+        let state = [0.0, 0.0, 0.0, ego.v.max(0.0)];
+        if ego.v < STANDSTILL && self.braking {
+            // At rest a braking plan has no gradient through the speed (`max(0, v + a·dt)` is flat
+            // for `a < 0`), so a warm start from it could never find the throttle again.
+            self.planner.reset();
+        }
+        let Some(view) = self.view.as_ref() else {
+            return Ok(Control::BRAKE);
+        };
+        let dense = view.dense()?;
+        let situation = self.rule.classify(&WeightContext {
+            state: &state,
+            frame: &dense,
+            target: &target,
+        });
+        self.stats.situations[match situation {
+            Situation::Drive => 0,
+            Situation::StopAtRed => 1,
+            Situation::Turn => 2,
+        }] += 1;
+        let limit = self.steer_limit(ego.v);
+        let plan = self
+            .planner
+            .plan(&state, &World::Repeated(dense), &target)?;
+        let [mut acc, mut steer] = plan.first_action;
+        self.braking = acc < 0.0;
+        if ego.v > v_des {
+            acc = acc.min(0.0);
+        }
+        steer = steer.clamp(-limit, limit);
+        let control = Control::from_action(acc, steer);
+        if let Some(rec) = self.recorder.as_mut() {
+            rec(&Snapshot {
+                t: obs.t,
+                ego,
+                frame: view.frame(),
+                config: view.config(),
+                plan,
+                target,
+                control,
+                desired_speed: v_des,
+                situation,
+                cost: &self.cfg.cost,
+            });
+        }
+        Ok(control)
+    }
+}
+
+impl Agent for PlannerAgent {
+    fn name(&self) -> &str {
+        self.cfg.planner.name()
+    }
+
+    /// Plans and returns the first action as a control; on a planner or renderer error (which
+    /// valid worlds do not produce) it brakes and counts the failure, never panics.
+    fn act(&mut self, obs: &Observation<'_>) -> Control {
+        self.stats.steps += 1;
+        match self.step(obs) {
+            Ok(c) => c,
+            Err(e) => {
+                self.stats.failures += 1;
+                self.last_error = Some(e.to_string());
+                Control::BRAKE
+            }
+        }
+    }
+}

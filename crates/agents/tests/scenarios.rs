@@ -1,0 +1,307 @@
+//! The thesis scenarios, scripted in the real simulator on Town01 with the gradient-MPC agent:
+//! braking behind a slower vehicle and keeping a gap (Fig. 5.7), steering around an obstacle partly
+//! in the lane (Fig. 5.6), slowing for a crossing pedestrian (Fig. A.1), stopping at a red light,
+//! and following the lane through a turn.
+//!
+//! The simulator cannot place scripted actors, so the vehicle, the box and the pedestrian are
+//! [`ScriptedActors`] that the agent sees in its BEV and that the tests check contacts against
+//! (see `tarmac_agents::script`). Traffic is off, so only the scripted actors are on the road.
+
+use std::sync::{Arc, OnceLock};
+
+use tarmac_agents::{AgentConfig, PlannerAgent, PlannerKind, ScriptedActors};
+use tarmac_map::RoadNetwork;
+use tarmac_route::{Command, Route, RoutePlanner};
+use tarmac_sim::agent::{Agent, Observation};
+use tarmac_sim::lights::LightTimings;
+use tarmac_sim::roads::Roads;
+use tarmac_sim::scenario::Scenario;
+use tarmac_sim::scoring::InfractionKind;
+use tarmac_sim::world::World;
+
+struct Town {
+    roads: Arc<Roads>,
+    planner: RoutePlanner,
+}
+
+fn town01() -> &'static Town {
+    static TOWN: OnceLock<Town> = OnceLock::new();
+    TOWN.get_or_init(|| {
+        let net = Arc::new(
+            RoadNetwork::from_file(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../assets/maps/Town01.xodr"
+            ))
+            .unwrap(),
+        );
+        Town {
+            roads: Arc::new(Roads::new(Arc::clone(&net))),
+            planner: RoutePlanner::new(net),
+        }
+    })
+}
+
+/// The first sampled route (seeds 0, 1, …) accepted by `ok`.
+fn find_route(ok: impl Fn(&Route) -> bool) -> Route {
+    let town = town01();
+    (0..500)
+        .filter_map(|seed| town.planner.sample_route(seed, 300.0, 800.0).ok())
+        .find(|r| ok(r))
+        .expect("a matching route in Town01")
+}
+
+/// Whether `route` runs straight (heading within 3°) over its first `len` metres.
+fn straight_for(route: &Route, len: f64) -> bool {
+    let yaw0 = route.points[0].yaw;
+    route
+        .points
+        .iter()
+        .take_while(|p| p.dist <= len)
+        .all(|p| tarmac_cost::wrap_angle(p.yaw - yaw0).abs() < 0.05)
+}
+
+fn scenario() -> Scenario {
+    Scenario {
+        vehicles: Some(0),
+        pedestrians: Some(0),
+        ..Scenario::default()
+    }
+}
+
+/// One recorded step.
+struct Sample {
+    t: f64,
+    v: f64,
+    /// Distance along the route, m.
+    s: f64,
+    /// Lateral offset from the route line, m (left positive).
+    lateral: f64,
+    /// Centre distance to the nearest scripted actor, m.
+    gap: f64,
+    outside: bool,
+}
+
+/// Runs the MPC agent for `steps` steps, asserting after each that the ego touches no scripted
+/// actor and the world saw no collision.
+fn drive(
+    scenario: &Scenario,
+    route: &Route,
+    script: ScriptedActors,
+    steps: usize,
+) -> (Vec<Sample>, World, PlannerAgent) {
+    let town = town01();
+    let mut world = World::new(Arc::clone(&town.roads), scenario, 7, Some(route.clone())).unwrap();
+    let mut agent = PlannerAgent::new(AgentConfig::new(PlannerKind::Mpc).unwrap())
+        .unwrap()
+        .with_script(script.clone());
+    let mut out = Vec::new();
+    let mut index = 0;
+    for _ in 0..steps {
+        let obs = Observation::of(&world).unwrap();
+        let control = agent.act(&obs);
+        let r = world.step(control);
+        let ego = r.ego.unwrap();
+        let b = world.ego_box().unwrap();
+        assert!(
+            !script.contact(r.t, &b),
+            "the ego touched a scripted actor at t = {:.2}: {ego:?}",
+            r.t
+        );
+        assert!(
+            r.events.iter().all(|e| e.other.is_none()),
+            "collision: {:?}",
+            r.events
+        );
+        let loc = route.locate(ego.x, ego.y, index, 50).unwrap();
+        index = loc.index;
+        let p = &route.points[loc.index];
+        let (sn, cs) = p.yaw.sin_cos();
+        out.push(Sample {
+            t: r.t,
+            v: ego.v,
+            s: loc.dist,
+            lateral: -sn * (ego.x - p.x) + cs * (ego.y - p.y),
+            gap: script.nearest_centre(r.t, ego.x, ego.y),
+            outside: r.outside_route_lanes,
+        });
+        if r.route_end.is_some() {
+            break;
+        }
+    }
+    assert_eq!(agent.stats().failures, 0, "{:?}", agent.last_error());
+    (out, world, agent)
+}
+
+#[test]
+fn brakes_behind_a_slower_vehicle_and_keeps_a_gap() {
+    let route = find_route(|r| straight_for(r, 110.0));
+    let mut script = ScriptedActors::new();
+    script
+        .add_vehicle_on_route(&route, 22.0, 3.0, 4.6, 2.0)
+        .unwrap();
+    let (run, _, _) = drive(&scenario(), &route, script, 300);
+    let last = run.last().unwrap();
+    let min_gap = run.iter().map(|s| s.gap).fold(f64::INFINITY, f64::min);
+    let max_v = run.iter().map(|s| s.v).fold(0.0, f64::max);
+    assert!(max_v > 3.5, "never faster than the leader: {max_v}");
+    assert!(min_gap > 6.0, "centre gap fell to {min_gap:.2} m");
+    assert!(
+        (last.v - 3.0).abs() < 1.2,
+        "not following at the leader's speed: {} m/s",
+        last.v
+    );
+    assert!(last.gap < 20.0, "fell far behind: gap {:.1} m", last.gap);
+}
+
+#[test]
+fn steers_around_an_obstacle_partly_in_its_lane() {
+    let route = find_route(|r| straight_for(r, 80.0));
+    let mut script = ScriptedActors::new();
+    // A parked car 30 m ahead, its centre 2.0 m right of the lane centre: 0.8 m of it in the lane.
+    script
+        .add_static_on_route(&route, 30.0, -2.0, 4.6, 1.8)
+        .unwrap();
+    let (run, _, _) = drive(&scenario(), &route, script, 300);
+    let last = run.last().unwrap();
+    assert!(
+        last.s > 45.0,
+        "did not get past the obstacle: s = {:.1}",
+        last.s
+    );
+    let max_left = run
+        .iter()
+        .filter(|s| (20.0..36.0).contains(&s.s))
+        .map(|s| s.lateral)
+        .fold(f64::MIN, f64::max);
+    assert!(
+        max_left > 0.3,
+        "passed without swerving: max left {max_left:.2} m"
+    );
+    let settled = run
+        .iter()
+        .filter(|s| s.s > last.s - 5.0)
+        .all(|s| s.lateral.abs() < 0.8);
+    assert!(settled, "did not return to its lane");
+}
+
+#[test]
+fn slows_for_a_crossing_pedestrian() {
+    let route = find_route(|r| straight_for(r, 80.0));
+    let mut script = ScriptedActors::new();
+    // Crossing 35 m ahead from 6 m right to 6 m left, from t = 3 s at 1.2 m/s: on the ego's
+    // path (within 1.4 m of the lane centre) from t ≈ 6.8 s to 9.2 s.
+    script
+        .add_crossing_pedestrian(&route, 35.0, 6.0, 3.0, 1.2)
+        .unwrap();
+    let (run, _, _) = drive(&scenario(), &route, script, 360);
+    let before = |s: &Sample| s.s < 31.0;
+    let crossing = run
+        .iter()
+        .filter(|s| (6.8..9.2).contains(&s.t))
+        .collect::<Vec<_>>();
+    assert!(
+        crossing.iter().all(|s| before(s)),
+        "drove through the crossing while the pedestrian was on it"
+    );
+    let min_v = crossing.iter().map(|s| s.v).fold(f64::INFINITY, f64::min);
+    let max_v_before = run
+        .iter()
+        .filter(|s| s.t < 6.8)
+        .map(|s| s.v)
+        .fold(0.0, f64::max);
+    assert!(
+        min_v < 0.6 * max_v_before,
+        "did not slow down: {min_v:.2} vs {max_v_before:.2} m/s"
+    );
+    let last = run.last().unwrap();
+    assert!(
+        last.s > 45.0,
+        "did not go on after the crossing: s = {:.1}",
+        last.s
+    );
+}
+
+#[test]
+fn stops_at_a_red_light() {
+    let town = town01();
+    let stop_of = |r: &Route| {
+        r.points
+            .iter()
+            .find(|p| {
+                town.roads.lane_index[p.lane.index()]
+                    .is_some_and(|ix| town.roads.lanes[ix as usize].light.is_some())
+            })
+            .map(|p| p.dist)
+    };
+    let route = find_route(|r| {
+        stop_of(r).is_some_and(|d| (30.0..70.0).contains(&d)) && straight_for(r, 25.0)
+    });
+    let s_stop = stop_of(&route).unwrap();
+    // Lights red nearly all the time: half a second of green per group and minute.
+    let scenario = Scenario {
+        lights: LightTimings {
+            green: 0.5,
+            yellow: 0.0,
+            all_red: 60.0,
+        },
+        ..scenario()
+    };
+    let (run, world, agent) = drive(&scenario, &route, ScriptedActors::new(), 400);
+    assert!(
+        world
+            .infractions()
+            .iter()
+            .all(|i| i.kind != InfractionKind::RedLight),
+        "ran the red light: {:?}",
+        world.infractions()
+    );
+    let last = run.last().unwrap();
+    let max_s = run.iter().map(|s| s.s).fold(0.0, f64::max);
+    assert!(
+        max_s + 2.45 < s_stop + 0.5,
+        "front passed the stop line at {s_stop:.1}: {max_s:.1}"
+    );
+    assert!(
+        last.s > s_stop - 12.0,
+        "stopped far before the line: {:.1} of {s_stop:.1}",
+        last.s
+    );
+    assert!(last.v < 0.5, "still moving at {:.2} m/s", last.v);
+    assert!(
+        agent.stats().situations[1] > 0,
+        "never used the stop weights"
+    );
+}
+
+#[test]
+fn follows_its_lane_through_a_turn() {
+    let junction = |r: &Route| {
+        r.segments
+            .iter()
+            .find(|s| matches!(s.command, Command::Left | Command::Right))
+            .map(|s| (r.points[s.start].dist, r.points[s.end].dist))
+    };
+    let route = find_route(|r| {
+        junction(r).is_some_and(|(a, _)| (20.0..50.0).contains(&a))
+            && r.segments
+                .iter()
+                .take_while(|s| !matches!(s.command, Command::Left | Command::Right))
+                .all(|s| s.command == Command::LaneFollow)
+    });
+    let (_, exit) = junction(&route).unwrap();
+    let (run, _, _) = drive(&scenario(), &route, ScriptedActors::new(), 400);
+    let last = run.last().unwrap();
+    assert!(
+        last.s > exit + 10.0,
+        "did not get through the turn: s = {:.1}, exit {exit:.1}",
+        last.s
+    );
+    let max_off = run
+        .iter()
+        .filter(|s| s.s < exit + 10.0)
+        .map(|s| s.lateral.abs())
+        .fold(0.0, f64::max);
+    assert!(max_off < 1.2, "left the lane line by {max_off:.2} m");
+    let outside = run.iter().filter(|s| s.outside).count();
+    assert!(outside == 0, "{outside} steps outside the route lanes");
+}
