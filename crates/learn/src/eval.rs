@@ -349,15 +349,7 @@ pub fn evaluate<M: Predictor>(model: &M, data: &Dataset, horizon: usize) -> Eval
             " m/s",
             "",
         ),
-        by_steer: banded(
-            model,
-            &train,
-            &test,
-            &STEER_BANDS,
-            mean_steer,
-            "",
-            "|steer| ",
-        ),
+        by_steer: banded(model, &train, &test, &STEER_BANDS, mean_steer, "", ""),
         main,
         by_horizon,
         params: model.describe(),
@@ -442,7 +434,7 @@ impl EvalReport {
             &self.by_speed,
         ));
         s.push_str(&table(
-            &format!("steer (h={})", self.horizon),
+            &format!("mean abs(steer) (h={})", self.horizon),
             &self.by_steer,
         ));
         s
