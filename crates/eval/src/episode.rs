@@ -182,6 +182,8 @@ pub fn drive(
         route_length_m: s.route_length_m,
         sim_time_s: s.sim_time_s,
         infractions_per_km: s.infractions_per_km,
+        control_warnings: s.control_warnings,
+        state_hash: s.state_hash,
         compute_ms_mean: 1000.0 * agent.total_s / agent.calls.max(1) as f64,
         compute_ms_max: 1000.0 * agent.max_s,
         wall_s: s.wall_s,

@@ -94,6 +94,10 @@ pub struct RouteResult {
     pub sim_time_s: f64,
     /// Infractions per completed km (Leaderboard 1.0's per-route statistic).
     pub infractions_per_km: InfractionsPerKm,
+    /// Steps whose control the simulator had to repair (NaN or out of range).
+    pub control_warnings: u64,
+    /// Hash of the final world state (hex): equal hashes mean bit-identical episodes.
+    pub state_hash: String,
     /// Mean wall time of the agent's control computation per step, ms.
     pub compute_ms_mean: f64,
     /// Largest wall time of one control computation, ms.
@@ -273,6 +277,8 @@ pub(crate) mod tests {
             route_length_m: length,
             sim_time_s: 5.0,
             infractions_per_km: s.infractions_per_km,
+            control_warnings: 0,
+            state_hash: format!("{:016x}", seed),
             compute_ms_mean: 0.5,
             compute_ms_max: 2.0,
             wall_s: 0.1,
