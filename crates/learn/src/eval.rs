@@ -270,10 +270,10 @@ pub const STEER_BANDS: [f64; 4] = [0.0, 0.25, 0.5, 0.75];
 /// Horizons of the breakdown (steps).
 pub const HORIZONS: [usize; 4] = [1, 5, 10, 20];
 
-fn band_label(bounds: &[f64], i: usize, unit: &str, prefix: &str) -> String {
+fn band_label(bounds: &[f64], i: usize, unit: &str) -> String {
     match bounds.get(i + 1) {
-        Some(hi) => format!("{prefix}{}-{}{unit}", bounds[i], hi),
-        None => format!("{prefix}≥{}{unit}", bounds[i]),
+        Some(hi) => format!("{}-{}{unit}", bounds[i], hi),
+        None => format!("≥{}{unit}", bounds[i]),
     }
 }
 
@@ -288,7 +288,6 @@ fn banded<M: Predictor>(
     bounds: &[f64],
     key: impl Fn(&Window) -> f64,
     unit: &str,
-    prefix: &str,
 ) -> Vec<Row> {
     let split = |ws: &[Window]| {
         let mut accs = vec![Acc::default(); bounds.len()];
@@ -300,7 +299,7 @@ fn banded<M: Predictor>(
     let (tr, te) = (split(train), split(test));
     (0..bounds.len())
         .map(|i| Row {
-            label: band_label(bounds, i, unit, prefix),
+            label: band_label(bounds, i, unit),
             train: tr[i].metrics(),
             test: te[i].metrics(),
         })
@@ -340,15 +339,7 @@ pub fn evaluate<M: Predictor>(model: &M, data: &Dataset, horizon: usize) -> Eval
         horizon,
         samples: main.test.windows,
         val: metrics(model, &val),
-        by_speed: banded(
-            model,
-            &train,
-            &test,
-            &SPEED_BANDS,
-            |w| w.start[3],
-            " m/s",
-            "",
-        ),
+        by_speed: banded(model, &train, &test, &SPEED_BANDS, |w| w.start[3], " m/s"),
         by_steer: banded(model, &train, &test, &STEER_BANDS, mean_steer, "", ""),
         main,
         by_horizon,
@@ -474,7 +465,7 @@ mod tests {
         assert_eq!(band_of(&SPEED_BANDS, 0.0), 0);
         assert_eq!(band_of(&SPEED_BANDS, 3.0), 1);
         assert_eq!(band_of(&SPEED_BANDS, 30.0), 4);
-        assert_eq!(band_label(&SPEED_BANDS, 4, " m/s", ""), "≥12 m/s");
+        assert_eq!(band_label(&SPEED_BANDS, 4, " m/s"), "≥12 m/s");
         let ep = crate::data::Episode {
             states: ndarray::Array2::from_shape_fn((30, 4), |(i, j)| {
                 if j == 2 && (10..15).contains(&i) {
