@@ -4,14 +4,14 @@
 //! Built once per map (share it between worlds with `Arc`); everything the step needs is a plain
 //! indexed array so the hot loop never hashes or allocates.
 //!
-//! **Traffic lights.** One controller per junction that has three or more incoming roads, with
-//! one light group per incoming road; the stop line of a group is the start of each junction lane
-//! entered from that road (the end of the incoming lane), and the group's light governs those
-//! junction lanes. This is SPEC §2's rule for maps without signals (the bundled Town03 and Town05
-//! revisions); it is applied to every town because the map crate does not yet expose signals with
-//! their governed lanes and stop lines (the OpenDRIVE controllers of the other towns describe the
-//! same junctions with one light per incoming road, so the layout agrees; only the ids differ).
-//! Light ids are `"<junction id>/<incoming road id>"`.
+//! **Traffic lights.** Where the map has signals (every bundled town but Town03 and Town05), its
+//! traffic lights govern the lanes their `<signalReference>`s name, with the stop line at each
+//! governed lane's start; the signals of one junction form one controller, one group per
+//! OpenDRIVE controller (signals switched together). Where the map has none, one controller is
+//! inferred per junction with three or more incoming roads, one group per incoming road, the stop
+//! line being the start of each junction lane entered from that road (SPEC §2); those lights are
+//! named `"<junction id>/<incoming road id>"`. Junction lanes that leave the same incoming lane as
+//! a lit one share its light. Stop signs (OpenDRIVE 206) come from the map the same way.
 //!
 //! **Junction conflicts.** Two lanes of the same junction conflict when their centrelines come
 //! closer than [`CONFLICT_DISTANCE`] anywhere (crossing, merging or diverging paths). Vehicles

@@ -25,14 +25,26 @@
 //! * **Despawn/respawn**: an NPC reaching a dead end reappears at a random free place on a lane
 //!   outside junctions at least 50 m from the ego, so the density holds.
 //!
+//! * **Stop signs**: the stop line is an obstacle until the vehicle has stood still within 4 m
+//!   of it; then it asks the junction manager like everyone else.
+//!
+//! # Parked cars
+//! Static obstacles on parking lanes and shoulders wide enough that a car there stays off the
+//! driving lanes (see [`crate::roads::Roads::parking_spots`]). Hitting one is Leaderboard 1.0's
+//! `collisions_layout`; pedestrians are taken to step around them (their contacts are not
+//! simulated).
+//!
 //! # Pedestrians
 //! They walk sidewalk lanes (both directions, with an offset inside the sidewalk) at 1.0–1.6
 //! m/s and continue onto connected sidewalks. None of the bundled towns' files has crosswalk
-//! objects, so pedestrians cross at junction edges: on reaching the end of a sidewalk lane next to
-//! a junction they cross, with probability ½, straight to the sidewalk on the other side of the
-//! road. Jaywalkers (the scenario's `jaywalk_probability`) also cross mid-block, about once every
-//! 30 s. Everyone waits for a gap: no moving vehicle within 20 m of the crossing (12 m for
-//! jaywalkers); they give up after 40 s.
+//! objects, so pedestrians cross at the ends of sidewalk lanes (lane sections end at junctions):
+//! with probability ½ they cross to the sidewalk on the other side of the road, within 30° of
+//! perpendicular to it. Sidewalk lanes that run across the carriageway (inside Town03's
+//! junctions) count as crossings too. Jaywalkers (the scenario's `jaywalk_probability`) also cross
+//! mid-block, about once every 30 s. Everyone waits for a gap: no moving vehicle within 20 m of
+//! the crossing (12 m for jaywalkers) and none standing on it; they give up after 40 s. On the
+//! road they never walk into a vehicle, and turn back if one that waits for them blocks them for
+//! 5 s.
 //!
 //! # Determinism
 //! One `ChaCha8` RNG per world, seeded from the seed, drawn in a fixed order (NPCs by index, then
