@@ -340,7 +340,7 @@ pub fn evaluate<M: Predictor>(model: &M, data: &Dataset, horizon: usize) -> Eval
         samples: main.test.windows,
         val: metrics(model, &val),
         by_speed: banded(model, &train, &test, &SPEED_BANDS, |w| w.start[3], " m/s"),
-        by_steer: banded(model, &train, &test, &STEER_BANDS, mean_steer, "", ""),
+        by_steer: banded(model, &train, &test, &STEER_BANDS, mean_steer, ""),
         main,
         by_horizon,
         params: model.describe(),
