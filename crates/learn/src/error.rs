@@ -105,6 +105,14 @@ pub enum LearnError {
         /// What exists and what to do instead.
         message: String,
     },
+    /// A training device this build does not have.
+    #[error("unknown or unavailable device `{name}` (this build has: {available})")]
+    UnknownDevice {
+        /// The name asked for.
+        name: String,
+        /// The names this build accepts.
+        available: String,
+    },
     /// The simulator could not start an episode (no route could be planned, bad scenario).
     #[error("simulator ({town}): {message}")]
     Truth {

@@ -28,6 +28,33 @@ pub mod truth;
 
 pub use error::{LearnError, Result};
 
+/// The names [`training_device`] accepts in this build.
+pub const DEVICES: &[&str] = &[
+    "flex",
+    #[cfg(feature = "cuda")]
+    "cuda",
+    #[cfg(feature = "wgpu")]
+    "wgpu",
+];
+
+/// The autodiff device to train on, by name: `flex` (burn's pure-Rust CPU backend, always
+/// available), `cuda` or `wgpu` (only in builds with the crate's feature of that name; the GPU
+/// itself is looked for when the first tensor is made).
+pub fn training_device(name: &str) -> Result<burn::tensor::Device> {
+    use burn::tensor::Device;
+    match name {
+        "flex" => Ok(Device::flex().autodiff()),
+        #[cfg(feature = "cuda")]
+        "cuda" => Ok(Device::cuda(burn::tensor::DeviceIndex::Default).autodiff()),
+        #[cfg(feature = "wgpu")]
+        "wgpu" => Ok(Device::wgpu(burn::tensor::DeviceKind::default()).autodiff()),
+        other => Err(LearnError::UnknownDevice {
+            name: other.to_string(),
+            available: DEVICES.join(", "),
+        }),
+    }
+}
+
 /// The simulation time step (s), SPEC §1.
 pub const DT: f64 = tarmac_sim::DT;
 
@@ -55,5 +82,12 @@ mod tests {
     #[test]
     fn shipped_model_parses_and_is_valid() {
         super::shipped_ego_model().expect("shipped ego.json parses and is valid");
+    }
+
+    #[test]
+    fn devices_by_name() {
+        assert!(super::training_device("flex").is_ok());
+        let err = super::training_device("tpu").unwrap_err().to_string();
+        assert!(err.contains("tpu") && err.contains("flex"), "{err}");
     }
 }

@@ -428,8 +428,8 @@ struct Run<M: Fittable> {
 }
 
 impl<M: Fittable> Run<M> {
-    fn fresh(config: &TrainConfig) -> Self {
-        let device = Device::flex().autodiff();
+    fn fresh(config: &TrainConfig, device: &Device) -> Self {
+        let device = device.clone();
         Self {
             config: config.clone(),
             model: M::initial(config, &device),
@@ -440,7 +440,7 @@ impl<M: Fittable> Run<M> {
         }
     }
 
-    fn resume(dir: &Path, config: &TrainConfig) -> Result<Self> {
+    fn resume(dir: &Path, config: &TrainConfig, device: &Device) -> Result<Self> {
         let state_path = dir.join("state.json");
         let state: CheckpointState = read_json(&state_path)?;
         // The epoch count may grow (continuing a finished run); everything else must match.
@@ -478,7 +478,7 @@ impl<M: Fittable> Run<M> {
             }
             Ok(bytes)
         };
-        let mut run = Self::fresh(config);
+        let mut run = Self::fresh(config, device);
         let model_bytes = read_checked(&state.model_file, &state.model_fnv1a)?;
         load_safetensors_into(&mut run.model, model_bytes, &dir.join(&state.model_file))?;
         let optim_bytes = read_checked(&state.optim_file, &state.optim_fnv1a)?;
@@ -541,7 +541,7 @@ impl<M: Fittable> Run<M> {
 }
 
 /// Fits the ego model (the bicycle, or bicycle + residual with `config.residual`) on `data`'s
-/// training split, writing results and checkpoints under `out`.
+/// training split on the CPU (`flex`), writing results and checkpoints under `out`.
 ///
 /// With `resume`, continues from `out/checkpoint` (which must exist and match `config`, except
 /// for a larger `epochs`); `progress` is called after every batch.
@@ -552,14 +552,34 @@ pub fn train(
     resume: bool,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<TrainReport> {
+    train_on(
+        &Device::flex().autodiff(),
+        data,
+        out,
+        config,
+        resume,
+        progress,
+    )
+}
+
+/// [`train`] on a given autodiff `device` (see [`crate::training_device`]).
+pub fn train_on(
+    device: &Device,
+    data: &Dataset,
+    out: &Path,
+    config: &TrainConfig,
+    resume: bool,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<TrainReport> {
     if config.residual {
-        fit::<BurnResidualBicycle>(data, out, config, resume, progress)
+        fit::<BurnResidualBicycle>(device, data, out, config, resume, progress)
     } else {
-        fit::<BurnBicycle>(data, out, config, resume, progress)
+        fit::<BurnBicycle>(device, data, out, config, resume, progress)
     }
 }
 
 fn fit<M: Fittable>(
+    device: &Device,
     data: &Dataset,
     out: &Path,
     config: &TrainConfig,
@@ -592,9 +612,9 @@ fn fit<M: Fittable>(
         });
     }
     let mut run = if resume {
-        Run::<M>::resume(&ckpt, config)?
+        Run::<M>::resume(&ckpt, config, device)?
     } else {
-        Run::<M>::fresh(config)
+        Run::<M>::fresh(config, device)
     };
     let batches = train_w.len().div_ceil(config.batch_size);
     let started = Instant::now();
@@ -634,7 +654,8 @@ fn fit<M: Fittable>(
                 step: epoch * batches,
                 message,
             })?;
-        let val_loss = mean_loss(&run.model.valid(), &val_w, dt, &Device::flex());
+        // On the training device; the graph this builds is dropped unused.
+        let val_loss = mean_loss(&run.model, &val_w, dt, &run.device);
         let improved = match (
             &run.best,
             run.history.iter().map(|h| h.val_loss).reduce(f64::min),

@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use tarmac_learn::data::Dataset;
-use tarmac_learn::train::{TrainConfig, train};
+use tarmac_learn::train::{TrainConfig, train_on};
 
 /// What to train.
 #[derive(Subcommand)]
@@ -32,6 +32,10 @@ pub struct TrainEgoArgs {
     /// Continue from OUT/checkpoint (same configuration; more epochs allowed).
     #[arg(long)]
     resume: bool,
+    /// Compute device: flex (CPU, always), or cuda / wgpu in builds with
+    /// `--features tarmac-learn/cuda` / `tarmac-learn/wgpu`.
+    #[arg(long, default_value = "flex")]
+    device: String,
     /// Print the training report as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -49,13 +53,14 @@ fn ego(args: TrainEgoArgs) -> anyhow::Result<()> {
         Some(path) => TrainConfig::from_toml_file(path)?,
         None => TrainConfig::default(),
     };
+    let device = tarmac_learn::training_device(&args.device)?;
     let data = Dataset::load(&args.data)?;
     let bar = ProgressBar::new(config.epochs as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} epoch {pos}/{len} [{elapsed_precise}] {msg}")
             .context("progress bar template")?,
     );
-    let report = train(&data, &args.out, &config, args.resume, &mut |p| {
+    let report = train_on(&device, &data, &args.out, &config, args.resume, &mut |p| {
         bar.set_position(p.epoch as u64 - 1);
         bar.set_message(format!(
             "batch {}/{} loss {:.4}",
