@@ -1,8 +1,8 @@
 //! Evaluating an ego model against recorded truth (thesis eq. 4.18; SPEC §3 and §9).
 //!
 //! Every window of `h` transitions is unrolled open-loop from its first true state under the
-//! recorded actions, in `f64` through [`Predictor::step`] (for the bicycle [`EgoModel::step`], exactly what the
-//! planners execute).
+//! recorded actions, in `f64` through [`Predictor::rollout`] (for the bicycle
+//! [`EgoModel::step`], exactly what the planners execute).
 //! Per predicted step the errors are
 //! - **location**: the Euclidean distance `‖(x, y) − (x̂, ŷ)‖` in metres (`location_mae_m`), and,
 //!   for comparison with the thesis code's `F.l1_loss` on locations, the mean absolute error per
