@@ -25,7 +25,7 @@ enum BenchTarget {
     Map,
     /// Simulator steps per second with regular traffic on Town03.
     Sim,
-    /// BEV frames per second (and simulator + BEV steps per second).
+    /// BEV frames per second, full 12-channel frame.
     Bev,
     /// One cost + gradient evaluation.
     Cost,
