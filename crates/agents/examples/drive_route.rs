@@ -58,7 +58,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut k = 0u64;
         agent.set_recorder(Box::new(move |s| {
             k += 1;
-            if k % every.max(1) == 0 {
+            if k.is_multiple_of(every.max(1)) {
                 let pc = &s.plan.breakdown.per_class;
                 println!(
                     "t {:6.2} ({:6.1},{:6.1}) v {:4.1}/{:4.1} {:?} tgt ({:5.1},{:5.1}) a ({:5.2},{:5.2}) veh {:.1} red {:.1} off {:.1} oth {:.1} tgt {:.1}",

@@ -134,10 +134,13 @@ impl AgentConfig {
     /// overtake through the oncoming lane (the plan crate's tests found the same); with 1.0 the ego
     /// brakes behind it and still edges over a lane marking to pass an obstacle partly in its lane.
     pub fn lane_keeping(weights: &mut SituationalWeights) {
-        use tarmac_cost::channel::{OFFROAD, OTHER_LANES};
+        use tarmac_cost::channel::{OFFROAD, OTHER_LANES, PEDESTRIANS};
         let set = &mut weights.drive;
         set.class[OTHER_LANES] = set.class[OTHER_LANES].max(1.0);
         set.class[OFFROAD] = set.class[OFFROAD].max(1.0);
+        for set in [&mut weights.drive, &mut weights.stop, &mut weights.turn] {
+            set.class[PEDESTRIANS] = set.class[PEDESTRIANS].max(PEDESTRIAN_WEIGHT);
+        }
     }
 
     fn validate(&self) -> Result<(), AgentError> {
@@ -218,6 +221,11 @@ pub struct PlannerAgent {
     /// Whether the last executed plan braked.
     braking: bool,
 }
+
+/// The pedestrian weight of every set: the thesis's 10 per pixel, scaled by the ratio of a car's
+/// BEV area to a pedestrian's (4.9 m × 2.1 m against a 0.3 m disc, ≈ 36): with 10 a pedestrian
+/// of seven pixels costs less than a metre of target pull and the ego drives into it.
+pub const PEDESTRIAN_WEIGHT: f64 = 360.0;
 
 /// Speed under which the ego counts as standing, m/s.
 const STANDSTILL: f64 = 0.1;

@@ -15,3 +15,4 @@ pub mod collect;
 pub mod train;
 pub mod eval_ego;
 pub mod bench_train;
+pub mod demo;
