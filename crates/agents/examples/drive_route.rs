@@ -38,13 +38,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut cfg = AgentConfig::new(kind)?;
     cfg.target = target;
     cfg.seed = seed;
-    // Tuning overrides: LOOKAHEAD_TIME, MIN_LOOKAHEAD, CRUISE.
+    // Tuning overrides: LOOKAHEAD_TIME, MIN_LOOKAHEAD, STEER_JERK, CRUISE.
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
     if let Some(v) = env("LOOKAHEAD_TIME") {
         cfg.lookahead_time = v;
     }
     if let Some(v) = env("MIN_LOOKAHEAD") {
         cfg.min_lookahead = v;
+    }
+    if let Some(v) = env("STEER_JERK") {
+        for set in [
+            &mut cfg.weights.drive,
+            &mut cfg.weights.stop,
+            &mut cfg.weights.turn,
+        ] {
+            set.steer_jerk = v;
+        }
     }
     if let Some(v) = env("CRUISE") {
         cfg.cruise_speed = v;

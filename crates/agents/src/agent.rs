@@ -18,13 +18,24 @@
 //!   lookahead_time · v_des)` metres ahead of the ego's progress, with its heading.
 //!
 //! The target's L1 pull has the same magnitude at any distance (SPEC §4: 300 per metre and step),
-//! so with a far sparse target nothing in the cost limits speed: the ego accelerates until the
-//! road's own costs stop it, and in the simulator that ends in the first bend. A near look-ahead
-//! point regulates speed by itself — the summed L1 over the horizon is smallest when the predicted
-//! positions straddle the point, so the ego settles at roughly `distance / lookahead_time` — and it
-//! also pulls the ego back onto the route line. Both modes share a speed governor: above the
-//! desired speed `v_des = min(cruise_speed, √(lateral_accel / κ))` (κ the route's largest curvature
-//! within the braking distance ahead) the throttle is cut (the plan may still brake).
+//! so with a far sparse target nothing in the cost limits speed or holds the ego on the lane line;
+//! a near look-ahead point (`max(6 m, 0.8 s · v_des)`, about one horizon ahead) steers like pure
+//! pursuit and keeps the ego on its lane. Measured on random Town01 routes (seeds 0–3, regular
+//! traffic, release): driving scores 98.4 / 97.6 / 98.6 / 96.9 with the look-ahead, 15.0 / 1.4 /
+//! 18.7 / 7.0 with sparse targets (blocked after weaving off the lane line), so the look-ahead is
+//! the default and the sparse target stays available for the thesis's setting.
+//!
+//! # Safety layers around the plan
+//! - **Speed governor**: above the desired speed `v_des = min(cruise_speed,
+//!   √(lateral_accel / κ))` (κ the route's largest curvature within the braking distance ahead)
+//!   the throttle is cut (the plan may still brake).
+//! - **Steer limit**: the executed steer is clamped to the kinematic lateral acceleration
+//!   [`AgentConfig::max_lateral_accel`]; full lock at town speeds saturates the simulated car's
+//!   front tyres and it ploughs straight on.
+//! - **Standstill restart**: at rest a braking plan has no gradient through the speed
+//!   (`v = max(0, v + a·dt)` is flat for `a < 0`), so a warm start from it never finds the
+//!   throttle again (a local optimum like thesis Fig. 5.8); when the ego stands and last braked,
+//!   the planner starts from zeros.
 
 use tarmac_bev::{BevConfig, BevFrame};
 use tarmac_cost::{
@@ -129,10 +140,11 @@ impl AgentConfig {
         })
     }
 
-    /// Raises the drive set's other-lanes and offroad weights from the thesis's 0.05 to 1.0 (the
-    /// stop set keeps its 2.0, the turn set its 0 for other lanes, since a turn crosses them). With 0.05 the cheapest answer to a slower car ahead is to
-    /// overtake through the oncoming lane (the plan crate's tests found the same); with 1.0 the ego
-    /// brakes behind it and still edges over a lane marking to pass an obstacle partly in its lane.
+    /// The agent's changes to the thesis code's weight sets: the drive set's other-lanes and
+    /// offroad weights from 0.05 to 1.0 (the stop set keeps its 2.0, the turn set its 0 for other
+    /// lanes, since a turn crosses them) — with 0.05 the cheapest answer to a slower car ahead is
+    /// to overtake through the oncoming lane (the plan crate's tests found the same); every set's
+    /// pedestrian weight to [`PEDESTRIAN_WEIGHT`] and steer jerk to [`STEER_JERK_WEIGHT`].
     pub fn lane_keeping(weights: &mut SituationalWeights) {
         use tarmac_cost::channel::{OFFROAD, OTHER_LANES, PEDESTRIANS};
         let set = &mut weights.drive;
@@ -140,6 +152,7 @@ impl AgentConfig {
         set.class[OFFROAD] = set.class[OFFROAD].max(1.0);
         for set in [&mut weights.drive, &mut weights.stop, &mut weights.turn] {
             set.class[PEDESTRIANS] = set.class[PEDESTRIANS].max(PEDESTRIAN_WEIGHT);
+            set.steer_jerk = set.steer_jerk.max(STEER_JERK_WEIGHT);
         }
     }
 
@@ -226,6 +239,12 @@ pub struct PlannerAgent {
 /// BEV area to a pedestrian's (4.9 m × 2.1 m against a 0.3 m disc, ≈ 36): with 10 a pedestrian
 /// of seven pixels costs less than a metre of target pull and the ego drives into it.
 pub const PEDESTRIAN_WEIGHT: f64 = 360.0;
+
+/// The steer-jerk weight of every set (the thesis's is 10). The simulated car's steering lags
+/// (0.1 s actuator, 1.2 rad/s rate limit) where the kinematic model's is instant, and with 10 the
+/// plans switch lock to lock and the closed loop weaves across the lane with a period of about a
+/// second; 100 damps it (driving scores on four random Town01 routes 59–98 → 97–99).
+pub const STEER_JERK_WEIGHT: f64 = 100.0;
 
 /// Speed under which the ego counts as standing, m/s.
 const STANDSTILL: f64 = 0.1;
