@@ -16,6 +16,9 @@
 use serde::{Deserialize, Serialize};
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 
+#[cfg(target_arch = "x86_64")]
+mod simd;
+
 /// Parameters of the heatmap (SPEC §4; defaults are the thesis code's).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -181,6 +184,20 @@ pub trait Real:
     fn abs(self) -> Self;
     /// `self^alpha` for `self ≥ TINY`.
     fn pow_pos(self, alpha: Self) -> Self;
+    /// `(self^alpha, self^(alpha−1))` for `self ≥ TINY`: the heatmap value and, times `alpha`, its
+    /// derivative. The default divides; the `f32` kernel overrides it with one `exp` and no division.
+    #[inline(always)]
+    fn pow_and_ratio(self, alpha: Self) -> (Self, Self) {
+        let h = self.pow_pos(alpha);
+        (h, h / self)
+    }
+    /// `Some` when `Self` is `f32` (the slice itself): lets the kernel hand `f32` maps to its
+    /// hand-vectorised build without a cast.
+    #[inline(always)]
+    fn as_f32_slice(s: &[Self]) -> Option<&[f32]> {
+        let _ = s;
+        None
+    }
 }
 
 impl Real for f64 {
@@ -225,12 +242,22 @@ impl Real for f32 {
     fn pow_pos(self, alpha: Self) -> Self {
         fast_exp_f32(alpha * fast_ln_f32(self))
     }
+    #[inline(always)]
+    fn pow_and_ratio(self, alpha: Self) -> (Self, Self) {
+        // self^(α−1) from one exp; self^α = self·self^(α−1) (one rounding more, no division).
+        let r = fast_exp_f32((alpha - 1.0) * fast_ln_f32(self));
+        (self * r, r)
+    }
+    #[inline(always)]
+    fn as_f32_slice(s: &[Self]) -> Option<&[f32]> {
+        Some(s)
+    }
 }
 
 /// Branch-free natural log for normal positive `f32` (written by hand so the kernel's loop
-/// vectorises; `std`'s `ln` is a scalar libm call). `x = m·2^e` with `m ∈ [√½, √2)`, then
-/// `ln m = 2·atanh(s)`, `s = (m−1)/(m+1)`, by its odd series to `s⁹` (truncation < 1e-9 since
-/// `|s| ≤ 0.172`). Relative error a few f32 ulps.
+/// vectorises; `std`'s `ln` is a scalar libm call). `x = m·2^e` with `m ∈ (√½, √2]`, then
+/// `ln m = ln(1 + u)`, `u = m − 1`, by the Cephes `logf` minimax polynomial `u − u²/2 + u³·P(u)`
+/// (no division). Relative error a few f32 ulps.
 #[inline(always)]
 pub fn fast_ln_f32(x: f32) -> f32 {
     const SQRT2: f32 = std::f32::consts::SQRT_2;
@@ -240,16 +267,25 @@ pub fn fast_ln_f32(x: f32) -> f32 {
     let big = m > SQRT2;
     let m = if big { m * 0.5 } else { m };
     let e = (e + big as i32) as f32;
-    let s = (m - 1.0) / (m + 1.0);
-    let s2 = s * s;
-    let series = 1.0 + s2 * (1.0 / 3.0 + s2 * (1.0 / 5.0 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0))));
+    let u = m - 1.0;
+    let u2 = u * u;
+    let p = 7.037_683_6e-2;
+    let p = p * u - 1.151_461e-1;
+    let p = p * u + 1.167_699_9e-1;
+    let p = p * u - 1.242_014_1e-1;
+    let p = p * u + 1.424_932_3e-1;
+    let p = p * u - 1.666_805_8e-1;
+    let p = p * u + 2.000_071_5e-1;
+    let p = p * u - 2.499_999_4e-1;
+    let p = p * u + 3.333_333e-1;
     // Two-part ln 2 (as in `fast_exp_f32`) keeps `e·ln 2` exact to f32 rounding.
-    e * 0.693_359_4 + (e * -2.121_944_4e-4 + 2.0 * s * series)
+    let y = u * u2 * p + e * -2.121_944_4e-4 - 0.5 * u2;
+    u + y + e * 0.693_359_4
 }
 
 /// Branch-free `exp` for `f32` arguments in `[-87, 88]` (the kernel's range): `exp(y) = 2^n·exp(r)`,
 /// `n = round(y/ln 2)` by the 1.5·2²³ rounding trick, `r = y − n·ln 2` with a two-part `ln 2`
-/// (Cody–Waite), `exp(r)` by Taylor to `r⁷` (truncation < 1e-8 on `|r| ≤ 0.347`).
+/// (Cody–Waite), `exp(r)` by the Cephes `expf` minimax polynomial of degree 7 on `|r| ≤ 0.347`.
 #[inline(always)]
 pub fn fast_exp_f32(y: f32) -> f32 {
     const MAGIC: f32 = 12_582_912.0; // 1.5·2^23
@@ -260,12 +296,14 @@ pub fn fast_exp_f32(y: f32) -> f32 {
     let n = t - MAGIC;
     let ni = (t.to_bits() as i32) - (MAGIC.to_bits() as i32);
     let r = (y - n * LN2_HI) - n * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0
-                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    // Cephes `expf` minimax polynomial: exp(r) ≈ 1 + r + r²·P(r).
+    let q = 1.987_569_1e-4;
+    let q = q * r + 1.398_199_9e-3;
+    let q = q * r + 8.333_452e-3;
+    let q = q * r + 4.166_579_6e-2;
+    let q = q * r + 1.666_666_5e-1;
+    let q = q * r + 5e-1;
+    let p = q * (r * r) + r + 1.0;
     let scale = f32::from_bits(((ni + 127) as u32) << 23);
     p * scale
 }
@@ -317,7 +355,8 @@ pub(crate) struct RowSpan {
 }
 
 /// The rows of an `H × W` raster at `res` m/px that a pose's support can touch, each with the column
-/// interval inside the support. The interval is widened by one pixel each side against rounding; the
+/// interval inside the support. The interval's ends are rounded outwards (`floor`/`ceil` of the
+/// exact crossings), which keeps up to one pixel outside each end against rounding; the
 /// heatmap is exactly 0 there anyway. (An iterator rather than a callback so the kernel's body stays
 /// in the caller and is compiled with its target features.)
 pub(crate) struct SupportRows {
@@ -396,8 +435,8 @@ impl Iterator for SupportRows {
                     }
                 } else {
                     let (j1, j2) = ((f0 - d) / k, (f0 + d) / k);
-                    lo = lo.max(j1.min(j2).floor() - 1.0);
-                    hi = hi.min(j1.max(j2).ceil() + 1.0);
+                    lo = lo.max(j1.min(j2).floor());
+                    hi = hi.min(j1.max(j2).ceil());
                 }
             }
             if lo <= hi {
@@ -492,11 +531,12 @@ fn block<R: Real, const GRAD: bool>(
         let p = lv * gv;
         let valid = p > R::TINY;
         let ps = if valid { p } else { R::ONE };
-        let h = ps.pow_pos(k.alpha);
+        let (h, ratio) = ps.pow_and_ratio(k.alpha);
         let h = if valid { h } else { R::ZERO };
         out.cost[l] += m[l] * h;
         if GRAD {
-            let q = k.alpha * h / ps * m[l];
+            let ratio = if valid { ratio } else { R::ZERO };
+            let q = k.alpha * ratio * m[l];
             let ql = q * gv;
             let qg = if g_sat { R::ZERO } else { q * lv };
             let sl = sign(at);
@@ -638,6 +678,12 @@ fn kernel_body<R: Real, const GRAD: bool>(
         }
     }
     sums.flush::<R, GRAD>(&mut blk);
+    finish::<GRAD>(&sums, &setup, hp)
+}
+
+/// The step term from the kernel's `f64` sums: the chain rule through the pose frame and margins.
+#[inline(always)]
+fn finish<const GRAD: bool>(sums: &Sums, setup: &PoseSetup, hp: &HeatmapParams) -> StepTerm {
     let mut out = StepTerm {
         value: sums.cost,
         grad: [0.0; 4],
@@ -680,8 +726,22 @@ pub(crate) fn step_term<R: Real, const GRAD: bool>(
 ) -> StepTerm {
     #[cfg(target_arch = "x86_64")]
     {
+        if let Some(map) = R::as_f32_slice(map)
+            && std::arch::is_x86_feature_detected!("avx512f")
+        {
+            let setup = PoseSetup::new(hp, pose[2], pose[3]);
+            // SAFETY: the CPU supports the target feature `simd::avx512::sums` is compiled for.
+            let sums = unsafe { simd::avx512::sums::<GRAD>(map, geom, hp, pose, &setup) };
+            return finish::<GRAD>(&sums, &setup, hp);
+        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
+            if let Some(map) = R::as_f32_slice(map) {
+                let setup = PoseSetup::new(hp, pose[2], pose[3]);
+                // SAFETY: the CPU supports the target features `simd::avx2::sums` is compiled for.
+                let sums = unsafe { simd::avx2::sums::<GRAD>(map, geom, hp, pose, &setup) };
+                return finish::<GRAD>(&sums, &setup, hp);
+            }
             // SAFETY: the CPU supports the target features `kernel_avx2` is compiled for.
             return unsafe { kernel_avx2::<R, GRAD>(map, geom, hp, pose) };
         }
@@ -731,6 +791,71 @@ mod tests {
         for y in [-80.0f32, -10.0, -0.3, 0.0, 0.2, 1.0, 5.0] {
             let rel = (fast_exp_f32(y) as f64 - (y as f64).exp()).abs() / (y as f64).exp();
             assert!(rel < 5e-7, "exp({y}) rel {rel}");
+        }
+    }
+
+    /// Every build of the kernel (generic `f32`, AVX2, AVX-512 where the CPU has them) agrees with
+    /// the `f64` kernel on a ramp-valued map, over poses at several yaws, speeds and image edges.
+    #[test]
+    fn kernel_builds_agree() {
+        let (h, w, res) = (64usize, 48usize, 0.25);
+        let geom = MapGeom {
+            height: h,
+            width: w,
+            res,
+        };
+        let map64: Vec<f64> = (0..h * w)
+            .map(|k| ((k * 37 % 101) as f64 - 30.0) * 0.01)
+            .collect();
+        let map32: Vec<f32> = map64.iter().map(|&x| x as f32).collect();
+        let hp = HeatmapParams::default();
+        let close = |a: &StepTerm, b: &StepTerm, what: &str| {
+            let tol = |x: f64| 2e-5 * (1.0 + x.abs());
+            assert!(
+                (a.value - b.value).abs() <= tol(b.value),
+                "{what}: {a:?} vs {b:?}"
+            );
+            for (x, y) in a.grad.iter().zip(&b.grad) {
+                assert!((x - y).abs() <= tol(*y) * 10.0, "{what}: {a:?} vs {b:?}");
+            }
+        };
+        for pose in [
+            [5.0, 0.0, 0.0, 2.0],
+            [8.0, 1.3, 0.4, 0.0],
+            [3.0, -5.5, -1.2, 4.0],
+            [14.0, 2.0, 2.9, 1.0],
+            [10.0, 0.7, std::f64::consts::FRAC_PI_2, 3.0],
+        ] {
+            let exact = kernel_body::<f64, true>(&map64, geom, &hp, &pose);
+            assert!(exact.value.abs() > 1e-3, "pose {pose:?} misses the map");
+            close(
+                &kernel_body::<f32, true>(&map32, geom, &hp, &pose),
+                &exact,
+                "generic",
+            );
+            close(
+                &step_term::<f32, true>(&map32, geom, &hp, &pose),
+                &exact,
+                "dispatch",
+            );
+            let value_only = step_term::<f32, false>(&map32, geom, &hp, &pose);
+            assert!((value_only.value - exact.value).abs() <= 2e-5 * (1.0 + exact.value.abs()));
+            #[cfg(target_arch = "x86_64")]
+            {
+                let setup = PoseSetup::new(&hp, pose[2], pose[3]);
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the CPU has the features this build is compiled for.
+                    let s = unsafe { simd::avx2::sums::<true>(&map32, geom, &hp, &pose, &setup) };
+                    close(&finish::<true>(&s, &setup, &hp), &exact, "avx2");
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has the feature this build is compiled for.
+                    let s = unsafe { simd::avx512::sums::<true>(&map32, geom, &hp, &pose, &setup) };
+                    close(&finish::<true>(&s, &setup, &hp), &exact, "avx512");
+                }
+            }
         }
     }
 
