@@ -50,7 +50,15 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     restore_default_sigpipe();
-    let cli = Cli::parse();
+    // clap would exit with code 2 on bad arguments; SPEC §9 asks for 1 on every failure.
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(err) => {
+            let code = if err.use_stderr() { 1 } else { 0 };
+            let _ = err.print();
+            return std::process::ExitCode::from(code);
+        }
+    };
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
         Command::Drive(a) => cmd::drive::run(a),
