@@ -20,9 +20,6 @@ use tarmac_sim::world::World;
 
 use crate::town::resolve_town;
 
-/// Agents `drive` can run.
-pub const AGENTS: [&str; 1] = ["expert"];
-
 /// Arguments of `tarmac drive`.
 #[derive(Args, Debug)]
 pub struct DriveArgs {
@@ -54,13 +51,17 @@ pub struct DriveArgs {
     pub json: bool,
 }
 
-/// Builds the agent named `name`.
-pub fn make_agent(name: &str) -> Result<Box<dyn Agent>> {
-    match name {
-        "expert" => Ok(Box::new(Expert::new())),
-        other => bail!(
-            "unknown agent '{other}' (available: {})",
-            AGENTS.join(", ")
+/// Builds the agent named `name`: the simulator's `expert` or a planner agent of
+/// `tarmac-agents` (`mpc`, `gradcem`, `mppi`), seeded with the episode's seed.
+pub fn make_agent(name: &str, seed: u64) -> Result<Box<dyn Agent>> {
+    if name == "expert" {
+        return Ok(Box::new(Expert::new()));
+    }
+    match tarmac_agents::make_agent(name, &tarmac_agents::AgentContext { seed }) {
+        Some(built) => Ok(built?),
+        None => bail!(
+            "unknown agent '{name}' (available: expert, {})",
+            tarmac_agents::agent_names().join(", ")
         ),
     }
 }
@@ -91,7 +92,7 @@ pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
 
 /// Runs `tarmac drive`.
 pub fn run(args: DriveArgs) -> Result<()> {
-    let mut agent = make_agent(&args.agent)?;
+    let mut agent = make_agent(&args.agent, args.seed)?;
     let mut scenario = match &args.scenario {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -134,10 +135,7 @@ pub fn run(args: DriveArgs) -> Result<()> {
     if let Some(obj) = value.as_object_mut() {
         obj.insert("town".into(), args.town.clone().into());
         obj.insert("seed".into(), args.seed.into());
-        obj.insert(
-            "traffic".into(),
-            serde_json::to_value(args.traffic)?,
-        );
+        obj.insert("traffic".into(), serde_json::to_value(args.traffic)?);
         if let Some(r) = &args.route {
             obj.insert("route".into(), r.clone().into());
         }

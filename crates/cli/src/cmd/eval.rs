@@ -75,9 +75,21 @@ struct MergeArgs {
     json: bool,
 }
 
-/// The agents `--agent` knows. Planner crates add theirs here.
+/// The agents `--agent` knows: the simulator's expert and the planner agents of `tarmac-agents`.
 fn registry() -> AgentRegistry {
-    AgentRegistry::with_expert()
+    let mut registry = AgentRegistry::with_expert();
+    for &name in tarmac_agents::agent_names() {
+        registry.register(name, move |ctx| {
+            let agent_ctx = tarmac_agents::AgentContext {
+                seed: ctx.episode_seed,
+            };
+            match tarmac_agents::make_agent(name, &agent_ctx) {
+                Some(built) => built.map_err(|e| e.to_string()),
+                None => Err(format!("unknown agent '{name}'")),
+            }
+        });
+    }
+    registry
 }
 
 /// Runs `tarmac eval`.
