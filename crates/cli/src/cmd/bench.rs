@@ -23,7 +23,7 @@ pub struct BenchArgs {
 enum BenchTarget {
     /// Map load per town, nearest-lane query, A* across Town03.
     Map,
-    /// Simulator steps per second with regular traffic on Town03.
+    /// Simulator steps per second with regular traffic on Town03, alone and with the BEV.
     Sim,
     /// BEV frames per second, full 12-channel frame.
     Bev,
