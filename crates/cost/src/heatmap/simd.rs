@@ -1,7 +1,9 @@
 //! Hand-vectorised `f32` builds of the fused kernel for x86-64: AVX2 + FMA (8 lanes per `__m256`)
-//! and AVX-512 (16 lanes per `__m512`). Both are expanded from one body ([`simd_kernel`]) over a
+//! and AVX-512 (16 lanes per `__m512`). The per-pixel body (`simd_kernel`) is shared, written over a
 //! few per-width primitives, with the same formulas, subgradients and row spans as the generic
-//! kernel; the seven lane sums stay in registers across a row and are flushed to `f64` every
+//! kernel; `ln`/`exp` are per width (AVX-512 has `getmant`/`getexp`/`scalef`). AVX2 walks the spans
+//! row by row (`simd_rows`); AVX-512 packs consecutive spans back to back into its wider vectors
+//! with expanding loads. The seven lane sums stay in registers and are flushed to `f64` every
 //! `FLUSH_ROWS` rows. (The auto-vectorised generic code kept its lane sums in memory, behind masked
 //! stores.)
 
@@ -13,75 +15,12 @@ macro_rules! simd_kernel {
             FLUSH_ROWS, HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows,
         };
 
-        /// `ln x` lane-wise for normal positive `x`: the vector form of
-        /// [`super::super::fast_ln_f32`].
+        /// `q·sign(a)` lane-wise with `sign(0) = 0`: `q` with its sign flipped where `a < 0`.
         #[inline]
         #[target_feature(enable = $feat)]
-        fn ln(x: V) -> V {
-            let bits = to_bits(x);
-            let e = sub_i(srli23(bits), splat_i(127));
-            let m = from_bits(or_i(
-                and_i(bits, splat_i(0x007f_ffff)),
-                splat_i(0x3f80_0000),
-            ));
-            let big = gt(m, splat(std::f32::consts::SQRT_2));
-            let m = select(big, mul(m, splat(0.5)), m);
-            let e = add(cvt(e), and_m(splat(1.0), big));
-            let u = sub(m, splat(1.0));
-            let u2 = mul(u, u);
-            let mut p = splat(7.037_683_6e-2);
-            for c in [
-                -1.151_461e-1,
-                1.167_699_9e-1,
-                -1.242_014_1e-1,
-                1.424_932_3e-1,
-                -1.666_805_8e-1,
-                2.000_071_5e-1,
-                -2.499_999_4e-1,
-                3.333_333e-1,
-            ] {
-                p = fmadd(p, u, splat(c));
-            }
-            let y = fmadd(mul(u, u2), p, mul(e, splat(-2.121_944_4e-4)));
-            let y = fnmadd(splat(0.5), u2, y);
-            fmadd(e, splat(0.693_359_4), add(u, y))
-        }
-
-        /// `exp y` lane-wise for `y` in `[-87, 88]` (clamped): the vector form of
-        /// [`super::super::fast_exp_f32`].
-        #[inline]
-        #[target_feature(enable = $feat)]
-        fn exp(y: V) -> V {
-            const MAGIC: f32 = 12_582_912.0;
-            let y = min(max(y, splat(-87.0)), splat(88.0));
-            let t = fmadd(y, splat(std::f32::consts::LOG2_E), splat(MAGIC));
-            let n = sub(t, splat(MAGIC));
-            let ni = sub_i(to_bits(t), splat_i(MAGIC.to_bits() as i32));
-            let r = fnmadd(n, splat(0.693_359_4), y);
-            let r = fnmadd(n, splat(-2.121_944_4e-4), r);
-            let mut q = splat(1.987_569_1e-4);
-            for c in [
-                1.398_199_9e-3,
-                8.333_452e-3,
-                4.166_579_6e-2,
-                1.666_666_5e-1,
-                5e-1,
-            ] {
-                q = fmadd(q, r, splat(c));
-            }
-            let p = fmadd(q, mul(r, r), add(r, splat(1.0)));
-            mul(p, from_bits(slli23(add_i(ni, splat_i(127)))))
-        }
-
-        /// `sign(a)` lane-wise with `sign(0) = 0`.
-        #[inline]
-        #[target_feature(enable = $feat)]
-        fn sign(a: V) -> V {
-            let unit = from_bits(or_i(
-                and_i(to_bits(a), splat_i(i32::MIN)),
-                splat_i(1.0f32.to_bits() as i32),
-            ));
-            and_m(unit, ne(a, zero()))
+        fn times_sign(q: V, a: V) -> V {
+            let flipped = from_bits(xor_i(to_bits(q), and_i(to_bits(a), splat_i(i32::MIN))));
+            and_m(flipped, ne(a, zero()))
         }
 
         /// The seven lane sums of [`Sums`], in registers.
@@ -168,8 +107,8 @@ macro_rules! simd_kernel {
                 let q = mul(mul(k.alpha, r), m);
                 let ql = mul(q, gv);
                 let qg = andnot_m(mul(q, lv), g_sat);
-                let ql_sl = mul(ql, sign(at));
-                let qg_sg = mul(qg, sign(al));
+                let ql_sl = times_sign(ql, at);
+                let qg_sg = times_sign(qg, al);
                 acc.ql_sl = add(acc.ql_sl, ql_sl);
                 acc.ql_dm = fmadd(ql, sub(abs_t, k.half_w), acc.ql_dm);
                 acc.qg_sg = add(acc.qg_sg, qg_sg);
@@ -179,6 +118,32 @@ macro_rules! simd_kernel {
             }
         }
 
+        impl K {
+            #[inline]
+            #[target_feature(enable = $feat)]
+            fn new(hp: &HeatmapParams, setup: &PoseSetup, res: f64) -> Self {
+                let set = |x: f64| splat(x as f32);
+                Self {
+                    d_lat: set(setup.d_lat),
+                    d_long: set(setup.d_long),
+                    inv_lat: set(setup.inv_lat),
+                    inv_long: set(setup.inv_long),
+                    alpha: set(hp.alpha),
+                    alpha_m1: splat(hp.alpha as f32 - 1.0),
+                    k_long: set(setup.sin * res),
+                    k_lat: set(setup.cos * res),
+                    half_w: set(hp.width / 2.0),
+                    half_l: set(hp.length / 2.0),
+                }
+            }
+        }
+    };
+}
+
+/// The row-by-row driver over `simd_kernel`'s `block`: each row span in whole vectors, its
+/// remainder in one partially loaded vector.
+macro_rules! simd_rows {
+    ($feat:tt) => {
         /// The raw sums of the kernel over one pose's support (the caller turns them into a
         /// `StepTerm`).
         #[target_feature(enable = $feat)]
@@ -190,18 +155,7 @@ macro_rules! simd_kernel {
             setup: &PoseSetup,
         ) -> Sums {
             let set = |x: f64| splat(x as f32);
-            let k = K {
-                d_lat: set(setup.d_lat),
-                d_long: set(setup.d_long),
-                inv_lat: set(setup.inv_lat),
-                inv_long: set(setup.inv_long),
-                alpha: set(hp.alpha),
-                alpha_m1: splat(hp.alpha as f32 - 1.0),
-                k_long: set(setup.sin * geom.res),
-                k_lat: set(setup.cos * geom.res),
-                half_w: set(hp.width / 2.0),
-                half_l: set(hp.length / 2.0),
-            };
+            let k = K::new(hp, setup, geom.res);
             let w = geom.width;
             let mut sums = Sums::default();
             let mut acc = Acc::zero();
@@ -251,6 +205,55 @@ pub(super) mod avx2 {
     const LANES: usize = 8;
 
     simd_kernel!("avx2,fma");
+    simd_rows!("avx2,fma");
+
+    /// `ln x` lane-wise for normal positive `x`: the vector form of
+    /// [`super::super::fast_ln_f32`] with a shorter polynomial (a least-squares fit of degree
+    /// 7 in all), absolute error < 1e-6. The kernel only needs `(α − 1)·ln p`, whose error then
+    /// stays near `(α − 1)·1e-6` relative in `p^(α−1)`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn ln(x: V) -> V {
+        let bits = to_bits(x);
+        let e = sub_i(srli23(bits), splat_i(127));
+        let m = from_bits(or_i(
+            and_i(bits, splat_i(0x007f_ffff)),
+            splat_i(0x3f80_0000),
+        ));
+        let big = gt(m, splat(std::f32::consts::SQRT_2));
+        let m = select(big, mul(m, splat(0.5)), m);
+        let e = add(cvt(e), and_m(splat(1.0), big));
+        let u = sub(m, splat(1.0));
+        let u2 = mul(u, u);
+        let mut p = splat(0.111_671_05);
+        for c in [-0.182_494_45, 0.205_381_26, -0.249_557_8, 0.333_162_2] {
+            p = fmadd(p, u, splat(c));
+        }
+        let y = fmadd(mul(u, u2), p, mul(e, splat(-2.121_944_4e-4)));
+        let y = fnmadd(splat(0.5), u2, y);
+        fmadd(e, splat(0.693_359_4), add(u, y))
+    }
+
+    /// `exp y` lane-wise for `y` in `[-87, 88]` (clamped): the vector form of
+    /// [`super::super::fast_exp_f32`] with a shorter polynomial (a least-squares fit of degree
+    /// 5), relative error < 5e-7.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn exp(y: V) -> V {
+        const MAGIC: f32 = 12_582_912.0;
+        let y = min(max(y, splat(-87.0)), splat(88.0));
+        let t = fmadd(y, splat(std::f32::consts::LOG2_E), splat(MAGIC));
+        let n = sub(t, splat(MAGIC));
+        let ni = sub_i(to_bits(t), splat_i(MAGIC.to_bits() as i32));
+        let r = fnmadd(n, splat(0.693_359_4), y);
+        let r = fnmadd(n, splat(-2.121_944_4e-4), r);
+        let mut q = splat(8.366_396e-3);
+        for c in [4.187_948_3e-2, 0.166_665_4, 0.499_992_9] {
+            q = fmadd(q, r, splat(c));
+        }
+        let p = fmadd(q, mul(r, r), add(r, splat(1.0)));
+        mul(p, from_bits(slli23(add_i(ni, splat_i(127)))))
+    }
 
     #[inline]
     #[target_feature(enable = "avx2,fma")]
@@ -390,6 +393,11 @@ pub(super) mod avx2 {
     }
     #[inline]
     #[target_feature(enable = "avx2,fma")]
+    fn xor_i(a: I, b: I) -> I {
+        _mm256_xor_si256(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
     fn or_i(a: I, b: I) -> I {
         _mm256_or_si256(a, b)
     }
@@ -437,6 +445,120 @@ pub(super) mod avx512 {
 
     simd_kernel!("avx512f");
 
+    /// `ln x` lane-wise for normal positive `x`: `x = m·2^e` with `m ∈ [0.75, 1.5)` from
+    /// `getmant`/`getexp`, then `ln(1 + u)`, `u = m − 1`, as `u − u²/2 + u³·P(u)` with `P` a
+    /// least-squares fit of degree 4 on that range: absolute error < 1e-6. The kernel only needs
+    /// `(α − 1)·ln p`, whose error then stays near `(α − 1)·1e-6` relative in `p^(α−1)`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn ln(x: V) -> V {
+        let m = _mm512_getmant_ps::<_MM_MANT_NORM_P75_1P5, _MM_MANT_SIGN_ZERO>(x);
+        let e = _mm512_getexp_ps(x);
+        // getmant halved mantissas ≥ 1.5 into [0.75, 1): one more power of two.
+        let e = _mm512_mask_add_ps(
+            e,
+            _mm512_cmp_ps_mask::<_CMP_LT_OQ>(m, splat(1.0)),
+            e,
+            splat(1.0),
+        );
+        let u = sub(m, splat(1.0));
+        let u2 = mul(u, u);
+        let mut p = splat(0.083_143_53);
+        for c in [-0.166_770_47, 0.205_501_36, -0.250_423_97, 0.333_214_73] {
+            p = fmadd(p, u, splat(c));
+        }
+        let y = fmadd(mul(u, u2), p, mul(e, splat(-2.121_944_4e-4)));
+        let y = fnmadd(splat(0.5), u2, y);
+        fmadd(e, splat(0.693_359_4), add(u, y))
+    }
+
+    /// `exp y` lane-wise: `n = round(y/ln 2)`, `r = y − n·ln 2` (two-part `ln 2`), `exp r` by a
+    /// least-squares polynomial of degree 5 (relative error < 5e-7), scaled by `2^n` with `scalef`
+    /// (which under- and overflows cleanly, so no clamp).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn exp(y: V) -> V {
+        let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(mul(
+            y,
+            splat(std::f32::consts::LOG2_E),
+        ));
+        let r = fnmadd(n, splat(0.693_359_4), y);
+        let r = fnmadd(n, splat(-2.121_944_4e-4), r);
+        let mut q = splat(8.366_396e-3);
+        for c in [4.187_948_3e-2, 0.166_665_4, 0.499_992_9] {
+            q = fmadd(q, r, splat(c));
+        }
+        let p = fmadd(q, mul(r, r), add(r, splat(1.0)));
+        _mm512_scalef_ps(p, n)
+    }
+
+    /// The raw sums of the kernel over one pose's support (the caller turns them into a
+    /// `StepTerm`). The row spans are packed back to back into the vectors (an expanding load
+    /// fills the free lanes from the next span, with that span's offsets blended in), so short
+    /// spans waste no lanes.
+    #[target_feature(enable = "avx512f")]
+    pub(in super::super) fn sums<const GRAD: bool>(
+        map: &[f32],
+        geom: MapGeom,
+        hp: &HeatmapParams,
+        pose: &[f64; 4],
+        setup: &PoseSetup,
+    ) -> Sums {
+        let k = K::new(hp, setup, geom.res);
+        let w = geom.width;
+        let lanes = lane_index();
+        let mut sums = Sums::default();
+        let mut acc = Acc::zero();
+        let mut rows = 0usize;
+        // The vector being filled: lanes `< fill` hold pixels.
+        let (mut m, mut al0v, mut at0v, mut jv) = (zero(), zero(), zero(), zero());
+        let mut fill = 0usize;
+        for span in SupportRows::new(geom.height, w, geom.res, pose, setup) {
+            let RowSpan {
+                i,
+                j0,
+                j1,
+                a_long0,
+                a_lat0,
+            } = span;
+            let row = &map[i * w + j0..i * w + j1];
+            let j0f = j0 as f64;
+            let al0 = splat((a_long0 - j0f * setup.sin * geom.res) as f32);
+            let at0 = splat((a_lat0 - j0f * setup.cos * geom.res) as f32);
+            let mut pos = 0usize;
+            while pos < row.len() {
+                let c = (LANES - fill).min(row.len() - pos);
+                let mask: M = (((1u32 << c) - 1) << fill) as M;
+                let src = &row[pos..pos + c];
+                // SAFETY: the expanding load reads exactly `popcount(mask) = c` consecutive f32s
+                // from `src`, which holds `c`.
+                m = unsafe { _mm512_mask_expandloadu_ps(m, mask, src.as_ptr()) };
+                al0v = _mm512_mask_blend_ps(mask, al0v, al0);
+                at0v = _mm512_mask_blend_ps(mask, at0v, at0);
+                // Lane `l` of this piece is pixel `pos + l − fill` of the span.
+                let shift = splat(pos as f32 - fill as f32);
+                jv = _mm512_mask_blend_ps(mask, jv, add(lanes, shift));
+                fill += c;
+                pos += c;
+                if fill == LANES {
+                    block::<GRAD>(&mut acc, m, jv, al0v, at0v, &k);
+                    fill = 0;
+                }
+            }
+            rows += 1;
+            if rows.is_multiple_of(FLUSH_ROWS) {
+                acc.flush_into::<GRAD>(&mut sums);
+            }
+        }
+        if fill > 0 {
+            // Zero map values in the unfilled lanes: their contributions are exactly 0.
+            let m = _mm512_maskz_mov_ps(((1u32 << fill) - 1) as M, m);
+            block::<GRAD>(&mut acc, m, jv, al0v, at0v, &k);
+        }
+        acc.flush_into::<GRAD>(&mut sums);
+        sums
+    }
+
     #[inline]
     #[target_feature(enable = "avx512f")]
     fn splat(x: f32) -> V {
@@ -458,23 +580,6 @@ pub(super) mod avx512 {
         _mm512_setr_ps(
             0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0,
         )
-    }
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn load(s: &[f32]) -> V {
-        assert!(s.len() >= LANES, "vector load past the slice");
-        // SAFETY: `s` holds at least `LANES` f32s (checked); the load is unaligned.
-        unsafe { _mm512_loadu_ps(s.as_ptr()) }
-    }
-    /// The first `s.len() < LANES` lanes from `s`, the rest 0.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn load_partial(s: &[f32]) -> V {
-        assert!(s.len() < LANES, "partial load of a full vector");
-        let mask: M = (1u16 << s.len()) - 1;
-        // SAFETY: only lanes `< s.len()` are enabled in `mask`; masked lanes are neither read
-        // nor able to fault.
-        unsafe { _mm512_maskz_loadu_ps(mask, s.as_ptr()) }
     }
     #[inline]
     #[target_feature(enable = "avx512f")]
@@ -563,38 +668,13 @@ pub(super) mod avx512 {
     }
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn cvt(a: I) -> V {
-        _mm512_cvtepi32_ps(a)
-    }
-    #[inline]
-    #[target_feature(enable = "avx512f")]
     fn and_i(a: I, b: I) -> I {
         _mm512_and_si512(a, b)
     }
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn or_i(a: I, b: I) -> I {
-        _mm512_or_si512(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn add_i(a: I, b: I) -> I {
-        _mm512_add_epi32(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn sub_i(a: I, b: I) -> I {
-        _mm512_sub_epi32(a, b)
-    }
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn srli23(a: I) -> I {
-        _mm512_srli_epi32::<23>(a)
-    }
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn slli23(a: I) -> I {
-        _mm512_slli_epi32::<23>(a)
+    fn xor_i(a: I, b: I) -> I {
+        _mm512_xor_si512(a, b)
     }
     /// `f64` sum of the lanes.
     #[inline]
