@@ -7,13 +7,17 @@
 //! thesis eq. 5.3) on top in a black-red-yellow-white ramp quantised to 16 levels, so every panel
 //! has fewer than 256 colours and GIF frames keep an exact palette.
 
-use std::path::Path;
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
 use image::{Rgb, RgbImage};
+use tarmac_bev::timelapse::GifWriter;
 use tarmac_bev::{BevConfig, BevFrame, legend, timelapse};
-use tarmac_cost::{CostParams, State, Target};
+use tarmac_cost::{CostParams, State, Target, channel};
 
-use crate::agent::Snapshot;
+use crate::agent::{PlannerAgent, Snapshot};
 use crate::error::AgentError;
 
 /// Colour of the predicted ego positions (the thesis figures' yellow dots).
@@ -173,13 +177,184 @@ pub fn save_timelapse(columns: &[Column], path: &Path) -> Result<(), AgentError>
     Ok(())
 }
 
-/// Picks up to `n` evenly spread indices of `0..len`, always including the first and last.
-pub fn spread(len: usize, n: usize) -> Vec<usize> {
-    match (len, n) {
-        (0, _) | (_, 0) => Vec::new(),
-        (_, 1) => vec![0],
-        _ if n >= len => (0..len).collect(),
-        _ => (0..n).map(|k| k * (len - 1) / (n - 1)).collect(),
+/// Records a planning agent's drive: a GIF of [`Column::stacked`] frames every `gif_every` control
+/// steps, and the Fig. 5.7 timelapse: `columns` candidates `spacing` apart (one candidate every
+/// `column_every` steps) centred on the most "interesting" one — the largest vehicle, pedestrian
+/// and red-light share of the plan's cost. Memory stays bounded: only the sliding window of the
+/// last `(columns − 1)·spacing + 1` candidates and the best window so far are kept.
+pub struct DriveRecording {
+    gif: Option<(GifWriter, PathBuf)>,
+    error: Option<String>,
+    steps: u64,
+    gif_every: u64,
+    column_every: u64,
+    columns: usize,
+    spacing: usize,
+    window: VecDeque<(f64, Column)>,
+    best: Vec<(f64, Column)>,
+    best_interest: f64,
+}
+
+impl std::fmt::Debug for DriveRecording {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DriveRecording")
+            .field("steps", &self.steps)
+            .field("best_interest", &self.best_interest)
+            .finish_non_exhaustive()
+    }
+}
+
+/// How often a recording samples, and the timelapse's shape.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RecordingPlan {
+    /// A GIF frame every this many control steps (4: 5 frames per simulated second).
+    pub gif_every: u64,
+    /// A timelapse candidate every this many control steps (5).
+    pub column_every: u64,
+    /// Timelapse columns (7, as Fig. 5.7).
+    pub columns: usize,
+    /// Candidates between columns (2: 10 steps, 0.5 s).
+    pub spacing: usize,
+}
+
+impl Default for RecordingPlan {
+    fn default() -> Self {
+        RecordingPlan {
+            gif_every: 4,
+            column_every: 5,
+            columns: 7,
+            spacing: 2,
+        }
+    }
+}
+
+impl DriveRecording {
+    /// A recording of `config` frames; with `gif`, a GIF there (written atomically by
+    /// [`DriveRecording::finish`]), each frame shown for `5 · gif_every` hundredths of a second
+    /// (real time at 20 Hz).
+    pub fn new(
+        config: &BevConfig,
+        gif: Option<&Path>,
+        plan: RecordingPlan,
+    ) -> Result<DriveRecording, AgentError> {
+        let gif_every = plan.gif_every.max(1);
+        let gif = match gif {
+            Some(path) => {
+                let (w, h) = (config.width as u32, 2 * config.height as u32 + 4);
+                let delay = u16::try_from(5 * gif_every).unwrap_or(u16::MAX);
+                Some((GifWriter::create(path, w, h, delay)?, path.to_path_buf()))
+            }
+            None => None,
+        };
+        Ok(DriveRecording {
+            gif,
+            error: None,
+            steps: 0,
+            gif_every,
+            column_every: plan.column_every.max(1),
+            columns: plan.columns.max(1),
+            spacing: plan.spacing.max(1),
+            window: VecDeque::new(),
+            best: Vec::new(),
+            best_interest: f64::NEG_INFINITY,
+        })
+    }
+
+    /// Makes `agent` record into a new shared recording (see [`DriveRecording::new`]); after the
+    /// episode, call [`PlannerAgent::clear_recorder`], take the recording out of the `Rc` and
+    /// [`DriveRecording::finish`] it.
+    pub fn attach(
+        agent: &mut PlannerAgent,
+        gif: Option<&Path>,
+        plan: RecordingPlan,
+    ) -> Result<Rc<RefCell<DriveRecording>>, AgentError> {
+        let rec = Rc::new(RefCell::new(DriveRecording::new(
+            &agent.config().bev,
+            gif,
+            plan,
+        )?));
+        let sink = Rc::clone(&rec);
+        agent.set_recorder(Box::new(move |s| sink.borrow_mut().record(s)));
+        Ok(rec)
+    }
+
+    /// Control steps seen.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    fn span(&self) -> usize {
+        (self.columns - 1) * self.spacing + 1
+    }
+
+    /// Records one step (the first encoder error stops the GIF and is reported by `finish`).
+    pub fn record(&mut self, s: &Snapshot<'_>) {
+        self.steps += 1;
+        if (self.steps - 1).is_multiple_of(self.gif_every)
+            && let Some((gif, _)) = self.gif.as_mut()
+        {
+            let pushed = Column::of(s).stacked(4).and_then(|img| Ok(gif.push(&img)?));
+            if let Err(e) = pushed {
+                self.error = Some(e.to_string());
+                self.gif = None;
+            }
+        }
+        if !(self.steps - 1).is_multiple_of(self.column_every) {
+            return;
+        }
+        let pc = &s.plan.breakdown.per_class;
+        let interest: f64 = [
+            channel::VEHICLES,
+            channel::PEDESTRIANS,
+            channel::RED_YELLOW_LANES,
+        ]
+        .iter()
+        .filter_map(|&k| pc.get(k))
+        .map(|c| c.abs())
+        .sum();
+        if self.window.len() == self.span() {
+            self.window.pop_front();
+        }
+        self.window.push_back((interest, Column::of(s)));
+        if self.window.len() == self.span() {
+            let centre = self.window[self.span() / 2].0;
+            if centre > self.best_interest {
+                self.best_interest = centre;
+                self.best.clear();
+                self.best.extend(self.window.iter().cloned());
+            }
+        }
+    }
+
+    /// The timelapse's columns: the best window (module docs), or the last one when a later
+    /// candidate beats it or the drive was shorter than a window.
+    pub fn timelapse_columns(&self) -> Vec<Column> {
+        let tail_best = self
+            .window
+            .iter()
+            .skip(self.span() / 2)
+            .map(|c| c.0)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let pick: Vec<&Column> = if self.best.is_empty() || tail_best > self.best_interest {
+            self.window.iter().map(|c| &c.1).collect()
+        } else {
+            self.best.iter().map(|c| &c.1).collect()
+        };
+        pick.into_iter().step_by(self.spacing).cloned().collect()
+    }
+
+    /// Finishes the GIF (atomic rename) and, with `timelapse`, writes the timelapse PNG there.
+    pub fn finish(mut self, timelapse: Option<&Path>) -> Result<(), AgentError> {
+        if let Some(e) = self.error.take() {
+            return Err(AgentError::Picture(format!("GIF: {e}")));
+        }
+        if let Some((gif, _)) = self.gif.take() {
+            gif.finish()?;
+        }
+        if let Some(path) = timelapse {
+            save_timelapse(&self.timelapse_columns(), path)?;
+        }
+        Ok(())
     }
 }
 
@@ -188,13 +363,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ramp_and_spread() {
+    fn ramp_ends() {
         assert_eq!(ramp(0.0), [0, 0, 0]);
         assert_eq!(ramp(1.0), [255, 255, 255]);
         assert_eq!(ramp(1.0 / 3.0), [255, 0, 0]);
-        assert_eq!(spread(10, 4), vec![0, 3, 6, 9]);
-        assert_eq!(spread(3, 7), vec![0, 1, 2]);
-        assert!(spread(0, 3).is_empty());
     }
 
     #[test]
@@ -225,5 +397,50 @@ mod tests {
         assert_eq!(heat.get_pixel(5, 5).0, [0, 0, 0]);
         let both = col.stacked(4).unwrap();
         assert_eq!(both.height(), 2 * 192 + 4);
+    }
+
+    #[test]
+    fn recording_centres_the_timelapse_on_the_most_interesting_step() {
+        let config = BevConfig::default();
+        let frame = BevFrame::for_config(&config);
+        let cost = CostParams::default();
+        let plan_rec = RecordingPlan {
+            gif_every: 1,
+            column_every: 1,
+            columns: 3,
+            spacing: 2,
+        };
+        let mut rec = DriveRecording::new(&config, None, plan_rec).unwrap();
+        let mut plan = tarmac_plan::Plan::default();
+        plan.breakdown.per_class = vec![0.0; 12];
+        plan.trajectory = vec![[1.0, 0.0, 0.0, 1.0]];
+        for k in 0..30 {
+            plan.breakdown.per_class[channel::VEHICLES] =
+                if k == 12 { 50.0 } else { k as f64 * 0.1 };
+            rec.record(&Snapshot {
+                t: k as f64,
+                ego: tarmac_sim::world::EgoState {
+                    x: 0.0,
+                    y: 0.0,
+                    yaw: 0.0,
+                    v: 1.0,
+                },
+                frame: &frame,
+                config: &config,
+                plan: &plan,
+                target: Target {
+                    x: 5.0,
+                    y: 0.0,
+                    yaw: None,
+                },
+                control: tarmac_sim::Control::default(),
+                desired_speed: 5.0,
+                situation: tarmac_cost::Situation::Drive,
+                cost: &cost,
+            });
+        }
+        let times: Vec<f64> = rec.timelapse_columns().iter().map(|c| c.t).collect();
+        assert_eq!(times, vec![10.0, 12.0, 14.0]);
+        assert_eq!(rec.steps(), 30);
     }
 }

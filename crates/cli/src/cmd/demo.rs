@@ -11,8 +11,6 @@
 //! turns at a junction with lights and meets traffic; it takes well under two minutes on two cores
 //! in a release build.
 
-use std::cell::RefCell;
-use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::sync::Arc;
@@ -20,10 +18,8 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use tarmac_agents::picture::{Column, save_timelapse};
-use tarmac_agents::{AgentConfig, PlannerAgent, PlannerKind, Snapshot};
-use tarmac_bev::timelapse::GifWriter;
-use tarmac_cost::channel;
+use tarmac_agents::picture::{DriveRecording, RecordingPlan};
+use tarmac_agents::{AgentConfig, PlannerAgent, PlannerKind};
 use tarmac_sim::agent::Agent;
 use tarmac_sim::episode::{EpisodeOptions, EpisodeSummary, run_episode};
 use tarmac_sim::expert::Expert;
@@ -38,80 +34,12 @@ pub const DEMO_TOWN: &str = "Town01";
 pub const DEMO_SEED: u64 = 3;
 /// Route length bounds, m.
 const ROUTE_LENGTH: (f64, f64) = (300.0, 500.0);
-/// A GIF frame every this many control steps.
-const GIF_EVERY: u64 = 4;
-/// A timelapse candidate every this many control steps.
-const COLUMN_EVERY: u64 = 5;
-/// Timelapse columns, and their spacing in candidates (2 × 5 steps = 0.5 s).
-const COLUMNS: usize = 7;
-const COLUMN_SPACING: usize = 2;
-
 /// Arguments of `tarmac demo`.
 #[derive(Args, Debug)]
 pub struct DemoArgs {
     /// Output directory.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-}
-
-/// What the MPC run's recorder keeps.
-struct Recording {
-    gif: Option<GifWriter>,
-    gif_error: Option<String>,
-    steps: u64,
-    /// Timelapse candidates with their "interest": the vehicle, pedestrian and red-light share of
-    /// the plan's cost.
-    columns: VecDeque<(f64, Column)>,
-    bar: ProgressBar,
-}
-
-impl Recording {
-    fn record(&mut self, s: &Snapshot<'_>) {
-        self.steps += 1;
-        if self.steps % GIF_EVERY == 1
-            && let Some(gif) = self.gif.as_mut()
-        {
-            let pushed = Column::of(s)
-                .stacked(4)
-                .map_err(|e| e.to_string())
-                .and_then(|img| gif.push(&img).map_err(|e| e.to_string()));
-            if let Err(e) = pushed {
-                self.gif_error = Some(e);
-                self.gif = None;
-            }
-        }
-        if self.steps % COLUMN_EVERY == 1 {
-            let pc = &s.plan.breakdown.per_class;
-            let interest: f64 = [
-                channel::VEHICLES,
-                channel::PEDESTRIANS,
-                channel::RED_YELLOW_LANES,
-            ]
-            .iter()
-            .filter_map(|&k| pc.get(k))
-            .map(|c| c.abs())
-            .sum();
-            self.columns.push_back((interest, Column::of(s)));
-        }
-        self.bar.set_position(s.t as u64);
-    }
-
-    /// Seven columns around the most interesting candidate.
-    fn timelapse(&self) -> Vec<Column> {
-        let n = self.columns.len();
-        let best = (0..n)
-            .max_by(|&a, &b| self.columns[a].0.total_cmp(&self.columns[b].0))
-            .unwrap_or(0);
-        let half = COLUMNS / 2 * COLUMN_SPACING;
-        let start = best
-            .saturating_sub(half)
-            .min(n.saturating_sub(COLUMNS * COLUMN_SPACING));
-        (start..n)
-            .step_by(COLUMN_SPACING)
-            .take(COLUMNS)
-            .map(|k| self.columns[k].1.clone())
-            .collect()
-    }
 }
 
 fn bar(len: u64, what: &str) -> ProgressBar {
@@ -142,39 +70,26 @@ pub fn run(args: DemoArgs) -> Result<()> {
 
     // The MPC drive, recorded.
     let gif_path = out.join("drive.gif");
-    let cfg = AgentConfig::new(PlannerKind::Mpc)?;
-    let (w, h) = (cfg.bev.width as u32, 2 * cfg.bev.height as u32 + 4);
-    let rec = Rc::new(RefCell::new(Recording {
-        gif: Some(GifWriter::create(&gif_path, w, h, 20)?),
-        gif_error: None,
-        steps: 0,
-        columns: VecDeque::new(),
-        bar: bar(timeout, "mpc"),
-    }));
-    let mut mpc = PlannerAgent::new(cfg)?;
-    let sink = Rc::clone(&rec);
-    mpc.set_recorder(Box::new(move |s| sink.borrow_mut().record(s)));
+    let timelapse_path = out.join("timelapse.png");
+    let mut mpc = PlannerAgent::new(AgentConfig::new(PlannerKind::Mpc)?)?;
+    let rec = DriveRecording::attach(&mut mpc, Some(&gif_path), RecordingPlan::default())?;
+    let mpc_bar = bar(timeout, "mpc");
     let mut world = World::new(
         Arc::clone(&roads),
         &scenario,
         DEMO_SEED,
         Some(route.clone()),
     )?;
-    let mpc_summary = run_episode(&mut world, &mut mpc, EpisodeOptions::default(), |_, _| {})
-        .context("the demo world has no ego route")?;
+    let mpc_summary = run_episode(&mut world, &mut mpc, EpisodeOptions::default(), |w, _| {
+        mpc_bar.set_position(w.time() as u64);
+    })
+    .context("the demo world has no ego route")?;
+    mpc_bar.finish_and_clear();
     mpc.clear_recorder();
-    let mut rec = Rc::try_unwrap(rec)
+    let rec = Rc::try_unwrap(rec)
         .map_err(|_| anyhow::anyhow!("the recorder is still in use"))?
         .into_inner();
-    rec.bar.finish_and_clear();
-    if let Some(e) = &rec.gif_error {
-        anyhow::bail!("{}: {e}", gif_path.display());
-    }
-    if let Some(gif) = rec.gif.take() {
-        gif.finish()?;
-    }
-    let timelapse_path = out.join("timelapse.png");
-    save_timelapse(&rec.timelapse(), &timelapse_path)?;
+    rec.finish(Some(&timelapse_path))?;
 
     // The expert on the same route and seed.
     let expert_bar = bar(timeout, "expert");
@@ -287,8 +202,8 @@ fn summary_markdown(
         "\nThe MPC agent ({}): gradient MPC (T = 10, 40 Adam steps) on the last BEV repeated, \
          look-ahead target on the route, the thesis code's situational weights \
          (steps with drive / stop / turn weights: {} / {} / {}).\n\n\
-         Files: `drive.gif` (BEV with predicted positions above the heatmaps, every {GIF_EVERY}th \
-         step), `timelapse.png` (Fig. 5.7 style, {COLUMNS} columns 0.5 s apart), `summary.json`.\n",
+         Files: `drive.gif` (BEV with predicted positions above the heatmaps, every 4th step), \
+         `timelapse.png` (Fig. 5.7 style, 7 columns 0.5 s apart), `summary.json`.\n",
         mpc.name(),
         st.situations[0],
         st.situations[1],
