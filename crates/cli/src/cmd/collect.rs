@@ -61,7 +61,10 @@ pub fn run(cmd: CollectCommand) -> anyhow::Result<()> {
 
 fn ego(args: CollectEgoArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.episodes > 0, "--episodes must be positive");
-    anyhow::ensure!(args.max_steps >= 2, "--max-steps must be at least 2 (one transition)");
+    anyhow::ensure!(
+        args.max_steps >= 2,
+        "--max-steps must be at least 2 (one transition)"
+    );
     anyhow::ensure!(
         args.hold_min >= 1 && args.hold_min <= args.hold_max,
         "need 1 <= --hold-min <= --hold-max"
