@@ -371,6 +371,10 @@ pub(crate) struct SupportRows {
     sin: f64,
     d_lat: f64,
     d_long: f64,
+    /// `1/(sin·res)`, or 0 where `|sin·res| < 1e-12` (the row's `a_long` is then constant).
+    inv_k_long: f64,
+    /// `1/(cos·res)`, or 0 where `|cos·res| < 1e-12`.
+    inv_k_lat: f64,
 }
 
 impl SupportRows {
@@ -406,8 +410,16 @@ impl SupportRows {
             sin: s.sin,
             d_lat: s.d_lat,
             d_long: s.d_long,
+            inv_k_long: inv_or_zero(s.sin * res),
+            inv_k_lat: inv_or_zero(s.cos * res),
         }
     }
+}
+
+/// `1/k`, or 0 for `|k| < 1e-12` (a span constraint that does not vary along the row).
+#[inline(always)]
+fn inv_or_zero(k: f64) -> f64 {
+    if k.abs() < 1e-12 { 0.0 } else { 1.0 / k }
 }
 
 impl Iterator for SupportRows {
@@ -423,18 +435,20 @@ impl Iterator for SupportRows {
             let a_lat0 = -self.sin * dx + self.cos * self.left0;
             let (mut lo, mut hi) = (0.0_f64, self.width as f64 - 1.0);
             let spans = [
-                (a_long0, self.sin * self.res, self.d_long),
-                (a_lat0, self.cos * self.res, self.d_lat),
+                (a_long0, self.inv_k_long, self.d_long),
+                (a_lat0, self.inv_k_lat, self.d_lat),
             ];
-            for (f0, k, d) in spans {
+            for (f0, inv_k, d) in spans {
                 // |f0 − j·k| < d
-                if k.abs() < 1e-12 {
+                if inv_k == 0.0 {
                     if f0.abs() >= d {
                         lo = 1.0;
                         hi = 0.0;
                     }
                 } else {
-                    let (j1, j2) = ((f0 - d) / k, (f0 + d) / k);
+                    // Multiplying by 1/k (not dividing) moves the crossings by an ulp or so, far
+                    // inside the outward rounding.
+                    let (j1, j2) = ((f0 - d) * inv_k, (f0 + d) * inv_k);
                     lo = lo.max(j1.min(j2).floor());
                     hi = hi.min(j1.max(j2).ceil());
                 }
