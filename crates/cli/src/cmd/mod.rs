@@ -1,18 +1,18 @@
 //! One module per subcommand.
 
 pub mod bench;
-pub mod map;
-pub mod drive;
-pub mod bench_sim;
-pub mod route;
-pub mod bench_map;
-pub mod bev;
 pub mod bench_bev;
-pub mod cost;
 pub mod bench_cost;
-pub mod eval;
-pub mod collect;
-pub mod train;
-pub mod eval_ego;
+pub mod bench_map;
+pub mod bench_sim;
 pub mod bench_train;
+pub mod bev;
+pub mod collect;
+pub mod cost;
 pub mod demo;
+pub mod drive;
+pub mod eval;
+pub mod eval_ego;
+pub mod map;
+pub mod route;
+pub mod train;
