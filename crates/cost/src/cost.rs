@@ -539,6 +539,7 @@ fn class_overlaps(f: &BevView<'_>, hp: &HeatmapParams, pose: &State, out: &mut [
     let setup = PoseSetup::new(hp, pose[2], pose[3]);
     let (h, w, res) = (f.height(), f.width(), f.meters_per_pixel());
     let (sn, cs) = (setup.sin * res, setup.cos * res);
+    let (data, n) = (f.data(), h * w);
     for RowSpan {
         i,
         j0,
@@ -549,12 +550,19 @@ fn class_overlaps(f: &BevView<'_>, hp: &HeatmapParams, pose: &State, out: &mut [
     {
         for j in j0..j1 {
             let jf = j as f64;
-            let hv = hp.value(a_long0 - jf * sn, a_lat0 - jf * cs, pose[3]);
-            if hv == 0.0 {
+            // `HeatmapParams::value` with the pose's margins and reciprocals hoisted (the same
+            // arithmetic as the f64 kernel).
+            let (a_long, a_lat) = (a_long0 - jf * sn, a_lat0 - jf * cs);
+            let l = ((setup.d_lat - a_lat.abs()) * setup.inv_lat).max(0.0);
+            let g = ((setup.d_long - a_long.abs()) * setup.inv_long).clamp(0.0, 1.0);
+            let p = l * g;
+            if p <= 0.0 {
                 continue;
             }
+            let hv = p.powf(hp.alpha);
+            let px = i * w + j;
             for (k, o) in out.iter_mut().enumerate() {
-                if f.channel(k)[i * w + j] != 0 {
+                if data[k * n + px] != 0 {
                     *o += hv;
                 }
             }
