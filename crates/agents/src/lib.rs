@@ -53,6 +53,15 @@ pub struct AgentContext {
 /// for a name not in [`agent_names`]. The agent builds its BEV layers from the world it first sees
 /// (cached per town), so it needs no map here.
 pub fn make_agent(name: &str, ctx: &AgentContext) -> Option<Result<Box<dyn Agent>, AgentError>> {
+    make_planner_agent(name, ctx).map(|r| r.map(|a| Box::new(a) as Box<dyn Agent>))
+}
+
+/// As [`make_agent`], as the concrete [`PlannerAgent`] (for recorders: GIFs and timelapses, see
+/// [`picture::DriveRecording::attach`]).
+pub fn make_planner_agent(
+    name: &str,
+    ctx: &AgentContext,
+) -> Option<Result<PlannerAgent, AgentError>> {
     let kind = match name {
         "mpc" => PlannerKind::Mpc,
         "gradcem" => PlannerKind::GradCem,
@@ -61,7 +70,7 @@ pub fn make_agent(name: &str, ctx: &AgentContext) -> Option<Result<Box<dyn Agent
     };
     Some(AgentConfig::new(kind).and_then(|mut cfg| {
         cfg.seed = ctx.seed;
-        Ok(Box::new(PlannerAgent::new(cfg)?) as Box<dyn Agent>)
+        PlannerAgent::new(cfg)
     }))
 }
 
