@@ -5,10 +5,12 @@
 //! [`tarmac_sim::episode::run_episode`], which sees the world after every step.
 
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use tarmac_agents::picture::{DriveRecording, RecordingPlan};
 use tarmac_map::RoadNetwork;
 use tarmac_route::RoutePlanner;
 use tarmac_sim::agent::Agent;
@@ -46,6 +48,12 @@ pub struct DriveArgs {
     /// Output directory for summary.json.
     #[arg(long, default_value = "out/drive")]
     pub out: PathBuf,
+    /// Write a GIF of the drive (BEV, predicted trajectory dots, heatmap strip); planner agents only.
+    #[arg(long)]
+    pub gif: Option<PathBuf>,
+    /// Write the thesis-style timelapse PNG (Fig. 5.7); planner agents only.
+    #[arg(long)]
+    pub timelapse: Option<PathBuf>,
     /// Print the summary as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -121,16 +129,46 @@ pub fn run(args: DriveArgs) -> Result<()> {
         bail!("the scenario has no route for the ego (route kind 'none')");
     }
     let mut world = World::new(roads, &scenario, args.seed, route)?;
-    let summary = run_episode(
-        &mut world,
-        agent.as_mut(),
-        EpisodeOptions {
-            halt_on_collision: args.halt_on_collision,
-            max_steps: None,
-        },
-        |_, _| {},
-    )
-    .context("the world has no ego route")?;
+    let options = EpisodeOptions {
+        halt_on_collision: args.halt_on_collision,
+        max_steps: None,
+    };
+    let summary = if args.gif.is_some() || args.timelapse.is_some() {
+        let built = tarmac_agents::make_planner_agent(
+            &args.agent,
+            &tarmac_agents::AgentContext { seed: args.seed },
+        );
+        let Some(built) = built else {
+            bail!(
+                "--gif and --timelapse need a planner agent ({}), not '{}'",
+                tarmac_agents::agent_names().join(", "),
+                args.agent
+            );
+        };
+        let mut planner_agent = built?;
+        for path in [&args.gif, &args.timelapse].into_iter().flatten() {
+            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+            }
+        }
+        let recording = DriveRecording::attach(
+            &mut planner_agent,
+            args.gif.as_deref(),
+            RecordingPlan::default(),
+        )?;
+        let summary = run_episode(&mut world, &mut planner_agent, options, |_, _| {})
+            .context("the world has no ego route")?;
+        planner_agent.clear_recorder();
+        let recording = Rc::try_unwrap(recording)
+            .map_err(|_| anyhow::anyhow!("the drive recorder is still in use"))?
+            .into_inner();
+        recording.finish(args.timelapse.as_deref())?;
+        summary
+    } else {
+        run_episode(&mut world, agent.as_mut(), options, |_, _| {})
+            .context("the world has no ego route")?
+    };
     let mut value = serde_json::to_value(&summary)?;
     if let Some(obj) = value.as_object_mut() {
         obj.insert("town".into(), args.town.clone().into());
