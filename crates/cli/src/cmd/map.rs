@@ -271,6 +271,9 @@ const YELLOW: [u8; 4] = [240, 200, 40, 255];
 const CURB: [u8; 4] = [60, 60, 60, 255];
 const STOP_LINE: [u8; 4] = [230, 40, 40, 255];
 
+/// Which lanes a render layer paints: by lane type and whether the lane is inside a junction.
+type LaneFilter<'a> = &'a dyn Fn(&LaneType, bool) -> bool;
+
 /// Renders the whole network to PNG bytes.
 fn render(net: &RoadNetwork, px_per_m: f64, max_side: u32) -> Result<Vec<u8>> {
     let margin = 10.0;
@@ -291,7 +294,7 @@ fn render(net: &RoadNetwork, px_per_m: f64, max_side: u32) -> Result<Vec<u8>> {
     };
 
     // Surfaces: other lane types, then sidewalks, then roads (junction roads tinted) on top.
-    let layers: [(&dyn Fn(&LaneType, bool) -> bool, [u8; 4]); 4] = [
+    let layers: [(LaneFilter<'_>, [u8; 4]); 4] = [
         (
             &|k, _| !matches!(k, LaneType::Driving | LaneType::Sidewalk | LaneType::None),
             OTHER_LANE,
