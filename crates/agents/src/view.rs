@@ -177,10 +177,10 @@ impl SimView {
         }
     }
 
-    /// Renders `world`'s ego view, with the `script`'s actors at the world's time added to the
+    /// Renders `world`'s ego view into the bit-packed frame, with the `script`'s actors at the world's time added to the
     /// vehicles and pedestrians. Route lanes come from the world's route (set again only when the
     /// route changes). Returns `false` (and renders nothing) in a world without ego.
-    pub fn render(
+    pub fn render_frame(
         &mut self,
         world: &World,
         script: Option<&ScriptedActors>,
@@ -239,6 +239,19 @@ impl SimView {
             lights: &self.lights,
         };
         self.renderer.render(&input, &mut self.frame)?;
+        Ok(true)
+    }
+
+    /// [`SimView::render_frame`], then unpacks the frame into the dense raster the cost reads
+    /// ([`SimView::dense`]).
+    pub fn render(
+        &mut self,
+        world: &World,
+        script: Option<&ScriptedActors>,
+    ) -> Result<bool, AgentError> {
+        if !self.render_frame(world, script)? {
+            return Ok(false);
+        }
         self.frame.write_dense_u8(&mut self.dense);
         self.route_lanes_win();
         Ok(true)

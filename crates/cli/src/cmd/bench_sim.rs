@@ -1,8 +1,8 @@
 //! `sim.step` benchmark: world steps per second on one core, regular traffic on Town03, ego
 //! present (on a random route, holding the brake so that the timing is the simulator's alone),
 //! no rendering; and `sim_bev.step`: the same world step followed by the ego's full
-//! 12 × 192 × 192 BEV (rendered and unpacked to the dense raster a planner reads), as a data
-//! collection or an agent loop pays for it.
+//! 12 × 192 × 192 bit-packed BEV, as data collection pays for it (a planner agent also unpacks
+//! the frame to its dense raster, which this leaves out).
 
 use std::time::Instant;
 
@@ -46,11 +46,11 @@ pub fn run() -> Result<Vec<Value>> {
     let pedestrians = world.pedestrians().count();
 
     let mut view = SimView::new(&roads, BevConfig::default())?;
-    view.render(&world, None)?;
+    view.render_frame(&world, None)?;
     let start = Instant::now();
     for _ in 0..BEV_STEPS {
         world.step(Control::BRAKE);
-        view.render(&world, None)?;
+        view.render_frame(&world, None)?;
     }
     let bev_secs = start.elapsed().as_secs_f64();
     Ok(vec![
