@@ -36,8 +36,9 @@ proptest! {
         let last = route.points.last().unwrap();
         prop_assert!((first.x - from.0).hypot(first.y - from.1) <= tarmac_route::SNAP_SLACK + 1e-9);
         prop_assert!((last.x - to.0).hypot(last.y - to.1) <= tarmac_route::SNAP_SLACK + 1e-9);
-        // Never shorter than the straight line.
-        prop_assert!(route.length_m + 1e-6 >= (to.0 - from.0).hypot(to.1 - from.1));
+        // Never shorter than the straight line between its own ends (the ends are the snapped
+        // poses, up to SNAP_SLACK from the asked ones, checked above).
+        prop_assert!(route.length_m + 1e-6 >= (last.x - first.x).hypot(last.y - first.y));
         // Targets: first and last waypoint, in order, at most TARGET_SPACING apart within a segment.
         prop_assert_eq!(route.targets.first().unwrap().index, 0);
         prop_assert_eq!(route.targets.last().unwrap().index, route.points.len() - 1);
