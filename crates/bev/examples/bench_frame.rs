@@ -1,40 +1,15 @@
 //! Prints the `bev.frame` benchmark (the same scenario as `tarmac bench bev`) without the CLI:
 //! `cargo run --release -p tarmac-bev --example bench_frame [TOWN.xodr] [SECONDS]`.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
-use tarmac_bev::bench::FrameBench;
+use tarmac_bev::bench::{CountingAllocator, FrameBench, thread_allocations};
 use tarmac_bev::{BevConfig, MapLayers};
 use tarmac_map::RoadNetwork;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -54,7 +29,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let layers = Arc::new(MapLayers::build(&net, config.meters_per_pixel)?);
         let build_ms = t.elapsed().as_secs_f64() * 1e3;
         let mut bench = FrameBench::new(&net, layers.clone(), config.clone(), 40, 10)?;
-        let r = bench.run(seconds, &|| ALLOCATIONS.load(Ordering::Relaxed))?;
+        let r = bench.run(seconds, &thread_allocations)?;
         println!(
             "{{\"bench\": \"{name}\", \"value\": {:.1}, \"unit\": \"frames/s\", \"channels\": {}, \"size\": {}, \"threads\": 1, \"allocations_per_frame\": {}, \"cpu_frames_per_s\": {:.1}, \"vehicles_in_view\": {:.1}, \"static_layers_ms\": {build_ms:.1}, \"static_raster_bytes\": {}, \"classes\": {}}}",
             r.frames_per_second(),

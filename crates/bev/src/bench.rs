@@ -7,6 +7,8 @@
 //! table is rebuilt regularly, as in a simulation). Scenario data is prepared before timing; the
 //! timed loop only renders. One thread.
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -18,6 +20,46 @@ use crate::frame::BevFrame;
 use crate::map_layers::MapLayers;
 use crate::renderer::BevRenderer;
 use crate::scene::{Ego, FrameInput, LightState, Pedestrian, VehicleBox};
+
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count_allocation() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+/// The system allocator, counting allocations per thread, so a benchmark or test can check that
+/// the rendering hot path allocates nothing after warm-up. A binary opts in with
+/// `#[global_allocator] static GLOBAL: CountingAllocator = CountingAllocator;` and reads
+/// [`thread_allocations`]; a per-thread counter means no contention in multi-threaded programs.
+pub struct CountingAllocator;
+
+// SAFETY: every call is forwarded unchanged to the system allocator; counting touches only a
+// const-initialised thread-local `Cell`, which never allocates.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count_allocation();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count_allocation();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count_allocation();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+/// Allocations made so far by the calling thread (0 unless [`CountingAllocator`] is the global
+/// allocator).
+pub fn thread_allocations() -> u64 {
+    ALLOCATIONS.with(Cell::get)
+}
 
 /// Spacing of ego poses along the route (m): 10 m/s at the simulator's 20 Hz.
 const EGO_STEP: f64 = 0.5;

@@ -7,60 +7,22 @@
 //! `value` is frames per second of wall time; `cpu_frames_per_s` divides by the CPU time the
 //! thread really ran (Linux), the fairer one-core figure on a busy machine.
 //!
-//! Allocations are counted by the binary's global allocator, [`CountingAllocator`]: the system
-//! allocator plus one thread-local increment per call (no shared counter, so no contention in
-//! multi-threaded commands).
+//! Allocations are counted by the binary's global allocator, `tarmac_bev::bench::CountingAllocator`:
+//! the system allocator plus one thread-local increment per call (no shared counter, so no
+//! contention in multi-threaded commands).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Result;
-use tarmac_bev::bench::FrameBench;
+use tarmac_bev::bench::{CountingAllocator, FrameBench, thread_allocations};
 use tarmac_bev::{BevConfig, MapLayers};
 use tarmac_map::RoadNetwork;
 
 use crate::town::resolve_town;
 
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count() {
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-/// The system allocator, counting allocations per thread (see the module docs).
-pub struct CountingAllocator;
-
-// SAFETY: every call is forwarded unchanged to the system allocator; counting touches only a
-// const-initialised thread-local `Cell`, which never allocates.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
-
-/// Allocations made so far by the calling thread.
-pub fn thread_allocations() -> u64 {
-    ALLOCATIONS.with(Cell::get)
-}
 
 /// Runs the BEV benchmarks; one JSON object per result.
 pub fn run() -> Result<Vec<serde_json::Value>> {
