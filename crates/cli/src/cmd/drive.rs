@@ -100,7 +100,14 @@ pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
 
 /// Runs `tarmac drive`.
 pub fn run(args: DriveArgs) -> Result<()> {
-    let mut agent = make_agent(&args.agent, args.seed)?;
+    let recording = args.gif.is_some() || args.timelapse.is_some();
+    // Built up front so a bad name fails before the town loads; a recorded drive builds its
+    // planner agent itself (it needs the concrete type to attach the recorder).
+    let mut agent = if recording {
+        None
+    } else {
+        Some(make_agent(&args.agent, args.seed)?)
+    };
     let mut scenario = match &args.scenario {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -133,7 +140,10 @@ pub fn run(args: DriveArgs) -> Result<()> {
         halt_on_collision: args.halt_on_collision,
         max_steps: None,
     };
-    let summary = if args.gif.is_some() || args.timelapse.is_some() {
+    let summary = if let Some(agent) = agent.as_mut() {
+        run_episode(&mut world, agent.as_mut(), options, |_, _| {})
+            .context("the world has no ego route")?
+    } else {
         let built = tarmac_agents::make_planner_agent(
             &args.agent,
             &tarmac_agents::AgentContext { seed: args.seed },
@@ -165,9 +175,6 @@ pub fn run(args: DriveArgs) -> Result<()> {
             .into_inner();
         recording.finish(args.timelapse.as_deref())?;
         summary
-    } else {
-        run_episode(&mut world, agent.as_mut(), options, |_, _| {})
-            .context("the world has no ego route")?
     };
     let mut value = serde_json::to_value(&summary)?;
     if let Some(obj) = value.as_object_mut() {
