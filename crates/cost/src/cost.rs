@@ -194,6 +194,10 @@ pub struct CostBreakdown {
 pub struct CostEngine<R: Real = f32> {
     params: CostParams,
     maps: Vec<Vec<R>>,
+    /// The transposes of `maps` (see [`crate::heatmap::step_term_best`]).
+    maps_t: Vec<Vec<R>>,
+    /// Scratch row of heatmap values for [`CostEngine::breakdown`].
+    heat: Vec<R>,
     n_maps: usize,
     repeated: bool,
     geom: Option<(usize, usize, usize, f64)>,
@@ -214,6 +218,8 @@ impl<R: Real> CostEngine<R> {
         Ok(Self {
             params,
             maps: Vec::new(),
+            maps_t: Vec::new(),
+            heat: Vec::new(),
             n_maps: 0,
             repeated: true,
             geom: None,
@@ -286,6 +292,7 @@ impl<R: Real> CostEngine<R> {
         let px = first.height() * first.width();
         if self.maps.len() < n {
             self.maps.resize_with(n, Vec::new);
+            self.maps_t.resize_with(n, Vec::new);
         }
         for t in 1..=n {
             let f = world.frame(t).ok_or(CostError::NoFrames)?;
@@ -293,6 +300,7 @@ impl<R: Real> CostEngine<R> {
             map.clear();
             map.resize(px, R::ZERO);
             combine(f, &weights.class, map);
+            crate::heatmap::transpose_into(map, f.height(), f.width(), &mut self.maps_t[t - 1]);
         }
         self.n_maps = n;
         self.repeated = matches!(world, World::Repeated(_));
@@ -379,8 +387,14 @@ impl<R: Real> CostEngine<R> {
                 s = model.step(&s, a);
             }
             self.states.push(s);
-            let map = &self.maps[if self.repeated { 0 } else { t }];
-            let term = crate::heatmap::step_term::<R, GRAD>(map, geom, &hp, &s);
+            let k = if self.repeated { 0 } else { t };
+            let term = crate::heatmap::step_term_best::<R, GRAD>(
+                &self.maps[k],
+                &self.maps_t[k],
+                geom,
+                &hp,
+                &s,
+            );
             let (ex, ey) = (s[0] - target.x, s[1] - target.y);
             let mut step_cost = term.value + wt.location * (ex.abs() + ey.abs());
             let mut g = term.grad;
@@ -424,9 +438,9 @@ impl<R: Real> CostEngine<R> {
     }
 
     /// Splits the cost of an action sequence by class and step, computing the per-class overlaps
-    /// exactly (`f64`) from the raw channels of `world` (which must be the world of the last
-    /// [`CostEngine::prepare`]). The map parts here sum to the map part of [`CostEngine::cost`] up to
-    /// the engine's precision.
+    /// from the raw channels of `world` (which must be the world of the last
+    /// [`CostEngine::prepare`]) in the engine's precision (row sums in `f64`). The map parts here
+    /// sum to the map part of [`CostEngine::cost`] up to that precision.
     pub fn breakdown<M: EgoModel>(
         &mut self,
         model: &M,
@@ -466,7 +480,7 @@ impl<R: Real> CostEngine<R> {
             s = model.step(&s, a);
             let f = world.frame(t + 1).ok_or(CostError::NoFrames)?;
             let row_overlap = &mut out.overlap[t * c..(t + 1) * c];
-            class_overlaps(f, &hp, &s, row_overlap);
+            class_overlaps(f, &hp, &s, row_overlap, &mut self.heat);
             let step_map: f64 = row_overlap
                 .iter()
                 .zip(&self.weights.class)
@@ -534,11 +548,52 @@ fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
     }
 }
 
-/// Raw overlaps `Σ_px H·M_k` of one pose with every channel of a frame, exactly in `f64`.
-fn class_overlaps(f: &BevView<'_>, hp: &HeatmapParams, pose: &State, out: &mut [f64]) {
+/// Raw overlaps `Σ_px H·M_k` of one pose with every channel of a frame, in precision `R` per row
+/// (summed in `f64`). Dispatches to an AVX2 build of the same code where the CPU has it.
+fn class_overlaps<R: Real>(
+    f: &BevView<'_>,
+    hp: &HeatmapParams,
+    pose: &State,
+    out: &mut [f64],
+    heat: &mut Vec<R>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the target features `class_overlaps_avx2` is compiled for.
+        return unsafe { class_overlaps_avx2(f, hp, pose, out, heat) };
+    }
+    class_overlaps_body(f, hp, pose, out, heat);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn class_overlaps_avx2<R: Real>(
+    f: &BevView<'_>,
+    hp: &HeatmapParams,
+    pose: &State,
+    out: &mut [f64],
+    heat: &mut Vec<R>,
+) {
+    class_overlaps_body(f, hp, pose, out, heat);
+}
+
+/// The body of [`class_overlaps`]: per row span, the heatmap values into `heat` (the formulas of
+/// [`HeatmapParams::value`] with the pose's margins and reciprocals hoisted, branch-free so the
+/// loop vectorises), then one masked sum per channel.
+#[inline(always)]
+fn class_overlaps_body<R: Real>(
+    f: &BevView<'_>,
+    hp: &HeatmapParams,
+    pose: &State,
+    out: &mut [f64],
+    heat: &mut Vec<R>,
+) {
     let setup = PoseSetup::new(hp, pose[2], pose[3]);
     let (h, w, res) = (f.height(), f.width(), f.meters_per_pixel());
-    let (sn, cs) = (setup.sin * res, setup.cos * res);
+    let (sn, cs) = (R::from_f64(setup.sin * res), R::from_f64(setup.cos * res));
+    let (d_lat, d_long) = (R::from_f64(setup.d_lat), R::from_f64(setup.d_long));
+    let (inv_lat, inv_long) = (R::from_f64(setup.inv_lat), R::from_f64(setup.inv_long));
+    let alpha = R::from_f64(hp.alpha);
     let (data, n) = (f.data(), h * w);
     for RowSpan {
         i,
@@ -548,24 +603,32 @@ fn class_overlaps(f: &BevView<'_>, hp: &HeatmapParams, pose: &State, out: &mut [
         a_lat0,
     } in SupportRows::new(h, w, res, pose, &setup)
     {
-        for j in j0..j1 {
-            let jf = j as f64;
-            // `HeatmapParams::value` with the pose's margins and reciprocals hoisted (the same
-            // arithmetic as the f64 kernel).
-            let (a_long, a_lat) = (a_long0 - jf * sn, a_lat0 - jf * cs);
-            let l = ((setup.d_lat - a_lat.abs()) * setup.inv_lat).max(0.0);
-            let g = ((setup.d_long - a_long.abs()) * setup.inv_long).clamp(0.0, 1.0);
+        // Offsets relative to the span's first pixel, so that `R = f32` keeps precision.
+        let j0f = j0 as f64;
+        let al0 = R::from_f64(a_long0 - j0f * setup.sin * res);
+        let at0 = R::from_f64(a_lat0 - j0f * setup.cos * res);
+        heat.clear();
+        heat.extend((0..j1 - j0).map(|d| {
+            let df = R::from_f64(d as f64);
+            let (a_long, a_lat) = (al0 - df * sn, at0 - df * cs);
+            let l = (d_lat - a_lat.abs()) * inv_lat;
+            let l = if l > R::ZERO { l } else { R::ZERO };
+            let g = (d_long - a_long.abs()) * inv_long;
+            let g = if g > R::ZERO { g } else { R::ZERO };
+            let g = if g < R::ONE { g } else { R::ONE };
             let p = l * g;
-            if p <= 0.0 {
-                continue;
+            let valid = p > R::TINY;
+            let hv = (if valid { p } else { R::ONE }).pow_pos(alpha);
+            if valid { hv } else { R::ZERO }
+        }));
+        let base = i * w + j0;
+        for (k, o) in out.iter_mut().enumerate() {
+            let mask = &data[k * n + base..k * n + base + heat.len()];
+            let mut acc = R::ZERO;
+            for (&hv, &b) in heat.iter().zip(mask) {
+                acc += if b != 0 { hv } else { R::ZERO };
             }
-            let hv = p.powf(hp.alpha);
-            let px = i * w + j;
-            for (k, o) in out.iter_mut().enumerate() {
-                if data[k * n + px] != 0 {
-                    *o += hv;
-                }
-            }
+            *o += acc.to_f64();
         }
     }
 }

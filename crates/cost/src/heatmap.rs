@@ -763,6 +763,62 @@ pub(crate) fn step_term<R: Real, const GRAD: bool>(
     kernel_body::<R, GRAD>(map, geom, hp, pose)
 }
 
+/// `map` transposed: `out[j·H + i] = map[i·W + j]` for an `H × W` map, in cache-sized tiles.
+pub(crate) fn transpose_into<R: Real>(map: &[R], height: usize, width: usize, out: &mut Vec<R>) {
+    const TILE: usize = 16;
+    out.clear();
+    out.resize(height * width, R::ZERO);
+    for i0 in (0..height).step_by(TILE) {
+        for j0 in (0..width).step_by(TILE) {
+            for i in i0..(i0 + TILE).min(height) {
+                for j in j0..(j0 + TILE).min(width) {
+                    out[j * height + i] = map[i * width + j];
+                }
+            }
+        }
+    }
+}
+
+/// [`step_term`] over whichever layout of the weighted map gives the pose's support the longer
+/// row spans: `map` (`H × W`) when the pose heads across the image (`|sin yaw| ≥ |cos yaw|`),
+/// otherwise its transpose `map_t` (`W × H`, from [`transpose_into`]).
+///
+/// The kernel's cost per row is about that of a vector of pixels, and a pose heading along the
+/// image's forward axis has a support ~21 px wide and ~100 rows tall at 0.2 m/px, so walking the
+/// transpose halves the kernel's time. In the transposed raster (rows = image columns) a pose
+/// `(x, y, yaw)` sits at `(y + W·res/2, x − H·res/2, π/2 − yaw)`: a reflection plus a shift, under
+/// which every pixel keeps its `a_long` and negates its `a_lat`. The heatmap is even in `a_lat`,
+/// so the term's value is the same, and its gradient comes back by the chain rule of that map.
+pub(crate) fn step_term_best<R: Real, const GRAD: bool>(
+    map: &[R],
+    map_t: &[R],
+    geom: MapGeom,
+    hp: &HeatmapParams,
+    pose: &[f64; 4],
+) -> StepTerm {
+    let (sin, cos) = pose[2].sin_cos();
+    if sin.abs() >= cos.abs() {
+        return step_term::<R, GRAD>(map, geom, hp, pose);
+    }
+    let geom_t = MapGeom {
+        height: geom.width,
+        width: geom.height,
+        res: geom.res,
+    };
+    let pose_t = [
+        pose[1] + geom.width as f64 * geom.res / 2.0,
+        pose[0] - geom.height as f64 * geom.res / 2.0,
+        std::f64::consts::FRAC_PI_2 - pose[2],
+        pose[3],
+    ];
+    let term = step_term::<R, GRAD>(map_t, geom_t, hp, &pose_t);
+    let g = term.grad;
+    StepTerm {
+        value: term.value,
+        grad: [g[1], g[0], -g[2], g[3]],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -869,6 +925,56 @@ mod tests {
                     let s = unsafe { simd::avx512::sums::<true>(&map32, geom, &hp, &pose, &setup) };
                     close(&finish::<true>(&s, &setup, &hp), &exact, "avx512");
                 }
+            }
+        }
+    }
+
+    /// The transposed layout gives the same term as the row layout (to f64 rounding in `f64`,
+    /// to the fast kernel's precision in `f32`), on a non-square map, at yaws on both sides of
+    /// the layout switch and near the image's edges.
+    #[test]
+    fn transposed_layout_gives_the_same_term() {
+        let (h, w, res) = (64usize, 48usize, 0.25);
+        let geom = MapGeom {
+            height: h,
+            width: w,
+            res,
+        };
+        let map64: Vec<f64> = (0..h * w)
+            .map(|k| ((k * 37 % 101) as f64 - 30.0) * 0.01)
+            .collect();
+        let map32: Vec<f32> = map64.iter().map(|&x| x as f32).collect();
+        let (mut t64, mut t32) = (Vec::new(), Vec::new());
+        transpose_into(&map64, h, w, &mut t64);
+        transpose_into(&map32, h, w, &mut t32);
+        assert_eq!(t64[5 * h + 7], map64[7 * w + 5]);
+        let hp = HeatmapParams::default();
+        for pose in [
+            [5.0, 0.0, 0.0, 2.0],
+            [8.0, 1.3, 0.4, 0.0],
+            [3.0, -5.5, -0.7, 4.0],
+            [14.0, 2.0, 2.9, 1.0],
+            [10.0, 0.7, 0.9, 3.0],
+            [1.0, 5.0, -3.0, 6.0],
+        ] {
+            let rows = step_term::<f64, true>(&map64, geom, &hp, &pose);
+            let best = step_term_best::<f64, true>(&map64, &t64, geom, &hp, &pose);
+            assert!(rows.value.abs() > 1e-3, "pose {pose:?} misses the map");
+            let tol = |x: f64| 1e-9 * (1.0 + x.abs());
+            assert!(
+                (rows.value - best.value).abs() <= tol(rows.value),
+                "{rows:?} vs {best:?}"
+            );
+            for (a, b) in rows.grad.iter().zip(&best.grad) {
+                assert!((a - b).abs() <= tol(*a) * 10.0, "{rows:?} vs {best:?}");
+            }
+            let fast = step_term_best::<f32, true>(&map32, &t32, geom, &hp, &pose);
+            assert!((fast.value - rows.value).abs() <= 2e-5 * (1.0 + rows.value.abs()));
+            for (a, b) in fast.grad.iter().zip(&rows.grad) {
+                assert!(
+                    (a - b).abs() <= 2e-4 * (1.0 + b.abs()),
+                    "{fast:?} vs {rows:?}"
+                );
             }
         }
     }
