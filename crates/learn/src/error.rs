@@ -43,6 +43,18 @@ pub enum LearnError {
         /// Expected versus found.
         message: String,
     },
+    /// A value outside its allowed range (a light state code, a turning flag, an action).
+    #[error("{path}: array `{array}` at {index}: {message}")]
+    BadValue {
+        /// The `.npz` file.
+        path: PathBuf,
+        /// The offending array.
+        array: String,
+        /// Where in the array (`row 5`, `row 5 column 1`).
+        index: String,
+        /// The value and the allowed range.
+        message: String,
+    },
     /// A NaN or infinite value in a sample.
     #[error("{path}: array `{array}` row {row} column {column} is not finite ({value})")]
     NonFinite {
