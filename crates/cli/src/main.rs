@@ -42,6 +42,8 @@ enum Command {
     Train(cmd::train::TrainCommand),
     /// Evaluate an ego forward model: location / rotation MAE over the horizon (SPEC §9).
     EvalEgo(cmd::eval_ego::EvalEgoArgs),
+    /// Evaluate world models: per-class IoU, precision, recall, F1 over the prediction horizon.
+    EvalWorld(cmd::eval_world::EvalWorldArgs),
     /// The embedded default main job: an MPC drive on Town01 with a GIF, a timelapse and scores.
     Demo(cmd::demo::DemoArgs),
     /// Benchmark a hot path; `--json` prints one object per result.
@@ -69,6 +71,7 @@ fn main() -> std::process::ExitCode {
         Command::Collect(c) => cmd::collect::run(c),
         Command::Train(c) => cmd::train::run(c),
         Command::EvalEgo(c) => cmd::eval_ego::run(c),
+        Command::EvalWorld(c) => cmd::eval_world::run(c),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),
     };

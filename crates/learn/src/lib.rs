@@ -25,6 +25,7 @@ pub mod plot;
 pub mod residual;
 pub mod train;
 pub mod truth;
+pub mod world;
 
 pub use error::{LearnError, Result};
 
@@ -53,6 +54,11 @@ pub fn training_device(name: &str) -> Result<burn::tensor::Device> {
             available: DEVICES.join(", "),
         }),
     }
+}
+
+/// The CPU device for inference (no autodiff): burn's `flex` backend.
+pub fn inference_device() -> burn::tensor::Device {
+    burn::tensor::Device::flex()
 }
 
 /// The simulation time step (s), SPEC §1.

@@ -280,6 +280,37 @@ pub fn plot_rollout(
     })
 }
 
+/// Training curves: one panel of line series `(name, points)` against the optimiser step, with a
+/// log-scaled y axis when every value is positive (losses span decades).
+pub fn plot_curves(
+    path: &Path,
+    title: &str,
+    ylabel: &str,
+    series: &[(&str, Vec<(f64, f64)>)],
+) -> Result<()> {
+    const COLORS: [RGBColor; 4] = [TRUTH, PRED, GREEN, RGBColor(148, 103, 189)];
+    let positive = series.iter().all(|s| s.1.iter().all(|p| p.1 > 0.0));
+    let lines: Vec<Series<'_>> = series
+        .iter()
+        .zip(COLORS.iter().cycle())
+        .map(|((name, pts), c)| {
+            let pts = pts
+                .iter()
+                .map(|&(x, y)| (x, if positive { y.log10() } else { y }))
+                .collect();
+            (*name, *c, pts)
+        })
+        .collect();
+    let ylabel = if positive {
+        format!("log10 {ylabel}")
+    } else {
+        ylabel.to_string()
+    };
+    render_png(path, (900, 500), |root| {
+        panel(root, title, ("step", &ylabel), None, &lines)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -171,7 +171,7 @@ struct CheckpointState {
 }
 
 /// 64-bit FNV-1a, hex: detects a truncated or corrupted checkpoint file before burn decodes it.
-fn fnv1a(bytes: &[u8]) -> String {
+pub(crate) fn fnv1a(bytes: &[u8]) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for &b in bytes {
         h ^= u64::from(b);
@@ -182,11 +182,16 @@ fn fnv1a(bytes: &[u8]) -> String {
 
 /// Serialises a model's parameters as safetensors bytes.
 pub fn model_to_safetensors<M: Module>(model: &M) -> Result<Vec<u8>> {
+    model_to_safetensors_tagged(model, "tarmac.ego.v1")
+}
+
+/// Serialises a model's parameters as safetensors bytes with `format` in the file's metadata.
+pub fn model_to_safetensors_tagged<M: Module>(model: &M, format: &str) -> Result<Vec<u8>> {
     let err = |e: String| LearnError::Model {
         path: PathBuf::from("<memory>"),
         message: e,
     };
-    let mut store = SafetensorsStore::from_bytes(None).metadata("format", "tarmac.ego.v1");
+    let mut store = SafetensorsStore::from_bytes(None).metadata("format", format);
     model
         .save_into(&mut store)
         .map_err(|e| err(e.to_string()))?;

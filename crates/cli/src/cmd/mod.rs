@@ -13,6 +13,7 @@ pub mod demo;
 pub mod drive;
 pub mod eval;
 pub mod eval_ego;
+pub mod eval_world;
 pub mod map;
 pub mod route;
 pub mod train;

@@ -1,5 +1,7 @@
 //! `tarmac train ego --data DIR --out DIR [--config FILE.toml] [--resume]`: fit the ego forward
 //! model (Adam on the unrolled L1 loss of thesis eq. 4.13–4.17), with a progress bar.
+//! `tarmac train world --data DIR --out DIR [--config FILE.toml] [--resume]`: train the world
+//! model (the conditional VAE of thesis Fig. 4.3 on the unrolled BCE + β·KL loss).
 
 use std::path::PathBuf;
 
@@ -14,6 +16,35 @@ use tarmac_learn::train::{TrainConfig, train_on};
 pub enum TrainCommand {
     /// Fit the ego model (kinematic bicycle) to a dataset from `tarmac collect ego`.
     Ego(TrainEgoArgs),
+    /// Train the world model (conditional VAE over BEV frames) on a dataset from
+    /// `tarmac collect world`.
+    World(TrainWorldArgs),
+}
+
+/// Arguments of `tarmac train world`.
+#[derive(Args)]
+pub struct TrainWorldArgs {
+    /// Dataset directory (with manifest.json) from `tarmac collect world`.
+    #[arg(long)]
+    data: PathBuf,
+    /// Output directory: world.json, world.safetensors, training.json, loss.png, checkpoint/.
+    #[arg(long)]
+    out: PathBuf,
+    /// Training configuration (TOML; fields case = "simple"|"hard", context, horizon,
+    /// compensate, width, latent, beta, batch_size, learning_rate, steps, val_every,
+    /// val_windows, seed, [pos_weight]); defaults otherwise.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue from OUT/checkpoint (same configuration; more steps allowed).
+    #[arg(long)]
+    resume: bool,
+    /// Compute device: flex (CPU, always), or cuda / wgpu in builds with
+    /// `--features tarmac-learn/cuda` / `tarmac-learn/wgpu`.
+    #[arg(long, default_value = "flex")]
+    device: String,
+    /// Print the training report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Arguments of `tarmac train ego`.
@@ -45,7 +76,58 @@ pub struct TrainEgoArgs {
 pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
     match cmd {
         TrainCommand::Ego(args) => ego(args),
+        TrainCommand::World(args) => world(args),
     }
+}
+
+fn world(args: TrainWorldArgs) -> anyhow::Result<()> {
+    use tarmac_learn::world::data::WorldDataset;
+    use tarmac_learn::world::train::{WorldTrainConfig, train_world};
+    let config = match &args.config {
+        Some(path) => WorldTrainConfig::from_toml_file(path)?,
+        None => WorldTrainConfig::default(),
+    };
+    let device = tarmac_learn::training_device(&args.device)?;
+    let data = WorldDataset::load(&args.data)?;
+    let bar = ProgressBar::new(config.steps as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} step {pos}/{len} [{elapsed_precise} < {eta_precise}] {msg}",
+        )
+        .context("progress bar template")?,
+    );
+    let report = train_world(
+        &data,
+        &args.data,
+        &args.out,
+        &config,
+        args.resume,
+        &device,
+        &mut |p| {
+            bar.set_position(p.step as u64);
+            bar.set_message(format!("loss {:.4}", p.loss));
+        },
+    )?;
+    bar.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "trained on {} windows ({} validation; {:.0} % of the training windows turning), best step {}",
+            report.windows[0],
+            report.windows[1],
+            100.0 * report.train_turning_share,
+            report.best_step
+        );
+        if let Some(last) = report.history.last() {
+            println!(
+                "final train loss {:.5} (KL {:.2}), val loss {:.5}; {:.2} windows/s",
+                last.train, last.train_kl, last.val, report.windows_per_s
+            );
+        }
+        println!("wrote {}", args.out.join("world.json").display());
+    }
+    Ok(())
 }
 
 fn ego(args: TrainEgoArgs) -> anyhow::Result<()> {

@@ -1,7 +1,7 @@
 //! The world-model dataset on disk and the windows the model trains on (SPEC §3; thesis §4.2.2).
 //!
-//! A dataset directory holds a `manifest.json` ([`WorldManifest`]) and one `episode_NNNN.npz` per
-//! episode, readable with numpy alone:
+//! A dataset directory holds a `manifest.json` ([`WorldManifest`]) and one `episode_NNNN.npz`
+//! (deflate-compressed) per episode, readable with numpy alone:
 //!
 //! - `frames`  `uint8 [N, C, ⌈H·W/8⌉]` — each frame's channels bit-packed in numpy's order: bit 7
 //!   of byte 0 is pixel `(0, 0)`, pixels row-major. Unpack with
@@ -323,7 +323,7 @@ impl WorldEpisode {
             path: path.to_path_buf(),
             message: e.to_string(),
         };
-        let mut w = NpzWriter::new(std::io::Cursor::new(Vec::new()));
+        let mut w = NpzWriter::new_compressed(std::io::Cursor::new(Vec::new()));
         w.add_array("frames", &self.frames).map_err(err)?;
         let shape: Array1<i64> = self.shape.iter().map(|&s| s as i64).collect();
         w.add_array("shape", &shape).map_err(err)?;

@@ -1,0 +1,387 @@
+//! Evaluating a world model the thesis's way (§4.3.2, Appendix A.1): per-class IoU, precision,
+//! recall and F1 over a prediction horizon, the model running on its own predictions and drawing
+//! `z` from its prior, split into straight and turning windows; and the picture of Fig. 4.6.
+//!
+//! A predicted pixel is on when its probability is above 0.5. For each class and horizon step the
+//! true/false positives and false negatives are summed over all evaluated windows; a step's IoU is
+//! `TP / (TP + FP + FN)` and the reported IoU is its mean over the horizon's steps (thesis eq. 4.23);
+//! precision, recall and F1 likewise.
+
+use std::path::Path;
+
+use burn::tensor::{Device, Tensor};
+use image::RgbImage;
+use serde::{Deserialize, Serialize};
+use tarmac_bev::Channel;
+use tarmac_bev::legend::{PAINT_ORDER, color, upscale};
+
+use crate::data::Split;
+use crate::error::{LearnError, Result};
+use crate::world::data::{WindowSpec, WorldDataset, WorldWindow, world_windows};
+use crate::world::model::{WorldModel, probabilities};
+use crate::world::train::{WorldModelFile, batch_frames, normal_eps, spread};
+
+/// Metrics of one class.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ClassMetrics {
+    /// Mean IoU over the horizon.
+    pub iou: f64,
+    /// Mean precision over the horizon.
+    pub precision: f64,
+    /// Mean recall over the horizon.
+    pub recall: f64,
+    /// Mean F1 over the horizon.
+    pub f1: f64,
+}
+
+/// The metrics of one model on one group of windows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroupMetrics {
+    /// `all`, `straight` or `turning`.
+    pub group: String,
+    /// Windows evaluated.
+    pub windows: usize,
+    /// Per class, in the model's channel order.
+    pub classes: Vec<(String, ClassMetrics)>,
+}
+
+/// The evaluation of one model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldEvalReport {
+    /// The model's directory.
+    pub model: String,
+    /// `simple` or `hard` (from the model's channels), for the table.
+    pub case: String,
+    /// Context horizon N.
+    pub context: usize,
+    /// Training horizon T.
+    pub train_horizon: usize,
+    /// Evaluated horizon.
+    pub horizon: usize,
+    /// Whether the model predicts ego-motion compensated frames.
+    pub compensate: bool,
+    /// Frame side and resolution.
+    pub size: usize,
+    /// Metres per pixel.
+    pub meters_per_pixel: f64,
+    /// All windows, straight ones, turning ones.
+    pub groups: Vec<GroupMetrics>,
+}
+
+/// Per class and step: TP, FP, FN.
+#[derive(Clone)]
+struct Counts {
+    c: usize,
+    t: usize,
+    v: Vec<[u64; 3]>,
+}
+
+impl Counts {
+    fn new(c: usize, t: usize) -> Self {
+        Self {
+            c,
+            t,
+            v: vec![[0; 3]; c * t],
+        }
+    }
+
+    fn metrics(&self) -> Vec<ClassMetrics> {
+        (0..self.c)
+            .map(|k| {
+                let mut m = ClassMetrics::default();
+                for s in 0..self.t {
+                    let [tp, fp, fn_] = self.v[k * self.t + s].map(|x| x as f64);
+                    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { 0.0 };
+                    let p = ratio(tp, tp + fp);
+                    let r = ratio(tp, tp + fn_);
+                    m.iou += ratio(tp, tp + fp + fn_);
+                    m.precision += p;
+                    m.recall += r;
+                    m.f1 += ratio(2.0 * p * r, p + r);
+                }
+                let n = self.t as f64;
+                ClassMetrics {
+                    iou: m.iou / n,
+                    precision: m.precision / n,
+                    recall: m.recall / n,
+                    f1: m.f1 / n,
+                }
+            })
+            .collect()
+    }
+}
+
+fn to_vec(t: Tensor<4>) -> Vec<f32> {
+    t.to_data().try_to_vec::<f32>().unwrap_or_default()
+}
+
+/// Rolls `model` out over a batch: context frames in, `horizon` predicted frames (probabilities)
+/// out, `z` from the prior with draws from a generator seeded by `seed`.
+pub fn rollout(
+    model: &WorldModel,
+    context: &[Tensor<4>],
+    horizon: usize,
+    seed: u64,
+) -> Vec<Tensor<4>> {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let device = context[0].device();
+    let mut ctx = model.context(context);
+    let mut out = Vec::with_capacity(horizon);
+    for _ in 0..horizon {
+        let past = model.past(&ctx);
+        let prior = model.prior(&past);
+        let eps = normal_eps(&mut rng, prior.mean.dims(), &device);
+        let z = prior.sample(eps);
+        let p = probabilities(model.decode(past, z, ctx.newest()));
+        model.push(&mut ctx, p.clone());
+        out.push(p);
+    }
+    out
+}
+
+/// The case name of a model's channel list.
+fn case_name(channels: &[String]) -> String {
+    use crate::world::train::Case;
+    if channels == Case::Simple.channels().as_slice() {
+        "simple".into()
+    } else if channels == Case::Hard.channels().as_slice() {
+        "hard".into()
+    } else {
+        "custom".into()
+    }
+}
+
+/// Evaluates the model in `model_dir` on `ds`'s `split` over `horizon` steps, on at most
+/// `max_windows` windows (evenly spaced), batch by batch on `device` (no autodiff needed).
+pub fn eval_world(
+    ds: &WorldDataset,
+    data_dir: &Path,
+    model_dir: &Path,
+    split: Split,
+    horizon: usize,
+    max_windows: usize,
+    device: &Device,
+) -> Result<WorldEvalReport> {
+    let (file, model) = WorldModelFile::load(model_dir, device)?;
+    let spec = spec_for(&file, ds, data_dir, horizon)?;
+    let windows = spread(world_windows(ds, split, &spec), max_windows);
+    if windows.is_empty() {
+        return Err(LearnError::Config {
+            path: data_dir.to_path_buf(),
+            message: format!(
+                "no {} windows of {} + {horizon} frames at stride {}",
+                split.name(),
+                spec.context,
+                spec.stride
+            ),
+        });
+    }
+    let c = spec.channels.len();
+    let mut counts = [
+        Counts::new(c, horizon),
+        Counts::new(c, horizon),
+        Counts::new(c, horizon),
+    ];
+    let mut n = [0usize; 3];
+    for (bi, chunk) in windows.chunks(8).enumerate() {
+        let refs: Vec<&WorldWindow> = chunk.iter().collect();
+        let frames = batch_frames(ds, &refs, &spec, device);
+        let preds = rollout(&model, &frames[..spec.context], horizon, bi as u64);
+        for (s, (pred, truth)) in preds.into_iter().zip(&frames[spec.context..]).enumerate() {
+            let (p, t) = (to_vec(pred), to_vec(truth.clone()));
+            let px = p.len() / (chunk.len() * c);
+            for (wi, win) in chunk.iter().enumerate() {
+                let groups = [0, if win.turning { 2 } else { 1 }];
+                for k in 0..c {
+                    let base = (wi * c + k) * px;
+                    let mut tally = [0u64; 3];
+                    for (&pv, &tv) in p[base..base + px].iter().zip(&t[base..base + px]) {
+                        let (on, truth_on) = (pv > 0.5, tv > 0.5);
+                        tally[0] += u64::from(on && truth_on);
+                        tally[1] += u64::from(on && !truth_on);
+                        tally[2] += u64::from(!on && truth_on);
+                    }
+                    for g in groups {
+                        let cell = &mut counts[g].v[k * horizon + s];
+                        for (a, b) in cell.iter_mut().zip(tally) {
+                            *a += b;
+                        }
+                    }
+                }
+            }
+        }
+        for win in chunk {
+            n[0] += 1;
+            n[if win.turning { 2 } else { 1 }] += 1;
+        }
+    }
+    let names = &file.model.channels;
+    let groups = ["all", "straight", "turning"]
+        .iter()
+        .enumerate()
+        .map(|(g, name)| GroupMetrics {
+            group: name.to_string(),
+            windows: n[g],
+            classes: names.iter().cloned().zip(counts[g].metrics()).collect(),
+        })
+        .collect();
+    Ok(WorldEvalReport {
+        model: model_dir.display().to_string(),
+        case: case_name(names),
+        context: file.model.context,
+        train_horizon: file.train.horizon,
+        horizon,
+        compensate: file.compensate,
+        size: file.model.size,
+        meters_per_pixel: file.model.meters_per_pixel,
+        groups,
+    })
+}
+
+/// The window spec a model needs on `ds`: its channels (by name), context, stride and mode.
+pub fn spec_for(
+    file: &WorldModelFile,
+    ds: &WorldDataset,
+    data_dir: &Path,
+    horizon: usize,
+) -> Result<WindowSpec> {
+    let [_, _, h, w] = ds.episodes.first().map_or([0; 4], |e| e.shape);
+    if h != file.model.size || w != file.model.size {
+        return Err(LearnError::Config {
+            path: data_dir.to_path_buf(),
+            message: format!(
+                "the dataset's frames are {h}×{w}, the model was trained on {}×{}",
+                file.model.size, file.model.size
+            ),
+        });
+    }
+    let channels = file
+        .model
+        .channels
+        .iter()
+        .map(|name| {
+            ds.channel_index(name).ok_or_else(|| LearnError::Config {
+                path: data_dir.to_path_buf(),
+                message: format!("the dataset has no `{name}` channel the model predicts"),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(WindowSpec {
+        context: file.model.context,
+        horizon,
+        stride: file.stride,
+        channels,
+        compensate: file.compensate,
+    })
+}
+
+/// The thesis's table (Appendix A.1/A.2 layout) for several models, one group of windows.
+pub fn markdown_table(reports: &[WorldEvalReport], group: &str) -> String {
+    let mut s = String::from(
+        "| case | N | T | mode | class | IoU | precision | recall | F1 |\n|---|---:|---:|---|---|---:|---:|---:|---:|\n",
+    );
+    for r in reports {
+        let Some(g) = r.groups.iter().find(|g| g.group == group) else {
+            continue;
+        };
+        for (k, (name, m)) in g.classes.iter().enumerate() {
+            let lead = if k == 0 {
+                format!(
+                    "{} | {} | {} | {} ({} windows)",
+                    r.case,
+                    r.context,
+                    r.train_horizon,
+                    if r.compensate { "compensated" } else { "plain" },
+                    g.windows
+                )
+            } else {
+                " | | | ".into()
+            };
+            s.push_str(&format!(
+                "| {lead} | {name} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+                m.iou, m.precision, m.recall, m.f1
+            ));
+        }
+    }
+    s
+}
+
+/// Paints a `[C, S, S]` probability frame (channels named `names`) like the BEV pictures.
+fn paint(frame: &[f32], names: &[String], size: usize) -> RgbImage {
+    let px = size * size;
+    let mut img = RgbImage::from_pixel(size as u32, size as u32, image::Rgb([0, 0, 0]));
+    let classes: Vec<Option<Channel>> = names.iter().map(|n| Channel::from_name(n)).collect();
+    for class in PAINT_ORDER {
+        let Some(k) = classes.iter().position(|c| *c == Some(class)) else {
+            continue;
+        };
+        let rgb = image::Rgb(color(class));
+        for (p, &v) in frame[k * px..(k + 1) * px].iter().enumerate() {
+            if v > 0.5 {
+                img.put_pixel((p % size) as u32, (p / size) as u32, rgb);
+            }
+        }
+    }
+    img
+}
+
+/// Thesis Fig. 4.6: for each example window, one row with `shown` context frames then `shown`
+/// true future frames, and under it a row with the predicted futures (under the true ones).
+pub fn save_prediction_figure(
+    ds: &WorldDataset,
+    data_dir: &Path,
+    (file, model): (&WorldModelFile, &WorldModel),
+    windows: &[WorldWindow],
+    horizon: usize,
+    shown: usize,
+    out: &Path,
+) -> Result<()> {
+    let device = crate::inference_device();
+    let spec = spec_for(file, ds, data_dir, horizon)?;
+    let size = file.model.size;
+    let names = &file.model.channels;
+    let scale = (192 / size).max(1) as u32;
+    let blank = RgbImage::from_pixel(
+        size as u32 * scale,
+        size as u32 * scale,
+        image::Rgb([255; 3]),
+    );
+    // `k` of `0..n`, evenly spaced, ending with the last.
+    let pick = |n: usize, k: usize| -> Vec<usize> {
+        let k = k.clamp(1, n);
+        (1..=k).map(|i| i * n / k - 1).collect::<Vec<_>>()
+    };
+    let mut tiles = Vec::new();
+    for (wi, win) in windows.iter().enumerate() {
+        let frames = batch_frames(ds, &[win], &spec, &device);
+        let preds = rollout(model, &frames[..spec.context], horizon, wi as u64);
+        let ctx_idx = pick(spec.context, shown);
+        let fut_idx = pick(horizon, shown);
+        for &i in &ctx_idx {
+            tiles.push(upscale(
+                &paint(&to_vec(frames[i].clone()), names, size),
+                scale,
+            ));
+        }
+        for &i in &fut_idx {
+            tiles.push(upscale(
+                &paint(&to_vec(frames[spec.context + i].clone()), names, size),
+                scale,
+            ));
+        }
+        for _ in &ctx_idx {
+            tiles.push(blank.clone());
+        }
+        for &i in &fut_idx {
+            tiles.push(upscale(
+                &paint(&to_vec(preds[i].clone()), names, size),
+                scale,
+            ));
+        }
+    }
+    tarmac_bev::timelapse::save_png_strip(&tiles, 2 * shown, 4, out).map_err(|e| LearnError::Io {
+        path: out.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    })
+}

@@ -1,0 +1,417 @@
+//! The conditional VAE of thesis Fig. 4.3 in burn.
+//!
+//! Frames are `C × S × S` (`S` divisible by 8), values in `[0, 1]`. Per step:
+//! - a per-frame convolutional stem (three 4×4 stride-2 convolutions, `S → S/8`) encodes every
+//!   context frame; the **past encoder** `h_α1` fuses the `N` stems (concatenated along channels,
+//!   a 1×1 then a 3×3 convolution) into the past feature map `P` (`4w × S/8 × S/8`);
+//! - the **future encoder** `h_α2` is a second stem on the frame to predict, projected to `P`'s
+//!   channels and *summed* with `P` (thesis §4.2.2);
+//! - the **posterior** `q_φ(z | past, future)` and the learned **prior** `p_θ(z | past)` are 3×3
+//!   convolutions giving the mean and log-variance of a spatial latent `z` (`latent × S/8 × S/8`);
+//! - the **decoder** takes `[P, z]` and upsamples with transposed convolutions back to `S`,
+//!   concatenating the stem features of the newest context frame at `S/4` and `S/2` (the
+//!   conditioning on the past that keeps the static scene sharp), and outputs per-channel logits.
+//!
+//! The stem of a frame is computed once and reused while the frame stays in the context window of
+//! an unroll ([`Context`]), so a `T`-step unroll encodes `N + 2T` frames, not `T·(N + 1)`.
+//! Loss: per-channel binary cross-entropy (optionally with positive weights for rare channels)
+//! plus `β·KL(q ‖ p)` (β = 1e-4), summed over the unrolled steps (thesis eq. 4.21–4.22).
+
+use burn::module::Module;
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
+use burn::tensor::activation::{leaky_relu, log_sigmoid, sigmoid};
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{LearnError, Result};
+
+/// Negative slope of the leaky ReLUs.
+const SLOPE: f64 = 0.2;
+
+/// The architecture of a world model: what a checkpoint must match.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldModelConfig {
+    /// Names of the modelled BEV channels, in model order (SPEC §1 names).
+    pub channels: Vec<String>,
+    /// Frame side `S` in pixels (divisible by 8).
+    pub size: usize,
+    /// Metres per pixel of the frames.
+    pub meters_per_pixel: f64,
+    /// Context horizon `N`.
+    pub context: usize,
+    /// Base width `w` of the convolutions (stems `w, 2w, w`; past features `4w`).
+    pub width: usize,
+    /// Channels of the spatial latent `z`.
+    pub latent: usize,
+}
+
+impl WorldModelConfig {
+    /// Checks the sizes a model can be built with.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if self.channels.is_empty() {
+            return Err("no channels".into());
+        }
+        if self.size < 8 || !self.size.is_multiple_of(8) {
+            return Err(format!(
+                "frame size {} must be a positive multiple of 8",
+                self.size
+            ));
+        }
+        if self.context == 0 || self.width == 0 || self.latent == 0 {
+            return Err("context, width and latent must be positive".into());
+        }
+        if !(self.meters_per_pixel.is_finite() && self.meters_per_pixel > 0.0) {
+            return Err(format!("bad meters_per_pixel {}", self.meters_per_pixel));
+        }
+        Ok(())
+    }
+
+    /// Number of modelled channels `C`.
+    pub fn num_channels(&self) -> usize {
+        self.channels.len()
+    }
+}
+
+fn conv(cin: usize, cout: usize, k: usize, stride: usize, device: &Device) -> Conv2d {
+    let pad = if stride == 2 { 1 } else { k / 2 };
+    Conv2dConfig::new([cin, cout], [k, k])
+        .with_stride([stride, stride])
+        .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+        .init(device)
+}
+
+fn up(cin: usize, cout: usize, device: &Device) -> ConvTranspose2d {
+    ConvTranspose2dConfig::new([cin, cout], [4, 4])
+        .with_stride([2, 2])
+        .with_padding([1, 1])
+        .init(device)
+}
+
+/// A frame's stem features at `S/2`, `S/4` and `S/8`.
+#[derive(Debug, Clone)]
+pub struct Stem {
+    /// `[B, w, S/2, S/2]`.
+    pub half: Tensor<4>,
+    /// `[B, 2w, S/4, S/4]`.
+    pub quarter: Tensor<4>,
+    /// `[B, w, S/8, S/8]`.
+    pub eighth: Tensor<4>,
+}
+
+/// Three 4×4 stride-2 convolutions.
+#[derive(Module, Debug)]
+pub struct StemNet {
+    c1: Conv2d,
+    c2: Conv2d,
+    c3: Conv2d,
+}
+
+impl StemNet {
+    fn new(cin: usize, w: usize, device: &Device) -> Self {
+        Self {
+            c1: conv(cin, w, 4, 2, device),
+            c2: conv(w, 2 * w, 4, 2, device),
+            c3: conv(2 * w, w, 4, 2, device),
+        }
+    }
+
+    /// The stem of `frame [B, C, S, S]`.
+    pub fn forward(&self, frame: Tensor<4>) -> Stem {
+        let half = leaky_relu(self.c1.forward(frame), SLOPE);
+        let quarter = leaky_relu(self.c2.forward(half.clone()), SLOPE);
+        let eighth = leaky_relu(self.c3.forward(quarter.clone()), SLOPE);
+        Stem {
+            half,
+            quarter,
+            eighth,
+        }
+    }
+}
+
+/// The conditional VAE (see the module docs).
+#[derive(Module, Debug)]
+pub struct WorldModel {
+    past_stem: StemNet,
+    fuse_1x1: Conv2d,
+    fuse_3x3: Conv2d,
+    future_stem: StemNet,
+    future_proj: Conv2d,
+    posterior: Conv2d,
+    prior_hidden: Conv2d,
+    prior: Conv2d,
+    dec_in: Conv2d,
+    dec_up1: ConvTranspose2d,
+    dec_c1: Conv2d,
+    dec_up2: ConvTranspose2d,
+    dec_c2: Conv2d,
+    dec_out: ConvTranspose2d,
+}
+
+/// Mean and log-variance of a diagonal Gaussian over the spatial latent, `[B, Z, S/8, S/8]` each.
+#[derive(Debug, Clone)]
+pub struct Gaussian {
+    /// Mean.
+    pub mean: Tensor<4>,
+    /// Log-variance.
+    pub log_var: Tensor<4>,
+}
+
+impl Gaussian {
+    /// `mean + σ·ε` (the reparameterisation trick); `eps` has the latent's shape.
+    pub fn sample(&self, eps: Tensor<4>) -> Tensor<4> {
+        self.mean.clone() + self.log_var.clone().mul_scalar(0.5).exp() * eps
+    }
+
+    /// `KL(self ‖ other)` summed over the latent, per sample: `[B]`.
+    pub fn kl(&self, other: &Gaussian) -> Tensor<1> {
+        let [b, ..] = self.mean.dims();
+        let d = self.mean.clone() - other.mean.clone();
+        let term = (other.log_var.clone() - self.log_var.clone())
+            + (self.log_var.clone().exp() + d.clone() * d) / other.log_var.clone().exp();
+        let term = term.sub_scalar(1.0);
+        term.mul_scalar(0.5)
+            .reshape([b as i32, -1])
+            .sum_dim(1)
+            .reshape([b])
+    }
+}
+
+/// The context window of an unroll: the stems of its `N` frames, oldest first.
+#[derive(Debug, Clone)]
+pub struct Context {
+    stems: Vec<Stem>,
+}
+
+impl Context {
+    /// Number of frames in the window.
+    pub fn len(&self) -> usize {
+        self.stems.len()
+    }
+
+    /// Whether the window is empty (never, for a built context).
+    pub fn is_empty(&self) -> bool {
+        self.stems.is_empty()
+    }
+
+    /// The stem of the newest frame (the decoder's skip features).
+    pub fn newest(&self) -> &Stem {
+        self.stems.last().expect("a context holds N >= 1 frames")
+    }
+}
+
+/// The outcome of one predicted step.
+#[derive(Debug, Clone)]
+pub struct StepOutput {
+    /// Per-channel logits of the predicted frame, `[B, C, S, S]`.
+    pub logits: Tensor<4>,
+    /// The prior `p(z | past)`.
+    pub prior: Gaussian,
+    /// The posterior `q(z | past, future)` when the true future was given.
+    pub posterior: Option<Gaussian>,
+}
+
+impl WorldModel {
+    /// A freshly initialised model of `config` on `device`.
+    pub fn new(config: &WorldModelConfig, device: &Device) -> Result<Self> {
+        config.validate().map_err(|message| LearnError::Model {
+            path: "<world model config>".into(),
+            message,
+        })?;
+        let (c, w, n, z) = (
+            config.num_channels(),
+            config.width,
+            config.context,
+            config.latent,
+        );
+        let p = 4 * w;
+        Ok(Self {
+            past_stem: StemNet::new(c, w, device),
+            fuse_1x1: conv(n * w, p, 1, 1, device),
+            fuse_3x3: conv(p, p, 3, 1, device),
+            future_stem: StemNet::new(c, w, device),
+            future_proj: conv(w, p, 1, 1, device),
+            posterior: conv(p, 2 * z, 3, 1, device),
+            prior_hidden: conv(p, p, 3, 1, device),
+            prior: conv(p, 2 * z, 3, 1, device),
+            dec_in: conv(p + z, p, 3, 1, device),
+            dec_up1: up(p, 2 * w, device),
+            dec_c1: conv(4 * w, 2 * w, 3, 1, device),
+            dec_up2: up(2 * w, w, device),
+            dec_c2: conv(2 * w, w, 3, 1, device),
+            dec_out: up(w, c, device),
+        })
+    }
+
+    /// The context of `frames`: `N` tensors `[B, C, S, S]`, oldest first.
+    pub fn context(&self, frames: &[Tensor<4>]) -> Context {
+        Context {
+            stems: frames
+                .iter()
+                .map(|f| self.past_stem.forward(f.clone()))
+                .collect(),
+        }
+    }
+
+    /// Slides the window: drops the oldest frame, appends `frame` (`[B, C, S, S]`, probabilities
+    /// or 0/1).
+    pub fn push(&self, ctx: &mut Context, frame: Tensor<4>) {
+        ctx.stems.remove(0);
+        ctx.stems.push(self.past_stem.forward(frame));
+    }
+
+    /// The past encoder's feature map `P`, `[B, 4w, S/8, S/8]`.
+    pub fn past(&self, ctx: &Context) -> Tensor<4> {
+        let cat = Tensor::cat(ctx.stems.iter().map(|s| s.eighth.clone()).collect(), 1);
+        let h = leaky_relu(self.fuse_1x1.forward(cat), SLOPE);
+        leaky_relu(self.fuse_3x3.forward(h), SLOPE)
+    }
+
+    /// The past features as one vector per sample (`P` averaged over space), `[B, 4w]`: what the
+    /// policy network takes as its world input.
+    pub fn past_features(&self, ctx: &Context) -> Tensor<2> {
+        let p = self.past(ctx);
+        let [b, c, ..] = p.dims();
+        p.mean_dims(&[2, 3]).reshape([b, c])
+    }
+
+    fn gaussian(&self, conv_out: Tensor<4>) -> Gaussian {
+        let [_, two_z, ..] = conv_out.dims();
+        let z = two_z / 2;
+        Gaussian {
+            mean: conv_out.clone().narrow(1, 0, z),
+            // Bounded log-variance keeps `exp` finite early in training.
+            log_var: conv_out.narrow(1, z, z).clamp(-10.0, 6.0),
+        }
+    }
+
+    /// The learned prior `p(z | past)`.
+    pub fn prior(&self, past: &Tensor<4>) -> Gaussian {
+        let h = leaky_relu(self.prior_hidden.forward(past.clone()), SLOPE);
+        self.gaussian(self.prior.forward(h))
+    }
+
+    /// The posterior `q(z | past, future)`.
+    pub fn posterior(&self, past: &Tensor<4>, future: Tensor<4>) -> Gaussian {
+        let f = self
+            .future_proj
+            .forward(self.future_stem.forward(future).eighth);
+        let h = leaky_relu(past.clone() + f, SLOPE);
+        self.gaussian(self.posterior.forward(h))
+    }
+
+    /// Decodes `[P, z]` with the newest context frame's stem as skips: logits `[B, C, S, S]`.
+    pub fn decode(&self, past: Tensor<4>, z: Tensor<4>, newest: &Stem) -> Tensor<4> {
+        let h = leaky_relu(self.dec_in.forward(Tensor::cat(vec![past, z], 1)), SLOPE);
+        let h = leaky_relu(self.dec_up1.forward(h), SLOPE);
+        let h = Tensor::cat(vec![h, newest.quarter.clone()], 1);
+        let h = leaky_relu(self.dec_c1.forward(h), SLOPE);
+        let h = leaky_relu(self.dec_up2.forward(h), SLOPE);
+        let h = Tensor::cat(vec![h, newest.half.clone()], 1);
+        let h = leaky_relu(self.dec_c2.forward(h), SLOPE);
+        self.dec_out.forward(h)
+    }
+
+    /// One step: with `future` (training) `z` is drawn from the posterior, without it (inference)
+    /// from the prior; `eps` is the standard-normal draw (`[B, Z, S/8, S/8]`).
+    pub fn step(&self, ctx: &Context, future: Option<Tensor<4>>, eps: Tensor<4>) -> StepOutput {
+        let past = self.past(ctx);
+        let prior = self.prior(&past);
+        let posterior = future.map(|f| self.posterior(&past, f));
+        let z = posterior.as_ref().unwrap_or(&prior).sample(eps);
+        StepOutput {
+            logits: self.decode(past, z, ctx.newest()),
+            prior,
+            posterior,
+        }
+    }
+}
+
+/// Per-channel binary cross-entropy with logits, each channel's mean over batch and pixels, then
+/// summed over channels; `pos_weight[c]` multiplies the loss of channel `c`'s positive pixels.
+/// Returns `[C]` (per channel) so callers can log the channels separately.
+pub fn bce_per_channel(logits: Tensor<4>, target: Tensor<4>, pos_weight: &[f32]) -> Tensor<1> {
+    let [_, c, ..] = logits.dims();
+    let device = logits.device();
+    let pos = log_sigmoid(logits.clone());
+    let neg = log_sigmoid(logits.neg());
+    let w = Tensor::<1>::from_data(
+        burn::tensor::TensorData::new(pos_weight.to_vec(), [c]),
+        &device,
+    )
+    .reshape([1, c, 1, 1]);
+    let loss = (target.clone() * pos * w + target.neg().add_scalar(1.0) * neg).neg();
+    loss.mean_dims(&[0, 2, 3]).reshape([c])
+}
+
+/// Probabilities from logits.
+pub fn probabilities(logits: Tensor<4>) -> Tensor<4> {
+    sigmoid(logits)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Distribution, TensorData};
+
+    fn config(n: usize) -> WorldModelConfig {
+        WorldModelConfig {
+            channels: vec!["road".into(), "vehicles".into(), "offroad".into()],
+            size: 16,
+            meters_per_pixel: 2.4,
+            context: n,
+            width: 4,
+            latent: 2,
+        }
+    }
+
+    #[test]
+    fn shapes_of_one_unrolled_step() {
+        let device = Device::flex();
+        let cfg = config(3);
+        let m = WorldModel::new(&cfg, &device).unwrap();
+        let frames: Vec<_> = (0..3)
+            .map(|_| Tensor::<4>::random([2, 3, 16, 16], Distribution::Default, &device))
+            .collect();
+        let mut ctx = m.context(&frames);
+        let eps = Tensor::<4>::zeros([2, 2, 2, 2], &device);
+        let out = m.step(&ctx, Some(frames[0].clone()), eps.clone());
+        assert_eq!(out.logits.dims(), [2, 3, 16, 16]);
+        assert_eq!(out.prior.mean.dims(), [2, 2, 2, 2]);
+        assert_eq!(out.posterior.as_ref().unwrap().kl(&out.prior).dims(), [2]);
+        m.push(&mut ctx, probabilities(out.logits));
+        assert_eq!(ctx.len(), 3);
+        assert_eq!(m.past_features(&ctx).dims(), [2, 16]);
+        assert!(m.step(&ctx, None, eps).posterior.is_none());
+    }
+
+    #[test]
+    fn kl_of_gaussians_by_hand() {
+        let device = Device::flex();
+        let g = |m: f32, lv: f32| Gaussian {
+            mean: Tensor::<4>::from_data(TensorData::new(vec![m], [1, 1, 1, 1]), &device),
+            log_var: Tensor::<4>::from_data(TensorData::new(vec![lv], [1, 1, 1, 1]), &device),
+        };
+        // KL(N(1, e^0) ‖ N(0, e^1)) = ½(1 + (1 + 1)/e − 1).
+        let kl: f32 = g(1.0, 0.0).kl(&g(0.0, 1.0)).into_scalar();
+        let want = 0.5 * (1.0 + 2.0 / std::f32::consts::E - 1.0);
+        assert!((kl - want).abs() < 1e-5, "{kl} vs {want}");
+        let zero: f32 = g(0.3, -0.2).kl(&g(0.3, -0.2)).into_scalar();
+        assert!(zero.abs() < 1e-6);
+    }
+
+    #[test]
+    fn bce_matches_the_formula() {
+        let device = Device::flex();
+        let x = Tensor::<4>::from_data(TensorData::new(vec![2.0f32, -1.0], [1, 2, 1, 1]), &device);
+        let y = Tensor::<4>::from_data(TensorData::new(vec![1.0f32, 1.0], [1, 2, 1, 1]), &device);
+        let l = bce_per_channel(x, y, &[1.0, 3.0])
+            .to_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let sp = |v: f32| (1.0 + (-v).exp()).ln();
+        assert!((l[0] - sp(2.0)).abs() < 1e-5);
+        assert!((l[1] - 3.0 * sp(-1.0)).abs() < 1e-5);
+    }
+}

@@ -1,0 +1,813 @@
+//! Training the world model (thesis §4.2.2, eq. 4.21–4.22): Adam on the unrolled CVAE loss.
+//!
+//! Each optimiser step draws `batch_size` windows of `N` context and `T` future frames from the
+//! training split. The context is encoded, then for `τ = 1 … T` the posterior (which sees the true
+//! frame `t + τ`) draws `z`, the decoder predicts frame `t + τ`, the loss adds the per-channel BCE
+//! and `β·KL(q ‖ p)`, and the *predicted* frame (its probabilities) enters the context for the next
+//! step, so the model learns to run on its own outputs. Gradients flow through the whole unroll.
+//!
+//! Every draw (windows, `ε`) comes from a generator seeded by `(seed, step)` alone, so `--resume`
+//! continues an interrupted run exactly as if it had not stopped.
+//!
+//! Output directory (everything written atomically):
+//! - `world.json` — [`WorldModelFile`]: the architecture, the data settings it was trained with
+//!   and the training configuration; `world.safetensors` — the best model by validation loss
+//!   (format tag `tarmac.world.v1`);
+//! - `training.json` — [`WorldTrainReport`]: the loss history and throughput;
+//!   `loss.png` — training and validation curves;
+//! - `checkpoint/` — `state.json` naming `model-sNNNNNNN.safetensors`, `optim-sNNNNNNN.bpk` and
+//!   the best model so far, with checksums.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::atomic::{read_json, write_atomic, write_json_atomic};
+use crate::data::Split;
+use crate::error::{LearnError, Result};
+use crate::train::{fnv1a, load_safetensors_into, model_to_safetensors_tagged};
+use crate::world::data::{WindowSpec, WorldDataset, WorldWindow, fill_window, world_windows};
+use crate::world::model::{WorldModel, WorldModelConfig, bce_per_channel, probabilities};
+
+/// The safetensors format tag of world models.
+pub const WORLD_MODEL_FORMAT: &str = "tarmac.world.v1";
+
+/// The two channel/rate settings of the thesis (SPEC §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Case {
+    /// Road, lane markings, vehicles, green lights, red/yellow lights, offroad; 20 Hz.
+    Simple,
+    /// Road, route lanes, other lanes, red/yellow lanes, green lanes, lane markings, vehicles,
+    /// offroad; 5 Hz.
+    Hard,
+}
+
+impl Case {
+    /// The case's channel names (SPEC §1 names), in model order.
+    pub fn channels(self) -> Vec<String> {
+        let names: &[&str] = match self {
+            Case::Simple => &[
+                "road",
+                "lane_markings",
+                "vehicles",
+                "green_lights",
+                "red_yellow_lights",
+                "offroad",
+            ],
+            Case::Hard => &[
+                "road",
+                "route_lanes",
+                "other_lanes",
+                "red_yellow_lanes",
+                "green_lanes",
+                "lane_markings",
+                "vehicles",
+                "offroad",
+            ],
+        };
+        names.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// Frames between samples at the dataset's 20 Hz: 1 (20 Hz) or 4 (5 Hz).
+    pub fn stride(self) -> usize {
+        match self {
+            Case::Simple => 1,
+            Case::Hard => 4,
+        }
+    }
+}
+
+/// Training hyper-parameters (`--config FILE.toml`; every field optional).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldTrainConfig {
+    /// Channel subset and rate.
+    pub case: Case,
+    /// Context horizon `N`.
+    pub context: usize,
+    /// Prediction horizon `T` of the training unroll.
+    pub horizon: usize,
+    /// Re-project every frame of a window into the newest context frame's ego frame (SPEC §3).
+    pub compensate: bool,
+    /// Base width of the convolutions.
+    pub width: usize,
+    /// Channels of the spatial latent.
+    pub latent: usize,
+    /// Weight β of the KL term (thesis: 1e-4).
+    pub beta: f64,
+    /// Positive-pixel weights of the BCE by channel name (absent: 1).
+    pub pos_weight: BTreeMap<String, f32>,
+    /// Windows per Adam step.
+    pub batch_size: usize,
+    /// Adam's learning rate.
+    pub learning_rate: f64,
+    /// Adam steps.
+    pub steps: usize,
+    /// Validate (and checkpoint) every this many steps.
+    pub val_every: usize,
+    /// Validation windows (a fixed, evenly spaced subset of the validation split).
+    pub val_windows: usize,
+    /// Seed of every draw.
+    pub seed: u64,
+}
+
+impl Default for WorldTrainConfig {
+    fn default() -> Self {
+        Self {
+            case: Case::Simple,
+            context: 10,
+            horizon: 10,
+            compensate: false,
+            width: 16,
+            latent: 8,
+            beta: 1e-4,
+            pos_weight: BTreeMap::new(),
+            batch_size: 8,
+            learning_rate: 1e-3,
+            steps: 3000,
+            val_every: 250,
+            val_windows: 48,
+            seed: 0,
+        }
+    }
+}
+
+impl WorldTrainConfig {
+    /// Reads a TOML configuration, naming the file and place on error, and checks ranges.
+    pub fn from_toml_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| LearnError::io(path, e))?;
+        let config: Self = toml::from_str(&text).map_err(|e| LearnError::Config {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        config.validate().map_err(|message| LearnError::Config {
+            path: path.to_path_buf(),
+            message,
+        })?;
+        Ok(config)
+    }
+
+    /// Checks ranges.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let positive = [
+            ("context", self.context),
+            ("horizon", self.horizon),
+            ("width", self.width),
+            ("latent", self.latent),
+            ("batch_size", self.batch_size),
+            ("steps", self.steps),
+            ("val_every", self.val_every),
+            ("val_windows", self.val_windows),
+        ];
+        for (name, v) in positive {
+            if v == 0 {
+                return Err(format!("`{name}` must be positive"));
+            }
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(format!("bad learning_rate {}", self.learning_rate));
+        }
+        if !(self.beta.is_finite() && self.beta >= 0.0) {
+            return Err(format!("bad beta {}", self.beta));
+        }
+        let channels = self.case.channels();
+        for (name, w) in &self.pos_weight {
+            if !channels.contains(name) {
+                return Err(format!(
+                    "pos_weight for `{name}`, which the {:?} case does not model ({})",
+                    self.case,
+                    channels.join(", ")
+                ));
+            }
+            if !(w.is_finite() && *w > 0.0) {
+                return Err(format!("pos_weight `{name}` = {w} must be positive"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The window specification of this configuration on `ds` (channel names resolved).
+    pub fn window_spec(&self, ds: &WorldDataset, dir: &Path) -> Result<WindowSpec> {
+        let channels = self
+            .case
+            .channels()
+            .iter()
+            .map(|name| {
+                ds.channel_index(name).ok_or_else(|| LearnError::Config {
+                    path: dir.to_path_buf(),
+                    message: format!(
+                        "the dataset has no `{name}` channel (it has {})",
+                        ds.channel_names().join(", ")
+                    ),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(WindowSpec {
+            context: self.context,
+            horizon: self.horizon,
+            stride: self.case.stride(),
+            channels,
+            compensate: self.compensate,
+        })
+    }
+}
+
+/// `world.json`: everything needed to rebuild and use a trained model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldModelFile {
+    /// Format tag ([`WORLD_MODEL_FORMAT`]).
+    pub format: String,
+    /// The architecture.
+    pub model: WorldModelConfig,
+    /// Frames between samples at 20 Hz (1 or 4).
+    pub stride: usize,
+    /// Whether the model predicts in the newest context frame's ego frame.
+    pub compensate: bool,
+    /// The training configuration.
+    pub train: WorldTrainConfig,
+    /// The safetensors file beside this one.
+    pub weights: String,
+    /// Checksum of the weights file.
+    pub weights_fnv1a: String,
+}
+
+impl WorldModelFile {
+    /// Reads `world.json` from `dir` and loads the model it names, checking the checksum, the
+    /// architecture and the tensors.
+    pub fn load(dir: &Path, device: &Device) -> Result<(Self, WorldModel)> {
+        let path = dir.join("world.json");
+        let file: WorldModelFile = read_json(&path)?;
+        if file.format != WORLD_MODEL_FORMAT {
+            return Err(LearnError::Model {
+                path,
+                message: format!("format `{}`, expected `{WORLD_MODEL_FORMAT}`", file.format),
+            });
+        }
+        let weights = dir.join(&file.weights);
+        let bytes = std::fs::read(&weights).map_err(|e| LearnError::io(&weights, e))?;
+        if fnv1a(&bytes) != file.weights_fnv1a {
+            return Err(LearnError::Model {
+                path: weights,
+                message: "checksum mismatch (truncated or corrupted weights)".into(),
+            });
+        }
+        let mut model = WorldModel::new(&file.model, device).map_err(|e| match e {
+            LearnError::Model { message, .. } => LearnError::Model {
+                path: path.clone(),
+                message,
+            },
+            other => other,
+        })?;
+        load_safetensors_into(&mut model, bytes, &weights)?;
+        Ok((file, model))
+    }
+}
+
+/// One logged point of the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LossLog {
+    /// Adam steps done.
+    pub step: usize,
+    /// Mean training loss per unrolled step since the previous log (BCE summed over channels
+    /// + β·KL).
+    pub train: f64,
+    /// Mean training KL per unrolled step since the previous log.
+    pub train_kl: f64,
+    /// Validation loss per unrolled step (posterior `z`, as in training).
+    pub val: f64,
+}
+
+/// `training.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldTrainReport {
+    /// The configuration.
+    pub config: WorldTrainConfig,
+    /// Training / validation windows available.
+    pub windows: [usize; 2],
+    /// Share of turning windows in the training split.
+    pub train_turning_share: f64,
+    /// The log.
+    pub history: Vec<LossLog>,
+    /// Step of the best validation loss.
+    pub best_step: usize,
+    /// Training windows per second of this process (each window is `N + T` frames, `T` steps).
+    pub windows_per_s: f64,
+    /// Seconds of this process's training.
+    pub seconds: f64,
+}
+
+/// Progress of a run, after every step.
+#[derive(Debug, Clone, Copy)]
+pub struct WorldProgress {
+    /// Steps done.
+    pub step: usize,
+    /// Steps in all.
+    pub steps: usize,
+    /// This step's loss per unrolled step.
+    pub loss: f64,
+}
+
+/// `checkpoint/state.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct State {
+    config: WorldTrainConfig,
+    step: usize,
+    history: Vec<LossLog>,
+    model_file: String,
+    model_fnv1a: String,
+    optim_file: String,
+    optim_fnv1a: String,
+    best_step: usize,
+    best_val: f64,
+    best_file: String,
+    best_fnv1a: String,
+    /// Loss sums since the last log (so a resumed run logs the same numbers).
+    pending: [f64; 3],
+}
+
+/// A seeded generator for draw `k` of step `step`.
+fn rng_for(seed: u64, step: usize, k: u64) -> rand_chacha::ChaCha8Rng {
+    let mut z = seed ^ (step as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ k.rotate_left(32);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    rand_chacha::ChaCha8Rng::seed_from_u64(z ^ (z >> 31))
+}
+
+/// Standard-normal `ε` of `shape`, from `rng` (Box–Muller).
+pub fn normal_eps(rng: &mut impl Rng, shape: [usize; 4], device: &Device) -> Tensor<4> {
+    let n: usize = shape.iter().product();
+    let mut v = Vec::with_capacity(n + 1);
+    while v.len() < n {
+        let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+        let u2: f64 = rng.random();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let a = std::f64::consts::TAU * u2;
+        v.push((r * a.cos()) as f32);
+        v.push((r * a.sin()) as f32);
+    }
+    v.truncate(n);
+    Tensor::from_data(TensorData::new(v, shape), device)
+}
+
+/// The frames of a batch of windows: `N + T` tensors `[B, C, S, S]`.
+pub fn batch_frames(
+    ds: &WorldDataset,
+    windows: &[&WorldWindow],
+    spec: &WindowSpec,
+    device: &Device,
+) -> Vec<Tensor<4>> {
+    let [_, _, h, w] = ds.episodes[windows[0].episode].shape;
+    let c = spec.channels.len();
+    let frames = spec.context + spec.horizon;
+    let per_frame = c * h * w;
+    let b = windows.len();
+    let mut one = vec![0.0f32; frames * per_frame];
+    // Frame-major over the batch: frame k of every window is one contiguous block.
+    let mut all = vec![0.0f32; frames * b * per_frame];
+    for (i, win) in windows.iter().enumerate() {
+        fill_window(ds, win, spec, &mut one);
+        for k in 0..frames {
+            let dst = (k * b + i) * per_frame;
+            all[dst..dst + per_frame].copy_from_slice(&one[k * per_frame..(k + 1) * per_frame]);
+        }
+    }
+    (0..frames)
+        .map(|k| {
+            let block = all[k * b * per_frame..(k + 1) * b * per_frame].to_vec();
+            Tensor::from_data(TensorData::new(block, [b, c, h, w]), device)
+        })
+        .collect()
+}
+
+/// The unrolled loss of a batch (mean per step), its KL part, and the loss tensor for backprop.
+pub fn unrolled_loss(
+    model: &WorldModel,
+    frames: &[Tensor<4>],
+    context: usize,
+    beta: f64,
+    pos_weight: &[f32],
+    rng: &mut impl Rng,
+) -> (Tensor<1>, f64) {
+    let device = frames[0].device();
+    let mut ctx = model.context(&frames[..context]);
+    let horizon = frames.len() - context;
+    let mut total: Option<Tensor<1>> = None;
+    let mut kl_sum = 0.0;
+    for target in &frames[context..] {
+        let [b, ..] = target.dims();
+        let past_dims = {
+            let p = model.prior(&model.past(&ctx));
+            p.mean.dims()
+        };
+        let eps = normal_eps(rng, [b, past_dims[1], past_dims[2], past_dims[3]], &device);
+        let out = model.step(&ctx, Some(target.clone()), eps);
+        let recon = bce_per_channel(out.logits.clone(), target.clone(), pos_weight).sum();
+        let kl = out
+            .posterior
+            .as_ref()
+            .expect("training steps see the future")
+            .kl(&out.prior)
+            .mean();
+        kl_sum += f64::from(kl.clone().into_scalar::<f32>());
+        let step = recon + kl.mul_scalar(beta);
+        total = Some(match total {
+            Some(t) => t + step,
+            None => step,
+        });
+        model.push(&mut ctx, probabilities(out.logits));
+    }
+    let loss = total.expect("horizon >= 1").div_scalar(horizon as f64);
+    (loss, kl_sum / horizon as f64)
+}
+
+fn pos_weights(config: &WorldTrainConfig) -> Vec<f32> {
+    config
+        .case
+        .channels()
+        .iter()
+        .map(|c| config.pos_weight.get(c).copied().unwrap_or(1.0))
+        .collect()
+}
+
+fn model_config(config: &WorldTrainConfig, ds: &WorldDataset) -> WorldModelConfig {
+    WorldModelConfig {
+        channels: config.case.channels(),
+        size: ds.episodes.first().map_or(0, |e| e.shape[2]),
+        meters_per_pixel: ds.manifest.frame.meters_per_pixel,
+        context: config.context,
+        width: config.width,
+        latent: config.latent,
+    }
+}
+
+/// Mean validation loss per step over `windows` (posterior draws seeded by the window index).
+fn validation_loss(
+    model: &WorldModel,
+    ds: &WorldDataset,
+    windows: &[WorldWindow],
+    spec: &WindowSpec,
+    config: &WorldTrainConfig,
+    device: &Device,
+) -> f64 {
+    let pw = pos_weights(config);
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for (k, chunk) in windows.chunks(config.batch_size).enumerate() {
+        let refs: Vec<&WorldWindow> = chunk.iter().collect();
+        let frames = batch_frames(ds, &refs, spec, device);
+        let mut rng = rng_for(config.seed ^ 0x5a17, 0, k as u64);
+        let (loss, _) = unrolled_loss(model, &frames, spec.context, config.beta, &pw, &mut rng);
+        sum += f64::from(loss.into_scalar::<f32>()) * chunk.len() as f64;
+        n += chunk.len();
+    }
+    if n == 0 { f64::NAN } else { sum / n as f64 }
+}
+
+/// An evenly spaced subset of at most `n` windows.
+pub fn spread(windows: Vec<WorldWindow>, n: usize) -> Vec<WorldWindow> {
+    if windows.len() <= n {
+        return windows;
+    }
+    let step = windows.len() as f64 / n as f64;
+    (0..n)
+        .map(|k| windows[(k as f64 * step) as usize])
+        .collect()
+}
+
+fn model_error(path: &Path, message: impl Into<String>) -> LearnError {
+    LearnError::Model {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// Trains a world model on `ds` (loaded from `data_dir`) into `out` on `device` (an autodiff
+/// device, see [`crate::training_device`]). With `resume`, continues `out/checkpoint`, which must
+/// have been written with the same configuration (a larger `steps` extends the run).
+pub fn train_world(
+    ds: &WorldDataset,
+    data_dir: &Path,
+    out: &Path,
+    config: &WorldTrainConfig,
+    resume: bool,
+    device: &Device,
+    progress: &mut dyn FnMut(WorldProgress),
+) -> Result<WorldTrainReport> {
+    config.validate().map_err(|message| LearnError::Config {
+        path: data_dir.to_path_buf(),
+        message,
+    })?;
+    let spec = config.window_spec(ds, data_dir)?;
+    let train_w = world_windows(ds, Split::Train, &spec);
+    let val_w = spread(world_windows(ds, Split::Val, &spec), config.val_windows);
+    if train_w.is_empty() {
+        return Err(LearnError::Config {
+            path: data_dir.to_path_buf(),
+            message: format!(
+                "no training windows of {} context + {} future frames at stride {} \
+                 (episodes too short?)",
+                spec.context, spec.horizon, spec.stride
+            ),
+        });
+    }
+    let turning = train_w.iter().filter(|w| w.turning).count() as f64 / train_w.len() as f64;
+    let mcfg = model_config(config, ds);
+    let ckpt = out.join("checkpoint");
+    std::fs::create_dir_all(&ckpt).map_err(|e| LearnError::io(&ckpt, e))?;
+    let state_path = ckpt.join("state.json");
+
+    let mut model = WorldModel::new(&mcfg, device)?;
+    let mut optim: ModuleOptimizer = AdamConfig::new().init();
+    let mut step = 0usize;
+    let mut history = Vec::new();
+    let mut best: Option<(usize, f64, Vec<u8>)> = None;
+    let mut pending = [0.0f64; 3];
+    if resume {
+        let state: State = read_json(&state_path)?;
+        let same = WorldTrainConfig {
+            steps: config.steps,
+            ..state.config.clone()
+        };
+        if same != *config {
+            return Err(model_error(
+                &state_path,
+                "the checkpoint was trained with a different configuration; pass the same \
+                 --config (only `steps` may grow) to resume",
+            ));
+        }
+        if state.step > config.steps {
+            return Err(model_error(
+                &state_path,
+                format!(
+                    "the checkpoint is at step {}, past the {} asked for",
+                    state.step, config.steps
+                ),
+            ));
+        }
+        let read_checked = |file: &str, want: &str| -> Result<Vec<u8>> {
+            let path = ckpt.join(file);
+            let bytes = std::fs::read(&path).map_err(|e| LearnError::io(&path, e))?;
+            if fnv1a(&bytes) != want {
+                return Err(model_error(
+                    &path,
+                    "checksum mismatch (truncated or corrupted checkpoint)",
+                ));
+            }
+            Ok(bytes)
+        };
+        let bytes = read_checked(&state.model_file, &state.model_fnv1a)?;
+        load_safetensors_into(&mut model, bytes, &ckpt.join(&state.model_file))?;
+        let obytes = read_checked(&state.optim_file, &state.optim_fnv1a)?;
+        optim = AdamConfig::new()
+            .init()
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(obytes))
+            .map_err(|e| model_error(&ckpt.join(&state.optim_file), e.to_string()))?;
+        let bbytes = read_checked(&state.best_file, &state.best_fnv1a)?;
+        best = Some((state.best_step, state.best_val, bbytes));
+        step = state.step;
+        history = state.history;
+        pending = state.pending;
+    } else if state_path.exists() {
+        return Err(model_error(
+            &state_path,
+            "a training run is already checkpointed here; pass --resume to continue it or \
+             choose another --out",
+        ));
+    }
+
+    let pw = pos_weights(config);
+    let t0 = Instant::now();
+    let first_step = step;
+    while step < config.steps {
+        let mut rng = rng_for(config.seed, step, 0);
+        let picks: Vec<&WorldWindow> = (0..config.batch_size)
+            .map(|_| &train_w[rng.random_range(0..train_w.len())])
+            .collect();
+        let frames = batch_frames(ds, &picks, &spec, device);
+        let (loss, kl) = unrolled_loss(&model, &frames, spec.context, config.beta, &pw, &mut rng);
+        let value = f64::from(loss.clone().into_scalar::<f32>());
+        if !value.is_finite() {
+            return Err(model_error(
+                out,
+                format!("the training loss became {value} at step {step}"),
+            ));
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(config.learning_rate, model, grads);
+        step += 1;
+        pending[0] += value;
+        pending[1] += kl;
+        pending[2] += 1.0;
+        progress(WorldProgress {
+            step,
+            steps: config.steps,
+            loss: value,
+        });
+        if step.is_multiple_of(config.val_every) || step == config.steps {
+            let val = validation_loss(&model, ds, &val_w, &spec, config, device);
+            history.push(LossLog {
+                step,
+                train: pending[0] / pending[2],
+                train_kl: pending[1] / pending[2],
+                val,
+            });
+            pending = [0.0; 3];
+            let better = best.as_ref().is_none_or(|(_, b, _)| val < *b || b.is_nan());
+            if better {
+                best = Some((
+                    step,
+                    val,
+                    model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT)?,
+                ));
+            }
+            let (best_step, best_val, best_bytes) = best.as_ref().expect("set above");
+            let model_file = format!("model-s{step:07}.safetensors");
+            let optim_file = format!("optim-s{step:07}.bpk");
+            let best_file = format!("best-s{best_step:07}.safetensors");
+            let mbytes = model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT)?;
+            let obytes: Vec<u8> = optim
+                .into_bytes()
+                .map_err(|e| model_error(&ckpt.join(&optim_file), e.to_string()))?
+                .to_vec();
+            write_atomic(&ckpt.join(&model_file), &mbytes)?;
+            write_atomic(&ckpt.join(&optim_file), &obytes)?;
+            write_atomic(&ckpt.join(&best_file), best_bytes)?;
+            let state = State {
+                config: config.clone(),
+                step,
+                history: history.clone(),
+                model_fnv1a: fnv1a(&mbytes),
+                model_file: model_file.clone(),
+                optim_fnv1a: fnv1a(&obytes),
+                optim_file: optim_file.clone(),
+                best_step: *best_step,
+                best_val: *best_val,
+                best_fnv1a: fnv1a(best_bytes),
+                best_file: best_file.clone(),
+                pending,
+            };
+            write_json_atomic(&state_path, &state)?;
+            prune(&ckpt, &[model_file, optim_file, best_file]);
+            write_outputs(out, &mcfg, config, &spec, best_bytes)?;
+            plot_history(out, &history)?;
+        }
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    let done = (step - first_step) * config.batch_size;
+    let (best_step, ..) = best
+        .as_ref()
+        .map_or((0, 0.0, &Vec::new()), |(s, v, b)| (*s, *v, b));
+    let report = WorldTrainReport {
+        config: config.clone(),
+        windows: [train_w.len(), val_w.len()],
+        train_turning_share: turning,
+        history,
+        best_step,
+        windows_per_s: if seconds > 0.0 {
+            done as f64 / seconds
+        } else {
+            0.0
+        },
+        seconds,
+    };
+    write_json_atomic(&out.join("training.json"), &report)?;
+    Ok(report)
+}
+
+/// Removes checkpoint files that `state.json` no longer names (best effort).
+fn prune(ckpt: &Path, keep: &[String]) {
+    if let Ok(entries) = std::fs::read_dir(ckpt) {
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let ours = ["model-s", "optim-s", "best-s"]
+                .iter()
+                .any(|p| name.starts_with(p));
+            if ours && !keep.contains(&name) {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+}
+
+fn write_outputs(
+    out: &Path,
+    mcfg: &WorldModelConfig,
+    config: &WorldTrainConfig,
+    spec: &WindowSpec,
+    best: &[u8],
+) -> Result<()> {
+    let weights = "world.safetensors".to_string();
+    write_atomic(&out.join(&weights), best)?;
+    let file = WorldModelFile {
+        format: WORLD_MODEL_FORMAT.into(),
+        model: mcfg.clone(),
+        stride: spec.stride,
+        compensate: spec.compensate,
+        train: config.clone(),
+        weights,
+        weights_fnv1a: fnv1a(best),
+    };
+    write_json_atomic(&out.join("world.json"), &file)
+}
+
+fn plot_history(out: &Path, history: &[LossLog]) -> Result<()> {
+    let train: Vec<(f64, f64)> = history.iter().map(|h| (h.step as f64, h.train)).collect();
+    let val: Vec<(f64, f64)> = history
+        .iter()
+        .filter(|h| h.val.is_finite())
+        .map(|h| (h.step as f64, h.val))
+        .collect();
+    crate::plot::plot_curves(
+        &out.join("loss.png"),
+        "World model: loss per unrolled step (BCE + β·KL)",
+        "loss",
+        &[("train", train), ("validation", val)],
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::eval::rollout;
+
+    /// A road band with a 3×3 vehicle moving one pixel right per frame, starting at column `x0`.
+    fn scene(x0: usize, frames: usize, s: usize) -> Vec<Vec<f32>> {
+        (0..frames)
+            .map(|t| {
+                let mut f = vec![0.0f32; 3 * s * s];
+                for i in 0..s {
+                    for j in 0..s {
+                        let road = (5..11).contains(&i);
+                        f[i * s + j] = f32::from(u8::from(road));
+                        f[2 * s * s + i * s + j] = f32::from(u8::from(!road));
+                    }
+                }
+                for i in 6..9 {
+                    for j in x0 + t..x0 + t + 3 {
+                        f[s * s + i * s + j] = 1.0;
+                    }
+                }
+                f
+            })
+            .collect()
+    }
+
+    /// A handful of frames is learned to IoU ≥ 0.95 on every class, by the prior's rollout (no
+    /// peeking at the future), and the loss, its KL part and the gradients stay finite.
+    #[test]
+    fn overfits_a_handful_of_frames() {
+        let device = Device::flex().autodiff();
+        let (s, n, t) = (16usize, 2usize, 2usize);
+        let cfg = WorldModelConfig {
+            channels: vec!["road".into(), "vehicles".into(), "offroad".into()],
+            size: s,
+            meters_per_pixel: 2.4,
+            context: n,
+            width: 8,
+            latent: 2,
+        };
+        let mut model = WorldModel::new(&cfg, &device).unwrap();
+        let mut optim: ModuleOptimizer = AdamConfig::new().init();
+        let starts = [1usize, 4, 7];
+        let seqs: Vec<_> = starts.iter().map(|&x| scene(x, n + t, s)).collect();
+        let frames: Vec<Tensor<4>> = (0..n + t)
+            .map(|k| {
+                let data: Vec<f32> = seqs.iter().flat_map(|q| q[k].clone()).collect();
+                Tensor::from_data(TensorData::new(data, [starts.len(), 3, s, s]), &device)
+            })
+            .collect();
+        let mut rng = rng_for(7, 0, 0);
+        let mut last = f64::NAN;
+        for _ in 0..400 {
+            let (loss, kl) = unrolled_loss(&model, &frames, n, 1e-4, &[1.0, 4.0, 1.0], &mut rng);
+            last = f64::from(loss.clone().into_scalar::<f32>());
+            assert!(last.is_finite() && kl.is_finite(), "loss {last}, kl {kl}");
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(3e-3, model, grads);
+        }
+        assert!(last < 0.05, "final loss {last}");
+        let preds = rollout(&model, &frames[..n], t, 1);
+        for (k, (p, truth)) in preds.iter().zip(&frames[n..]).enumerate() {
+            let p = p.to_data().try_to_vec::<f32>().unwrap();
+            let q = truth.to_data().try_to_vec::<f32>().unwrap();
+            for c in 0..3 {
+                let (mut inter, mut union) = (0usize, 0usize);
+                for b in 0..starts.len() {
+                    let base = (b * 3 + c) * s * s;
+                    for (&x, &y) in p[base..base + s * s].iter().zip(&q[base..base + s * s]) {
+                        inter += usize::from(x > 0.5 && y > 0.5);
+                        union += usize::from(x > 0.5 || y > 0.5);
+                    }
+                }
+                let iou = inter as f64 / union.max(1) as f64;
+                assert!(iou >= 0.95, "step {k} class {c}: IoU {iou}");
+            }
+        }
+    }
+}
