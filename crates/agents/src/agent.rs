@@ -39,8 +39,8 @@
 
 use tarmac_bev::{BevConfig, BevFrame};
 use tarmac_cost::{
-    CostParams, KinematicBicycle, Situation, SituationalWeights, Target, WeightContext, World,
-    wrap_angle,
+    BevView, CostParams, KinematicBicycle, Situation, SituationalWeights, Target, WeightContext,
+    World, wrap_angle,
 };
 use tarmac_plan::{
     GradCem, GradCemConfig, GradientMpc, MpcConfig, Mppi, MppiConfig, Plan, Planner,
@@ -223,6 +223,12 @@ pub type Recorder = Box<dyn FnMut(&Snapshot<'_>)>;
 /// A driving agent around one of the planners (see the module docs).
 pub struct PlannerAgent {
     cfg: AgentConfig,
+    /// Predicts the horizon's frames; without it the planner sees the last frame repeated.
+    predictor: Option<Box<dyn WorldPredictor>>,
+    /// The name the agent reports when it is not its planner's.
+    name: Option<&'static str>,
+    /// The predictor's frames, `T × C × H × W`.
+    predicted: Vec<u8>,
     /// A copy of the planner's weight rule, to report the situation of each step.
     rule: RouteSituationalWeights,
     planner: Box<dyn Planner + Send>,
@@ -233,6 +239,27 @@ pub struct PlannerAgent {
     last_error: Option<String>,
     /// Whether the last executed plan braked.
     braking: bool,
+}
+
+/// Horizon of the planner agents' plans (steps of 0.05 s; every planner's default).
+pub const PLAN_HORIZON: usize = 10;
+
+/// Predicts the world over a planner agent's horizon (SPEC §5: the cost is evaluated against
+/// either the last frame repeated or a sequence of predicted frames). Implemented by the learned
+/// world model in `tarmac-learn`; this crate only calls it.
+pub trait WorldPredictor: Send {
+    /// Called every control step with the simulator world and the agent's current dense frame
+    /// (`current`, in the ego frame of now). Writes `horizon` frames of `current`'s shape into
+    /// `out` (frame-major, 0/1 bytes, in the ego frame of now: the cost places the predicted ego
+    /// poses in that frame) and returns `true`; returns `false` when it has nothing to offer, and
+    /// the agent then plans on the repeated frame.
+    fn predict(
+        &mut self,
+        world: &SimWorld,
+        current: &BevView<'_>,
+        horizon: usize,
+        out: &mut Vec<u8>,
+    ) -> Result<bool, AgentError>;
 }
 
 /// The pedestrian weight of every set: the thesis's 10 per pixel, scaled by the ratio of a car's
@@ -253,6 +280,7 @@ impl std::fmt::Debug for PlannerAgent {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PlannerAgent")
             .field("cfg", &self.cfg)
+            .field("predictor", &self.predictor.is_some())
             .field("stats", &self.stats)
             .finish_non_exhaustive()
     }
@@ -297,6 +325,9 @@ impl PlannerAgent {
         };
         Ok(PlannerAgent {
             cfg,
+            predictor: None,
+            name: None,
+            predicted: Vec::new(),
             rule,
             planner,
             view: None,
@@ -312,6 +343,18 @@ impl PlannerAgent {
     /// simulator without scripted actors, see [`crate::script`]).
     pub fn with_script(mut self, script: ScriptedActors) -> PlannerAgent {
         self.script = Some(script);
+        self
+    }
+
+    /// Plans against `predictor`'s frames instead of the last frame repeated (SPEC §5), and
+    /// reports itself as `name`.
+    pub fn with_predictor(
+        mut self,
+        name: &'static str,
+        predictor: Box<dyn WorldPredictor>,
+    ) -> PlannerAgent {
+        self.predictor = Some(predictor);
+        self.name = Some(name);
         self
     }
 
@@ -442,9 +485,33 @@ impl PlannerAgent {
             Situation::Turn => 2,
         }] += 1;
         let limit = self.steer_limit(ego.v);
-        let plan = self
-            .planner
-            .plan(&state, &World::Repeated(dense), &target)?;
+        let predicted = match self.predictor.as_mut() {
+            Some(p) => p.predict(world, &dense, PLAN_HORIZON, &mut self.predicted)?,
+            None => false,
+        };
+        let views: Vec<BevView<'_>> = if predicted {
+            let n = dense.data().len();
+            self.predicted
+                .chunks_exact(n)
+                .map(|f| {
+                    BevView::new(
+                        f,
+                        dense.channels(),
+                        dense.height(),
+                        dense.width(),
+                        dense.meters_per_pixel(),
+                    )
+                })
+                .collect::<Result<_, _>>()?
+        } else {
+            Vec::new()
+        };
+        let cost_world = if predicted {
+            World::Predicted(&views)
+        } else {
+            World::Repeated(dense)
+        };
+        let plan = self.planner.plan(&state, &cost_world, &target)?;
         let [mut acc, mut steer] = plan.first_action;
         self.braking = acc < 0.0;
         if ego.v > v_des {
@@ -472,7 +539,7 @@ impl PlannerAgent {
 
 impl Agent for PlannerAgent {
     fn name(&self) -> &str {
-        self.cfg.planner.name()
+        self.name.unwrap_or(self.cfg.planner.name())
     }
 
     /// Plans and returns the first action as a control; on a planner or renderer error (which

@@ -39,4 +39,7 @@ pub enum AgentError {
     /// A picture has nothing to show.
     #[error("picture: {0}")]
     Picture(String),
+    /// The world predictor failed.
+    #[error("world predictor: {0}")]
+    Predictor(String),
 }

@@ -19,7 +19,8 @@ pub mod view;
 pub mod weights;
 
 pub use agent::{
-    AgentConfig, AgentStats, PlannerAgent, PlannerKind, Recorder, Snapshot, TargetMode,
+    AgentConfig, AgentStats, PLAN_HORIZON, PlannerAgent, PlannerKind, Recorder, Snapshot,
+    TargetMode, WorldPredictor,
 };
 pub use error::AgentError;
 pub use script::ScriptedActors;

@@ -60,16 +60,21 @@ pub struct DriveArgs {
 }
 
 /// Builds the agent named `name`: the simulator's `expert` or a planner agent of
-/// `tarmac-agents` (`mpc`, `gradcem`, `mppi`), seeded with the episode's seed.
+/// `tarmac-agents` (`mpc`, `gradcem`, `mppi`) or a learned agent of `tarmac-learn` (`mpc-world`),
+/// seeded with the episode's seed.
 pub fn make_agent(name: &str, seed: u64) -> Result<Box<dyn Agent>> {
     if name == "expert" {
         return Ok(Box::new(Expert::new()));
     }
+    if let Some(built) = tarmac_learn::world::make_learned_agent(name, seed) {
+        return Ok(built?);
+    }
     match tarmac_agents::make_agent(name, &tarmac_agents::AgentContext { seed }) {
         Some(built) => Ok(built?),
         None => bail!(
-            "unknown agent '{name}' (available: expert, {})",
-            tarmac_agents::agent_names().join(", ")
+            "unknown agent '{name}' (available: expert, {}, {})",
+            tarmac_agents::agent_names().join(", "),
+            tarmac_learn::world::LEARNED_AGENTS.join(", ")
         ),
     }
 }

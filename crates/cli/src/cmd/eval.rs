@@ -75,7 +75,8 @@ struct MergeArgs {
     json: bool,
 }
 
-/// The agents `--agent` knows: the simulator's expert and the planner agents of `tarmac-agents`.
+/// The agents `--agent` knows: the simulator's expert, the planner agents of `tarmac-agents` and
+/// the learned agents of `tarmac-learn`.
 fn registry() -> AgentRegistry {
     let mut registry = AgentRegistry::with_expert();
     for &name in tarmac_agents::agent_names() {
@@ -88,6 +89,15 @@ fn registry() -> AgentRegistry {
                 None => Err(format!("unknown agent '{name}'")),
             }
         });
+    }
+    for &name in tarmac_learn::world::LEARNED_AGENTS {
+        registry.register(
+            name,
+            move |ctx| match tarmac_learn::world::make_learned_agent(name, ctx.episode_seed) {
+                Some(built) => built.map_err(|e| e.to_string()),
+                None => Err(format!("unknown agent '{name}'")),
+            },
+        );
     }
     registry
 }

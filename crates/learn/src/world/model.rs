@@ -17,7 +17,7 @@
 //! Loss: per-channel binary cross-entropy (optionally with positive weights for rare channels)
 //! plus `β·KL(q ‖ p)` (β = 1e-4), summed over the unrolled steps (thesis eq. 4.21–4.22).
 
-use burn::module::Module;
+use burn::module::{Module, ModuleMapper, Param, ParamId};
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::tensor::activation::{leaky_relu, log_sigmoid, sigmoid};
@@ -87,6 +87,17 @@ fn up(cin: usize, cout: usize, device: &Device) -> ConvTranspose2d {
         .with_stride([2, 2])
         .with_padding([1, 1])
         .init(device)
+}
+
+/// Renumbers parameters `base, base + 1, …` in the order the module visits them.
+struct SequentialIds(u64);
+
+impl ModuleMapper for SequentialIds {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let (_, value, mapper) = param.consume();
+        self.0 += 1;
+        Param::from_mapped_value(ParamId::from(self.0), value, mapper)
+    }
 }
 
 /// A frame's stem features at `S/2`, `S/4` and `S/8`.
@@ -213,12 +224,19 @@ pub struct StepOutput {
 }
 
 impl WorldModel {
-    /// A freshly initialised model of `config` on `device`.
-    pub fn new(config: &WorldModelConfig, device: &Device) -> Result<Self> {
+    /// A freshly initialised model of `config` on `device`, its initial weights drawn from a
+    /// generator seeded with `seed` (burn's backend RNG is process-global, so the draw holds a
+    /// lock that every model construction in this crate shares).
+    pub fn new(config: &WorldModelConfig, device: &Device, seed: u64) -> Result<Self> {
+        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
         config.validate().map_err(|message| LearnError::Model {
             path: "<world model config>".into(),
             message,
         })?;
+        let _guard = INIT
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        device.seed(seed);
         let (c, w, n, z) = (
             config.num_channels(),
             config.width,
@@ -226,7 +244,7 @@ impl WorldModel {
             config.latent,
         );
         let p = 4 * w;
-        Ok(Self {
+        let model = Self {
             past_stem: StemNet::new(c, w, device),
             fuse_1x1: conv(n * w, p, 1, 1, device),
             fuse_3x3: conv(p, p, 3, 1, device),
@@ -241,7 +259,10 @@ impl WorldModel {
             dec_up2: up(2 * w, w, device),
             dec_c2: conv(2 * w, w, 3, 1, device),
             dec_out: up(w, c, device),
-        })
+        };
+        // Parameter ids in visiting order, so that an optimiser state saved by one process
+        // matches the parameters of a model rebuilt by another (resuming a run).
+        Ok(model.map(&mut SequentialIds(0x3a_0000)))
     }
 
     /// The context of `frames`: `N` tensors `[B, C, S, S]`, oldest first.
@@ -353,7 +374,7 @@ pub fn probabilities(logits: Tensor<4>) -> Tensor<4> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::{Distribution, TensorData};
+    use burn::tensor::TensorData;
 
     fn config(n: usize) -> WorldModelConfig {
         WorldModelConfig {
@@ -370,9 +391,14 @@ mod tests {
     fn shapes_of_one_unrolled_step() {
         let device = Device::flex();
         let cfg = config(3);
-        let m = WorldModel::new(&cfg, &device).unwrap();
+        let m = WorldModel::new(&cfg, &device, 0).unwrap();
         let frames: Vec<_> = (0..3)
-            .map(|_| Tensor::<4>::random([2, 3, 16, 16], Distribution::Default, &device))
+            .map(|k| {
+                let v: Vec<f32> = (0..2 * 3 * 16 * 16)
+                    .map(|i| ((i * 7 + k) % 5) as f32 / 4.0)
+                    .collect();
+                Tensor::<4>::from_data(TensorData::new(v, [2, 3, 16, 16]), &device)
+            })
             .collect();
         let mut ctx = m.context(&frames);
         let eps = Tensor::<4>::zeros([2, 2, 2, 2], &device);

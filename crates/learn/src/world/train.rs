@@ -257,7 +257,7 @@ impl WorldModelFile {
                 message: "checksum mismatch (truncated or corrupted weights)".into(),
             });
         }
-        let mut model = WorldModel::new(&file.model, device).map_err(|e| match e {
+        let mut model = WorldModel::new(&file.model, device, 0).map_err(|e| match e {
             LearnError::Model { message, .. } => LearnError::Model {
                 path: path.clone(),
                 message,
@@ -522,7 +522,7 @@ pub fn train_world(
     std::fs::create_dir_all(&ckpt).map_err(|e| LearnError::io(&ckpt, e))?;
     let state_path = ckpt.join("state.json");
 
-    let mut model = WorldModel::new(&mcfg, device)?;
+    let mut model = WorldModel::new(&mcfg, device, config.seed)?;
     let mut optim: ModuleOptimizer = AdamConfig::new().init();
     let mut step = 0usize;
     let mut history = Vec::new();
@@ -758,6 +758,218 @@ mod tests {
             .collect()
     }
 
+    fn tmpdir(tag: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("tarmac-world-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn tiny_config(channels: usize) -> WorldModelConfig {
+        WorldModelConfig {
+            channels: ["road", "vehicles", "offroad", "lane_markings"][..channels]
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            size: 16,
+            meters_per_pixel: 2.4,
+            context: 2,
+            width: 4,
+            latent: 2,
+        }
+    }
+
+    /// A model directory whose weights do not fit its `world.json` (here: a checkpoint of a
+    /// 3-channel model under a 4-channel architecture), a corrupted weights file and a wrong format
+    /// tag each give an error naming the file.
+    #[test]
+    fn mismatched_or_corrupted_model_files_are_refused() {
+        let device = Device::flex();
+        let dir = tmpdir("bad-model");
+        let three = WorldModel::new(&tiny_config(3), &device, 0).unwrap();
+        let bytes = model_to_safetensors_tagged(&three, WORLD_MODEL_FORMAT).unwrap();
+        let spec = WindowSpec {
+            context: 2,
+            horizon: 2,
+            stride: 1,
+            channels: vec![0, 1, 2, 3],
+            compensate: true,
+        };
+        write_outputs(
+            &dir,
+            &tiny_config(4),
+            &WorldTrainConfig::default(),
+            &spec,
+            &bytes,
+        )
+        .unwrap();
+        let err = WorldModelFile::load(&dir, &device).unwrap_err().to_string();
+        assert!(err.contains("world.safetensors"), "{err}");
+        // Consistent files load.
+        write_outputs(
+            &dir,
+            &tiny_config(3),
+            &WorldTrainConfig::default(),
+            &spec,
+            &bytes,
+        )
+        .unwrap();
+        assert!(WorldModelFile::load(&dir, &device).is_ok());
+        // A flipped byte in the weights.
+        let mut bad = bytes.clone();
+        let k = bad.len() / 2;
+        bad[k] ^= 0xff;
+        std::fs::write(dir.join("world.safetensors"), &bad).unwrap();
+        let err = WorldModelFile::load(&dir, &device).unwrap_err().to_string();
+        assert!(
+            err.contains("checksum") && err.contains("world.safetensors"),
+            "{err}"
+        );
+        // A file of another kind.
+        let json = std::fs::read_to_string(dir.join("world.json")).unwrap();
+        std::fs::write(
+            dir.join("world.json"),
+            json.replace(WORLD_MODEL_FORMAT, "tarmac.ego.v1"),
+        )
+        .unwrap();
+        let err = WorldModelFile::load(&dir, &device).unwrap_err().to_string();
+        assert!(
+            err.contains("world.json") && err.contains("format"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A bad configuration is refused with the file's name; a run resumes only with its own
+    /// configuration, and an interrupted run resumed gives the same model as an uninterrupted one.
+    #[test]
+    fn configs_are_checked_and_resume_is_exact() {
+        use crate::world::data::{FrameSpec, WorldEpisode};
+        let dir = tmpdir("resume");
+        let toml_path = dir.join("bad.toml");
+        std::fs::write(&toml_path, "context = 0\n").unwrap();
+        let err = WorldTrainConfig::from_toml_file(&toml_path)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("bad.toml") && err.contains("context"), "{err}");
+        std::fs::write(&toml_path, "contxt = 3\n").unwrap();
+        let err = WorldTrainConfig::from_toml_file(&toml_path)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("bad.toml") && err.contains("contxt"), "{err}");
+
+        // A 16 × 16 dataset with every channel of the simple case: a band of road and one
+        // moving vehicle, two training and one validation episode.
+        let names = Case::Simple.channels();
+        let (s, n) = (16usize, 12usize);
+        let episode = |x0: usize| {
+            let mut packed = Vec::new();
+            for t in 0..n {
+                let mut dense = vec![0u8; names.len() * s * s];
+                for i in 0..s {
+                    for j in 0..s {
+                        let road = (5..11).contains(&i);
+                        dense[i * s + j] = u8::from(road);
+                        dense[5 * s * s + i * s + j] = u8::from(!road);
+                        let car = (6..9).contains(&i) && (x0 + t / 2..x0 + t / 2 + 3).contains(&j);
+                        dense[2 * s * s + i * s + j] = u8::from(car);
+                    }
+                }
+                packed.extend(crate::world::data::pack_dense(&dense, names.len(), s, s));
+            }
+            WorldEpisode::from_packed(
+                [n, names.len(), s, s],
+                packed,
+                ndarray::Array2::zeros((n, 4)),
+                ndarray::Array2::zeros((n, 2)),
+                vec![0; n],
+                vec![false; n],
+                ndarray::Array2::zeros((n, 8)),
+            )
+            .unwrap()
+        };
+        let frame = FrameSpec {
+            height: s,
+            width: s,
+            meters_per_pixel: 2.4,
+            channels: names.clone(),
+            rate_hz: 20.0,
+        };
+        let ds = WorldDataset::in_memory(
+            frame,
+            vec![
+                (episode(0), Split::Train),
+                (episode(3), Split::Train),
+                (episode(6), Split::Val),
+            ],
+        )
+        .unwrap();
+        let config = WorldTrainConfig {
+            context: 2,
+            horizon: 2,
+            width: 4,
+            latent: 2,
+            batch_size: 2,
+            steps: 4,
+            val_every: 2,
+            val_windows: 2,
+            ..WorldTrainConfig::default()
+        };
+        let device = Device::flex().autodiff();
+        let whole = dir.join("whole");
+        train_world(&ds, &dir, &whole, &config, false, &device, &mut |_| {}).unwrap();
+        let half = dir.join("half");
+        let first = WorldTrainConfig {
+            steps: 2,
+            ..config.clone()
+        };
+        train_world(&ds, &dir, &half, &first, false, &device, &mut |_| {}).unwrap();
+        // Without --resume an existing run is not overwritten.
+        let err = train_world(&ds, &dir, &half, &config, false, &device, &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("--resume"), "{err}");
+        // Another configuration does not resume.
+        let other = WorldTrainConfig {
+            learning_rate: 0.01,
+            ..config.clone()
+        };
+        let err = train_world(&ds, &dir, &half, &other, true, &device, &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("different configuration"), "{err}");
+        train_world(&ds, &dir, &half, &config, true, &device, &mut |_| {}).unwrap();
+        // Same losses logged, and the same weights: the same prediction, bit for bit
+        // (safetensors bytes themselves are not compared: the header's order varies).
+        let state =
+            |d: &Path| -> State { read_json(&d.join("checkpoint").join("state.json")).unwrap() };
+        let (a, b) = (state(&whole), state(&half));
+        assert_eq!(
+            serde_json::to_string(&a.history).unwrap(),
+            serde_json::to_string(&b.history).unwrap()
+        );
+        let plain = Device::flex();
+        let predict = |d: &Path, file: &str| -> Vec<f32> {
+            let mcfg = model_config(&config, &ds);
+            let mut m = WorldModel::new(&mcfg, &plain, 99).unwrap();
+            let path = d.join("checkpoint").join(file);
+            load_safetensors_into(&mut m, std::fs::read(&path).unwrap(), &path).unwrap();
+            let x = Tensor::<4>::ones([1, 6, s, s], &plain).mul_scalar(0.5);
+            let ctx = m.context(&[x.clone(), x.clone()]);
+            let eps = Tensor::<4>::zeros([1, 2, 2, 2], &plain);
+            m.step(&ctx, None, eps)
+                .logits
+                .to_data()
+                .try_to_vec::<f32>()
+                .unwrap()
+        };
+        assert_eq!(
+            predict(&whole, &a.model_file),
+            predict(&half, &b.model_file)
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
     /// A handful of frames is learned to IoU ≥ 0.95 on every class, by the prior's rollout (no
     /// peeking at the future), and the loss, its KL part and the gradients stay finite.
     #[test]
@@ -772,7 +984,7 @@ mod tests {
             width: 8,
             latent: 2,
         };
-        let mut model = WorldModel::new(&cfg, &device).unwrap();
+        let mut model = WorldModel::new(&cfg, &device, 3).unwrap();
         let mut optim: ModuleOptimizer = AdamConfig::new().init();
         let starts = [1usize, 4, 7];
         let seqs: Vec<_> = starts.iter().map(|&x| scene(x, n + t, s)).collect();

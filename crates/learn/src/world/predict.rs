@@ -1,0 +1,210 @@
+//! The trained world model as the planners' world predictor (SPEC §5): every control step it
+//! renders its own low-resolution view of the simulator world, keeps the last `N` frames with the
+//! ego poses they were seen from, re-projects them into the current ego frame (the model must be
+//! an ego-motion-compensated one, so its predictions are in the frame the cost places the
+//! predicted ego poses in), rolls the model out over the planner's horizon drawing `z` from the
+//! prior, and writes the cost's frames: the agent's current full-resolution frame with its
+//! vehicles channel replaced by the upsampled predicted vehicles. Everything else stays the
+//! current frame's exact 0.2 m raster: in the compensated frame the static world does not move
+//! (the model's 0.6 m copy would only blur it), and the lights' state over the 0.5 s horizon is
+//! better taken as it is now than from a prediction that may miss a red light (a first closed-loop
+//! drive that also took the predicted light channels ran three red lights).
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use tarmac_agents::view::SimView;
+use tarmac_agents::{AgentError, WorldPredictor};
+use tarmac_bev::{BevConfig, Channel};
+use tarmac_cost::BevView;
+use tarmac_sim::world::World as SimWorld;
+
+use crate::error::{LearnError, Result};
+use crate::world::data::reproject;
+use crate::world::eval::rollout;
+use crate::world::model::WorldModel;
+use crate::world::train::WorldModelFile;
+
+/// The channels taken from the model's prediction.
+const DYNAMIC: [Channel; 1] = [Channel::Vehicles];
+
+/// A world-model predictor for [`tarmac_agents::PlannerAgent::with_predictor`].
+pub struct WorldModelPredictor {
+    file: WorldModelFile,
+    model: WorldModel,
+    device: Device,
+    view: Option<SimView>,
+    config: BevConfig,
+    /// The last frames `[C, S, S]` (model channels) with the ego pose `(x, y, yaw)` each was
+    /// rendered from, oldest first.
+    history: VecDeque<([f64; 3], Vec<f32>)>,
+    /// `(model channel, cost channel)` of the dynamic channels the model predicts.
+    replace: Vec<(usize, usize)>,
+    /// Control steps so far (seeds the prior draws).
+    steps: u64,
+    seed: u64,
+    scratch: Vec<f32>,
+}
+
+impl std::fmt::Debug for WorldModelPredictor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WorldModelPredictor")
+            .field("model", &self.file.model)
+            .finish_non_exhaustive()
+    }
+}
+
+impl WorldModelPredictor {
+    /// Loads the model in `dir` (see [`WorldModelFile::load`]); it must be ego-motion compensated
+    /// and trained at the planner's rate (stride 1, 20 Hz). `seed` seeds the prior's draws.
+    pub fn load(dir: &Path, seed: u64) -> Result<Self> {
+        let device = crate::inference_device();
+        let (file, model) = WorldModelFile::load(dir, &device)?;
+        let bad = |message: String| LearnError::Model {
+            path: dir.join("world.json"),
+            message,
+        };
+        if !file.compensate {
+            return Err(bad(
+                "the planners need an ego-motion-compensated world model \
+                 (predictions in the current ego frame); this one predicts in future ego frames"
+                    .into(),
+            ));
+        }
+        if file.stride != 1 {
+            return Err(bad(format!(
+                "the planners step at 20 Hz; this model predicts every {} frames",
+                file.stride
+            )));
+        }
+        let channels = file
+            .model
+            .channels
+            .iter()
+            .map(|n| Channel::from_name(n).ok_or_else(|| bad(format!("unknown channel `{n}`"))))
+            .collect::<Result<Vec<_>>>()?;
+        let replace = channels
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| DYNAMIC.contains(c))
+            .map(|(k, c)| (k, c.index()))
+            .collect();
+        let s = file.model.size;
+        let config = BevConfig::new(s, s, file.model.meters_per_pixel, channels)
+            .map_err(|e| bad(e.to_string()))?;
+        Ok(Self {
+            file,
+            model,
+            device,
+            view: None,
+            config,
+            history: VecDeque::new(),
+            replace,
+            steps: 0,
+            seed,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The context horizon `N`.
+    pub fn context(&self) -> usize {
+        self.file.model.context
+    }
+
+    /// Renders the model's view of `world` into the history; `false` without an ego.
+    fn observe(&mut self, world: &SimWorld) -> std::result::Result<bool, AgentError> {
+        let Some(ego) = world.ego_state() else {
+            return Ok(false);
+        };
+        if !self.view.as_ref().is_some_and(|v| v.is_for(world.roads())) {
+            self.view = Some(SimView::new(world.roads(), self.config.clone())?);
+            self.history.clear();
+        }
+        let Some(view) = self.view.as_mut() else {
+            return Ok(false);
+        };
+        if !view.render(world, None)? {
+            return Ok(false);
+        }
+        let dense = view.dense()?;
+        let frame: Vec<f32> = dense.data().iter().map(|&b| f32::from(b != 0)).collect();
+        if self.history.len() == self.context() {
+            self.history.pop_front();
+        }
+        self.history.push_back(([ego.x, ego.y, ego.yaw], frame));
+        Ok(true)
+    }
+}
+
+impl WorldPredictor for WorldModelPredictor {
+    fn predict(
+        &mut self,
+        world: &SimWorld,
+        current: &BevView<'_>,
+        horizon: usize,
+        out: &mut Vec<u8>,
+    ) -> std::result::Result<bool, AgentError> {
+        if !self.observe(world)? {
+            return Ok(false);
+        }
+        let n = self.context();
+        let s = self.file.model.size;
+        let c = self.file.model.num_channels();
+        let Some((now, _)) = self.history.back().cloned() else {
+            return Ok(false);
+        };
+        // Too short a history at the start of an episode: the oldest frame fills the gap (the
+        // thesis's "fill the buffer with the same frame").
+        let missing = n - self.history.len();
+        let mut frames = Vec::with_capacity(n);
+        self.scratch.resize(c * s * s, 0.0);
+        for k in 0..n {
+            let (pose, frame) = &self.history[k.saturating_sub(missing)];
+            reproject(
+                frame,
+                *pose,
+                now,
+                s,
+                s,
+                self.file.model.meters_per_pixel,
+                &mut self.scratch,
+            );
+            frames.push(Tensor::<4>::from_data(
+                TensorData::new(self.scratch.clone(), [1, c, s, s]),
+                &self.device,
+            ));
+        }
+        let seed = self.seed ^ self.steps.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        self.steps += 1;
+        let preds = rollout(&self.model, &frames, horizon, seed);
+        let (ch, h, w) = (current.channels(), current.height(), current.width());
+        let plane = h * w;
+        out.clear();
+        for p in preds {
+            let p = p
+                .to_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| AgentError::Predictor(format!("prediction tensor: {e:?}")))?;
+            let start = out.len();
+            out.extend_from_slice(current.data());
+            let frame = &mut out[start..start + ch * plane];
+            for &(mk, ck) in &self.replace {
+                if ck >= ch {
+                    continue;
+                }
+                let dst = &mut frame[ck * plane..(ck + 1) * plane];
+                // Both rasters cover the same ground (SPEC §1 geometry), so cost pixel (i, j)
+                // lies in model pixel (i·S/H, j·S/W).
+                for i in 0..h {
+                    let mi = i * s / h;
+                    for j in 0..w {
+                        let mj = j * s / w;
+                        dst[i * w + j] = u8::from(p[(mk * s + mi) * s + mj] > 0.5);
+                    }
+                }
+            }
+        }
+        Ok(true)
+    }
+}
