@@ -31,7 +31,7 @@ enum BenchTarget {
     Cost,
     /// One MPC / GradCEM control step.
     Mpc,
-    /// Ego-model training samples per second.
+    /// Ego-model and world-model training samples per second.
     Train,
 }
 

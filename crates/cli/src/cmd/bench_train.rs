@@ -1,5 +1,5 @@
-//! `train.ego` benchmark: training throughput of the ego model on one core, in windows (samples)
-//! per second, on a freshly collected random-action set driven on the simulator's dynamics.
+//! `train.ego` / `train.world` benchmarks: training throughput of the ego model and of the world
+//! model on one core, in windows (samples) per second, on freshly collected data.
 
 use tarmac_learn::collect::{CollectConfig, collect};
 use tarmac_learn::data::Dataset;
@@ -26,13 +26,63 @@ pub fn run() -> anyhow::Result<Vec<serde_json::Value>> {
     let report = train(&data, &dir.join("out"), &config, false, &mut |_| {})?;
     // Best effort: the benchmark's scratch directory.
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(vec![serde_json::json!({
-        "bench": "train.ego",
+    let world = world()?;
+    Ok(vec![
+        serde_json::json!({
+            "bench": "train.ego",
+            "value": report.windows_per_s,
+            "unit": "samples/s",
+            "threads": 1,
+            "batch_size": config.batch_size,
+            "horizon": config.horizon,
+            "windows": report.train_windows,
+        }),
+        world,
+    ])
+}
+
+/// `train.world`: 40 Adam steps of the default world-model configuration (simple case, 64 × 64 at
+/// 0.6 m/px, N = 10 context and T = 10 unrolled frames, batch 8) on 6 expert drives in Town01.
+/// One sample is one window (20 frames, 10 predicted steps with their backward pass).
+fn world() -> anyhow::Result<serde_json::Value> {
+    use tarmac_learn::world::collect::{TownMap, WorldCollectConfig, collect_world};
+    use tarmac_learn::world::data::WorldDataset;
+    use tarmac_learn::world::train::{WorldTrainConfig, train_world};
+    let dir = std::env::temp_dir().join(format!("tarmac-bench-world-{}", std::process::id()));
+    let town = TownMap::load("Town01", &crate::town::resolve_town("Town01")?)?;
+    let collect_cfg = WorldCollectConfig {
+        episodes: 6,
+        seed: 1,
+        ..WorldCollectConfig::default()
+    };
+    collect_world(&[town], &collect_cfg, &dir.join("data"), &mut |_, _| {})?;
+    let data = WorldDataset::load(&dir.join("data"))?;
+    let config = WorldTrainConfig {
+        steps: 40,
+        val_every: 40,
+        val_windows: 8,
+        ..WorldTrainConfig::default()
+    };
+    let device = tarmac_learn::training_device("flex")?;
+    let report = train_world(
+        &data,
+        &dir.join("data"),
+        &dir.join("out"),
+        &config,
+        false,
+        &device,
+        &mut |_| {},
+    )?;
+    // Best effort: the benchmark's scratch directory.
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(serde_json::json!({
+        "bench": "train.world",
         "value": report.windows_per_s,
         "unit": "samples/s",
         "threads": 1,
         "batch_size": config.batch_size,
+        "context": config.context,
         "horizon": config.horizon,
-        "windows": report.train_windows,
-    })])
+        "resolution": [6, 64, 64],
+    }))
 }

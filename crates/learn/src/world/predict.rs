@@ -208,3 +208,103 @@ impl WorldPredictor for WorldModelPredictor {
         Ok(true)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::data::WindowSpec;
+    use crate::world::model::WorldModelConfig;
+    use crate::world::train::{WORLD_MODEL_FORMAT, WorldTrainConfig};
+    use std::sync::Arc;
+    use tarmac_agents::view::SimView;
+    use tarmac_sim::scenario::Scenario;
+
+    /// Writes an untrained model of `config` as a model directory.
+    fn model_dir(tag: &str, compensate: bool) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("tarmac-predict-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cfg = WorldModelConfig {
+            channels: crate::world::train::Case::Simple.channels(),
+            size: 64,
+            meters_per_pixel: 0.6,
+            context: 3,
+            width: 4,
+            latent: 2,
+        };
+        let model = WorldModel::new(&cfg, &crate::inference_device(), 1).unwrap();
+        let bytes = crate::train::model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT).unwrap();
+        let spec = WindowSpec {
+            context: 3,
+            horizon: 10,
+            stride: 1,
+            channels: vec![],
+            compensate,
+        };
+        crate::world::train::write_model_dir(
+            &dir,
+            &cfg,
+            &WorldTrainConfig::default(),
+            &spec,
+            &bytes,
+        )
+        .unwrap();
+        dir
+    }
+
+    /// The predictor writes `horizon` frames of the agent's frame shape, equal to the current frame
+    /// except in the vehicles channel, for every step of a short drive (the first steps with a
+    /// history shorter than N); a model that predicts in future ego frames is refused.
+    #[test]
+    fn predicts_full_frames_from_a_drive() {
+        let xodr = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/maps/Town01.xodr");
+        let town = crate::world::collect::TownMap::load("Town01", Path::new(xodr)).unwrap();
+        let route = town.planner.sample_route(3, 100.0, 300.0).unwrap();
+        let mut world = SimWorld::new(
+            Arc::clone(&town.roads),
+            &Scenario::default(),
+            5,
+            Some(route),
+        )
+        .unwrap();
+        let dir = model_dir("ok", true);
+        let mut predictor = WorldModelPredictor::load(&dir, 0).unwrap();
+        let mut view = SimView::new(&town.roads, BevConfig::default()).unwrap();
+        let mut out = Vec::new();
+        let mut expert = tarmac_sim::expert::Expert::new();
+        for _ in 0..5 {
+            assert!(view.render(&world, None).unwrap());
+            let current = view.dense().unwrap();
+            assert!(predictor.predict(&world, &current, 10, &mut out).unwrap());
+            let n = current.data().len();
+            assert_eq!(out.len(), 10 * n);
+            let plane = current.height() * current.width();
+            let vehicles = Channel::Vehicles.index();
+            for f in out.chunks_exact(n) {
+                for c in 0..current.channels() {
+                    if c != vehicles {
+                        assert!(
+                            f[c * plane..(c + 1) * plane]
+                                == current.data()[c * plane..(c + 1) * plane]
+                        );
+                    }
+                }
+                assert!(f.iter().all(|&b| b <= 1));
+            }
+            let control = {
+                use tarmac_sim::agent::{Agent, Observation};
+                expert.act(&Observation::of(&world).unwrap())
+            };
+            world.step(control);
+        }
+        let plain = model_dir("plain", false);
+        let err = WorldModelPredictor::load(&plain, 0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("compensated") && err.contains("world.json"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+        std::fs::remove_dir_all(&plain).ok();
+    }
+}

@@ -296,9 +296,10 @@ pub struct WorldTrainReport {
     pub history: Vec<LossLog>,
     /// Step of the best validation loss.
     pub best_step: usize,
-    /// Training windows per second of this process (each window is `N + T` frames, `T` steps).
+    /// Training windows per second of this process's optimiser steps (batch assembly, forward,
+    /// backward, update; validation and checkpoints excluded). Each window is `N + T` frames.
     pub windows_per_s: f64,
-    /// Seconds of this process's training.
+    /// Seconds of this process's run (validation and checkpoints included).
     pub seconds: f64,
 }
 
@@ -584,7 +585,9 @@ pub fn train_world(
     let pw = pos_weights(config);
     let t0 = Instant::now();
     let first_step = step;
+    let mut step_secs = 0.0;
     while step < config.steps {
+        let t_step = Instant::now();
         let mut rng = rng_for(config.seed, step, 0);
         let picks: Vec<&WorldWindow> = (0..config.batch_size)
             .map(|_| &train_w[rng.random_range(0..train_w.len())])
@@ -600,6 +603,7 @@ pub fn train_world(
         }
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(config.learning_rate, model, grads);
+        step_secs += t_step.elapsed().as_secs_f64();
         step += 1;
         pending[0] += value;
         pending[1] += kl;
@@ -654,7 +658,7 @@ pub fn train_world(
             };
             write_json_atomic(&state_path, &state)?;
             prune(&ckpt, &[model_file, optim_file, best_file]);
-            write_outputs(out, &mcfg, config, &spec, best_bytes)?;
+            write_model_dir(out, &mcfg, config, &spec, best_bytes)?;
             plot_history(out, &history)?;
         }
     }
@@ -669,8 +673,8 @@ pub fn train_world(
         train_turning_share: turning,
         history,
         best_step,
-        windows_per_s: if seconds > 0.0 {
-            done as f64 / seconds
+        windows_per_s: if step_secs > 0.0 {
+            done as f64 / step_secs
         } else {
             0.0
         },
@@ -695,7 +699,8 @@ fn prune(ckpt: &Path, keep: &[String]) {
     }
 }
 
-fn write_outputs(
+/// Writes a model directory (`world.json` naming `world.safetensors` = `best`) into `out`.
+pub(crate) fn write_model_dir(
     out: &Path,
     mcfg: &WorldModelConfig,
     config: &WorldTrainConfig,
@@ -795,7 +800,7 @@ mod tests {
             channels: vec![0, 1, 2, 3],
             compensate: true,
         };
-        write_outputs(
+        write_model_dir(
             &dir,
             &tiny_config(4),
             &WorldTrainConfig::default(),
@@ -806,7 +811,7 @@ mod tests {
         let err = WorldModelFile::load(&dir, &device).unwrap_err().to_string();
         assert!(err.contains("world.safetensors"), "{err}");
         // Consistent files load.
-        write_outputs(
+        write_model_dir(
             &dir,
             &tiny_config(3),
             &WorldTrainConfig::default(),
