@@ -562,8 +562,17 @@ mod tests {
     /// The horizon of predicted frames is every planner's horizon.
     #[test]
     fn plan_horizon_is_the_planners_horizon() {
-        assert_eq!(super::PLAN_HORIZON, tarmac_plan::MpcConfig::default().horizon);
-        assert_eq!(super::PLAN_HORIZON, tarmac_plan::GradCemConfig::default().horizon);
-        assert_eq!(super::PLAN_HORIZON, tarmac_plan::MppiConfig::default().horizon);
+        assert_eq!(
+            super::PLAN_HORIZON,
+            tarmac_plan::MpcConfig::default().horizon
+        );
+        assert_eq!(
+            super::PLAN_HORIZON,
+            tarmac_plan::GradCemConfig::default().horizon
+        );
+        assert_eq!(
+            super::PLAN_HORIZON,
+            tarmac_plan::MppiConfig::default().horizon
+        );
     }
 }

@@ -12,6 +12,11 @@
 //! 3. [`eval`]: location / rotation MAE over the horizon, by horizon, speed and steering;
 //! 4. [`plot`]: the thesis's Fig. 4.2, 4.4 and 4.5 as PNG.
 //!
+//! The world forward model ([`world`]) is the conditional VAE of thesis Fig. 4.3 over BEV frames:
+//! expert data collection ([`world::collect`], [`world::data`]), unrolled training
+//! ([`world::train`]), the thesis's per-class metrics and Fig. 4.6 ([`world::eval`]), and the
+//! planners' world predictor ([`world::predict`], the `mpc-world` agent).
+//!
 //! Backends: burn's `flex` CPU backend with autodiff by default; `cuda` / `wgpu` cargo features
 //! add burn's GPU backends (they compile without a GPU).
 
@@ -23,6 +28,7 @@ pub mod eval;
 pub mod model;
 pub mod plot;
 pub mod residual;
+pub mod tensor_cost;
 pub mod train;
 pub mod truth;
 pub mod world;

@@ -3,7 +3,12 @@
 //! 1. [`collect`]: the expert drives random routes in traffic; every frame's 12-channel BEV is
 //!    stored bit-packed per episode with ego states, actions, light states and radar ([`data`]);
 //! 2. [`data`]: windows of `N` context and `T` future frames, a channel subset and a rate, plain or
-//!    ego-motion compensated.
+//!    ego-motion compensated;
+//! 3. [`model`]: the CVAE (past and future encoders, posterior and learned prior, decoder);
+//! 4. [`train`]: Adam on the unrolled BCE + β·KL loss, feeding predictions back, with checkpoints;
+//! 5. [`eval`]: per-class IoU / precision / recall / F1 over the horizon, straight vs turning, and
+//!    the picture of thesis Fig. 4.6;
+//! 6. [`predict`]: the trained model as the planners' world predictor.
 pub mod collect;
 pub mod data;
 pub mod eval;
