@@ -6,6 +6,11 @@
 //! true/false positives and false negatives are summed over all evaluated windows; a step's IoU is
 //! `TP / (TP + FP + FN)` and the reported IoU is its mean over the horizon's steps (thesis eq. 4.23);
 //! precision, recall and F1 likewise.
+//!
+//! In the ego-motion-compensated mode a future frame re-projected into the current ego frame does
+//! not cover all of it (where the future ego did not look, every channel is 0); those pixels are
+//! left out of the counts (a covered pixel is road or offroad, so coverage is read off those two
+//! channels of the true frame when the model has both).
 
 use std::path::Path;
 
@@ -133,7 +138,7 @@ pub fn rollout(
         let prior = model.prior(&past);
         let eps = normal_eps(&mut rng, prior.mean.dims(), &device);
         let z = prior.sample(eps);
-        let p = probabilities(model.decode(past, z, ctx.newest()));
+        let p = probabilities(model.decode(past, z, &ctx));
         model.push(&mut ctx, p.clone());
         out.push(p);
     }
@@ -178,6 +183,13 @@ pub fn eval_world(
         });
     }
     let c = spec.channels.len();
+    let names = &file.model.channels;
+    let coverage = if file.compensate {
+        let find = |n: &str| names.iter().position(|x| x == n);
+        find("road").zip(find("offroad"))
+    } else {
+        None
+    };
     let mut counts = [
         Counts::new(c, horizon),
         Counts::new(c, horizon),
@@ -193,10 +205,25 @@ pub fn eval_world(
             let px = p.len() / (chunk.len() * c);
             for (wi, win) in chunk.iter().enumerate() {
                 let groups = [0, if win.turning { 2 } else { 1 }];
+                let covered: Vec<bool> = match coverage {
+                    Some((road, off)) => (0..px)
+                        .map(|q| {
+                            t[(wi * c + road) * px + q] > 0.5 || t[(wi * c + off) * px + q] > 0.5
+                        })
+                        .collect(),
+                    None => vec![true; px],
+                };
                 for k in 0..c {
                     let base = (wi * c + k) * px;
                     let mut tally = [0u64; 3];
-                    for (&pv, &tv) in p[base..base + px].iter().zip(&t[base..base + px]) {
+                    for (q, (&pv, &tv)) in p[base..base + px]
+                        .iter()
+                        .zip(&t[base..base + px])
+                        .enumerate()
+                    {
+                        if !covered[q] {
+                            continue;
+                        }
                         let (on, truth_on) = (pv > 0.5, tv > 0.5);
                         tally[0] += u64::from(on && truth_on);
                         tally[1] += u64::from(on && !truth_on);
@@ -216,7 +243,6 @@ pub fn eval_world(
             n[if win.turning { 2 } else { 1 }] += 1;
         }
     }
-    let names = &file.model.channels;
     let groups = ["all", "straight", "turning"]
         .iter()
         .enumerate()
@@ -384,4 +410,27 @@ pub fn save_prediction_figure(
         path: out.to_path_buf(),
         source: std::io::Error::other(e.to_string()),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// IoU, precision, recall and F1 per step from the counts, averaged over the horizon; a class
+    /// absent from both truth and prediction scores 0 (as in the thesis's green-light rows).
+    #[test]
+    fn metrics_from_counts_by_hand() {
+        let mut counts = Counts::new(2, 2);
+        // Class 0: step 1 TP 2, FP 1, FN 1; step 2 TP 1, FP 0, FN 0.
+        counts.v[0] = [2, 1, 1];
+        counts.v[1] = [1, 0, 0];
+        let m = counts.metrics();
+        assert!((m[0].iou - (0.5 + 1.0) / 2.0).abs() < 1e-12);
+        assert!((m[0].precision - (2.0 / 3.0 + 1.0) / 2.0).abs() < 1e-12);
+        assert!((m[0].recall - (2.0 / 3.0 + 1.0) / 2.0).abs() < 1e-12);
+        assert!((m[0].f1 - (2.0 / 3.0 + 1.0) / 2.0).abs() < 1e-12);
+        assert_eq!(m[1], ClassMetrics::default());
+        let table = markdown_table(&[], "all");
+        assert!(table.starts_with("| case | N | T |"));
+    }
 }

@@ -7,10 +7,17 @@
 //! - the **future encoder** `h_α2` is a second stem on the frame to predict, projected to `P`'s
 //!   channels and *summed* with `P` (thesis §4.2.2);
 //! - the **posterior** `q_φ(z | past, future)` and the learned **prior** `p_θ(z | past)` are 3×3
-//!   convolutions giving the mean and log-variance of a spatial latent `z` (`latent × S/8 × S/8`);
-//! - the **decoder** takes `[P, z]` and upsamples with transposed convolutions back to `S`,
-//!   concatenating the stem features of the newest context frame at `S/4` and `S/2` (the
-//!   conditioning on the past that keeps the static scene sharp), and outputs per-channel logits.
+//!   convolutions averaged over space, giving the mean and log-variance of a global latent `z`
+//!   (`latent` numbers per sample). A global latent (as in SVG-LP, Denton & Fergus 2018) carries
+//!   the future's uncertainty but is too small to carry *where* every vehicle will be: a first
+//!   version with a spatial `latent × S/8 × S/8` latent learnt to read the vehicles of the true
+//!   future out of the posterior (at β = 1e-4 the KL cost of that is negligible), and with `z`
+//!   from the prior at inference it predicted almost no vehicles (vehicle IoU 0.01 after 600 steps);
+//! - the **decoder** takes `[P, z]` (z tiled over space) and upsamples with transposed
+//!   convolutions back to `S`, concatenating the stem features of the newest context frame at
+//!   `S/4` and `S/2`, and at full resolution the newest frame itself before a last 3×3
+//!   convolution (the conditioning on the past that keeps the scene sharp and makes "the world as
+//!   it is, moved a little" easy to express); it outputs per-channel logits.
 //!
 //! The stem of a frame is computed once and reused while the frame stays in the context window of
 //! an unroll ([`Context`]), so a `T`-step unroll encodes `N + 2T` frames, not `T·(N + 1)`.
@@ -43,7 +50,7 @@ pub struct WorldModelConfig {
     pub context: usize,
     /// Base width `w` of the convolutions (stems `w, 2w, w`; past features `4w`).
     pub width: usize,
-    /// Channels of the spatial latent `z`.
+    /// Size of the global latent `z`.
     pub latent: usize,
 }
 
@@ -157,10 +164,11 @@ pub struct WorldModel {
     dec_c1: Conv2d,
     dec_up2: ConvTranspose2d,
     dec_c2: Conv2d,
-    dec_out: ConvTranspose2d,
+    dec_up3: ConvTranspose2d,
+    dec_out: Conv2d,
 }
 
-/// Mean and log-variance of a diagonal Gaussian over the spatial latent, `[B, Z, S/8, S/8]` each.
+/// Mean and log-variance of a diagonal Gaussian over the latent, `[B, Z, 1, 1]` each.
 #[derive(Debug, Clone)]
 pub struct Gaussian {
     /// Mean.
@@ -189,10 +197,12 @@ impl Gaussian {
     }
 }
 
-/// The context window of an unroll: the stems of its `N` frames, oldest first.
+/// The context window of an unroll: the stems of its `N` frames, oldest first, and the newest
+/// frame itself.
 #[derive(Debug, Clone)]
 pub struct Context {
     stems: Vec<Stem>,
+    newest_frame: Tensor<4>,
 }
 
 impl Context {
@@ -258,7 +268,8 @@ impl WorldModel {
             dec_c1: conv(4 * w, 2 * w, 3, 1, device),
             dec_up2: up(2 * w, w, device),
             dec_c2: conv(2 * w, w, 3, 1, device),
-            dec_out: up(w, c, device),
+            dec_up3: up(w, w, device),
+            dec_out: conv(w + c, c, 3, 1, device),
         };
         // Parameter ids in visiting order, so that an optimiser state saved by one process
         // matches the parameters of a model rebuilt by another (resuming a run).
@@ -268,6 +279,7 @@ impl WorldModel {
     /// The context of `frames`: `N` tensors `[B, C, S, S]`, oldest first.
     pub fn context(&self, frames: &[Tensor<4>]) -> Context {
         Context {
+            newest_frame: frames.last().expect("N >= 1 context frames").clone(),
             stems: frames
                 .iter()
                 .map(|f| self.past_stem.forward(f.clone()))
@@ -279,7 +291,8 @@ impl WorldModel {
     /// or 0/1).
     pub fn push(&self, ctx: &mut Context, frame: Tensor<4>) {
         ctx.stems.remove(0);
-        ctx.stems.push(self.past_stem.forward(frame));
+        ctx.stems.push(self.past_stem.forward(frame.clone()));
+        ctx.newest_frame = frame;
     }
 
     /// The past encoder's feature map `P`, `[B, 4w, S/8, S/8]`.
@@ -297,9 +310,11 @@ impl WorldModel {
         p.mean_dims(&[2, 3]).reshape([b, c])
     }
 
+    /// The Gaussian of a head's output `[B, 2Z, S/8, S/8]`, averaged over space.
     fn gaussian(&self, conv_out: Tensor<4>) -> Gaussian {
-        let [_, two_z, ..] = conv_out.dims();
+        let [b, two_z, ..] = conv_out.dims();
         let z = two_z / 2;
+        let conv_out = conv_out.mean_dims(&[2, 3]).reshape([b, two_z, 1, 1]);
         Gaussian {
             mean: conv_out.clone().narrow(1, 0, z),
             // Bounded log-variance keeps `exp` finite early in training.
@@ -322,8 +337,13 @@ impl WorldModel {
         self.gaussian(self.posterior.forward(h))
     }
 
-    /// Decodes `[P, z]` with the newest context frame's stem as skips: logits `[B, C, S, S]`.
-    pub fn decode(&self, past: Tensor<4>, z: Tensor<4>, newest: &Stem) -> Tensor<4> {
+    /// Decodes `[P, z]` (`z` `[B, Z, 1, 1]`, tiled over space) with the newest context frame and
+    /// its stem as skips: logits `[B, C, S, S]`.
+    pub fn decode(&self, past: Tensor<4>, z: Tensor<4>, ctx: &Context) -> Tensor<4> {
+        let newest = ctx.newest();
+        let [b, _, h8, w8] = past.dims();
+        let [_, zc, ..] = z.dims();
+        let z = z.expand([b, zc, h8, w8]);
         let h = leaky_relu(self.dec_in.forward(Tensor::cat(vec![past, z], 1)), SLOPE);
         let h = leaky_relu(self.dec_up1.forward(h), SLOPE);
         let h = Tensor::cat(vec![h, newest.quarter.clone()], 1);
@@ -331,7 +351,9 @@ impl WorldModel {
         let h = leaky_relu(self.dec_up2.forward(h), SLOPE);
         let h = Tensor::cat(vec![h, newest.half.clone()], 1);
         let h = leaky_relu(self.dec_c2.forward(h), SLOPE);
-        self.dec_out.forward(h)
+        let h = leaky_relu(self.dec_up3.forward(h), SLOPE);
+        self.dec_out
+            .forward(Tensor::cat(vec![h, ctx.newest_frame.clone()], 1))
     }
 
     /// One step: with `future` (training) `z` is drawn from the posterior, without it (inference)
@@ -342,7 +364,7 @@ impl WorldModel {
         let posterior = future.map(|f| self.posterior(&past, f));
         let z = posterior.as_ref().unwrap_or(&prior).sample(eps);
         StepOutput {
-            logits: self.decode(past, z, ctx.newest()),
+            logits: self.decode(past, z, ctx),
             prior,
             posterior,
         }
@@ -401,10 +423,10 @@ mod tests {
             })
             .collect();
         let mut ctx = m.context(&frames);
-        let eps = Tensor::<4>::zeros([2, 2, 2, 2], &device);
+        let eps = Tensor::<4>::zeros([2, 2, 1, 1], &device);
         let out = m.step(&ctx, Some(frames[0].clone()), eps.clone());
         assert_eq!(out.logits.dims(), [2, 3, 16, 16]);
-        assert_eq!(out.prior.mean.dims(), [2, 2, 2, 2]);
+        assert_eq!(out.prior.mean.dims(), [2, 2, 1, 1]);
         assert_eq!(out.posterior.as_ref().unwrap().kl(&out.prior).dims(), [2]);
         m.push(&mut ctx, probabilities(out.logits));
         assert_eq!(ctx.len(), 3);

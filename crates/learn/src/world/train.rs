@@ -97,7 +97,7 @@ pub struct WorldTrainConfig {
     pub compensate: bool,
     /// Base width of the convolutions.
     pub width: usize,
-    /// Channels of the spatial latent.
+    /// Size of the global latent `z`.
     pub latent: usize,
     /// Weight β of the KL term (thesis: 1e-4).
     pub beta: f64,
@@ -125,7 +125,7 @@ impl Default for WorldTrainConfig {
             horizon: 10,
             compensate: false,
             width: 16,
-            latent: 8,
+            latent: 16,
             beta: 1e-4,
             pos_weight: BTreeMap::new(),
             batch_size: 8,
@@ -961,7 +961,7 @@ mod tests {
             load_safetensors_into(&mut m, std::fs::read(&path).unwrap(), &path).unwrap();
             let x = Tensor::<4>::ones([1, 6, s, s], &plain).mul_scalar(0.5);
             let ctx = m.context(&[x.clone(), x.clone()]);
-            let eps = Tensor::<4>::zeros([1, 2, 2, 2], &plain);
+            let eps = Tensor::<4>::zeros([1, 2, 1, 1], &plain);
             m.step(&ctx, None, eps)
                 .logits
                 .to_data()
