@@ -45,6 +45,11 @@ pub struct WorldModelPredictor {
     steps: u64,
     seed: u64,
     scratch: Vec<f32>,
+    /// Run the model every this many control steps (see [`WorldModelPredictor::with_refresh`]).
+    refresh: usize,
+    /// The last rollout: the ego pose it was made from, the control step, and its predicted
+    /// frames `[C, S, S]` (probabilities), step 1 first.
+    last: Option<([f64; 3], u64, Vec<Vec<f32>>)>,
 }
 
 impl std::fmt::Debug for WorldModelPredictor {
@@ -104,7 +109,18 @@ impl WorldModelPredictor {
             steps: 0,
             seed,
             scratch: Vec::new(),
+            refresh: 1,
+            last: None,
         })
+    }
+
+    /// Runs the model only every `refresh` control steps (≥ 1); in between, the last rollout is
+    /// reused, advanced by the steps since it was made (its last frame held) and re-projected from
+    /// the pose it was made at into the current ego frame. The planners step at 20 Hz, so
+    /// `refresh = 2` predicts at 10 Hz and halves the predictor's cost.
+    pub fn with_refresh(mut self, refresh: usize) -> Self {
+        self.refresh = refresh.max(1);
+        self
     }
 
     /// The context horizon `N`.
@@ -154,38 +170,64 @@ impl WorldPredictor for WorldModelPredictor {
         let Some((now, _)) = self.history.back().cloned() else {
             return Ok(false);
         };
-        // Too short a history at the start of an episode: the oldest frame fills the gap (the
-        // thesis's "fill the buffer with the same frame").
-        let missing = n - self.history.len();
-        let mut frames = Vec::with_capacity(n);
-        self.scratch.resize(c * s * s, 0.0);
-        for k in 0..n {
-            let (pose, frame) = &self.history[k.saturating_sub(missing)];
-            reproject(
-                frame,
-                *pose,
-                now,
-                s,
-                s,
-                self.file.model.meters_per_pixel,
-                &mut self.scratch,
-            );
-            frames.push(Tensor::<4>::from_data(
-                TensorData::new(self.scratch.clone(), [1, c, s, s]),
-                &self.device,
-            ));
-        }
-        let seed = self.seed ^ self.steps.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        let step = self.steps;
         self.steps += 1;
-        let preds = rollout(&self.model, &frames, horizon, seed);
+        let stale = self.last.as_ref().is_none_or(|(_, made, preds)| {
+            step - made >= self.refresh as u64 || preds.len() < horizon
+        });
+        self.scratch.resize(c * s * s, 0.0);
+        if stale {
+            // Too short a history at the start of an episode: the oldest frame fills the gap (the
+            // thesis's "fill the buffer with the same frame").
+            let missing = n - self.history.len();
+            let mut frames = Vec::with_capacity(n);
+            for k in 0..n {
+                let (pose, frame) = &self.history[k.saturating_sub(missing)];
+                reproject(
+                    frame,
+                    *pose,
+                    now,
+                    s,
+                    s,
+                    self.file.model.meters_per_pixel,
+                    &mut self.scratch,
+                );
+                frames.push(Tensor::<4>::from_data(
+                    TensorData::new(self.scratch.clone(), [1, c, s, s]),
+                    &self.device,
+                ));
+            }
+            let seed = self.seed ^ step.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+            let preds = rollout(&self.model, &frames, horizon, seed)
+                .into_iter()
+                .map(|p| p.to_data().try_to_vec::<f32>())
+                .collect::<std::result::Result<Vec<_>, _>>()
+                .map_err(|e| AgentError::Predictor(format!("prediction tensor: {e:?}")))?;
+            self.last = Some((now, step, preds));
+        }
+        let Some((made_at, made, preds)) = self.last.as_ref() else {
+            return Ok(false);
+        };
+        let age = (step - made) as usize;
         let (ch, h, w) = (current.channels(), current.height(), current.width());
         let plane = h * w;
         out.clear();
-        for p in preds {
-            let p = p
-                .to_data()
-                .try_to_vec::<f32>()
-                .map_err(|e| AgentError::Predictor(format!("prediction tensor: {e:?}")))?;
+        for k in 0..horizon {
+            let src = &preds[(k + age).min(preds.len() - 1)];
+            let p: &[f32] = if age == 0 {
+                src
+            } else {
+                reproject(
+                    src,
+                    *made_at,
+                    now,
+                    s,
+                    s,
+                    self.file.model.meters_per_pixel,
+                    &mut self.scratch,
+                );
+                &self.scratch
+            };
             let start = out.len();
             out.extend_from_slice(current.data());
             let frame = &mut out[start..start + ch * plane];
@@ -253,7 +295,8 @@ mod tests {
 
     /// The predictor writes `horizon` frames of the agent's frame shape, equal to the current frame
     /// except in the vehicles channel, for every step of a short drive (the first steps with a
-    /// history shorter than N); a model that predicts in future ego frames is refused.
+    /// history shorter than N; every other step reusing the last rollout); a model that predicts
+    /// in future ego frames is refused.
     #[test]
     fn predicts_full_frames_from_a_drive() {
         let xodr = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/maps/Town01.xodr");
@@ -267,7 +310,7 @@ mod tests {
         )
         .unwrap();
         let dir = model_dir("ok", true);
-        let mut predictor = WorldModelPredictor::load(&dir, 0).unwrap();
+        let mut predictor = WorldModelPredictor::load(&dir, 0).unwrap().with_refresh(2);
         let mut view = SimView::new(&town.roads, BevConfig::default()).unwrap();
         let mut out = Vec::new();
         let mut expert = tarmac_sim::expert::Expert::new();
