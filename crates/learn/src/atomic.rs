@@ -52,6 +52,24 @@ pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     })
 }
 
+/// Reads a TOML configuration and checks it with `validate`, naming the file (and, for syntax or
+/// unknown keys, the line and column) on failure.
+pub fn read_toml_config<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    validate: impl FnOnce(&T) -> std::result::Result<(), String>,
+) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| LearnError::io(path, e))?;
+    let config: T = toml::from_str(&text).map_err(|e| LearnError::Config {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    validate(&config).map_err(|message| LearnError::Config {
+        path: path.to_path_buf(),
+        message,
+    })?;
+    Ok(config)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

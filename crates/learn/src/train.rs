@@ -77,16 +77,7 @@ impl Default for TrainConfig {
 impl TrainConfig {
     /// Reads a TOML configuration, naming the file, line and column on error, and checks ranges.
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| LearnError::io(path, e))?;
-        let config: Self = toml::from_str(&text).map_err(|e| LearnError::Config {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        config.validate().map_err(|message| LearnError::Config {
-            path: path.to_path_buf(),
-            message,
-        })?;
-        Ok(config)
+        crate::atomic::read_toml_config(path, Self::validate)
     }
 
     /// Checks that the settings can train.
