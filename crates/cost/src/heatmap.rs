@@ -823,6 +823,20 @@ pub(crate) fn step_term_best<R: Real, const GRAD: bool>(
 mod tests {
     use super::*;
 
+    /// A non-square 64 × 48 map at 0.25 m/px with values in [-0.3, 0.71], in both precisions.
+    fn ramp_map() -> (MapGeom, Vec<f64>, Vec<f32>) {
+        let geom = MapGeom {
+            height: 64,
+            width: 48,
+            res: 0.25,
+        };
+        let map64: Vec<f64> = (0..geom.height * geom.width)
+            .map(|k| ((k * 37 % 101) as f64 - 30.0) * 0.01)
+            .collect();
+        let map32 = map64.iter().map(|&x| x as f32).collect();
+        (geom, map64, map32)
+    }
+
     #[test]
     fn fast_ln_exp_are_accurate() {
         let mut worst_ln = 0.0f64;
@@ -868,16 +882,7 @@ mod tests {
     /// the `f64` kernel on a ramp-valued map, over poses at several yaws, speeds and image edges.
     #[test]
     fn kernel_builds_agree() {
-        let (h, w, res) = (64usize, 48usize, 0.25);
-        let geom = MapGeom {
-            height: h,
-            width: w,
-            res,
-        };
-        let map64: Vec<f64> = (0..h * w)
-            .map(|k| ((k * 37 % 101) as f64 - 30.0) * 0.01)
-            .collect();
-        let map32: Vec<f32> = map64.iter().map(|&x| x as f32).collect();
+        let (geom, map64, map32) = ramp_map();
         let hp = HeatmapParams::default();
         let close = |a: &StepTerm, b: &StepTerm, what: &str| {
             let tol = |x: f64| 2e-5 * (1.0 + x.abs());
@@ -934,16 +939,8 @@ mod tests {
     /// the layout switch and near the image's edges.
     #[test]
     fn transposed_layout_gives_the_same_term() {
-        let (h, w, res) = (64usize, 48usize, 0.25);
-        let geom = MapGeom {
-            height: h,
-            width: w,
-            res,
-        };
-        let map64: Vec<f64> = (0..h * w)
-            .map(|k| ((k * 37 % 101) as f64 - 30.0) * 0.01)
-            .collect();
-        let map32: Vec<f32> = map64.iter().map(|&x| x as f32).collect();
+        let (geom, map64, map32) = ramp_map();
+        let (h, w) = (geom.height, geom.width);
         let (mut t64, mut t32) = (Vec::new(), Vec::new());
         transpose_into(&map64, h, w, &mut t64);
         transpose_into(&map32, h, w, &mut t32);

@@ -24,7 +24,7 @@ use crate::data::Split;
 use crate::error::{LearnError, Result};
 use crate::world::data::{WindowSpec, WorldDataset, WorldWindow, world_windows};
 use crate::world::model::{WorldModel, probabilities};
-use crate::world::train::{WorldModelFile, batch_frames, normal_eps, spread};
+use crate::world::train::{WorldModelFile, batch_frames, channel_indices, normal_eps, spread};
 
 /// Metrics of one class.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -282,17 +282,7 @@ pub fn spec_for(
             ),
         });
     }
-    let channels = file
-        .model
-        .channels
-        .iter()
-        .map(|name| {
-            ds.channel_index(name).ok_or_else(|| LearnError::Config {
-                path: data_dir.to_path_buf(),
-                message: format!("the dataset has no `{name}` channel the model predicts"),
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let channels = channel_indices(ds, &file.model.channels, data_dir)?;
     Ok(WindowSpec {
         context: file.model.context,
         horizon,

@@ -49,29 +49,20 @@ pub enum Case {
 }
 
 impl Case {
-    /// The case's channel names (SPEC §1 names), in model order.
+    /// The case's channel names (SPEC §1 names), in model order: those of
+    /// [`tarmac_bev::BevConfig::world_model_simple`] / [`tarmac_bev::BevConfig::world_model_hard`].
     pub fn channels(self) -> Vec<String> {
-        let names: &[&str] = match self {
-            Case::Simple => &[
-                "road",
-                "lane_markings",
-                "vehicles",
-                "green_lights",
-                "red_yellow_lights",
-                "offroad",
-            ],
-            Case::Hard => &[
-                "road",
-                "route_lanes",
-                "other_lanes",
-                "red_yellow_lanes",
-                "green_lanes",
-                "lane_markings",
-                "vehicles",
-                "offroad",
-            ],
-        };
-        names.iter().map(|s| s.to_string()).collect()
+        // Any size gives the same channel list; 64 is valid for both.
+        let config = match self {
+            Case::Simple => tarmac_bev::BevConfig::world_model_simple(64),
+            Case::Hard => tarmac_bev::BevConfig::world_model_hard(64),
+        }
+        .expect("the world-model BEV configurations are valid");
+        config
+            .channels
+            .iter()
+            .map(|c| c.name().to_string())
+            .collect()
     }
 
     /// Frames between samples at the dataset's 20 Hz: 1 (20 Hz) or 4 (5 Hz).
@@ -185,28 +176,31 @@ impl WorldTrainConfig {
 
     /// The window specification of this configuration on `ds` (channel names resolved).
     pub fn window_spec(&self, ds: &WorldDataset, dir: &Path) -> Result<WindowSpec> {
-        let channels = self
-            .case
-            .channels()
-            .iter()
-            .map(|name| {
-                ds.channel_index(name).ok_or_else(|| LearnError::Config {
-                    path: dir.to_path_buf(),
-                    message: format!(
-                        "the dataset has no `{name}` channel (it has {})",
-                        ds.channel_names().join(", ")
-                    ),
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
         Ok(WindowSpec {
+            channels: channel_indices(ds, &self.case.channels(), dir)?,
             context: self.context,
             horizon: self.horizon,
             stride: self.case.stride(),
-            channels,
             compensate: self.compensate,
         })
     }
+}
+
+/// The dataset channel index of each of `names`, or an error naming `dir` and the channels the
+/// dataset has.
+pub fn channel_indices(ds: &WorldDataset, names: &[String], dir: &Path) -> Result<Vec<usize>> {
+    names
+        .iter()
+        .map(|name| {
+            ds.channel_index(name).ok_or_else(|| LearnError::Config {
+                path: dir.to_path_buf(),
+                message: format!(
+                    "the dataset has no `{name}` channel (it has {})",
+                    ds.channel_names().join(", ")
+                ),
+            })
+        })
+        .collect()
 }
 
 /// `world.json`: everything needed to rebuild and use a trained model.
