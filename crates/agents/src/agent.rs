@@ -36,6 +36,10 @@
 //!   (`v = max(0, v + a·dt)` is flat for `a < 0`), so a warm start from it never finds the
 //!   throttle again (a local optimum like thesis Fig. 5.8); when the ego stands and last braked,
 //!   the planner starts from zeros.
+//!
+//! The target rule ([`route_target`], [`target_in_ego_frame`]) and the speed governor and steer
+//! limit ([`governed_control`], [`steer_limit`]) are public functions, so that an agent that is
+//! not a planner (the learned policy of `tarmac-learn`) drives with exactly the same layers.
 
 use tarmac_bev::{BevConfig, BevFrame};
 use tarmac_cost::{
@@ -276,6 +280,93 @@ pub const STEER_JERK_WEIGHT: f64 = 100.0;
 /// Speed under which the ego counts as standing, m/s.
 const STANDSTILL: f64 = 0.1;
 
+/// The steer magnitude whose kinematic lateral acceleration `v²·tan(δ)/L` is
+/// [`AgentConfig::max_lateral_accel`] at speed `v` (full lock at low speed): the planner agents'
+/// steer limit (module docs), public so that other agents drive with the same limit.
+pub fn steer_limit(cfg: &AgentConfig, v: f64) -> f64 {
+    let m = &cfg.ego_model;
+    if v < 0.5 {
+        return 1.0;
+    }
+    let delta = (m.wheelbase * cfg.max_lateral_accel / (v * v)).atan();
+    (delta / m.steer_gain).clamp(0.05, 1.0)
+}
+
+/// The desired speed at route distance `dist` for the ego now at speed `v` (module docs).
+fn desired_speed(cfg: &AgentConfig, route: &Route, dist: f64, v: f64) -> f64 {
+    let pts = &route.points;
+    let reach = 10.0 + v * v / (2.0 * 3.0);
+    let start = pts.partition_point(|p| p.dist < dist);
+    let mut kappa: f64 = 0.0;
+    let mut k = start;
+    while k + 4 < pts.len() && pts[k].dist < dist + reach {
+        let ds = pts[k + 4].dist - pts[k].dist;
+        if ds > 1.0 {
+            kappa = kappa.max(wrap_angle(pts[k + 4].yaw - pts[k].yaw).abs() / ds);
+        }
+        k += 1;
+    }
+    let cap = if kappa > 1e-6 {
+        (cfg.lateral_accel / kappa).sqrt()
+    } else {
+        f64::INFINITY
+    };
+    cfg.cruise_speed.min(cap).max(1.5)
+}
+
+/// The planner agents' target rule (module docs, [`AgentConfig::target`]): the world-frame target
+/// `(x, y, yaw)` and the desired speed `v_des` of this step; `None` when the world has no route
+/// (or, with [`TargetMode::Sparse`], the observation no sparse target). Public so that other agents
+/// (the learned policy) aim at the same targets as [`PlannerAgent`].
+pub fn route_target(cfg: &AgentConfig, obs: &Observation<'_>) -> Option<([f64; 3], f64)> {
+    let world = obs.world;
+    let route = world.route()?;
+    let dist = world.monitor().map_or(0.0, |m| m.progress().1);
+    let v_des = desired_speed(cfg, route, dist, obs.ego.v);
+    let target = match cfg.target {
+        TargetMode::Sparse => {
+            let t = obs.target?;
+            [t.x, t.y, t.yaw]
+        }
+        TargetMode::Lookahead => {
+            let ahead = (cfg.lookahead_time * v_des).max(cfg.min_lookahead);
+            let pts = &route.points;
+            // Progress is the last passed waypoint; measure the look-ahead from the ego's own
+            // projection, which is within a waypoint spacing of it.
+            let s = dist + ahead;
+            let k = pts.partition_point(|p| p.dist < s).min(pts.len() - 1);
+            let p = &pts[k];
+            [p.x, p.y, p.yaw]
+        }
+    };
+    Some((target, v_des))
+}
+
+/// A world-frame target `(x, y, yaw)` in the ego frame of `ego` (module docs, "Frames and signs"):
+/// `R(−ψ)·(x − x_ego, y − y_ego)` with heading `wrap(yaw − ψ)`.
+pub fn target_in_ego_frame(ego: &EgoState, world_target: [f64; 3]) -> Target {
+    let (sn, cs) = ego.yaw.sin_cos();
+    let (dx, dy) = (world_target[0] - ego.x, world_target[1] - ego.y);
+    Target {
+        x: cs * dx + sn * dy,
+        y: -sn * dx + cs * dy,
+        yaw: Some(wrap_angle(world_target[2] - ego.yaw)),
+    }
+}
+
+/// The planner agents' safety layers (module docs) applied to a model action `(acc, steer)` at
+/// speed `v` with desired speed `v_des`: the throttle is cut above `v_des` (braking stays), the
+/// steer is clamped to [`steer_limit`], and the result maps to the simulator's control by
+/// [`Control::from_action`]. Public so that other agents drive with the same layers.
+pub fn governed_control(cfg: &AgentConfig, action: [f64; 2], v: f64, v_des: f64) -> Control {
+    let [mut acc, steer] = action;
+    if v > v_des {
+        acc = acc.min(0.0);
+    }
+    let limit = steer_limit(cfg, v);
+    Control::from_action(acc, steer.clamp(-limit, limit))
+}
+
 impl std::fmt::Debug for PlannerAgent {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PlannerAgent")
@@ -383,64 +474,6 @@ impl PlannerAgent {
         self.last_error.as_deref()
     }
 
-    /// The steer magnitude whose kinematic lateral acceleration `v²·tan(δ)/L` is
-    /// [`AgentConfig::max_lateral_accel`] at speed `v` (full lock at low speed).
-    fn steer_limit(&self, v: f64) -> f64 {
-        let m = &self.cfg.ego_model;
-        if v < 0.5 {
-            return 1.0;
-        }
-        let delta = (m.wheelbase * self.cfg.max_lateral_accel / (v * v)).atan();
-        (delta / m.steer_gain).clamp(0.05, 1.0)
-    }
-
-    /// The desired speed at route distance `dist` for the ego now at speed `v` (module docs).
-    fn desired_speed(&self, route: &Route, dist: f64, v: f64) -> f64 {
-        let pts = &route.points;
-        let reach = 10.0 + v * v / (2.0 * 3.0);
-        let start = pts.partition_point(|p| p.dist < dist);
-        let mut kappa: f64 = 0.0;
-        let mut k = start;
-        while k + 4 < pts.len() && pts[k].dist < dist + reach {
-            let ds = pts[k + 4].dist - pts[k].dist;
-            if ds > 1.0 {
-                kappa = kappa.max(wrap_angle(pts[k + 4].yaw - pts[k].yaw).abs() / ds);
-            }
-            k += 1;
-        }
-        let cap = if kappa > 1e-6 {
-            (self.cfg.lateral_accel / kappa).sqrt()
-        } else {
-            f64::INFINITY
-        };
-        self.cfg.cruise_speed.min(cap).max(1.5)
-    }
-
-    /// The world-frame target `(x, y, yaw)` and the desired speed.
-    fn world_target(&self, obs: &Observation<'_>) -> Option<([f64; 3], f64)> {
-        let world = obs.world;
-        let route = world.route()?;
-        let dist = world.monitor().map_or(0.0, |m| m.progress().1);
-        let v_des = self.desired_speed(route, dist, obs.ego.v);
-        let target = match self.cfg.target {
-            TargetMode::Sparse => {
-                let t = obs.target?;
-                [t.x, t.y, t.yaw]
-            }
-            TargetMode::Lookahead => {
-                let ahead = (self.cfg.lookahead_time * v_des).max(self.cfg.min_lookahead);
-                let pts = &route.points;
-                // Progress is the last passed waypoint; measure the look-ahead from the ego's own
-                // projection, which is within a waypoint spacing of it.
-                let s = dist + ahead;
-                let k = pts.partition_point(|p| p.dist < s).min(pts.len() - 1);
-                let p = &pts[k];
-                [p.x, p.y, p.yaw]
-            }
-        };
-        Some((target, v_des))
-    }
-
     fn step(&mut self, obs: &Observation<'_>) -> Result<Control, AgentError> {
         let world: &SimWorld = obs.world;
         if !self.view.as_ref().is_some_and(|v| v.is_for(world.roads())) {
@@ -453,17 +486,11 @@ impl PlannerAgent {
         if !view.render(world, self.script.as_ref())? {
             return Ok(Control::BRAKE);
         }
-        let Some((tw, v_des)) = self.world_target(obs) else {
+        let Some((tw, v_des)) = route_target(&self.cfg, obs) else {
             return Ok(Control::BRAKE);
         };
         let ego = obs.ego;
-        let (sn, cs) = ego.yaw.sin_cos();
-        let (dx, dy) = (tw[0] - ego.x, tw[1] - ego.y);
-        let target = Target {
-            x: cs * dx + sn * dy,
-            y: -sn * dx + cs * dy,
-            yaw: Some(wrap_angle(tw[2] - ego.yaw)),
-        };
+        let target = target_in_ego_frame(&ego, tw);
         let state = [0.0, 0.0, 0.0, ego.v.max(0.0)];
         if ego.v < STANDSTILL && self.braking {
             // At rest a braking plan has no gradient through the speed (`max(0, v + a·dt)` is flat
@@ -484,7 +511,6 @@ impl PlannerAgent {
             Situation::StopAtRed => 1,
             Situation::Turn => 2,
         }] += 1;
-        let limit = self.steer_limit(ego.v);
         let predicted = match self.predictor.as_mut() {
             Some(p) => p.predict(world, &dense, PLAN_HORIZON, &mut self.predicted)?,
             None => false,
@@ -512,13 +538,8 @@ impl PlannerAgent {
             World::Repeated(dense)
         };
         let plan = self.planner.plan(&state, &cost_world, &target)?;
-        let [mut acc, mut steer] = plan.first_action;
-        self.braking = acc < 0.0;
-        if ego.v > v_des {
-            acc = acc.min(0.0);
-        }
-        steer = steer.clamp(-limit, limit);
-        let control = Control::from_action(acc, steer);
+        self.braking = plan.first_action[0] < 0.0;
+        let control = governed_control(&self.cfg, plan.first_action, ego.v, v_des);
         if let Some(rec) = self.recorder.as_mut() {
             rec(&Snapshot {
                 t: obs.t,
@@ -559,6 +580,48 @@ impl Agent for PlannerAgent {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    /// A target ahead and to the left of a rotated ego lands at positive x and y in its frame.
+    #[test]
+    fn target_in_ego_frame_rotates_and_wraps() {
+        let ego = EgoState {
+            x: 10.0,
+            y: 5.0,
+            yaw: std::f64::consts::FRAC_PI_2,
+            v: 3.0,
+        };
+        // 4 m along the ego's heading (+y in the world) and 1 m to its left (−x in the world).
+        let t = target_in_ego_frame(&ego, [9.0, 9.0, -3.0]);
+        assert!(
+            (t.x - 4.0).abs() < 1e-12 && (t.y - 1.0).abs() < 1e-12,
+            "{t:?}"
+        );
+        let yaw = t.yaw.expect("heading");
+        assert!((yaw - wrap_angle(-3.0 - std::f64::consts::FRAC_PI_2)).abs() < 1e-12);
+        assert!((-std::f64::consts::PI..=std::f64::consts::PI).contains(&yaw));
+    }
+
+    /// The governor cuts throttle above v_des but keeps brake, and the steer is clamped.
+    #[test]
+    fn governed_control_applies_both_layers() {
+        let cfg = AgentConfig::new(PlannerKind::Mpc).expect("config");
+        let fast = governed_control(&cfg, [0.8, 1.0], 8.0, 7.0);
+        assert_eq!(fast.throttle, 0.0);
+        let limit = steer_limit(&cfg, 8.0);
+        assert!(limit < 1.0);
+        assert!((fast.steer - limit).abs() < 1e-12, "{fast:?}");
+        assert_eq!(
+            governed_control(&cfg, [-0.5, 0.0], 8.0, 7.0),
+            Control::from_action(-0.5, 0.0)
+        );
+        assert_eq!(
+            governed_control(&cfg, [0.8, -1.0], 3.0, 7.0),
+            Control::from_action(0.8, -steer_limit(&cfg, 3.0))
+        );
+        assert_eq!(steer_limit(&cfg, 0.2), 1.0);
+    }
+
     /// The horizon of predicted frames is every planner's horizon.
     #[test]
     fn plan_horizon_is_the_planners_horizon() {

@@ -20,7 +20,7 @@ pub mod weights;
 
 pub use agent::{
     AgentConfig, AgentStats, PLAN_HORIZON, PlannerAgent, PlannerKind, Recorder, Snapshot,
-    TargetMode, WorldPredictor,
+    TargetMode, WorldPredictor, governed_control, route_target, steer_limit, target_in_ego_frame,
 };
 pub use error::AgentError;
 pub use script::ScriptedActors;
