@@ -13,6 +13,10 @@
 //!   refit on the elites.
 //! - [`Mppi`]: model-predictive path integral control (sampling only, no gradient).
 //! - [`MultiStart`]: gradient MPC from several initialisations, the best kept.
+//!
+//! Every planner takes an optional one-shot action prior ([`Planner::set_prior`]): an initial
+//! sequence proposed by someone else (a learned policy: "policy + MPC", issue #9), tried against
+//! the planner's own start.
 
 pub mod bench;
 mod optim;
@@ -39,6 +43,22 @@ pub enum PlanError {
         field: &'static str,
         /// What is wrong.
         message: String,
+    },
+    /// The action prior given by [`Planner::set_prior`] has the wrong length for the horizon.
+    #[error("planner prior: {got} actions given for a horizon of {expected}")]
+    PriorLength {
+        /// The planner's horizon.
+        expected: usize,
+        /// The prior's length.
+        got: usize,
+    },
+    /// The action prior given by [`Planner::set_prior`] holds a NaN or infinite component.
+    #[error("planner prior: action {index} is not finite ({action:?})")]
+    PriorNotFinite {
+        /// Index of the first bad action in the prior.
+        index: usize,
+        /// The action.
+        action: Action,
     },
 }
 
@@ -67,8 +87,18 @@ pub trait Planner {
         world: &World<'_>,
         target: &Target,
     ) -> Result<&Plan, PlanError>;
-    /// Forgets the warm start (e.g. at the start of an episode).
+    /// Forgets the warm start (e.g. at the start of an episode), and a prior not yet used.
     fn reset(&mut self);
+    /// The next [`Planner::plan`] call also considers `prior` — an action sequence of the planner's
+    /// horizon, e.g. a learned policy's proposal, as TD-MPC seeds its planner with its policy — as
+    /// an initial sequence; components are clamped to `[-1, 1]`. It is used by that one call and
+    /// then forgotten (also when the call fails). The single-start planners start from whichever of
+    /// the usual start (the shifted previous solution, or zeros) and the prior has the lower cost
+    /// under that step's weights and world (ties: the usual start); [`MultiStart`] adds it as one
+    /// more start. A prior of the wrong length or with a non-finite component makes that `plan`
+    /// call fail with [`PlanError::PriorLength`] / [`PlanError::PriorNotFinite`] rather than being
+    /// ignored, so that a caller's horizon mismatch cannot go unnoticed.
+    fn set_prior(&mut self, prior: &[Action]);
     /// Short name for logs (`mpc`, `gradcem`, `mppi`, `multistart`).
     fn name(&self) -> &'static str;
 }

@@ -37,6 +37,9 @@ struct Core<M> {
     weights: CostWeights,
     plan: Plan,
     prev: Vec<Action>,
+    /// The pending prior of [`Planner::set_prior`] (clamped), valid while `has_prior`.
+    prior: Vec<Action>,
+    has_prior: bool,
 }
 
 impl<M: EgoModel> Core<M> {
@@ -52,7 +55,46 @@ impl<M: EgoModel> Core<M> {
             weights: CostWeights::thesis_mpc(),
             plan: Plan::default(),
             prev: Vec::new(),
+            prior: Vec::new(),
+            has_prior: false,
         })
+    }
+
+    /// Stores a prior for the next plan (clamped to `[-1, 1]`; NaN stays NaN and fails there).
+    fn set_prior(&mut self, prior: &[Action]) {
+        self.prior.clear();
+        self.prior
+            .extend(prior.iter().map(|a| a.map(|x| x.clamp(-1.0, 1.0))));
+        self.has_prior = true;
+    }
+
+    /// Forgets the warm start and a pending prior.
+    fn reset(&mut self) {
+        self.prev.clear();
+        self.has_prior = false;
+    }
+
+    /// Takes the pending prior (it is forgotten now, whatever follows): `Ok(true)` when one of
+    /// length `horizon` with finite components is waiting in `self.prior`.
+    fn take_prior(&mut self, horizon: usize) -> Result<bool, PlanError> {
+        if !std::mem::take(&mut self.has_prior) {
+            return Ok(false);
+        }
+        if self.prior.len() != horizon {
+            return Err(PlanError::PriorLength {
+                expected: horizon,
+                got: self.prior.len(),
+            });
+        }
+        if let Some((index, &action)) = self
+            .prior
+            .iter()
+            .enumerate()
+            .find(|(_, a)| !a.iter().all(|x| x.is_finite()))
+        {
+            return Err(PlanError::PriorNotFinite { index, action });
+        }
+        Ok(true)
     }
 
     /// Picks this step's weights and prepares the engine.
@@ -83,6 +125,28 @@ impl<M: EgoModel> Core<M> {
         } else {
             out.resize(horizon, [0.0; 2]);
         }
+    }
+
+    /// The single-start planners' initial sequence: [`Core::initial`], replaced by the prior when
+    /// one is given (`use_prior`, see [`Core::take_prior`]) and its cost under the prepared engine
+    /// is strictly lower.
+    fn initial_or_prior(
+        &mut self,
+        state: &State,
+        horizon: usize,
+        warm: bool,
+        use_prior: bool,
+        out: &mut Vec<Action>,
+    ) -> Result<(), PlanError> {
+        self.initial(horizon, warm, out);
+        if use_prior {
+            let own = self.engine.cost(&self.model, state, out)?;
+            let prior = self.engine.cost(&self.model, state, &self.prior)?;
+            if prior < own {
+                out.clone_from(&self.prior);
+            }
+        }
+        Ok(())
     }
 
     /// Fills the plan for the chosen actions (trajectory, cost, breakdown) and remembers them.
@@ -129,7 +193,8 @@ pub struct MpcConfig {
     pub lr: f64,
     /// Gradient-norm clip (≤ 0 disables).
     pub clip_norm: f64,
-    /// Start from the previous solution shifted by one step (else zeros every step).
+    /// Start from the previous solution shifted by one step (else zeros every step); a cheaper prior
+    /// of [`Planner::set_prior`] replaces either.
     pub warm_start: bool,
     /// Adam's moments.
     pub adam: AdamConfig,
@@ -197,9 +262,15 @@ impl<M: EgoModel> Planner for GradientMpc<M> {
         world: &World<'_>,
         target: &Target,
     ) -> Result<&Plan, PlanError> {
+        let use_prior = self.core.take_prior(self.cfg.horizon)?;
         self.core.prepare(state, world, target)?;
-        self.core
-            .initial(self.cfg.horizon, self.cfg.warm_start, &mut self.actions);
+        self.core.initial_or_prior(
+            state,
+            self.cfg.horizon,
+            self.cfg.warm_start,
+            use_prior,
+            &mut self.actions,
+        )?;
         self.opt.run(
             &mut self.core.engine,
             &self.core.model,
@@ -214,7 +285,11 @@ impl<M: EgoModel> Planner for GradientMpc<M> {
     }
 
     fn reset(&mut self) {
-        self.core.prev.clear();
+        self.core.reset();
+    }
+
+    fn set_prior(&mut self, prior: &[Action]) {
+        self.core.set_prior(prior);
     }
 
     fn name(&self) -> &'static str {
@@ -243,7 +318,8 @@ pub struct GradCemConfig {
     pub lr: f64,
     /// Gradient-norm clip.
     pub clip_norm: f64,
-    /// Centre the first distribution on the shifted previous solution (else zeros).
+    /// Centre the first distribution on the shifted previous solution (else zeros); a cheaper prior
+    /// of [`Planner::set_prior`] replaces either.
     pub warm_start: bool,
     /// RNG seed (ChaCha8); the stream continues across control steps, so an episode is reproducible.
     pub seed: u64,
@@ -342,8 +418,10 @@ impl<M: EgoModel> Planner for GradCem<M> {
     ) -> Result<&Plan, PlanError> {
         let c = self.cfg;
         let t = c.horizon;
+        let use_prior = self.core.take_prior(t)?;
         self.core.prepare(state, world, target)?;
-        self.core.initial(t, c.warm_start, &mut self.mean);
+        self.core
+            .initial_or_prior(state, t, c.warm_start, use_prior, &mut self.mean)?;
         self.std.clear();
         self.std.resize(t, [c.init_std; 2]);
         self.pop.resize(c.population * t, [0.0; 2]);
@@ -405,7 +483,11 @@ impl<M: EgoModel> Planner for GradCem<M> {
     }
 
     fn reset(&mut self) {
-        self.core.prev.clear();
+        self.core.reset();
+    }
+
+    fn set_prior(&mut self, prior: &[Action]) {
+        self.core.set_prior(prior);
     }
 
     fn name(&self) -> &'static str {
@@ -427,7 +509,8 @@ pub struct MppiConfig {
     /// Temperature λ of the exponential weights, in cost units (the thesis weights give costs of order
     /// 10³–10⁴ per horizon, differences between samples of order 10–10²).
     pub temperature: f64,
-    /// Centre on the shifted previous solution.
+    /// Centre on the shifted previous solution (else zeros); a cheaper prior of
+    /// [`Planner::set_prior`] replaces either.
     pub warm_start: bool,
     /// RNG seed (ChaCha8).
     pub seed: u64,
@@ -499,8 +582,10 @@ impl<M: EgoModel> Planner for Mppi<M> {
     ) -> Result<&Plan, PlanError> {
         let c = self.cfg;
         let t = c.horizon;
+        let use_prior = self.core.take_prior(t)?;
         self.core.prepare(state, world, target)?;
-        self.core.initial(t, c.warm_start, &mut self.mean);
+        self.core
+            .initial_or_prior(state, t, c.warm_start, use_prior, &mut self.mean)?;
         self.samples.resize(c.samples * t, [0.0; 2]);
         self.costs.resize(c.samples, 0.0);
         for _ in 0..c.iterations {
@@ -540,7 +625,11 @@ impl<M: EgoModel> Planner for Mppi<M> {
     }
 
     fn reset(&mut self) {
-        self.core.prev.clear();
+        self.core.reset();
+    }
+
+    fn set_prior(&mut self, prior: &[Action]) {
+        self.core.set_prior(prior);
     }
 
     fn name(&self) -> &'static str {
@@ -573,8 +662,8 @@ impl Default for MultiStartConfig {
 }
 
 /// Gradient MPC from several initial sequences — the shifted previous solution (if any), zeros,
-/// the configured constants and random sequences — keeping the lowest final cost (ties: the earlier
-/// start). Costs `starts × n` gradient evaluations per control step.
+/// the configured constants, random sequences and last the prior of [`Planner::set_prior`] (if
+/// any) — keeping the lowest final cost (ties: the earlier start). Costs `starts × n` gradient evaluations per control step.
 pub struct MultiStart<M> {
     core: Core<M>,
     cfg: MultiStartConfig,
@@ -624,14 +713,20 @@ impl<M: EgoModel> Planner for MultiStart<M> {
     ) -> Result<&Plan, PlanError> {
         let m = self.cfg.mpc;
         let t = m.horizon;
+        let use_prior = self.core.take_prior(t)?;
         self.core.prepare(state, world, target)?;
         let has_warm = m.warm_start && self.core.prev.len() == t;
-        let n_starts =
-            usize::from(has_warm) + 1 + self.cfg.constant_starts.len() + self.cfg.random_starts;
+        let n_starts = usize::from(has_warm)
+            + 1
+            + self.cfg.constant_starts.len()
+            + self.cfg.random_starts
+            + usize::from(use_prior);
         let mut best_cost = f64::INFINITY;
         for s in 0..n_starts {
             let idx = s - usize::from(has_warm);
-            if s == 0 && has_warm {
+            if use_prior && s == n_starts - 1 {
+                self.cand.clone_from(&self.core.prior);
+            } else if s == 0 && has_warm {
                 self.core.initial(t, true, &mut self.cand);
             } else if idx == 0 {
                 self.cand.clear();
@@ -671,10 +766,242 @@ impl<M: EgoModel> Planner for MultiStart<M> {
     }
 
     fn reset(&mut self) {
-        self.core.prev.clear();
+        self.core.reset();
+    }
+
+    fn set_prior(&mut self, prior: &[Action]) {
+        self.core.set_prior(prior);
     }
 
     fn name(&self) -> &'static str {
         "multistart"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tarmac_cost::{Bev, KinematicBicycle, channel};
+
+    /// An all-road 12 × 192 × 192 frame: only the target, the jerk terms and the road's weight
+    /// shape the cost.
+    fn open_road() -> Bev {
+        let (h, w) = (192, 192);
+        let mut bev = Bev::zeros(12, h, w, 0.2).expect("frame");
+        bev.data_mut()[channel::ROAD * h * w..(channel::ROAD + 1) * h * w].fill(1);
+        bev
+    }
+
+    const STATE: State = [0.0, 0.0, 0.0, 3.0];
+    const TARGET: Target = Target {
+        x: 8.0,
+        y: 1.5,
+        yaw: Some(0.2),
+    };
+
+    fn mpc(iterations: usize) -> GradientMpc<KinematicBicycle> {
+        GradientMpc::new(
+            KinematicBicycle::default(),
+            CostParams::default(),
+            Box::new(ConstantWeights(CostWeights::thesis_mpc())),
+            MpcConfig {
+                iterations,
+                warm_start: false,
+                ..MpcConfig::default()
+            },
+        )
+        .expect("planner")
+    }
+
+    /// A good prior: the converged gradient-MPC solution of the scene.
+    fn good_prior(bev: &Bev) -> Vec<Action> {
+        let mut p = mpc(300);
+        p.plan(&STATE, &World::Repeated(bev.view()), &TARGET)
+            .expect("plan")
+            .actions
+            .clone()
+    }
+
+    fn plan_of(p: &mut dyn Planner, bev: &Bev) -> Plan {
+        p.plan(&STATE, &World::Repeated(bev.view()), &TARGET)
+            .expect("plan")
+            .clone()
+    }
+
+    /// A planner started from a good prior ends lower than from its own start, with few
+    /// iterations; the prior is forgotten after one call.
+    fn prior_helps_and_is_forgotten(make: &dyn Fn() -> Box<dyn Planner>) {
+        let bev = open_road();
+        let prior = good_prior(&bev);
+        let plain = plan_of(make().as_mut(), &bev);
+        let mut p = make();
+        p.set_prior(&prior);
+        let primed = plan_of(p.as_mut(), &bev);
+        assert!(
+            primed.cost < plain.cost - 1.0,
+            "{}: prior {} vs plain {}",
+            p.name(),
+            primed.cost,
+            plain.cost
+        );
+        // Second call: no prior, no warm start (MPC) or the warm start of the primed plan; for the
+        // cold-start MPC it must equal the plain plan exactly.
+        if p.name() == "mpc" {
+            assert_eq!(plan_of(p.as_mut(), &bev), plain);
+        }
+    }
+
+    #[test]
+    fn mpc_prior_helps_and_is_forgotten() {
+        prior_helps_and_is_forgotten(&|| Box::new(mpc(2)));
+    }
+
+    #[test]
+    fn gradcem_prior_helps() {
+        prior_helps_and_is_forgotten(&|| {
+            Box::new(
+                GradCem::new(
+                    KinematicBicycle::default(),
+                    CostParams::default(),
+                    Box::new(ConstantWeights(CostWeights::thesis_mpc())),
+                    GradCemConfig {
+                        population: 4,
+                        cem_iterations: 1,
+                        grad_iterations: 1,
+                        elites: 2,
+                        ..GradCemConfig::default()
+                    },
+                )
+                .expect("planner"),
+            )
+        });
+    }
+
+    #[test]
+    fn mppi_prior_helps() {
+        prior_helps_and_is_forgotten(&|| {
+            Box::new(
+                Mppi::new(
+                    KinematicBicycle::default(),
+                    CostParams::default(),
+                    Box::new(ConstantWeights(CostWeights::thesis_mpc())),
+                    MppiConfig {
+                        samples: 16,
+                        iterations: 1,
+                        ..MppiConfig::default()
+                    },
+                )
+                .expect("planner"),
+            )
+        });
+    }
+
+    #[test]
+    fn multistart_prior_is_one_more_start() {
+        prior_helps_and_is_forgotten(&|| {
+            Box::new(
+                MultiStart::new(
+                    KinematicBicycle::default(),
+                    CostParams::default(),
+                    Box::new(ConstantWeights(CostWeights::thesis_mpc())),
+                    MultiStartConfig {
+                        mpc: MpcConfig {
+                            iterations: 2,
+                            ..MpcConfig::default()
+                        },
+                        constant_starts: vec![[1.0, 0.0]],
+                        ..MultiStartConfig::default()
+                    },
+                )
+                .expect("planner"),
+            )
+        });
+    }
+
+    /// A prior costlier than zeros is not chosen: the plan is the plain plan, bit for bit.
+    #[test]
+    fn worse_prior_is_not_chosen() {
+        let bev = open_road();
+        let plain = plan_of(&mut mpc(2), &bev);
+        let mut p = mpc(2);
+        let bad = vec![[-1.0, -1.0]; 10];
+        let world = World::Repeated(bev.view());
+        p.core.prepare(&STATE, &world, &TARGET).expect("prepare");
+        let zeros = p.core.engine.cost(&p.core.model, &STATE, &[[0.0; 2]; 10]);
+        let worse = p.core.engine.cost(&p.core.model, &STATE, &bad);
+        assert!(worse.expect("cost") > zeros.expect("cost"));
+        p.set_prior(&bad);
+        assert_eq!(plan_of(&mut p, &bev), plain);
+    }
+
+    /// Components are clamped to [-1, 1] before use.
+    #[test]
+    fn prior_is_clamped() {
+        let bev = open_road();
+        let mut a = mpc(2);
+        a.set_prior(&[[4.0, 0.0]; 10]);
+        let mut b = mpc(2);
+        b.set_prior(&[[1.0, 0.0]; 10]);
+        let (pa, pb) = (plan_of(&mut a, &bev), plan_of(&mut b, &bev));
+        assert_eq!(pa, pb);
+        assert_ne!(
+            pa,
+            plan_of(&mut mpc(2), &bev),
+            "the full-throttle prior is used"
+        );
+    }
+
+    /// A prior of the wrong length or with NaN fails that call only; reset drops a pending prior.
+    #[test]
+    fn bad_priors_fail_once() {
+        let bev = open_road();
+        let world = World::Repeated(bev.view());
+        let mut p = mpc(2);
+        p.set_prior(&[[0.0; 2]; 3]);
+        assert_eq!(
+            p.plan(&STATE, &world, &TARGET).unwrap_err(),
+            PlanError::PriorLength {
+                expected: 10,
+                got: 3
+            }
+        );
+        assert!(p.plan(&STATE, &world, &TARGET).is_ok());
+        let mut nan = vec![[0.0; 2]; 10];
+        nan[4][1] = f64::NAN;
+        p.set_prior(&nan);
+        let e = p.plan(&STATE, &world, &TARGET).unwrap_err();
+        assert!(
+            matches!(e, PlanError::PriorNotFinite { index: 4, .. }),
+            "{e}"
+        );
+        p.set_prior(&[[0.0; 2]; 3]);
+        p.reset();
+        assert!(p.plan(&STATE, &world, &TARGET).is_ok());
+        for mut q in [
+            Box::new(
+                Mppi::new(
+                    KinematicBicycle::default(),
+                    CostParams::default(),
+                    Box::new(ConstantWeights(CostWeights::thesis_mpc())),
+                    MppiConfig::default(),
+                )
+                .expect("planner"),
+            ) as Box<dyn Planner>,
+            Box::new(
+                MultiStart::new(
+                    KinematicBicycle::default(),
+                    CostParams::default(),
+                    Box::new(ConstantWeights(CostWeights::thesis_mpc())),
+                    MultiStartConfig::default(),
+                )
+                .expect("planner"),
+            ),
+        ] {
+            q.set_prior(&[[0.0; 2]; 11]);
+            assert!(matches!(
+                q.plan(&STATE, &world, &TARGET),
+                Err(PlanError::PriorLength { got: 11, .. })
+            ));
+        }
     }
 }
