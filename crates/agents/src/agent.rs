@@ -37,14 +37,18 @@
 //!   throttle again (a local optimum like thesis Fig. 5.8); when the ego stands and last braked,
 //!   the planner starts from zeros.
 //!
+//! An [`ActionPrior`] ([`PlannerAgent::with_prior`]) may propose the planner's initial sequence
+//! each step (a learned policy's: "policy + MPC", issue #9); the planner keeps it where it costs
+//! less than its own warm start ([`Planner::set_prior`]).
+//!
 //! The target rule ([`route_target`], [`target_in_ego_frame`]) and the speed governor and steer
 //! limit ([`governed_control`], [`steer_limit`]) are public functions, so that an agent that is
 //! not a planner (the learned policy of `tarmac-learn`) drives with exactly the same layers.
 
 use tarmac_bev::{BevConfig, BevFrame};
 use tarmac_cost::{
-    BevView, CostParams, KinematicBicycle, Situation, SituationalWeights, Target, WeightContext,
-    World, wrap_angle,
+    BevView, CostParams, KinematicBicycle, Situation, SituationalWeights, State, Target,
+    WeightContext, World, wrap_angle,
 };
 use tarmac_plan::{
     GradCem, GradCemConfig, GradientMpc, MpcConfig, Mppi, MppiConfig, Plan, Planner,
@@ -194,6 +198,8 @@ pub struct AgentStats {
     pub failures: u64,
     /// Steps planned with each situation's weights: drive, stop at red, turn.
     pub situations: [u64; 3],
+    /// Steps on which the [`ActionPrior`] offered the planner a sequence.
+    pub prior_steps: u64,
 }
 
 /// What a recorder sees after each control step (for GIFs and timelapses).
@@ -229,10 +235,14 @@ pub struct PlannerAgent {
     cfg: AgentConfig,
     /// Predicts the horizon's frames; without it the planner sees the last frame repeated.
     predictor: Option<Box<dyn WorldPredictor>>,
+    /// Proposes the planner's initial sequence each step (issue #9's policy prior).
+    prior: Option<Box<dyn ActionPrior>>,
     /// The name the agent reports when it is not its planner's.
     name: Option<&'static str>,
     /// The predictor's frames, `T × C × H × W`.
     predicted: Vec<u8>,
+    /// The prior's sequence, `T` actions.
+    prior_seq: Vec<[f64; 2]>,
     /// A copy of the planner's weight rule, to report the situation of each step.
     rule: RouteSituationalWeights,
     planner: Box<dyn Planner + Send>,
@@ -263,6 +273,29 @@ pub trait WorldPredictor: Send {
         current: &BevView<'_>,
         horizon: usize,
         out: &mut Vec<u8>,
+    ) -> Result<bool, AgentError>;
+}
+
+/// Proposes an initial action sequence for the planner each control step (SPEC §5 hybrids; the
+/// policy prior of issue #9: "policy + MPC", the policy's sequence as the planner's initialisation,
+/// as TD-MPC seeds its planner with its policy). Implemented by the learned policy in
+/// `tarmac-learn`; this crate only calls it.
+pub trait ActionPrior: Send {
+    /// Called every control step, after the standstill restart and before planning, with the
+    /// simulator world, the planner's start state in the ego frame (`[0, 0, 0, v]`), the target
+    /// in the ego frame, the step's desired speed (m/s) and the planner's horizon. Writes
+    /// `horizon` model actions `(acc, steer)` into `out` and returns `true`; the planner then
+    /// starts from them where they cost less than its own start ([`Planner::set_prior`]). Returns
+    /// `false` when it has nothing to offer. A sequence of another length fails the step (the agent
+    /// brakes and counts a failure).
+    fn propose(
+        &mut self,
+        world: &SimWorld,
+        state: &State,
+        target: &Target,
+        desired_speed: f64,
+        horizon: usize,
+        out: &mut Vec<[f64; 2]>,
     ) -> Result<bool, AgentError>;
 }
 
@@ -372,6 +405,7 @@ impl std::fmt::Debug for PlannerAgent {
         f.debug_struct("PlannerAgent")
             .field("cfg", &self.cfg)
             .field("predictor", &self.predictor.is_some())
+            .field("prior", &self.prior.is_some())
             .field("stats", &self.stats)
             .finish_non_exhaustive()
     }
@@ -417,8 +451,10 @@ impl PlannerAgent {
         Ok(PlannerAgent {
             cfg,
             predictor: None,
+            prior: None,
             name: None,
             predicted: Vec::new(),
+            prior_seq: Vec::new(),
             rule,
             planner,
             view: None,
@@ -438,13 +474,23 @@ impl PlannerAgent {
     }
 
     /// Plans against `predictor`'s frames instead of the last frame repeated (SPEC §5), and
-    /// reports itself as `name`.
+    /// reports itself as `name` (combines with [`PlannerAgent::with_prior`]: the name given last
+    /// is reported).
     pub fn with_predictor(
         mut self,
         name: &'static str,
         predictor: Box<dyn WorldPredictor>,
     ) -> PlannerAgent {
         self.predictor = Some(predictor);
+        self.name = Some(name);
+        self
+    }
+
+    /// Offers the planner `prior`'s sequence as an initial sequence each step ([`ActionPrior`]),
+    /// and reports itself as `name`. Combines with [`PlannerAgent::with_predictor`]; of the two
+    /// names, the one given last is reported.
+    pub fn with_prior(mut self, name: &'static str, prior: Box<dyn ActionPrior>) -> PlannerAgent {
+        self.prior = Some(prior);
         self.name = Some(name);
         self
     }
@@ -496,6 +542,19 @@ impl PlannerAgent {
             // At rest a braking plan has no gradient through the speed (`max(0, v + a·dt)` is flat
             // for `a < 0`), so a warm start from it could never find the throttle again.
             self.planner.reset();
+        }
+        if let Some(prior) = self.prior.as_mut()
+            && prior.propose(
+                world,
+                &state,
+                &target,
+                v_des,
+                PLAN_HORIZON,
+                &mut self.prior_seq,
+            )?
+        {
+            self.planner.set_prior(&self.prior_seq);
+            self.stats.prior_steps += 1;
         }
         let Some(view) = self.view.as_ref() else {
             return Ok(Control::BRAKE);
@@ -581,6 +640,113 @@ impl Agent for PlannerAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Offers `len` actions `(acc, 0)` every step and counts the calls.
+    struct ConstantPrior {
+        acc: f64,
+        len: usize,
+        calls: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    }
+
+    impl ActionPrior for ConstantPrior {
+        fn propose(
+            &mut self,
+            _world: &SimWorld,
+            state: &State,
+            target: &Target,
+            desired_speed: f64,
+            horizon: usize,
+            out: &mut Vec<[f64; 2]>,
+        ) -> Result<bool, AgentError> {
+            assert_eq!(state[..3], [0.0; 3], "the start state is in the ego frame");
+            assert!(target.x > 0.0 && desired_speed > 0.0 && horizon == PLAN_HORIZON);
+            self.calls
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            out.clear();
+            out.resize(self.len, [self.acc, 0.0]);
+            Ok(true)
+        }
+    }
+
+    /// Drives `steps` steps on a Town01 route without traffic; returns the agent and each step's
+    /// planned sequence.
+    fn drive(prior: Option<ConstantPrior>, steps: usize) -> (PlannerAgent, Vec<Vec<[f64; 2]>>) {
+        use std::sync::{Arc, Mutex, OnceLock};
+        use tarmac_map::RoadNetwork;
+        use tarmac_route::RoutePlanner;
+        use tarmac_sim::roads::Roads;
+        use tarmac_sim::scenario::Scenario;
+        static TOWN: OnceLock<(Arc<Roads>, Route)> = OnceLock::new();
+        let (roads, route) = TOWN.get_or_init(|| {
+            let net = Arc::new(
+                RoadNetwork::from_file(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/../../assets/maps/Town01.xodr"
+                ))
+                .expect("Town01"),
+            );
+            let route = RoutePlanner::new(Arc::clone(&net))
+                .sample_route(0, 300.0, 800.0)
+                .expect("route");
+            (Arc::new(Roads::new(net)), route)
+        });
+        let scenario = Scenario {
+            vehicles: Some(0),
+            pedestrians: Some(0),
+            ..Scenario::default()
+        };
+        let mut world =
+            SimWorld::new(Arc::clone(roads), &scenario, 7, Some(route.clone())).expect("world");
+        let mut agent =
+            PlannerAgent::new(AgentConfig::new(PlannerKind::Mpc).expect("config")).expect("agent");
+        if let Some(p) = prior {
+            agent = agent.with_prior("mpc-prior", Box::new(p));
+        }
+        let plans = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&plans);
+        agent.set_recorder(Box::new(move |s: &Snapshot<'_>| {
+            sink.lock().expect("lock").push(s.plan.actions.clone());
+        }));
+        for _ in 0..steps {
+            let obs = Observation::of(&world).expect("observation");
+            let control = agent.act(&obs);
+            world.step(control);
+        }
+        agent.clear_recorder();
+        let plans = std::mem::take(&mut *plans.lock().expect("lock"));
+        (agent, plans)
+    }
+
+    /// The prior is asked every step, reaches the planner (the plans change) and is counted; a
+    /// prior of the wrong length fails the steps.
+    #[test]
+    fn action_prior_is_asked_each_step_and_reaches_the_planner() {
+        let calls = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let prior = |acc, len| ConstantPrior {
+            acc,
+            len,
+            calls: std::sync::Arc::clone(&calls),
+        };
+        let (plain, plain_plans) = drive(None, 4);
+        let (primed, primed_plans) = drive(Some(prior(1.0, PLAN_HORIZON)), 4);
+        assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 4);
+        assert_eq!(primed.stats().prior_steps, 4);
+        assert_eq!(plain.stats().prior_steps, 0);
+        assert_eq!(primed.stats().failures, 0, "{:?}", primed.last_error());
+        assert_eq!(primed.name(), "mpc-prior");
+        assert_eq!(plain_plans.len(), 4);
+        assert_ne!(
+            plain_plans[0], primed_plans[0],
+            "the full-throttle prior beats zeros from a standstill and changes the plan"
+        );
+        let (bad, _) = drive(Some(prior(0.5, 3)), 2);
+        assert_eq!(bad.stats().failures, 2);
+        assert!(
+            bad.last_error().is_some_and(|e| e.contains("prior")),
+            "{:?}",
+            bad.last_error()
+        );
+    }
 
     /// A target ahead and to the left of a rotated ego lands at positive x and y in its frame.
     #[test]

@@ -19,8 +19,9 @@ pub mod view;
 pub mod weights;
 
 pub use agent::{
-    AgentConfig, AgentStats, PLAN_HORIZON, PlannerAgent, PlannerKind, Recorder, Snapshot,
-    TargetMode, WorldPredictor, governed_control, route_target, steer_limit, target_in_ego_frame,
+    ActionPrior, AgentConfig, AgentStats, PLAN_HORIZON, PlannerAgent, PlannerKind, Recorder,
+    Snapshot, TargetMode, WorldPredictor, governed_control, route_target, steer_limit,
+    target_in_ego_frame,
 };
 pub use error::AgentError;
 pub use script::ScriptedActors;
