@@ -20,6 +20,7 @@
 //! Backends: burn's `flex` CPU backend with autodiff by default; `cuda` / `wgpu` cargo features
 //! add burn's GPU backends (they compile without a GPU).
 
+pub mod agents;
 pub mod atomic;
 pub mod collect;
 pub mod data;
@@ -27,6 +28,7 @@ pub mod error;
 pub mod eval;
 pub mod model;
 pub mod plot;
+pub mod policy;
 pub mod residual;
 pub mod tensor_cost;
 pub mod train;

@@ -17,6 +17,52 @@ use tarmac_cost::{BevView, CostParams, CostWeights};
 use crate::error::{LearnError, Result};
 use crate::model::BurnBicycle;
 
+/// The pixel centres of an `h × w` frame at `res` m/px in the ego frame (SPEC §1: the ego's
+/// reference point at the middle of the bottom edge, x forward, y left): `(ahead, left)`, each
+/// `[1, h·w]` in metres, row-major.
+pub fn pixel_offsets(h: usize, w: usize, res: f64, device: &Device) -> (Tensor<2>, Tensor<2>) {
+    let mut fwd = Vec::with_capacity(h * w);
+    let mut left = Vec::with_capacity(h * w);
+    for i in 0..h {
+        for j in 0..w {
+            fwd.push(((h as f64 - 0.5 - i as f64) * res) as f32);
+            left.push(((w as f64 / 2.0 - 0.5 - j as f64) * res) as f32);
+        }
+    }
+    let row = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [1, h * w]), device);
+    (row(fwd), row(left))
+}
+
+/// `Σ_px H·M` for poses `[x, y, yaw, v]` (each `[B, 1]`) over the pixels at `offsets`
+/// ([`pixel_offsets`]) against weighted maps `map` (`[1, P]` shared or `[B, P]` per sample),
+/// `[B]`: the heatmap `H = (L·G)^α` of SPEC §4 in each pose's frame.
+pub fn heatmap_dot(
+    params: &CostParams,
+    offsets: [&Tensor<2>; 2],
+    pose: [Tensor<2>; 4],
+    map: Tensor<2>,
+) -> Tensor<1> {
+    let hp = &params.heatmap;
+    let [x, y, yaw, v] = pose;
+    let dx = offsets[0].clone() - x;
+    let dy = offsets[1].clone() - y;
+    let (c, s) = (yaw.clone().cos(), yaw.sin());
+    let a_long = c.clone() * dx.clone() + s.clone() * dy.clone();
+    let a_lat = c * dy - s * dx;
+    let d_lat = v
+        .clone()
+        .mul_scalar(hp.k_lat_v)
+        .add_scalar(hp.k_lat * hp.width + hp.b_lat + hp.b_lat_v);
+    let d_long = v
+        .mul_scalar(hp.k_long_v)
+        .add_scalar(hp.k_long * hp.length + hp.b_long + hp.b_long_v);
+    let l = relu((d_lat.clone() - a_lat.abs()) / d_lat.sub_scalar(hp.width / 2.0));
+    let g = ((d_long.clone() - a_long.abs()) / d_long.sub_scalar(hp.length / 2.0)).clamp(0.0, 1.0);
+    let heat = (l * g).powf_scalar(hp.alpha);
+    let [b, _] = heat.dims();
+    (heat * map).sum_dim(1).reshape([b])
+}
+
 /// The cost over fixed frames, for batches of action sequences.
 #[derive(Debug, Clone)]
 pub struct TensorCost {
@@ -58,14 +104,7 @@ impl TensorCost {
                 ),
             });
         }
-        let mut fwd = Vec::with_capacity(h * w);
-        let mut left = Vec::with_capacity(h * w);
-        for i in 0..h {
-            for j in 0..w {
-                fwd.push(((h as f64 - 0.5 - i as f64) * res) as f32);
-                left.push(((w as f64 / 2.0 - 0.5 - j as f64) * res) as f32);
-            }
-        }
+        let (fwd, left) = pixel_offsets(h, w, res, device);
         let row = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [1, h * w]), device);
         let maps = frames
             .iter()
@@ -82,8 +121,8 @@ impl TensorCost {
             })
             .collect();
         Ok(Self {
-            fwd: row(fwd),
-            left: row(left),
+            fwd,
+            left,
             maps,
             params,
             weights: weights.clone(),
@@ -100,26 +139,13 @@ impl TensorCost {
         yaw: Tensor<2>,
         v: Tensor<2>,
     ) -> Tensor<1> {
-        let hp = &self.params.heatmap;
-        let dx = self.fwd.clone() - x;
-        let dy = self.left.clone() - y;
-        let (c, s) = (yaw.clone().cos(), yaw.sin());
-        let a_long = c.clone() * dx.clone() + s.clone() * dy.clone();
-        let a_lat = c * dy - s * dx;
-        let d_lat = v
-            .clone()
-            .mul_scalar(hp.k_lat_v)
-            .add_scalar(hp.k_lat * hp.width + hp.b_lat + hp.b_lat_v);
-        let d_long = v
-            .mul_scalar(hp.k_long_v)
-            .add_scalar(hp.k_long * hp.length + hp.b_long + hp.b_long_v);
-        let l = relu((d_lat.clone() - a_lat.abs()) / d_lat.sub_scalar(hp.width / 2.0));
-        let g =
-            ((d_long.clone() - a_long.abs()) / d_long.sub_scalar(hp.length / 2.0)).clamp(0.0, 1.0);
-        let heat = (l * g).powf_scalar(hp.alpha);
         let map = &self.maps[if self.maps.len() == 1 { 0 } else { t - 1 }];
-        let [b, _] = heat.dims();
-        (heat * map.clone()).sum_dim(1).reshape([b])
+        heatmap_dot(
+            &self.params,
+            [&self.fwd, &self.left],
+            [x, y, yaw, v],
+            map.clone(),
+        )
     }
 
     /// The total cost `[B]` of `actions [B, T, 2]` from `start [B, 4]` through `ego` (step `dt`)

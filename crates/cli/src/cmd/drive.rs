@@ -66,7 +66,7 @@ pub fn make_agent(name: &str, seed: u64) -> Result<Box<dyn Agent>> {
     if name == "expert" {
         return Ok(Box::new(Expert::new()));
     }
-    if let Some(built) = tarmac_learn::world::make_learned_agent(name, seed) {
+    if let Some(built) = tarmac_learn::agents::make_learned_agent(name, seed) {
         return Ok(built?);
     }
     match tarmac_agents::make_agent(name, &tarmac_agents::AgentContext { seed }) {
@@ -74,7 +74,7 @@ pub fn make_agent(name: &str, seed: u64) -> Result<Box<dyn Agent>> {
         None => bail!(
             "unknown agent '{name}' (available: expert, {}, {})",
             tarmac_agents::agent_names().join(", "),
-            tarmac_learn::world::LEARNED_AGENTS.join(", ")
+            tarmac_learn::agents::LEARNED_AGENTS.join(", ")
         ),
     }
 }

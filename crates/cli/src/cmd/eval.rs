@@ -90,10 +90,10 @@ fn registry() -> AgentRegistry {
             }
         });
     }
-    for &name in tarmac_learn::world::LEARNED_AGENTS {
+    for &name in tarmac_learn::agents::LEARNED_AGENTS {
         registry.register(
             name,
-            move |ctx| match tarmac_learn::world::make_learned_agent(name, ctx.episode_seed) {
+            move |ctx| match tarmac_learn::agents::make_learned_agent(name, ctx.episode_seed) {
                 Some(built) => built.map_err(|e| e.to_string()),
                 None => Err(format!("unknown agent '{name}'")),
             },

@@ -2,6 +2,8 @@
 //! model (Adam on the unrolled L1 loss of thesis eq. 4.13–4.17), with a progress bar.
 //! `tarmac train world --data DIR --out DIR [--config FILE.toml] [--resume]`: train the world
 //! model (the conditional VAE of thesis Fig. 4.3 on the unrolled BCE + β·KL loss).
+//! `tarmac train policy --data DIR --out DIR [--config FILE.toml] [--resume]`: train the policy
+//! network through the differentiable cost (thesis eq. 5.15–5.16) on a `collect world` dataset.
 
 use std::path::PathBuf;
 
@@ -19,6 +21,36 @@ pub enum TrainCommand {
     /// Train the world model (conditional VAE over BEV frames) on a dataset from
     /// `tarmac collect world`.
     World(TrainWorldArgs),
+    /// Train the policy network through the cost (cost, cost + BC or BC) on a dataset from
+    /// `tarmac collect world`, with the frozen ego and world models.
+    Policy(TrainPolicyArgs),
+}
+
+/// Arguments of `tarmac train policy`.
+#[derive(Args)]
+pub struct TrainPolicyArgs {
+    /// Dataset directory (with manifest.json) from `tarmac collect world`; the samples the frozen
+    /// world model makes of it are cached in DATA/policy-cache/.
+    #[arg(long)]
+    data: PathBuf,
+    /// Output directory: policy.json, policy.safetensors, training.json, loss.png, checkpoint/.
+    #[arg(long)]
+    out: PathBuf,
+    /// Training configuration (TOML; fields loss = "cost"|"cost+bc"|"bc", world_model, hidden,
+    /// layers, batch_size, learning_rate, steps, val_every, val_samples, cost_scale, bc_weight,
+    /// seed, [samples] horizon/every/seed); defaults otherwise.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue from OUT/checkpoint (same configuration; more steps allowed).
+    #[arg(long)]
+    resume: bool,
+    /// Compute device: flex (CPU, always), or cuda / wgpu in builds with
+    /// `--features tarmac-learn/cuda` / `tarmac-learn/wgpu`.
+    #[arg(long, default_value = "flex")]
+    device: String,
+    /// Print the training report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Arguments of `tarmac train world`.
@@ -77,7 +109,73 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
     match cmd {
         TrainCommand::Ego(args) => ego(args),
         TrainCommand::World(args) => world(args),
+        TrainCommand::Policy(args) => policy(args),
     }
+}
+
+fn policy(args: TrainPolicyArgs) -> anyhow::Result<()> {
+    use tarmac_learn::policy::train::{PolicyProgress, PolicyTrainConfig, train_policy};
+    use tarmac_learn::world::data::WorldDataset;
+    let config = match &args.config {
+        Some(path) => PolicyTrainConfig::from_toml_file(path)?,
+        None => PolicyTrainConfig::default(),
+    };
+    let device = tarmac_learn::training_device(&args.device)?;
+    let data = WorldDataset::load(&args.data)?;
+    let bar = ProgressBar::new(config.steps as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} [{elapsed_precise} < {eta_precise}] {msg}",
+        )
+        .context("progress bar template")?,
+    );
+    let report = train_policy(
+        &data,
+        &args.data,
+        &args.out,
+        &config,
+        args.resume,
+        &device,
+        &mut |p| match p {
+            PolicyProgress::Samples(done, total) => {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+                bar.set_message("samples (world model)");
+            }
+            PolicyProgress::Step(step, steps, loss) => {
+                bar.set_length(steps as u64);
+                bar.set_position(step as u64);
+                bar.set_message(format!("loss {loss:.4}"));
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "trained `{}` on {} samples ({} validation), best step {}",
+            report.config.loss.name(),
+            report.samples[0],
+            report.samples[1],
+            report.best_step
+        );
+        if let Some(last) = report.history.last() {
+            println!(
+                "validation: cost {:.1}, BC {:.4}; first-action std acc {:.3} steer {:.3} \
+                 (expert {:.3} / {:.3}); {:.1} samples/s",
+                last.val_cost,
+                last.val_bc,
+                last.action_std[0],
+                last.action_std[1],
+                report.expert_action_std[0],
+                report.expert_action_std[1],
+                report.samples_per_s
+            );
+        }
+        println!("wrote {}", args.out.join("policy.json").display());
+    }
+    Ok(())
 }
 
 fn world(args: TrainWorldArgs) -> anyhow::Result<()> {

@@ -1,6 +1,7 @@
 //! World-model data collection (thesis §4.2.2): the simulator's expert drives seeded random routes
 //! in traffic while every 20 Hz frame is rendered with all 12 BEV channels and stored with the ego
-//! state, the expert's action, the governing light, the radar and a turning flag ([`super::data`]).
+//! state, the expert's action, the governing light, the radar, the planner agents' route target and
+//! a turning flag ([`super::data`]).
 //!
 //! **Balance.** The thesis's model failed in turns because its data held too few of them. Two
 //! honest measures raise the share of turning frames, both recorded in the manifest:
@@ -31,6 +32,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tarmac_agents::view::SimView;
+use tarmac_agents::{AgentConfig, PlannerKind, route_target};
 use tarmac_bev::BevConfig;
 use tarmac_route::{Route, RoutePlanner};
 use tarmac_sim::agent::{Agent, Observation};
@@ -132,6 +134,7 @@ struct Drive {
     actions: Vec<[f64; 2]>,
     light: Vec<u8>,
     radar: Vec<[f32; RADAR_BEAMS]>,
+    target: Vec<[f64; 4]>,
     turning: Vec<bool>,
     collided: bool,
     route_turn_per_km: f64,
@@ -301,6 +304,9 @@ fn drive(town: &TownMap, config: &WorldCollectConfig, seed: u64) -> Result<Drive
     let mut view =
         SimView::new(&town.roads, bev).map_err(|e| truth_err(&town.name, e.to_string()))?;
     let mut expert = Expert::new();
+    // The planner agents' target rule, recorded for the policy network (issue #9).
+    let agent_cfg =
+        AgentConfig::new(PlannerKind::Mpc).map_err(|e| truth_err(&town.name, e.to_string()))?;
     let mut dense = vec![0u8; c * h * w];
     let mut rec = Drive {
         town: town.name.clone(),
@@ -311,12 +317,16 @@ fn drive(town: &TownMap, config: &WorldCollectConfig, seed: u64) -> Result<Drive
         actions: Vec::new(),
         light: Vec::new(),
         radar: Vec::new(),
+        target: Vec::new(),
         turning: Vec::new(),
         collided: false,
         route_turn_per_km,
     };
     for _ in 0..config.steps {
         let Some(obs) = Observation::of(&world) else {
+            break;
+        };
+        let Some((target, v_des)) = route_target(&agent_cfg, &obs) else {
             break;
         };
         if !view
@@ -330,6 +340,7 @@ fn drive(town: &TownMap, config: &WorldCollectConfig, seed: u64) -> Result<Drive
         rec.ego.push([obs.ego.x, obs.ego.y, obs.ego.yaw, obs.ego.v]);
         rec.light.push(governing_light(&world));
         rec.radar.push(obs.radar.map(|r| r as f32));
+        rec.target.push([target[0], target[1], target[2], v_des]);
         let (control, _) = expert.act(&obs).sanitized();
         rec.actions.push(model_action(control));
         let result = world.step(control);
@@ -363,7 +374,10 @@ impl Drive {
             self.light[a..b].to_vec(),
             self.turning[a..b].to_vec(),
             Array2::from_shape_fn((n, RADAR_BEAMS), |(i, j)| self.radar[a + i][j]),
-        )
+        )?
+        .with_target(Array2::from_shape_fn((n, 4), |(i, j)| {
+            self.target[a + i][j]
+        }))
     }
 }
 

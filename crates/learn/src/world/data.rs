@@ -17,6 +17,10 @@
 //! - `turning` `uint8 [N]` — 1 where the ego is turning at frame `t` (`|yaw rate| ≥`
 //!   [`TURN_YAW_RATE`], the yaw rate a central difference over ±[`YAW_RATE_HALF_SPAN`] frames).
 //! - `radar`   `float32 [N, 8]` — the simulator's eight radar readings (m, 0 = nothing).
+//! - `target`  `float64 [N, 4]` (optional; datasets collected before the policy issue lack it) —
+//!   the planner agents' target at frame `t`: the route point `(x, y, yaw)` (world frame) their
+//!   look-ahead rule picks, and the desired speed `v_des` (m/s) of their speed governor
+//!   (`tarmac_agents::route_target`). The policy network trains towards it.
 //!
 //! An episode is a contiguous piece of one drive; a drive cut into several pieces (see
 //! [`crate::world::collect`]) gives several episodes, so no window ever spans a cut. Splits are by
@@ -239,6 +243,8 @@ pub struct WorldEpisode {
     pub turning: Vec<bool>,
     /// `[N, 8]`: radar readings (m).
     pub radar: Array2<f32>,
+    /// `[N, 4]`: the planner agents' target `(x, y, yaw, v_des)` at each frame, when recorded.
+    pub target: Option<Array2<f64>>,
     /// `[N, C, ⌈H·W/8⌉]` packed frames.
     frames: Array3<u8>,
 }
@@ -274,10 +280,18 @@ impl WorldEpisode {
             light,
             turning,
             radar,
+            target: None,
             frames,
         };
         ep.validate(path)?;
         Ok(ep)
+    }
+
+    /// Adds the planner agents' targets `[N, 4]` (`x, y, yaw, v_des`), checked like a read one.
+    pub fn with_target(mut self, target: Array2<f64>) -> Result<Self> {
+        self.target = Some(target);
+        self.validate(Path::new(IN_MEMORY))?;
+        Ok(self)
     }
 
     /// Number of frames `N`.
@@ -334,6 +348,9 @@ impl WorldEpisode {
         let turning: Array1<u8> = self.turning.iter().map(|&t| u8::from(t)).collect();
         w.add_array("turning", &turning).map_err(err)?;
         w.add_array("radar", &self.radar).map_err(err)?;
+        if let Some(target) = &self.target {
+            w.add_array("target", target).map_err(err)?;
+        }
         let bytes = w.finish().map_err(err)?.into_inner();
         write_atomic(path, &bytes)
     }
@@ -362,6 +379,20 @@ impl WorldEpisode {
         let light = read_array::<u8, Ix1>(&mut npz, path, "light")?.to_vec();
         let turning_raw = read_array::<u8, Ix1>(&mut npz, path, "turning")?;
         let radar = read_array::<f32, Ix2>(&mut npz, path, "radar")?;
+        let has_target = npz
+            .names()
+            .map_err(|e| LearnError::NpzRead {
+                path: path.to_path_buf(),
+                what: "npz archive".into(),
+                message: e.to_string(),
+            })?
+            .iter()
+            .any(|n| n == "target" || n == "target.npy");
+        let target = if has_target {
+            Some(read_array::<f64, Ix2>(&mut npz, path, "target")?)
+        } else {
+            None
+        };
         if let Some((i, &v)) = turning_raw.iter().enumerate().find(|(_, v)| **v > 1) {
             return Err(LearnError::BadValue {
                 path: path.to_path_buf(),
@@ -377,6 +408,7 @@ impl WorldEpisode {
             light,
             turning: turning_raw.iter().map(|&v| v == 1).collect(),
             radar,
+            target,
             frames,
         };
         ep.validate(path)?;
@@ -402,10 +434,13 @@ impl WorldEpisode {
                 ),
             ));
         }
+        let no_target = [n, 4];
+        let target_shape = self.target.as_ref().map_or(&no_target[..], |t| t.shape());
         for (name, found, cols) in [
             ("ego", self.ego.shape(), 4),
             ("actions", self.actions.shape(), 2),
             ("radar", self.radar.shape(), RADAR_BEAMS),
+            ("target", target_shape, 4),
         ] {
             if found != [n, cols] {
                 return Err(shape_err(
@@ -437,6 +472,9 @@ impl WorldEpisode {
             return Err(e);
         }
         if let Some(e) = non_finite("radar", &self.radar.mapv(f64::from)) {
+            return Err(e);
+        }
+        if let Some(e) = self.target.as_ref().and_then(|t| non_finite("target", t)) {
             return Err(e);
         }
         if let Some(((row, column), v)) = self

@@ -8,10 +8,12 @@
 //! 4. [`train`]: Adam on the unrolled BCE + β·KL loss, feeding predictions back, with checkpoints;
 //! 5. [`eval`]: per-class IoU / precision / recall / F1 over the horizon, straight vs turning, and
 //!    the picture of thesis Fig. 4.6;
-//! 6. [`predict`]: the trained model as the planners' world predictor.
+//! 6. [`predict`]: the trained model as the planners' world predictor ([`history`]: the model's
+//!    view of a running drive, which the policy network's world features also read).
 pub mod collect;
 pub mod data;
 pub mod eval;
+pub mod history;
 pub mod model;
 pub mod predict;
 pub mod train;
@@ -33,30 +35,4 @@ pub fn assets_dir() -> PathBuf {
 /// The directory of a shipped world model.
 pub fn shipped_model_dir(name: &str) -> PathBuf {
     assets_dir().join("models").join("world").join(name)
-}
-
-/// Agents built on the learned models (beside `tarmac_agents::agent_names`).
-pub const LEARNED_AGENTS: &[&str] = &["mpc-world"];
-
-/// A fresh learned agent `name` for one episode seeded with `seed`; `None` for a name not in
-/// [`LEARNED_AGENTS`]. `mpc-world` is the `mpc` agent planning against the predictions of the
-/// shipped world model [`PREDICTOR_MODEL`] (or the model in `$TARMAC_WORLD_MODEL`).
-pub fn make_learned_agent(
-    name: &str,
-    seed: u64,
-) -> Option<crate::Result<Box<dyn tarmac_sim::agent::Agent>>> {
-    let name: &'static str = LEARNED_AGENTS.iter().find(|&&n| n == name)?;
-    let build = || -> crate::Result<Box<dyn tarmac_sim::agent::Agent>> {
-        let dir = std::env::var_os("TARMAC_WORLD_MODEL")
-            .map_or_else(|| shipped_model_dir(PREDICTOR_MODEL), PathBuf::from);
-        let predictor = predict::WorldModelPredictor::load(&dir, seed)?;
-        let agent = tarmac_agents::make_planner_agent("mpc", &tarmac_agents::AgentContext { seed })
-            .expect("mpc is a planner agent")
-            .map_err(|e| crate::LearnError::Model {
-                path: dir.clone(),
-                message: e.to_string(),
-            })?;
-        Ok(Box::new(agent.with_predictor(name, Box::new(predictor))))
-    };
-    Some(build())
 }

@@ -97,7 +97,7 @@ fn up(cin: usize, cout: usize, device: &Device) -> ConvTranspose2d {
 }
 
 /// Renumbers parameters `base, base + 1, …` in the order the module visits them.
-struct SequentialIds(u64);
+pub(crate) struct SequentialIds(pub(crate) u64);
 
 impl ModuleMapper for SequentialIds {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
@@ -105,6 +105,19 @@ impl ModuleMapper for SequentialIds {
         self.0 += 1;
         Param::from_mapped_value(ParamId::from(self.0), value, mapper)
     }
+}
+
+/// Runs `init` (which draws a module's initial weights) with burn's backend RNG seeded with
+/// `seed`, under a lock that every model construction of this crate shares: the RNG is
+/// process-global, and two models built at once on different threads would otherwise draw from
+/// each other's sequence.
+pub(crate) fn with_seeded_init<T>(device: &Device, seed: u64, init: impl FnOnce() -> T) -> T {
+    static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = INIT
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    device.seed(seed);
+    init()
 }
 
 /// A frame's stem features at `S/2`, `S/4` and `S/8`.
@@ -238,15 +251,10 @@ impl WorldModel {
     /// generator seeded with `seed` (burn's backend RNG is process-global, so the draw holds a
     /// lock that every model construction in this crate shares).
     pub fn new(config: &WorldModelConfig, device: &Device, seed: u64) -> Result<Self> {
-        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
         config.validate().map_err(|message| LearnError::Model {
             path: "<world model config>".into(),
             message,
         })?;
-        let _guard = INIT
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        device.seed(seed);
         let (c, w, n, z) = (
             config.num_channels(),
             config.width,
@@ -254,7 +262,7 @@ impl WorldModel {
             config.latent,
         );
         let p = 4 * w;
-        let model = Self {
+        let model = with_seeded_init(device, seed, || Self {
             past_stem: StemNet::new(c, w, device),
             fuse_1x1: conv(n * w, p, 1, 1, device),
             fuse_3x3: conv(p, p, 3, 1, device),
@@ -270,7 +278,7 @@ impl WorldModel {
             dec_c2: conv(2 * w, w, 3, 1, device),
             dec_up3: up(w, w, device),
             dec_out: conv(w + c, c, 3, 1, device),
-        };
+        });
         // Parameter ids in visiting order, so that an optimiser state saved by one process
         // matches the parameters of a model rebuilt by another (resuming a run).
         Ok(model.map(&mut SequentialIds(0x3a_0000)))

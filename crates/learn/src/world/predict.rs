@@ -10,11 +10,9 @@
 //! better taken as it is now than from a prediction that may miss a red light (a first closed-loop
 //! drive that also took the predicted light channels ran three red lights).
 
-use std::collections::VecDeque;
 use std::path::Path;
 
-use burn::tensor::{Device, Tensor, TensorData};
-use tarmac_agents::view::SimView;
+use burn::tensor::Device;
 use tarmac_agents::{AgentError, WorldPredictor};
 use tarmac_bev::{BevConfig, Channel};
 use tarmac_cost::BevView;
@@ -23,6 +21,7 @@ use tarmac_sim::world::World as SimWorld;
 use crate::error::{LearnError, Result};
 use crate::world::data::reproject;
 use crate::world::eval::rollout;
+use crate::world::history::FrameHistory;
 use crate::world::model::WorldModel;
 use crate::world::train::WorldModelFile;
 
@@ -34,11 +33,8 @@ pub struct WorldModelPredictor {
     file: WorldModelFile,
     model: WorldModel,
     device: Device,
-    view: Option<SimView>,
-    config: BevConfig,
-    /// The last frames `[C, S, S]` (model channels) with the ego pose `(x, y, yaw)` each was
-    /// rendered from, oldest first.
-    history: VecDeque<([f64; 3], Vec<f32>)>,
+    /// The model's view of the drive.
+    history: FrameHistory,
     /// `(model channel, cost channel)` of the dynamic channels the model predicts.
     replace: Vec<(usize, usize)>,
     /// Control steps so far (seeds the prior draws).
@@ -98,13 +94,12 @@ impl WorldModelPredictor {
         let s = file.model.size;
         let config = BevConfig::new(s, s, file.model.meters_per_pixel, channels)
             .map_err(|e| bad(e.to_string()))?;
+        let history = FrameHistory::new(config, file.model.context, true);
         Ok(Self {
             file,
             model,
             device,
-            view: None,
-            config,
-            history: VecDeque::new(),
+            history,
             replace,
             steps: 0,
             seed,
@@ -127,30 +122,6 @@ impl WorldModelPredictor {
     pub fn context(&self) -> usize {
         self.file.model.context
     }
-
-    /// Renders the model's view of `world` into the history; `false` without an ego.
-    fn observe(&mut self, world: &SimWorld) -> std::result::Result<bool, AgentError> {
-        let Some(ego) = world.ego_state() else {
-            return Ok(false);
-        };
-        if !self.view.as_ref().is_some_and(|v| v.is_for(world.roads())) {
-            self.view = Some(SimView::new(world.roads(), self.config.clone())?);
-            self.history.clear();
-        }
-        let Some(view) = self.view.as_mut() else {
-            return Ok(false);
-        };
-        if !view.render(world, None)? {
-            return Ok(false);
-        }
-        let dense = view.dense()?;
-        let frame: Vec<f32> = dense.data().iter().map(|&b| f32::from(b != 0)).collect();
-        if self.history.len() == self.context() {
-            self.history.pop_front();
-        }
-        self.history.push_back(([ego.x, ego.y, ego.yaw], frame));
-        Ok(true)
-    }
 }
 
 impl WorldPredictor for WorldModelPredictor {
@@ -161,13 +132,12 @@ impl WorldPredictor for WorldModelPredictor {
         horizon: usize,
         out: &mut Vec<u8>,
     ) -> std::result::Result<bool, AgentError> {
-        if !self.observe(world)? {
+        if !self.history.observe(world)? {
             return Ok(false);
         }
-        let n = self.context();
         let s = self.file.model.size;
         let c = self.file.model.num_channels();
-        let Some((now, _)) = self.history.back().cloned() else {
+        let Some(now) = self.history.newest_pose() else {
             return Ok(false);
         };
         let step = self.steps;
@@ -177,26 +147,7 @@ impl WorldPredictor for WorldModelPredictor {
         });
         self.scratch.resize(c * s * s, 0.0);
         if stale {
-            // Too short a history at the start of an episode: the oldest frame fills the gap (the
-            // thesis's "fill the buffer with the same frame").
-            let missing = n - self.history.len();
-            let mut frames = Vec::with_capacity(n);
-            for k in 0..n {
-                let (pose, frame) = &self.history[k.saturating_sub(missing)];
-                reproject(
-                    frame,
-                    *pose,
-                    now,
-                    s,
-                    s,
-                    self.file.model.meters_per_pixel,
-                    &mut self.scratch,
-                );
-                frames.push(Tensor::<4>::from_data(
-                    TensorData::new(self.scratch.clone(), [1, c, s, s]),
-                    &self.device,
-                ));
-            }
+            let frames = self.history.context_tensors(&self.device);
             let seed = self.seed ^ step.wrapping_mul(0x9e37_79b9_7f4a_7c15);
             let preds = rollout(&self.model, &frames, horizon, seed)
                 .into_iter()

@@ -1,0 +1,94 @@
+//! The agents built on the learned models, for `tarmac drive` and `tarmac eval` beside the
+//! planner agents of `tarmac_agents`:
+//! - `mpc-world`: the `mpc` agent planning against the predictions of the shipped world model
+//!   [`crate::world::PREDICTOR_MODEL`] (or the model directory in `$TARMAC_WORLD_MODEL`);
+//! - `policy`: the shipped policy trained on cost + BC (or the policy directory in
+//!   `$TARMAC_POLICY_MODEL`); `policy-cost` and `policy-bc`: the shipped policies trained on the
+//!   cost alone and on BC alone (thesis §5.3.2's comparison);
+//! - `policy+mpc`: the `mpc` agent starting from the `policy`'s unrolled action sequence when it
+//!   costs less than its warm start (the policy prior, [`crate::policy::agent`]).
+
+use std::path::PathBuf;
+
+use tarmac_sim::agent::Agent;
+
+use crate::error::{LearnError, Result};
+use crate::policy::agent::{PolicyAgent, PolicyPrior};
+use crate::world::predict::WorldModelPredictor;
+
+/// The learned agents' names.
+pub const LEARNED_AGENTS: &[&str] = &[
+    "mpc-world",
+    "policy",
+    "policy-cost",
+    "policy-bc",
+    "policy+mpc",
+];
+
+/// The shipped policy of each training loss: `assets/models/policy/<dir>`.
+pub const SHIPPED_POLICIES: [(&str, &str); 3] = [
+    ("policy", "cost-bc"),
+    ("policy-cost", "cost"),
+    ("policy-bc", "bc"),
+];
+
+/// The directory of a shipped policy.
+pub fn shipped_policy_dir(dir: &str) -> PathBuf {
+    crate::world::assets_dir()
+        .join("models")
+        .join("policy")
+        .join(dir)
+}
+
+/// The policy directory of agent `name` (`policy`, `policy-cost`, `policy-bc`, `policy+mpc`).
+fn policy_dir(name: &str) -> PathBuf {
+    let base = if name == "policy+mpc" { "policy" } else { name };
+    if base == "policy" {
+        if let Some(dir) = std::env::var_os("TARMAC_POLICY_MODEL") {
+            return PathBuf::from(dir);
+        }
+    }
+    let dir = SHIPPED_POLICIES
+        .iter()
+        .find(|(agent, _)| *agent == base)
+        .map_or("cost-bc", |(_, d)| d);
+    shipped_policy_dir(dir)
+}
+
+fn mpc_agent(seed: u64, path: &std::path::Path) -> Result<tarmac_agents::PlannerAgent> {
+    tarmac_agents::make_planner_agent("mpc", &tarmac_agents::AgentContext { seed })
+        .expect("mpc is a planner agent")
+        .map_err(|e| LearnError::Model {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+}
+
+/// A fresh learned agent `name` for one episode seeded with `seed`; `None` for a name not in
+/// [`LEARNED_AGENTS`].
+pub fn make_learned_agent(name: &str, seed: u64) -> Option<Result<Box<dyn Agent>>> {
+    let name: &'static str = LEARNED_AGENTS.iter().find(|&&n| n == name)?;
+    let build = || -> Result<Box<dyn Agent>> {
+        match name {
+            "mpc-world" => {
+                let dir = std::env::var_os("TARMAC_WORLD_MODEL").map_or_else(
+                    || crate::world::shipped_model_dir(crate::world::PREDICTOR_MODEL),
+                    PathBuf::from,
+                );
+                let predictor = WorldModelPredictor::load(&dir, seed)?;
+                Ok(Box::new(
+                    mpc_agent(seed, &dir)?.with_predictor(name, Box::new(predictor)),
+                ))
+            }
+            "policy+mpc" => {
+                let dir = policy_dir(name);
+                let prior = PolicyPrior::load(&dir)?;
+                Ok(Box::new(
+                    mpc_agent(seed, &dir)?.with_prior(name, Box::new(prior)),
+                ))
+            }
+            _ => Ok(Box::new(PolicyAgent::load(name, &policy_dir(name))?)),
+        }
+    };
+    Some(build())
+}

@@ -1,0 +1,329 @@
+//! The trained policy driving (thesis §5.2.3, "During inference…"), and as the action prior of
+//! gradient MPC (the multi-step refinement the thesis proposes as future work, as TD-MPC uses its
+//! policy: `policy+mpc`).
+//!
+//! Every control step the world model's view of the drive ([`FrameHistory`]) takes a frame, the
+//! past encoder turns the last `N` (ego-motion compensated) into the world features, the radar is
+//! read, and the route target and desired speed come from the planner agents' rule
+//! ([`tarmac_agents::route_target`]). The policy's action then passes the same safety layers as
+//! the planner agents' plans ([`tarmac_agents::governed_control`]: throttle cut above the desired
+//! speed, steer limited to the lateral-acceleration bound), so that policy and MPC are compared
+//! on what they decide, not on their guards.
+//!
+//! As a prior ([`PolicyPrior`]) the policy is unrolled over the planner's horizon through the
+//! ego model, exactly as in training, and the planner starts from that sequence when it costs
+//! less than its own shifted previous solution (`tarmac_plan::Planner::set_prior`).
+
+use std::path::Path;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use tarmac_agents::{
+    ActionPrior, AgentConfig, AgentError, PlannerKind, governed_control, route_target,
+    target_in_ego_frame,
+};
+use tarmac_bev::{BevConfig, Channel};
+use tarmac_cost::{Target, ego::KinematicBicycle};
+use tarmac_sim::Control;
+use tarmac_sim::agent::{Agent, Observation};
+use tarmac_sim::world::World as SimWorld;
+
+use crate::error::{LearnError, Result};
+use crate::model::BurnBicycle;
+use crate::policy::net::{
+    Observation as PolicyObservation, PolicyNet, policy_input, radar_proximity,
+};
+use crate::policy::train::PolicyFile;
+use crate::world::history::FrameHistory;
+use crate::world::model::WorldModel;
+use crate::world::train::WorldModelFile;
+
+/// The policy with what it reads: its world model and that model's view of the drive.
+pub struct PolicyDriver {
+    net: PolicyNet,
+    world: WorldModel,
+    history: FrameHistory,
+    ego: BurnBicycle,
+    ego_model: KinematicBicycle,
+    device: Device,
+}
+
+impl std::fmt::Debug for PolicyDriver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PolicyDriver")
+            .field("history", &self.history)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PolicyDriver {
+    /// Loads the policy in `dir` and the world model it was trained with (refused when that
+    /// model's weights changed since), on the CPU inference device.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let device = crate::inference_device();
+        let (file, net) = PolicyFile::load(dir, &device)?;
+        let world_dir = file.world_model_dir(dir)?;
+        let (wfile, world): (WorldModelFile, WorldModel) =
+            WorldModelFile::load(&world_dir, &device)?;
+        let bad = |message: String| LearnError::Model {
+            path: world_dir.join("world.json"),
+            message,
+        };
+        if 4 * wfile.model.width != file.net.features {
+            return Err(bad(format!(
+                "gives {} features, the policy reads {}",
+                4 * wfile.model.width,
+                file.net.features
+            )));
+        }
+        let channels = wfile
+            .model
+            .channels
+            .iter()
+            .map(|n| Channel::from_name(n).ok_or_else(|| bad(format!("unknown channel `{n}`"))))
+            .collect::<Result<Vec<_>>>()?;
+        let s = wfile.model.size;
+        let config = BevConfig::new(s, s, wfile.model.meters_per_pixel, channels)
+            .map_err(|e| bad(e.to_string()))?;
+        let history = FrameHistory::new(config, wfile.model.context, wfile.compensate);
+        let ego_model = crate::shipped_ego_model()?;
+        Ok(Self {
+            net,
+            world,
+            history,
+            ego: BurnBicycle::new(&ego_model, &device),
+            ego_model,
+            device,
+        })
+    }
+
+    /// Observes `world` and returns the fixed part of the policy's input for this step, or
+    /// `None` without an ego.
+    fn observe(
+        &mut self,
+        world: &SimWorld,
+        target: &Target,
+        v_des: f64,
+    ) -> std::result::Result<Option<PolicyObservation>, AgentError> {
+        if !self.history.observe(world)? {
+            return Ok(None);
+        }
+        let context = self.history.context_tensors(&self.device);
+        let features = self.world.past_features(&self.world.context(&context));
+        let mut radar = [0.0f64; 8];
+        world.radar(&world.scenario().radar, &mut radar);
+        let radar: Vec<f32> = radar.iter().map(|&r| radar_proximity(r)).collect();
+        let n = radar.len();
+        let row = |v: Vec<f32>, w: usize| {
+            Tensor::<2>::from_data(TensorData::new(v, [1, w]), &self.device)
+        };
+        let yaw = target.yaw.unwrap_or(0.0);
+        Ok(Some(PolicyObservation {
+            target: row(
+                vec![target.x as f32, target.y as f32, yaw as f32, v_des as f32],
+                4,
+            ),
+            radar: row(radar, n),
+            features,
+        }))
+    }
+
+    /// The policy's actions over `horizon` steps from the ego frame state `(0, 0, 0, v)`,
+    /// unrolled through the ego model (one step: the action to take now).
+    fn actions(
+        &self,
+        obs: &PolicyObservation,
+        v: f64,
+        horizon: usize,
+    ) -> std::result::Result<Vec<[f64; 2]>, AgentError> {
+        let mut state = Tensor::<2>::from_data(
+            TensorData::new(vec![0.0, 0.0, 0.0, v.max(0.0) as f32], [1, 4]),
+            &self.device,
+        );
+        let mut out = Vec::with_capacity(horizon);
+        for k in 0..horizon {
+            let a = self.net.forward(policy_input(&state, obs));
+            let v: Vec<f32> = a
+                .to_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| AgentError::Predictor(format!("policy output: {e:?}")))?;
+            out.push([f64::from(v[0]), f64::from(v[1])]);
+            if k + 1 < horizon {
+                state = self.ego.step(state, a, self.ego_model.dt);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// The `policy` agent (module docs).
+pub struct PolicyAgent {
+    name: &'static str,
+    driver: PolicyDriver,
+    cfg: AgentConfig,
+    failures: u64,
+    last_error: Option<String>,
+}
+
+impl std::fmt::Debug for PolicyAgent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PolicyAgent")
+            .field("name", &self.name)
+            .field("failures", &self.failures)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PolicyAgent {
+    /// The policy in `dir` driving, reported as `name`, with the planner agents' default target
+    /// rule and safety layers.
+    pub fn load(name: &'static str, dir: &Path) -> Result<Self> {
+        let driver = PolicyDriver::load(dir)?;
+        let cfg = AgentConfig::new(PlannerKind::Mpc).map_err(|e| LearnError::Model {
+            path: dir.join("policy.json"),
+            message: e.to_string(),
+        })?;
+        Ok(Self {
+            name,
+            driver,
+            cfg,
+            failures: 0,
+            last_error: None,
+        })
+    }
+
+    /// Steps that failed (the agent braked instead), and the last error.
+    pub fn failures(&self) -> (u64, Option<&str>) {
+        (self.failures, self.last_error.as_deref())
+    }
+
+    fn step(&mut self, obs: &Observation<'_>) -> std::result::Result<Control, AgentError> {
+        let Some((tw, v_des)) = route_target(&self.cfg, obs) else {
+            return Ok(Control::BRAKE);
+        };
+        let target = target_in_ego_frame(&obs.ego, tw);
+        let Some(pobs) = self.driver.observe(obs.world, &target, v_des)? else {
+            return Ok(Control::BRAKE);
+        };
+        let action = self.driver.actions(&pobs, obs.ego.v, 1)?[0];
+        Ok(governed_control(&self.cfg, action, obs.ego.v, v_des))
+    }
+}
+
+impl Agent for PolicyAgent {
+    fn name(&self) -> &str {
+        self.name
+    }
+
+    /// The policy's action through the safety layers; on an error (which valid worlds do not
+    /// produce) it brakes and counts the failure, never panics.
+    fn act(&mut self, obs: &Observation<'_>) -> Control {
+        match self.step(obs) {
+            Ok(c) => c,
+            Err(e) => {
+                self.failures += 1;
+                self.last_error = Some(e.to_string());
+                Control::BRAKE
+            }
+        }
+    }
+}
+
+/// The policy's unrolled action sequence as a planner's prior (`policy+mpc`).
+#[derive(Debug)]
+pub struct PolicyPrior {
+    driver: PolicyDriver,
+}
+
+impl PolicyPrior {
+    /// The policy in `dir` as a prior.
+    pub fn load(dir: &Path) -> Result<Self> {
+        Ok(Self {
+            driver: PolicyDriver::load(dir)?,
+        })
+    }
+}
+
+impl ActionPrior for PolicyPrior {
+    fn propose(
+        &mut self,
+        world: &SimWorld,
+        state: &tarmac_cost::State,
+        target: &Target,
+        desired_speed: f64,
+        horizon: usize,
+        out: &mut Vec<[f64; 2]>,
+    ) -> std::result::Result<bool, AgentError> {
+        let Some(pobs) = self.driver.observe(world, target, desired_speed)? else {
+            return Ok(false);
+        };
+        out.clear();
+        out.extend(self.driver.actions(&pobs, state[3], horizon)?);
+        Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::train::PolicyLoss;
+    use crate::policy::train::tests::trained;
+    use std::sync::Arc;
+    use tarmac_sim::scenario::Scenario;
+
+    /// A (briefly trained) policy drives a Town01 route without failing a step, its controls
+    /// finite; as a prior it proposes a full horizon of actions in [−1, 1]; a policy whose world
+    /// model changed since it was trained is refused.
+    #[test]
+    fn drives_and_proposes_priors() {
+        let (root, _) = trained("agent", PolicyLoss::Bc, 20);
+        let dir = root.join("policy");
+        let xodr = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/maps/Town01.xodr");
+        let town = crate::world::collect::TownMap::load("Town01", Path::new(xodr)).unwrap();
+        let route = town.planner.sample_route(4, 100.0, 300.0).unwrap();
+        let mut world = SimWorld::new(
+            Arc::clone(&town.roads),
+            &Scenario::default(),
+            2,
+            Some(route),
+        )
+        .unwrap();
+        let mut agent = PolicyAgent::load("policy", &dir).unwrap();
+        let mut prior = PolicyPrior::load(&dir).unwrap();
+        assert_eq!(agent.name(), "policy");
+        for _ in 0..6 {
+            let obs = Observation::of(&world).unwrap();
+            let control = agent.act(&obs);
+            assert!(
+                [control.throttle, control.brake, control.steer]
+                    .iter()
+                    .all(|x| x.is_finite()),
+                "{control:?}"
+            );
+            let mut seq = Vec::new();
+            let target = Target {
+                x: 8.0,
+                y: 0.0,
+                yaw: Some(0.0),
+            };
+            let state = [0.0, 0.0, 0.0, obs.ego.v];
+            assert!(
+                prior
+                    .propose(&world, &state, &target, 7.0, 10, &mut seq)
+                    .unwrap()
+            );
+            assert_eq!(seq.len(), 10);
+            assert!(seq.iter().flatten().all(|a| a.abs() <= 1.0));
+            world.step(control);
+        }
+        assert_eq!(agent.failures(), (0, None));
+
+        // Retrain the world model's weights under the policy: refused, naming policy.json.
+        crate::policy::train::tests::tiny_world_model_seeded(&root.join("world"), 77);
+        let err = PolicyAgent::load("policy", &dir).unwrap_err().to_string();
+        assert!(
+            err.contains("policy.json") && err.contains("world model"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&root).ok();
+    }
+}

@@ -1,0 +1,1145 @@
+//! Training the policy through the differentiable cost (thesis eq. 5.13–5.17).
+//!
+//! For each sample the policy is unrolled `T` steps through the frozen ego model: at step `k` it
+//! reads the predicted ego state (and the fixed target, radar and world features), its action
+//! moves the ego model, and the cost of SPEC §4 is taken at the new pose against the frozen world
+//! model's predicted frame of that step ([`super::samples`]). The loss is
+//! - `cost`: `C / cost_scale` (eq. 5.15);
+//! - `cost+bc`: `C / cost_scale + bc_weight · Σ_k ‖a_k − â_k‖²` (eq. 5.16, with the expert's
+//!   actions `a_k`; squared L2);
+//! - `bc`: the BC term alone (behaviour cloning, for comparison).
+//!
+//! `cost_scale` only balances the two terms (Adam is invariant to a common scale): the thesis
+//! code's target pull alone is 300 per metre per step, so `C` is in the thousands where the BC
+//! term is of order one.
+//!
+//! Validation every `val_every` steps reports the cost, the BC error and the spread (standard
+//! deviation over the validation samples) of the first action, against the expert's: a policy
+//! that "converges to one action" (thesis §5.3.2) shows a spread near zero.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor};
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+use tarmac_cost::CostParams;
+
+use crate::atomic::{read_json, read_toml_config, write_atomic, write_json_atomic};
+use crate::data::Split;
+use crate::error::{LearnError, Result};
+use crate::model::BurnBicycle;
+use crate::policy::net::{Observation, PolicyNet, PolicyNetConfig, policy_input};
+use crate::policy::samples::{PolicySamples, SampleBatch, SampleConfig, load_or_build};
+use crate::tensor_cost::{heatmap_dot, pixel_offsets};
+use crate::train::{fnv1a, load_safetensors_into, model_to_safetensors_tagged};
+use crate::world::train::WorldModelFile;
+
+/// Format tag of `policy.json` and of the policy's safetensors.
+pub const POLICY_FORMAT: &str = "tarmac.policy.v1";
+
+/// What the policy is trained on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PolicyLoss {
+    /// The cost alone (eq. 5.15).
+    #[serde(rename = "cost")]
+    Cost,
+    /// Cost plus behaviour cloning (eq. 5.16).
+    #[serde(rename = "cost+bc")]
+    CostBc,
+    /// Behaviour cloning alone.
+    #[serde(rename = "bc")]
+    Bc,
+}
+
+impl PolicyLoss {
+    /// The name used in configs and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            PolicyLoss::Cost => "cost",
+            PolicyLoss::CostBc => "cost+bc",
+            PolicyLoss::Bc => "bc",
+        }
+    }
+}
+
+/// `tarmac train policy --config FILE.toml` (every field optional; defaults below).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PolicyTrainConfig {
+    /// The loss (`cost`, `cost+bc`, `bc`; default `cost+bc`).
+    pub loss: PolicyLoss,
+    /// The frozen world model: a shipped model's name (`assets/models/world/<name>`) or a model
+    /// directory (default `simple-n10-comp`).
+    pub world_model: String,
+    /// Which samples (horizon 10, every 4th frame).
+    pub samples: SampleConfig,
+    /// Hidden width (256).
+    pub hidden: usize,
+    /// Hidden layers (2).
+    pub layers: usize,
+    /// Samples per Adam step (32).
+    pub batch_size: usize,
+    /// Adam step size (1e-3).
+    pub learning_rate: f64,
+    /// Adam steps (3000).
+    pub steps: usize,
+    /// Validate, checkpoint and log every this many steps (250).
+    pub val_every: usize,
+    /// Validation samples used (512, evenly spread).
+    pub val_samples: usize,
+    /// The cost is divided by this (1000; module docs).
+    pub cost_scale: f64,
+    /// Weight of the BC term in `cost+bc` (1.0).
+    pub bc_weight: f64,
+    /// Seed of the initial weights and the batches.
+    pub seed: u64,
+}
+
+impl Default for PolicyTrainConfig {
+    fn default() -> Self {
+        Self {
+            loss: PolicyLoss::CostBc,
+            world_model: crate::world::PREDICTOR_MODEL.into(),
+            samples: SampleConfig::default(),
+            hidden: 256,
+            layers: 2,
+            batch_size: 32,
+            learning_rate: 1e-3,
+            steps: 3000,
+            val_every: 250,
+            val_samples: 512,
+            cost_scale: 1000.0,
+            bc_weight: 1.0,
+            seed: 0,
+        }
+    }
+}
+
+impl PolicyTrainConfig {
+    /// Reads and validates a TOML config; errors name the file.
+    pub fn from_toml_file(path: &Path) -> Result<Self> {
+        read_toml_config(path, Self::validate)
+    }
+
+    /// Checks the values.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let positive = |name: &str, v: usize| {
+            if v == 0 {
+                Err(format!("{name} must be positive"))
+            } else {
+                Ok(())
+            }
+        };
+        positive("hidden", self.hidden)?;
+        positive("layers", self.layers)?;
+        positive("batch_size", self.batch_size)?;
+        positive("steps", self.steps)?;
+        positive("val_every", self.val_every)?;
+        positive("val_samples", self.val_samples)?;
+        positive("samples.horizon", self.samples.horizon)?;
+        positive("samples.every", self.samples.every)?;
+        for (name, v) in [
+            ("learning_rate", self.learning_rate),
+            ("cost_scale", self.cost_scale),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be a positive number, found {v}"));
+            }
+        }
+        if !(self.bc_weight.is_finite() && self.bc_weight >= 0.0) {
+            return Err(format!(
+                "bc_weight must be a non-negative number, found {}",
+                self.bc_weight
+            ));
+        }
+        Ok(())
+    }
+
+    /// The world model's directory.
+    pub fn world_model_dir(&self) -> PathBuf {
+        resolve_world_model(&self.world_model)
+    }
+}
+
+/// A shipped world model's directory for a bare name, else the path itself.
+pub fn resolve_world_model(name: &str) -> PathBuf {
+    let shipped = crate::world::shipped_model_dir(name);
+    if !name.contains(['/', '\\']) && shipped.join("world.json").is_file() {
+        shipped
+    } else {
+        PathBuf::from(name)
+    }
+}
+
+/// `policy.json`: everything needed to rebuild and use a trained policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyFile {
+    /// Format tag ([`POLICY_FORMAT`]).
+    pub format: String,
+    /// The architecture.
+    pub net: PolicyNetConfig,
+    /// The world model whose features it reads (as configured) and that model's weights'
+    /// checksum, so a changed world model is refused rather than silently read.
+    pub world_model: String,
+    /// Checksum of the world model's weights.
+    pub world_model_fnv1a: String,
+    /// The training configuration.
+    pub train: PolicyTrainConfig,
+    /// The safetensors file beside this one.
+    pub weights: String,
+    /// Checksum of the weights file.
+    pub weights_fnv1a: String,
+}
+
+fn model_error(path: &Path, message: impl Into<String>) -> LearnError {
+    LearnError::Model {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+impl PolicyFile {
+    /// Reads `policy.json` from `dir` and loads the network it names (checksum, architecture and
+    /// tensors checked; a checkpoint of another architecture is refused with the mismatch).
+    pub fn load(dir: &Path, device: &Device) -> Result<(Self, PolicyNet)> {
+        let path = dir.join("policy.json");
+        let file: PolicyFile = read_json(&path)?;
+        if file.format != POLICY_FORMAT {
+            return Err(model_error(
+                &path,
+                format!("format `{}`, expected `{POLICY_FORMAT}`", file.format),
+            ));
+        }
+        let weights = dir.join(&file.weights);
+        let bytes = std::fs::read(&weights).map_err(|e| LearnError::io(&weights, e))?;
+        if fnv1a(&bytes) != file.weights_fnv1a {
+            return Err(model_error(
+                &weights,
+                "checksum mismatch (truncated or corrupted weights)",
+            ));
+        }
+        let mut net = PolicyNet::new(&file.net, device, 0).map_err(|e| match e {
+            LearnError::Model { message, .. } => model_error(&path, message),
+            other => other,
+        })?;
+        load_safetensors_into(&mut net, bytes, &weights).map_err(|e| match e {
+            LearnError::Model { path, message } => model_error(
+                &path,
+                format!(
+                    "does not fit the architecture in policy.json ({} inputs, {} × {} hidden): \
+                     {message}",
+                    file.net.inputs(),
+                    file.net.layers,
+                    file.net.hidden
+                ),
+            ),
+            other => other,
+        })?;
+        Ok((file, net))
+    }
+
+    /// The world model directory, checked against the recorded checksum.
+    pub fn world_model_dir(&self, policy_dir: &Path) -> Result<PathBuf> {
+        let dir = resolve_world_model(&self.world_model);
+        let wpath = dir.join("world.json");
+        let world: WorldModelFile = read_json(&wpath)?;
+        if world.weights_fnv1a != self.world_model_fnv1a {
+            return Err(model_error(
+                &policy_dir.join("policy.json"),
+                format!(
+                    "trained on the features of world model {} (weights {}), but {} now holds \
+                     weights {}",
+                    self.world_model,
+                    self.world_model_fnv1a,
+                    dir.display(),
+                    world.weights_fnv1a
+                ),
+            ));
+        }
+        Ok(dir)
+    }
+}
+
+/// One logged point of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyLog {
+    /// Adam steps done.
+    pub step: usize,
+    /// Mean training loss since the previous log.
+    pub train: f64,
+    /// Validation: mean cost `C` per sample (unscaled).
+    pub val_cost: f64,
+    /// Validation: mean BC error `Σ_k ‖a_k − â_k‖²` per sample.
+    pub val_bc: f64,
+    /// Validation: the loss the run minimises.
+    pub val_loss: f64,
+    /// Validation: standard deviation of the first action (acc, steer) over the samples.
+    pub action_std: [f64; 2],
+}
+
+/// `training.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyTrainReport {
+    /// The configuration.
+    pub config: PolicyTrainConfig,
+    /// Training / validation samples.
+    pub samples: [usize; 2],
+    /// Standard deviation of the expert's first action over the validation samples.
+    pub expert_action_std: [f64; 2],
+    /// The log.
+    pub history: Vec<PolicyLog>,
+    /// Step of the best validation loss (the weights shipped in `policy.safetensors`).
+    pub best_step: usize,
+    /// Training samples per second of this process's optimiser steps (each a `T`-step unroll).
+    pub samples_per_s: f64,
+    /// Seconds of this process's run (sample building, validation and checkpoints included).
+    pub seconds: f64,
+}
+
+/// Progress of a run.
+#[derive(Debug, Clone, Copy)]
+pub enum PolicyProgress {
+    /// Building the samples of a split with the world model: done, total.
+    Samples(usize, usize),
+    /// Training: steps done, steps in all, this step's loss.
+    Step(usize, usize, f64),
+}
+
+/// `checkpoint/state.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct State {
+    config: PolicyTrainConfig,
+    step: usize,
+    history: Vec<PolicyLog>,
+    model_file: String,
+    model_fnv1a: String,
+    optim_file: String,
+    optim_fnv1a: String,
+    best_step: usize,
+    best_val: f64,
+    best_file: String,
+    best_fnv1a: String,
+    pending: [f64; 2],
+}
+
+/// The unrolled terms of a batch.
+pub struct Unrolled {
+    /// `[B]` the cost `C` of each sample.
+    pub cost: Tensor<1>,
+    /// `[B]` the BC error of each sample.
+    pub bc: Tensor<1>,
+    /// The actions of each step, `[B, 2]`.
+    pub actions: Vec<Tensor<2>>,
+}
+
+/// Unrolls `net` over `batch` through `ego` (step `dt`): the cost of SPEC §4 at every predicted
+/// pose (discounted, with target L1 on location and yaw and the action-jerk terms) and the BC
+/// error against the expert.
+pub fn unroll(
+    net: &PolicyNet,
+    ego: &BurnBicycle,
+    dt: f64,
+    params: &CostParams,
+    offsets: [&Tensor<2>; 2],
+    batch: &SampleBatch,
+) -> Unrolled {
+    let [b, _] = batch.start.dims();
+    let col = |t: &Tensor<2>, i: usize| t.clone().narrow(1, i, 1);
+    let obs = Observation {
+        target: batch.target.clone(),
+        radar: batch.radar.clone(),
+        features: batch.features.clone(),
+    };
+    let (tx, ty, tyaw) = (
+        col(&obs.target, 0),
+        col(&obs.target, 1),
+        col(&obs.target, 2),
+    );
+    let w = &batch.weights;
+    let (w_loc, w_yaw, w_acc, w_steer) = (col(w, 1), col(w, 2), col(w, 3), col(w, 4));
+    let mut state = batch.start.clone();
+    let mut cost: Option<Tensor<1>> = None;
+    let mut bc: Option<Tensor<1>> = None;
+    let mut actions: Vec<Tensor<2>> = Vec::with_capacity(batch.maps.len());
+    let mut disc = 1.0;
+    let add = |acc: Option<Tensor<1>>, t: Tensor<1>| Some(acc.map_or(t.clone(), |a| a + t));
+    for (k, map) in batch.maps.iter().enumerate() {
+        let a = net.forward(policy_input(&state, &obs));
+        state = ego.step(state, a.clone(), dt);
+        let (x, y, yaw, v) = (
+            col(&state, 0),
+            col(&state, 1),
+            col(&state, 2),
+            col(&state, 3),
+        );
+        let heat = heatmap_dot(
+            params,
+            offsets,
+            [x.clone(), y.clone(), yaw.clone(), v],
+            map.clone(),
+        );
+        let loc = ((x - tx.clone()).abs() + (y - ty.clone()).abs()) * w_loc.clone();
+        let e = yaw - tyaw.clone();
+        let yaw_err = e.clone().sin().atan2(e.cos()).abs() * w_yaw.clone();
+        let mut term = (heat + (loc + yaw_err).reshape([b])).mul_scalar(disc);
+        if let Some(prev) = actions.last() {
+            let d = a.clone() - prev.clone();
+            let sq = d.clone() * d;
+            let jerk = col(&sq, 0) * w_acc.clone() + col(&sq, 1) * w_steer.clone();
+            term = term + jerk.reshape([b]);
+        }
+        cost = add(cost, term);
+        let expert = batch.expert.clone().narrow(1, k, 1).reshape([b, 2]);
+        let d = a.clone() - expert;
+        bc = add(bc, (d.clone() * d).sum_dim(1).reshape([b]));
+        actions.push(a);
+        disc *= params.discount;
+    }
+    let zero = || Tensor::zeros([b], &batch.start.device());
+    Unrolled {
+        cost: cost.unwrap_or_else(zero),
+        bc: bc.unwrap_or_else(zero),
+        actions,
+    }
+}
+
+/// The scalar loss of `u` under `config`.
+fn loss_of(u: &Unrolled, config: &PolicyTrainConfig) -> Tensor<1> {
+    let cost = u.cost.clone().mean().div_scalar(config.cost_scale);
+    let bc = u.bc.clone().mean();
+    match config.loss {
+        PolicyLoss::Cost => cost,
+        PolicyLoss::CostBc => cost + bc.mul_scalar(config.bc_weight),
+        PolicyLoss::Bc => bc,
+    }
+}
+
+/// `n` indices spread evenly over `0..len`.
+fn spread(len: usize, n: usize) -> Vec<usize> {
+    if len <= n {
+        return (0..len).collect();
+    }
+    (0..n).map(|i| i * len / n).collect()
+}
+
+fn std_of(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+fn to_vec(t: Tensor<1>) -> Vec<f64> {
+    t.to_data()
+        .try_to_vec::<f32>()
+        .map(|v| v.into_iter().map(f64::from).collect())
+        .unwrap_or_default()
+}
+
+/// Validation numbers of `net` on `val` (inference, in batches).
+#[allow(clippy::too_many_arguments)]
+fn validate(
+    net: &PolicyNet,
+    ego: &BurnBicycle,
+    dt: f64,
+    params: &CostParams,
+    val: &PolicySamples,
+    idx: &[usize],
+    config: &PolicyTrainConfig,
+    device: &Device,
+) -> PolicyLog {
+    let (h, w) = (val.size[0], val.size[1]);
+    let (fwd, left) = pixel_offsets(h, w, val.meters_per_pixel, device);
+    let (mut cost, mut bc) = (Vec::new(), Vec::new());
+    let (mut acc, mut steer) = (Vec::new(), Vec::new());
+    for chunk in idx.chunks(64) {
+        let batch = val.batch(chunk, device);
+        let u = unroll(net, ego, dt, params, [&fwd, &left], &batch);
+        cost.extend(to_vec(u.cost));
+        bc.extend(to_vec(u.bc));
+        if let Some(first) = u.actions.first() {
+            let v: Vec<f32> = first.to_data().try_to_vec::<f32>().unwrap_or_default();
+            for pair in v.chunks_exact(2) {
+                acc.push(f64::from(pair[0]));
+                steer.push(f64::from(pair[1]));
+            }
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let (val_cost, val_bc) = (mean(&cost), mean(&bc));
+    let scaled = val_cost / config.cost_scale;
+    let val_loss = match config.loss {
+        PolicyLoss::Cost => scaled,
+        PolicyLoss::CostBc => scaled + config.bc_weight * val_bc,
+        PolicyLoss::Bc => val_bc,
+    };
+    PolicyLog {
+        step: 0,
+        train: f64::NAN,
+        val_cost,
+        val_bc,
+        val_loss,
+        action_std: [std_of(&acc), std_of(&steer)],
+    }
+}
+
+/// A seeded generator for the batch of step `step`.
+fn rng_for(seed: u64, step: usize) -> rand_chacha::ChaCha8Rng {
+    let z = seed ^ (step as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    rand_chacha::ChaCha8Rng::seed_from_u64(z.rotate_left(17) ^ 0x5bd1_e995)
+}
+
+/// Trains a policy on the world dataset in `data_dir` (`ds`) into `out`: `policy.json` +
+/// `policy.safetensors` (the best validation loss), `loss.png`, `training.json`, and
+/// `checkpoint/` (resumable with `resume`; only `steps` may change).
+#[allow(clippy::too_many_arguments)]
+pub fn train_policy(
+    ds: &crate::world::data::WorldDataset,
+    data_dir: &Path,
+    out: &Path,
+    config: &PolicyTrainConfig,
+    resume: bool,
+    device: &Device,
+    progress: &mut dyn FnMut(PolicyProgress),
+) -> Result<PolicyTrainReport> {
+    config.validate().map_err(|message| LearnError::Config {
+        path: data_dir.to_path_buf(),
+        message,
+    })?;
+    let t0 = Instant::now();
+    let world_dir = config.world_model_dir();
+    let world: WorldModelFile = read_json(&world_dir.join("world.json"))?;
+    let ckpt = out.join("checkpoint");
+    let state_path = ckpt.join("state.json");
+    if !resume && state_path.exists() {
+        return Err(model_error(
+            &state_path,
+            "a training run is already checkpointed here; pass --resume to continue it or \
+             choose another --out",
+        ));
+    }
+    let mut report_samples = |d: usize, t: usize| progress(PolicyProgress::Samples(d, t));
+    let train_s = load_or_build(
+        ds,
+        data_dir,
+        &world_dir,
+        Split::Train,
+        &config.samples,
+        &mut report_samples,
+    )?;
+    let val_s = load_or_build(
+        ds,
+        data_dir,
+        &world_dir,
+        Split::Val,
+        &config.samples,
+        &mut report_samples,
+    )?;
+    if train_s.is_empty() || val_s.is_empty() {
+        return Err(LearnError::Config {
+            path: data_dir.to_path_buf(),
+            message: format!(
+                "{} training and {} validation samples: the episodes are too short for {} \
+                 context and {} future frames",
+                train_s.len(),
+                val_s.len(),
+                world.model.context,
+                config.samples.horizon
+            ),
+        });
+    }
+    let net_cfg = PolicyNetConfig {
+        features: train_s.features_dim,
+        hidden: config.hidden,
+        layers: config.layers,
+    };
+    let ego_model = crate::shipped_ego_model()?;
+    let dt = ego_model.dt;
+    let ego = BurnBicycle::new(&ego_model, device);
+    let params = CostParams::default();
+    let (fwd, left) = pixel_offsets(
+        train_s.size[0],
+        train_s.size[1],
+        train_s.meters_per_pixel,
+        device,
+    );
+    std::fs::create_dir_all(&ckpt).map_err(|e| LearnError::io(&ckpt, e))?;
+
+    let mut net = PolicyNet::new(&net_cfg, device, config.seed)?;
+    let mut optim: ModuleOptimizer = AdamConfig::new().init();
+    let mut step = 0usize;
+    let mut history = Vec::new();
+    let mut best: Option<(usize, f64, Vec<u8>)> = None;
+    let mut pending = [0.0f64; 2];
+    if resume {
+        let state: State = read_json(&state_path)?;
+        let same = PolicyTrainConfig {
+            steps: config.steps,
+            ..state.config.clone()
+        };
+        if same != *config {
+            return Err(model_error(
+                &state_path,
+                "the checkpoint was trained with a different configuration; pass the same \
+                 --config (only `steps` may grow) to resume",
+            ));
+        }
+        if state.step > config.steps {
+            return Err(model_error(
+                &state_path,
+                format!(
+                    "the checkpoint is at step {}, past the {} asked for",
+                    state.step, config.steps
+                ),
+            ));
+        }
+        let read_checked = |file: &str, want: &str| -> Result<Vec<u8>> {
+            let path = ckpt.join(file);
+            let bytes = std::fs::read(&path).map_err(|e| LearnError::io(&path, e))?;
+            if fnv1a(&bytes) != want {
+                return Err(model_error(
+                    &path,
+                    "checksum mismatch (truncated or corrupted checkpoint)",
+                ));
+            }
+            Ok(bytes)
+        };
+        let bytes = read_checked(&state.model_file, &state.model_fnv1a)?;
+        load_safetensors_into(&mut net, bytes, &ckpt.join(&state.model_file))?;
+        let obytes = read_checked(&state.optim_file, &state.optim_fnv1a)?;
+        optim = AdamConfig::new()
+            .init()
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(obytes))
+            .map_err(|e| model_error(&ckpt.join(&state.optim_file), e.to_string()))?;
+        let bbytes = read_checked(&state.best_file, &state.best_fnv1a)?;
+        best = Some((state.best_step, state.best_val, bbytes));
+        step = state.step;
+        history = state.history;
+        pending = state.pending;
+    }
+
+    let val_idx = spread(val_s.len(), config.val_samples);
+    let expert_std = {
+        let t = val_s.horizon;
+        let first = |j: usize| -> Vec<f64> {
+            val_idx
+                .iter()
+                .map(|&i| f64::from(val_s.expert[i * t * 2 + j]))
+                .collect()
+        };
+        [std_of(&first(0)), std_of(&first(1))]
+    };
+    let first_step = step;
+    let mut step_secs = 0.0;
+    while step < config.steps {
+        let t_step = Instant::now();
+        let mut rng = rng_for(config.seed, step);
+        let idx: Vec<usize> = (0..config.batch_size)
+            .map(|_| rng.random_range(0..train_s.len()))
+            .collect();
+        let batch = train_s.batch(&idx, device);
+        let u = unroll(&net, &ego, dt, &params, [&fwd, &left], &batch);
+        let loss = loss_of(&u, config);
+        let value = f64::from(loss.clone().into_scalar::<f32>());
+        if !value.is_finite() {
+            return Err(model_error(
+                out,
+                format!("the training loss became {value} at step {step}"),
+            ));
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        net = optim.step(config.learning_rate, net, grads);
+        step_secs += t_step.elapsed().as_secs_f64();
+        step += 1;
+        pending[0] += value;
+        pending[1] += 1.0;
+        progress(PolicyProgress::Step(step, config.steps, value));
+        if step.is_multiple_of(config.val_every) || step == config.steps {
+            let inference = net.valid();
+            let inf_device = crate::inference_device();
+            let ego_inf = BurnBicycle::new(&ego_model, &inf_device);
+            let mut log = validate(
+                &inference,
+                &ego_inf,
+                dt,
+                &params,
+                &val_s,
+                &val_idx,
+                config,
+                &inf_device,
+            );
+            log.step = step;
+            log.train = pending[0] / pending[1].max(1.0);
+            pending = [0.0; 2];
+            let better = best
+                .as_ref()
+                .is_none_or(|(_, b, _)| log.val_loss < *b || b.is_nan());
+            if better {
+                best = Some((
+                    step,
+                    log.val_loss,
+                    model_to_safetensors_tagged(&net, POLICY_FORMAT)?,
+                ));
+            }
+            history.push(log);
+            let (best_step, best_val, best_bytes) = best.as_ref().expect("set above");
+            let model_file = format!("model-s{step:07}.safetensors");
+            let optim_file = format!("optim-s{step:07}.bpk");
+            let best_file = format!("best-s{best_step:07}.safetensors");
+            let mbytes = model_to_safetensors_tagged(&net, POLICY_FORMAT)?;
+            let obytes: Vec<u8> = optim
+                .into_bytes()
+                .map_err(|e| model_error(&ckpt.join(&optim_file), e.to_string()))?
+                .to_vec();
+            write_atomic(&ckpt.join(&model_file), &mbytes)?;
+            write_atomic(&ckpt.join(&optim_file), &obytes)?;
+            write_atomic(&ckpt.join(&best_file), best_bytes)?;
+            let state = State {
+                config: config.clone(),
+                step,
+                history: history.clone(),
+                model_fnv1a: fnv1a(&mbytes),
+                model_file: model_file.clone(),
+                optim_fnv1a: fnv1a(&obytes),
+                optim_file: optim_file.clone(),
+                best_step: *best_step,
+                best_val: *best_val,
+                best_fnv1a: fnv1a(best_bytes),
+                best_file: best_file.clone(),
+                pending,
+            };
+            write_json_atomic(&state_path, &state)?;
+            prune(&ckpt, &[model_file, optim_file, best_file]);
+            write_policy_dir(out, &net_cfg, config, &world, best_bytes)?;
+            plot_history(out, &history)?;
+        }
+    }
+    let done = (step - first_step) * config.batch_size;
+    let best_step = best.as_ref().map_or(0, |(s, ..)| *s);
+    let report = PolicyTrainReport {
+        config: config.clone(),
+        samples: [train_s.len(), val_s.len()],
+        expert_action_std: expert_std,
+        history,
+        best_step,
+        samples_per_s: if step_secs > 0.0 {
+            done as f64 / step_secs
+        } else {
+            0.0
+        },
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    write_json_atomic(&out.join("training.json"), &report)?;
+    Ok(report)
+}
+
+/// Removes checkpoint files that `state.json` no longer names (best effort).
+fn prune(ckpt: &Path, keep: &[String]) {
+    if let Ok(entries) = std::fs::read_dir(ckpt) {
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let ours = ["model-s", "optim-s", "best-s"]
+                .iter()
+                .any(|p| name.starts_with(p));
+            if ours && !keep.contains(&name) {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+}
+
+/// Writes a policy directory (`policy.json` naming `policy.safetensors` = `best`) into `out`.
+pub(crate) fn write_policy_dir(
+    out: &Path,
+    net: &PolicyNetConfig,
+    config: &PolicyTrainConfig,
+    world: &WorldModelFile,
+    best: &[u8],
+) -> Result<()> {
+    let weights = "policy.safetensors".to_string();
+    write_atomic(&out.join(&weights), best)?;
+    let file = PolicyFile {
+        format: POLICY_FORMAT.into(),
+        net: net.clone(),
+        world_model: config.world_model.clone(),
+        world_model_fnv1a: world.weights_fnv1a.clone(),
+        train: config.clone(),
+        weights,
+        weights_fnv1a: fnv1a(best),
+    };
+    write_json_atomic(&out.join("policy.json"), &file)
+}
+
+fn plot_history(out: &Path, history: &[PolicyLog]) -> Result<()> {
+    let train: Vec<(f64, f64)> = history.iter().map(|h| (h.step as f64, h.train)).collect();
+    let val: Vec<(f64, f64)> = history
+        .iter()
+        .filter(|h| h.val_loss.is_finite())
+        .map(|h| (h.step as f64, h.val_loss))
+        .collect();
+    crate::plot::plot_curves(
+        &out.join("loss.png"),
+        "Policy: training loss",
+        "loss",
+        &[("train", train), ("validation", val)],
+    )
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::world::data::{FrameSpec, WindowSpec, WorldDataset, WorldEpisode, pack_dense};
+    use crate::world::model::{WorldModel, WorldModelConfig};
+    use crate::world::train::{Case, WORLD_MODEL_FORMAT, WorldTrainConfig, write_model_dir};
+    use burn::tensor::TensorData;
+    use tarmac_bev::Channel;
+    use tarmac_cost::{Bev, CostEngine, CostWeights, KinematicBicycle, Target, World};
+
+    pub(crate) fn tmpdir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("tarmac-policy-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// Frame side and resolution of the fixtures (16 px at 2.4 m/px covers SPEC §1's 38.4 m).
+    const S: usize = 16;
+    const RES: f64 = 2.4;
+
+    /// An untrained, ego-motion-compensated simple-case world model of 16 × 16 frames in `dir`.
+    pub(crate) fn tiny_world_model(dir: &Path) {
+        tiny_world_model_seeded(dir, 3);
+    }
+
+    /// [`tiny_world_model`] with initial weights drawn with `seed`.
+    pub(crate) fn tiny_world_model_seeded(dir: &Path, seed: u64) {
+        let cfg = WorldModelConfig {
+            channels: Case::Simple.channels(),
+            size: S,
+            meters_per_pixel: RES,
+            context: 2,
+            width: 4,
+            latent: 2,
+        };
+        let model = WorldModel::new(&cfg, &crate::inference_device(), seed).unwrap();
+        let bytes = model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT).unwrap();
+        let spec = WindowSpec {
+            context: 2,
+            horizon: 2,
+            stride: 1,
+            channels: vec![],
+            compensate: true,
+        };
+        write_model_dir(dir, &cfg, &WorldTrainConfig::default(), &spec, &bytes).unwrap();
+    }
+
+    /// A 12-channel 16 × 16 episode of `n` frames: a road band ahead with a vehicle in it, the
+    /// ego driving along +x at 5 m/s towards a target 8 m ahead, and the expert's constant action
+    /// `(0.4, −0.2)`; with targets when `targets`.
+    fn episode(n: usize, targets: bool) -> WorldEpisode {
+        let c = Channel::ALL.len();
+        let mut packed = Vec::new();
+        for t in 0..n {
+            let mut dense = vec![0u8; c * S * S];
+            for i in 0..S {
+                for j in 0..S {
+                    let road = (5..11).contains(&j);
+                    let k = i * S + j;
+                    dense[Channel::Road.index() * S * S + k] = u8::from(road);
+                    dense[Channel::Offroad.index() * S * S + k] = u8::from(!road);
+                    let car = (2 + t % 3..4 + t % 3).contains(&i) && (7..9).contains(&j);
+                    dense[Channel::Vehicles.index() * S * S + k] = u8::from(car);
+                }
+            }
+            packed.extend(pack_dense(&dense, c, S, S));
+        }
+        let ep = WorldEpisode::from_packed(
+            [n, c, S, S],
+            packed,
+            ndarray::Array2::from_shape_fn((n, 4), |(t, j)| [0.25 * t as f64, 0.0, 0.0, 5.0][j]),
+            ndarray::Array2::from_shape_fn((n, 2), |(_, j)| [0.4, -0.2][j]),
+            vec![0; n],
+            vec![false; n],
+            ndarray::Array2::zeros((n, 8)),
+        )
+        .unwrap();
+        if targets {
+            ep.with_target(ndarray::Array2::from_shape_fn((n, 4), |(t, j)| {
+                [0.25 * t as f64 + 8.0, 0.0, 0.0, 7.0][j]
+            }))
+            .unwrap()
+        } else {
+            ep
+        }
+    }
+
+    pub(crate) fn dataset(targets: bool) -> WorldDataset {
+        let frame = FrameSpec {
+            height: S,
+            width: S,
+            meters_per_pixel: RES,
+            channels: Channel::ALL.iter().map(|c| c.name().to_string()).collect(),
+            rate_hz: 20.0,
+        };
+        WorldDataset::in_memory(
+            frame,
+            vec![
+                (episode(14, targets), Split::Train),
+                (episode(12, targets), Split::Train),
+                (episode(10, targets), Split::Val),
+            ],
+        )
+        .unwrap()
+    }
+
+    pub(crate) fn config(world: &Path, loss: PolicyLoss, steps: usize) -> PolicyTrainConfig {
+        PolicyTrainConfig {
+            loss,
+            world_model: world.display().to_string(),
+            samples: SampleConfig {
+                horizon: 3,
+                every: 1,
+                seed: 0,
+            },
+            hidden: 16,
+            layers: 1,
+            batch_size: 8,
+            learning_rate: 1e-2,
+            steps,
+            val_every: 20,
+            val_samples: 64,
+            ..PolicyTrainConfig::default()
+        }
+    }
+
+    /// Trains a tiny policy with `loss` for `steps` into a fresh directory `tag`, returning it and
+    /// the report.
+    pub(crate) fn trained(
+        tag: &str,
+        loss: PolicyLoss,
+        steps: usize,
+    ) -> (PathBuf, PolicyTrainReport) {
+        let root = tmpdir(tag);
+        let world = root.join("world");
+        std::fs::create_dir_all(&world).unwrap();
+        tiny_world_model(&world);
+        let data = root.join("data");
+        std::fs::create_dir_all(&data).unwrap();
+        let out = root.join("policy");
+        let device = Device::flex().autodiff();
+        let report = train_policy(
+            &dataset(true),
+            &data,
+            &out,
+            &config(&world, loss, steps),
+            false,
+            &device,
+            &mut |_| {},
+        )
+        .unwrap();
+        (root, report)
+    }
+
+    /// Behaviour cloning learns the expert's (constant) action: the validation BC error falls
+    /// from the untrained network's to under 0.02, and the network's first action matches.
+    #[test]
+    fn behaviour_cloning_learns_the_expert_action() {
+        let (root, report) = trained("bc", PolicyLoss::Bc, 120);
+        let first = report.history.first().unwrap().val_bc;
+        let last = report.history.last().unwrap().val_bc;
+        assert!(last < 0.02 && last < first, "BC error {first} → {last}");
+        assert_eq!(report.samples, [14 + 12 - 2 * 4, 10 - 4]);
+        let (_, net) = PolicyFile::load(&root.join("policy"), &Device::flex()).unwrap();
+        let _ = net;
+        std::fs::remove_dir_all(&root).ok();
+    }
+
+    /// A resumed run ends exactly where an uninterrupted one does; a second run into the same
+    /// directory without `--resume` and a changed configuration are refused; a checkpoint of
+    /// another architecture, a corrupted weights file and a dataset without targets each give
+    /// an error naming the file.
+    #[test]
+    fn resume_is_exact_and_bad_inputs_are_refused() {
+        let (root, straight) = trained("straight", PolicyLoss::CostBc, 40);
+        let world = root.join("world");
+        let data = root.join("data");
+        let out = root.join("resumed");
+        let device = Device::flex().autodiff();
+        let ds = dataset(true);
+        let run = |steps: usize, resume: bool| {
+            train_policy(
+                &ds,
+                &data,
+                &out,
+                &config(&world, PolicyLoss::CostBc, steps),
+                resume,
+                &device,
+                &mut |_| {},
+            )
+        };
+        run(20, false).unwrap();
+        let err = run(20, false).unwrap_err().to_string();
+        assert!(err.contains("--resume"), "{err}");
+        let resumed = run(40, true).unwrap();
+        // The logs agree (the action spread up to the summation order of its f64 reduction).
+        assert_eq!(resumed.history.len(), straight.history.len());
+        for (r, s) in resumed.history.iter().zip(&straight.history) {
+            assert_eq!(
+                (r.step, r.train, r.val_cost, r.val_bc),
+                (s.step, s.train, s.val_cost, s.val_bc)
+            );
+            for (a, b) in r.action_std.iter().zip(&s.action_std) {
+                assert!((a - b).abs() <= 1e-9 * b.abs().max(1e-12), "{a} vs {b}");
+            }
+        }
+        // The same weights: the same actions, bit for bit (the safetensors header's order
+        // varies, so the bytes are not compared).
+        let act = |d: &Path| -> Vec<f32> {
+            let (file, net) = PolicyFile::load(d, &Device::flex()).unwrap();
+            let x = Tensor::<2>::ones([1, file.net.inputs()], &Device::flex()).mul_scalar(0.3);
+            net.forward(x).to_data().try_to_vec::<f32>().unwrap()
+        };
+        assert_eq!(act(&root.join("policy")), act(&out));
+        let mut changed = config(&world, PolicyLoss::CostBc, 60);
+        changed.learning_rate = 0.5;
+        let err = train_policy(&ds, &data, &out, &changed, true, &device, &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("different configuration"), "{err}");
+
+        // Another architecture under this policy.json.
+        let pdir = root.join("policy");
+        let path = pdir.join("policy.json");
+        let mut file: PolicyFile = read_json(&path).unwrap();
+        file.net.hidden = 32;
+        write_json_atomic(&path, &file).unwrap();
+        let err = PolicyFile::load(&pdir, &Device::flex())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("policy.safetensors") && err.contains("does not fit the architecture"),
+            "{err}"
+        );
+        // Corrupted weights.
+        std::fs::write(pdir.join("policy.safetensors"), b"not a model").unwrap();
+        let err = PolicyFile::load(&pdir, &Device::flex())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("checksum"), "{err}");
+        // A dataset collected before targets were recorded.
+        let err = train_policy(
+            &dataset(false),
+            &data,
+            &root.join("no-targets"),
+            &config(&world, PolicyLoss::Cost, 10),
+            false,
+            &device,
+            &mut |_| {},
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("target") && err.contains("collect"), "{err}");
+        std::fs::remove_dir_all(&root).ok();
+    }
+
+    /// The unrolled cost of the policy's own actions equals the cost crate's (the planners'
+    /// fused kernel in `f64`) for the same actions, frames and weights: the tensor-op cost the
+    /// policy trains on is the cost the planners minimise.
+    #[test]
+    fn unrolled_cost_equals_the_cost_crate() {
+        use rand::{Rng, SeedableRng};
+        let device = Device::flex();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (h, w, res, t_max) = (40usize, 36usize, 0.5, 4usize);
+        let model = KinematicBicycle::default();
+        let ego = BurnBicycle::new(&model, &device);
+        let params = CostParams::default();
+        let weights = CostWeights::thesis_mpc();
+        let frames: Vec<Bev> = (0..t_max)
+            .map(|_| {
+                let mut bev = Bev::zeros(12, h, w, res).unwrap();
+                for b in bev.data_mut().iter_mut() {
+                    *b = u8::from(rng.random_bool(0.3));
+                }
+                bev
+            })
+            .collect();
+        let maps: Vec<Tensor<2>> = frames
+            .iter()
+            .map(|f| {
+                let mut m = vec![0.0f32; h * w];
+                for (k, &wk) in weights.class.iter().enumerate() {
+                    for (px, &b) in m.iter_mut().zip(f.view().channel(k)) {
+                        if b != 0 {
+                            *px += wk as f32;
+                        }
+                    }
+                }
+                Tensor::<2>::from_data(TensorData::new(m, [1, h * w]), &device)
+            })
+            .collect();
+        let net = PolicyNet::new(
+            &PolicyNetConfig {
+                features: 3,
+                hidden: 8,
+                layers: 1,
+            },
+            &device,
+            9,
+        )
+        .unwrap();
+        let v0 = 4.0f32;
+        let target = [9.0f32, 1.0, 0.2, 6.0];
+        let row = |v: Vec<f32>| {
+            let n = v.len();
+            Tensor::<2>::from_data(TensorData::new(v, [1, n]), &device)
+        };
+        let batch = SampleBatch {
+            start: row(vec![0.0, 0.0, 0.0, v0]),
+            target: row(target.to_vec()),
+            radar: row(vec![0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 0.9, 0.0]),
+            features: row(vec![0.5, -1.0, 2.0]),
+            expert: Tensor::<3>::zeros([1, t_max, 2], &device),
+            maps,
+            weights: row(vec![
+                0.0,
+                weights.location as f32,
+                weights.yaw as f32,
+                weights.acc_jerk as f32,
+                weights.steer_jerk as f32,
+            ]),
+        };
+        let (fwd, left) = pixel_offsets(h, w, res, &device);
+        let u = unroll(&net, &ego, model.dt, &params, [&fwd, &left], &batch);
+        let got = f64::from(u.cost.into_scalar::<f32>());
+        let actions: Vec<[f64; 2]> = u
+            .actions
+            .iter()
+            .map(|a| {
+                let v = a.to_data().try_to_vec::<f32>().unwrap();
+                [f64::from(v[0]), f64::from(v[1])]
+            })
+            .collect();
+        let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+        let mut engine = CostEngine::<f64>::new(params).unwrap();
+        let tgt = Target {
+            x: f64::from(target[0]),
+            y: f64::from(target[1]),
+            yaw: Some(f64::from(target[2])),
+        };
+        engine
+            .prepare(&World::Predicted(&views), &weights, tgt)
+            .unwrap();
+        let exact = engine
+            .cost(&model, &[0.0, 0.0, 0.0, f64::from(v0)], &actions)
+            .unwrap();
+        assert!(
+            (got - exact).abs() <= 1e-4 * exact.abs().max(1.0),
+            "policy unroll cost {got} vs cost crate {exact}"
+        );
+    }
+}
