@@ -43,10 +43,10 @@ pub fn shipped_policy_dir(dir: &str) -> PathBuf {
 /// The policy directory of agent `name` (`policy`, `policy-cost`, `policy-bc`, `policy+mpc`).
 fn policy_dir(name: &str) -> PathBuf {
     let base = if name == "policy+mpc" { "policy" } else { name };
-    if base == "policy" {
-        if let Some(dir) = std::env::var_os("TARMAC_POLICY_MODEL") {
-            return PathBuf::from(dir);
-        }
+    if base == "policy"
+        && let Some(dir) = std::env::var_os("TARMAC_POLICY_MODEL")
+    {
+        return PathBuf::from(dir);
     }
     let dir = SHIPPED_POLICIES
         .iter()

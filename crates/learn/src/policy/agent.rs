@@ -44,6 +44,8 @@ pub struct PolicyDriver {
     history: FrameHistory,
     ego: BurnBicycle,
     ego_model: KinematicBicycle,
+    /// The grid the world features are pooled over.
+    grid: usize,
     device: Device,
 }
 
@@ -68,10 +70,11 @@ impl PolicyDriver {
             path: world_dir.join("world.json"),
             message,
         };
-        if 4 * wfile.model.width != file.net.features {
+        let grid = file.train.samples.feature_grid.max(1);
+        if 4 * wfile.model.width * grid * grid != file.net.features {
             return Err(bad(format!(
-                "gives {} features, the policy reads {}",
-                4 * wfile.model.width,
+                "gives {} features on a {grid}×{grid} grid, the policy reads {}",
+                4 * wfile.model.width * grid * grid,
                 file.net.features
             )));
         }
@@ -92,6 +95,7 @@ impl PolicyDriver {
             history,
             ego: BurnBicycle::new(&ego_model, &device),
             ego_model,
+            grid,
             device,
         })
     }
@@ -108,7 +112,9 @@ impl PolicyDriver {
             return Ok(None);
         }
         let context = self.history.context_tensors(&self.device);
-        let features = self.world.past_features(&self.world.context(&context));
+        let features = self
+            .world
+            .past_features(&self.world.context(&context), self.grid);
         let mut radar = [0.0f64; 8];
         world.radar(&world.scenario().radar, &mut radar);
         let radar: Vec<f32> = radar.iter().map(|&r| radar_proximity(r)).collect();

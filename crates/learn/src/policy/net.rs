@@ -9,7 +9,8 @@
 //!   is taken from, so the network does not have to learn the rigid transform;
 //! - radar proximity `(R − d)/R` per radar (`d` the reading, `R` = 10 m; 0 when nothing is seen),
 //!   so that nearer obstacles give larger inputs and "nothing" is 0;
-//! - the world model's past-encoder features (`4w` numbers, [`crate::world::model::WorldModel::past_features`]).
+//! - the world model's past-encoder features (`4w` numbers per cell of a coarse grid,
+//!   [`crate::world::model::WorldModel::past_features`]).
 //!
 //! Distances are divided by 10 m and speeds by 10 m/s to keep the inputs near unit scale. The
 //! MLP is `layers` hidden layers of `hidden` units with leaky ReLUs and a `tanh` output, so
@@ -44,7 +45,7 @@ const SPEED_SCALE: f64 = 10.0;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicyNetConfig {
-    /// Number of world features (the world model's `4w`).
+    /// Number of world features (the world model's `4w` per grid cell).
     pub features: usize,
     /// Width of the hidden layers.
     pub hidden: usize,

@@ -4,7 +4,7 @@
 //!
 //! A sample is frame `t` of an episode with `N` context frames before it and `T` frames after it:
 //! - the world model's past-encoder features over the `N` context frames (ego-motion compensated,
-//!   the model's channels) — the policy's `f_world`;
+//!   the model's channels), pooled over a coarse grid of cells — the policy's `f_world`;
 //! - the world model's predicted vehicles for steps `1..T` (its prior rollout, thresholded at 0.5
 //!   like the planners' world predictor), the world the cost is evaluated against;
 //! - the cost's weighted map of everything else, from frame `t`'s 12 channels: `Σ_k W_k·M_k` over
@@ -50,7 +50,7 @@ const BATCH: usize = 16;
 
 /// What samples are taken and how (part of the policy's training configuration).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct SampleConfig {
     /// Unroll horizon `T` (10, the planners' 0.5 s).
     pub horizon: usize,
@@ -58,6 +58,9 @@ pub struct SampleConfig {
     pub every: usize,
     /// Seed of the world model's prior draws.
     pub seed: u64,
+    /// The world features are the past encoder's map averaged over a `feature_grid²` grid of
+    /// cells (4: cells of 9.6 m on a 38.4 m frame; 1: one global average).
+    pub feature_grid: usize,
 }
 
 impl Default for SampleConfig {
@@ -66,6 +69,7 @@ impl Default for SampleConfig {
             horizon: 10,
             every: 4,
             seed: 0,
+            feature_grid: 4,
         }
     }
 }
@@ -495,7 +499,8 @@ fn build(
     };
     let area = (res / BevConfig::default().meters_per_pixel).powi(2);
     let frames = sample_frames(ds, split, n, config);
-    let mut out = PolicySamples::empty([s, s], res, t_max, 4 * m.width);
+    let g = config.feature_grid.max(1);
+    let mut out = PolicySamples::empty([s, s], res, t_max, 4 * m.width * g * g);
     let mut window = vec![0.0f32; n * c * p];
     let mut dense = vec![0u8; Channel::ALL.len() * p];
     let mut plane = vec![0.0f32; p];
@@ -519,7 +524,7 @@ fn build(
             .map(|v| Tensor::<4>::from_data(TensorData::new(v, [b, c, s, s]), device))
             .collect();
         let features = model
-            .past_features(&model.context(&context))
+            .past_features(&model.context(&context), config.feature_grid)
             .to_data()
             .try_to_vec::<f32>()
             .map_err(|e| LearnError::Model {
@@ -538,9 +543,9 @@ fn build(
             })?;
         for (row, &(e, t)) in chunk.iter().enumerate() {
             let ep = &ds.episodes[e];
-            for k in 0..t_max {
-                let src =
-                    &preds[k][(row * c + vehicles_slot) * p..(row * c + vehicles_slot + 1) * p];
+            let slot = (row * c + vehicles_slot) * p;
+            for pred in &preds {
+                let src = &pred[slot..slot + p];
                 out.vehicles.extend(src.iter().map(|&q| u8::from(q > 0.5)));
             }
             for ch in 0..Channel::ALL.len() {

@@ -904,6 +904,7 @@ pub(crate) mod tests {
                 horizon: 3,
                 every: 1,
                 seed: 0,
+                feature_grid: 2,
             },
             hidden: 16,
             layers: 1,

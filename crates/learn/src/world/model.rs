@@ -310,12 +310,15 @@ impl WorldModel {
         leaky_relu(self.fuse_3x3.forward(h), SLOPE)
     }
 
-    /// The past features as one vector per sample (`P` averaged over space), `[B, 4w]`: what the
-    /// policy network takes as its world input.
-    pub fn past_features(&self, ctx: &Context) -> Tensor<2> {
+    /// The past features as one vector per sample: `P` averaged over a `grid × grid` of cells
+    /// (`grid` 1: over the whole frame), flattened channel-major, `[B, 4w·grid²]`: what the
+    /// policy network takes as its world input. A grid keeps *where* things are (a red light
+    /// ahead in the ego's lane, a car beside it) that a global average mixes away.
+    pub fn past_features(&self, ctx: &Context, grid: usize) -> Tensor<2> {
         let p = self.past(ctx);
         let [b, c, ..] = p.dims();
-        p.mean_dims(&[2, 3]).reshape([b, c])
+        let g = grid.max(1);
+        burn::tensor::module::adaptive_avg_pool2d(p, [g, g]).reshape([b, c * g * g])
     }
 
     /// The Gaussian of a head's output `[B, 2Z, S/8, S/8]`, averaged over space.
@@ -438,7 +441,8 @@ mod tests {
         assert_eq!(out.posterior.as_ref().unwrap().kl(&out.prior).dims(), [2]);
         m.push(&mut ctx, probabilities(out.logits));
         assert_eq!(ctx.len(), 3);
-        assert_eq!(m.past_features(&ctx).dims(), [2, 16]);
+        assert_eq!(m.past_features(&ctx, 1).dims(), [2, 16]);
+        assert_eq!(m.past_features(&ctx, 2).dims(), [2, 64]);
         assert!(m.step(&ctx, None, eps).posterior.is_none());
     }
 
