@@ -92,3 +92,19 @@ pub fn make_learned_agent(name: &str, seed: u64) -> Option<Result<Box<dyn Agent>
     };
     Some(build())
 }
+
+#[cfg(test)]
+mod tests {
+    /// Every learned agent builds from the shipped models under its own name; an unknown name is
+    /// not a learned agent.
+    #[test]
+    fn shipped_learned_agents_build() {
+        for &name in super::LEARNED_AGENTS {
+            let agent = super::make_learned_agent(name, 0)
+                .expect("a learned agent")
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(agent.name(), name);
+        }
+        assert!(super::make_learned_agent("mpc", 0).is_none());
+    }
+}

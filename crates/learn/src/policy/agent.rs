@@ -17,12 +17,13 @@
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
+use tarmac_agents::view::SimView;
 use tarmac_agents::{
-    ActionPrior, AgentConfig, AgentError, PlannerKind, governed_control, route_target,
-    target_in_ego_frame,
+    ActionPrior, AgentConfig, AgentError, PlannerKind, RouteSituationalWeights, governed_control,
+    route_target, target_in_ego_frame,
 };
 use tarmac_bev::{BevConfig, Channel};
-use tarmac_cost::{Target, ego::KinematicBicycle};
+use tarmac_cost::{Target, WeightContext, ego::KinematicBicycle};
 use tarmac_sim::Control;
 use tarmac_sim::agent::{Agent, Observation};
 use tarmac_sim::world::World as SimWorld;
@@ -30,7 +31,7 @@ use tarmac_sim::world::World as SimWorld;
 use crate::error::{LearnError, Result};
 use crate::model::BurnBicycle;
 use crate::policy::net::{
-    Observation as PolicyObservation, PolicyNet, policy_input, radar_proximity,
+    Observation as PolicyObservation, PolicyNet, policy_input, radar_proximity, situation_one_hot,
 };
 use crate::policy::train::PolicyFile;
 use crate::world::history::FrameHistory;
@@ -46,6 +47,10 @@ pub struct PolicyDriver {
     ego_model: KinematicBicycle,
     /// The grid the world features are pooled over.
     grid: usize,
+    /// A full 12-channel frame at the world model's resolution, for the situation rule.
+    full: BevConfig,
+    full_view: Option<SimView>,
+    rule: RouteSituationalWeights,
     device: Device,
 }
 
@@ -89,6 +94,9 @@ impl PolicyDriver {
             .map_err(|e| bad(e.to_string()))?;
         let history = FrameHistory::new(config, wfile.model.context, wfile.compensate);
         let ego_model = crate::shipped_ego_model()?;
+        let full = BevConfig::new(s, s, wfile.model.meters_per_pixel, Channel::ALL.to_vec())
+            .map_err(|e| bad(e.to_string()))?;
+        let agent = AgentConfig::new(PlannerKind::Mpc).map_err(|e| bad(e.to_string()))?;
         Ok(Self {
             net,
             world,
@@ -96,6 +104,11 @@ impl PolicyDriver {
             ego: BurnBicycle::new(&ego_model, &device),
             ego_model,
             grid,
+            full,
+            full_view: None,
+            rule: RouteSituationalWeights {
+                sets: agent.weights,
+            },
             device,
         })
     }
@@ -111,6 +124,27 @@ impl PolicyDriver {
         if !self.history.observe(world)? {
             return Ok(None);
         }
+        let Some(ego) = world.ego_state() else {
+            return Ok(None);
+        };
+        if !self
+            .full_view
+            .as_ref()
+            .is_some_and(|v| v.is_for(world.roads()))
+        {
+            self.full_view = Some(SimView::new(world.roads(), self.full.clone())?);
+        }
+        let Some(view) = self.full_view.as_mut() else {
+            return Ok(None);
+        };
+        if !view.render(world, None)? {
+            return Ok(None);
+        }
+        let situation = self.rule.classify(&WeightContext {
+            state: &[0.0, 0.0, 0.0, ego.v.max(0.0)],
+            frame: &view.dense()?,
+            target,
+        });
         let context = self.history.context_tensors(&self.device);
         let features = self
             .world
@@ -128,6 +162,7 @@ impl PolicyDriver {
                 vec![target.x as f32, target.y as f32, yaw as f32, v_des as f32],
                 4,
             ),
+            situation: row(situation_one_hot(situation).to_vec(), 3),
             radar: row(radar, n),
             features,
         }))

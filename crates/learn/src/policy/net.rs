@@ -1,12 +1,18 @@
 //! The policy MLP of thesis Fig. 5.5 and the vector it reads (eq. 5.13).
 //!
-//! Input `v = [s_ego, s_target, o, f_world]`, all in the ego frame of "now" (the frame of the BEV
+//! Input `v = [s_ego, s_target, situation, o, f_world]`, all in the ego frame of "now" (the frame of the BEV
 //! the world features come from, ego at the origin, x forward):
 //! - ego state `(x/10, y/10, sin ψ, cos ψ, v/10)` — at "now" `(0, 0, 0, 1, v/10)`; during the
 //!   unroll the predicted state;
 //! - target `(x'/10, y'/10, sin ψ', cos ψ', v_des/10)`: the route target seen from the (predicted)
 //!   ego pose and the planner agents' desired speed — the target relative to the pose the action
 //!   is taken from, so the network does not have to learn the rigid transform;
+//! - the planner agents' situation, one-hot (drive / stop at a red light / turn): the rule that
+//!   picks the MPC's weight set (`tarmac_agents::RouteSituationalWeights`: a red stop line on the
+//!   route within the braking reach ahead, or a target bearing past the turn threshold). The
+//!   thesis's inputs carry no light state; without it, policies trained on our data drove
+//!   through red lights (three of four red lights on two Town01 routes, DS 34–42), because the
+//!   world features alone did not tell them — the MPC gets the same flag through its weights;
 //! - radar proximity `(R − d)/R` per radar (`d` the reading, `R` = 10 m; 0 when nothing is seen),
 //!   so that nearer obstacles give larger inputs and "nothing" is 0;
 //! - the world model's past-encoder features (`4w` numbers per cell of a coarse grid,
@@ -32,6 +38,8 @@ const SLOPE: f64 = 0.01;
 pub const EGO_INPUTS: usize = 5;
 /// Numbers of the target part.
 pub const TARGET_INPUTS: usize = 5;
+/// The situation one-hot.
+pub const SITUATION_INPUTS: usize = 3;
 /// Radar readings (SPEC §2: eight radars).
 pub const RADAR_INPUTS: usize = 8;
 /// Range of the radars (m), for the proximity encoding.
@@ -56,7 +64,7 @@ pub struct PolicyNetConfig {
 impl PolicyNetConfig {
     /// Length of the input vector.
     pub fn inputs(&self) -> usize {
-        EGO_INPUTS + TARGET_INPUTS + RADAR_INPUTS + self.features
+        EGO_INPUTS + TARGET_INPUTS + SITUATION_INPUTS + RADAR_INPUTS + self.features
     }
 
     /// Checks the sizes a network can be built with.
@@ -119,10 +127,21 @@ impl PolicyNet {
 pub struct Observation {
     /// `[B, 4]`: target `x, y, yaw` in the ego frame of now, and `v_des`.
     pub target: Tensor<2>,
+    /// `[B, 3]`: the situation one-hot ([`situation_one_hot`]).
+    pub situation: Tensor<2>,
     /// `[B, 8]`: radar proximities ([`radar_proximity`]).
     pub radar: Tensor<2>,
     /// `[B, F]`: world features.
     pub features: Tensor<2>,
+}
+
+/// The situation encoding of the module docs: drive, stop at red, turn.
+pub fn situation_one_hot(situation: tarmac_cost::Situation) -> [f32; SITUATION_INPUTS] {
+    match situation {
+        tarmac_cost::Situation::Drive => [1.0, 0.0, 0.0],
+        tarmac_cost::Situation::StopAtRed => [0.0, 1.0, 0.0],
+        tarmac_cost::Situation::Turn => [0.0, 0.0, 1.0],
+    }
 }
 
 /// The radar encoding of the module docs: `(R − d)/R` for a hit at `d` metres, 0 for none.
@@ -163,6 +182,7 @@ pub fn policy_input(state: &Tensor<2>, obs: &Observation) -> Tensor<2> {
             rel_yaw.clone().sin(),
             rel_yaw.cos(),
             vdes.mul_scalar(1.0 / SPEED_SCALE),
+            obs.situation.clone(),
             obs.radar.clone(),
             obs.features.clone(),
         ],

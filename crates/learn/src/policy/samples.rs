@@ -59,7 +59,8 @@ pub struct SampleConfig {
     /// Seed of the world model's prior draws.
     pub seed: u64,
     /// The world features are the past encoder's map averaged over a `feature_grid²` grid of
-    /// cells (4: cells of 9.6 m on a 38.4 m frame; 1: one global average).
+    /// cells (2: quadrants of 19.2 m on a 38.4 m frame; 1: one global average). A 4 × 4 grid
+    /// (1,024 features from 4.5k samples) overfitted: validation BC error 0.70 against 0.47.
     pub feature_grid: usize,
 }
 
@@ -69,7 +70,7 @@ impl Default for SampleConfig {
             horizon: 10,
             every: 4,
             seed: 0,
-            feature_grid: 4,
+            feature_grid: 2,
         }
     }
 }
@@ -299,9 +300,18 @@ impl PolicySamples {
             }
             maps.push(t2(m, p));
         }
+        let situation: Vec<f32> = idx
+            .iter()
+            .flat_map(|&i| {
+                let mut one = [0.0f32; 3];
+                one[usize::from(self.situation[i].min(2))] = 1.0;
+                one
+            })
+            .collect();
         SampleBatch {
             start: t2(start, 4),
             target: t2(gather(&self.target, 4), 4),
+            situation: t2(situation, 3),
             radar: t2(gather(&self.radar, RADAR_BEAMS), RADAR_BEAMS),
             features: t2(gather(&self.features, f), f),
             expert: Tensor::<3>::from_data(
@@ -321,6 +331,8 @@ pub struct SampleBatch {
     pub start: Tensor<2>,
     /// `[B, 4]` targets (`x, y, yaw, v_des`).
     pub target: Tensor<2>,
+    /// `[B, 3]` the situation one-hot (drive, stop at red, turn).
+    pub situation: Tensor<2>,
     /// `[B, 8]` radar proximities.
     pub radar: Tensor<2>,
     /// `[B, F]` world features.

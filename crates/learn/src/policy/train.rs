@@ -350,6 +350,7 @@ pub fn unroll(
     let col = |t: &Tensor<2>, i: usize| t.clone().narrow(1, i, 1);
     let obs = Observation {
         target: batch.target.clone(),
+        situation: batch.situation.clone(),
         radar: batch.radar.clone(),
         features: batch.features.clone(),
     };
@@ -1102,6 +1103,7 @@ pub(crate) mod tests {
         let batch = SampleBatch {
             start: row(vec![0.0, 0.0, 0.0, v0]),
             target: row(target.to_vec()),
+            situation: row(vec![1.0, 0.0, 0.0]),
             radar: row(vec![0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 0.9, 0.0]),
             features: row(vec![0.5, -1.0, 2.0]),
             expert: Tensor::<3>::zeros([1, t_max, 2], &device),
