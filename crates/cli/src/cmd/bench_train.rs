@@ -1,5 +1,6 @@
-//! `train.ego` / `train.world` benchmarks: training throughput of the ego model and of the world
-//! model on one core, in windows (samples) per second, on freshly collected data.
+//! `train.ego` / `train.world` / `train.policy` benchmarks: training throughput of the ego model,
+//! the world model and the policy network on one core, in windows (samples) per second, on freshly
+//! collected data.
 
 use tarmac_learn::collect::{CollectConfig, collect};
 use tarmac_learn::data::Dataset;
@@ -27,6 +28,7 @@ pub fn run() -> anyhow::Result<Vec<serde_json::Value>> {
     // Best effort: the benchmark's scratch directory.
     let _ = std::fs::remove_dir_all(&dir);
     let world = world()?;
+    let policy = policy()?;
     Ok(vec![
         serde_json::json!({
             "bench": "train.ego",
@@ -38,7 +40,60 @@ pub fn run() -> anyhow::Result<Vec<serde_json::Value>> {
             "windows": report.train_windows,
         }),
         world,
+        policy,
     ])
+}
+
+/// `train.policy`: 100 Adam steps of the default policy configuration (cost + BC, batch 32,
+/// T = 10 unrolled through the ego model with the cost over 64 × 64 maps) on samples of 6 expert
+/// drives in Town01 (every 16th frame) made with the shipped world model. One sample is one
+/// 10-step unroll with its backward pass; building the samples is not timed.
+fn policy() -> anyhow::Result<serde_json::Value> {
+    use tarmac_learn::policy::samples::SampleConfig;
+    use tarmac_learn::policy::train::{PolicyTrainConfig, train_policy};
+    use tarmac_learn::world::collect::{TownMap, WorldCollectConfig, collect_world};
+    use tarmac_learn::world::data::WorldDataset;
+    let dir = std::env::temp_dir().join(format!("tarmac-bench-policy-{}", std::process::id()));
+    let town = TownMap::load("Town01", &crate::town::resolve_town("Town01")?)?;
+    let collect_cfg = WorldCollectConfig {
+        episodes: 6,
+        seed: 1,
+        ..WorldCollectConfig::default()
+    };
+    collect_world(&[town], &collect_cfg, &dir.join("data"), &mut |_, _| {})?;
+    let data = WorldDataset::load(&dir.join("data"))?;
+    let config = PolicyTrainConfig {
+        steps: 100,
+        val_every: 100,
+        val_samples: 16,
+        samples: SampleConfig {
+            every: 16,
+            ..SampleConfig::default()
+        },
+        ..PolicyTrainConfig::default()
+    };
+    let device = tarmac_learn::training_device("flex")?;
+    let report = train_policy(
+        &data,
+        &dir.join("data"),
+        &dir.join("out"),
+        &config,
+        false,
+        &device,
+        &mut |_| {},
+    )?;
+    // Best effort: the benchmark's scratch directory.
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(serde_json::json!({
+        "bench": "train.policy",
+        "value": report.samples_per_s,
+        "unit": "samples/s",
+        "threads": 1,
+        "batch_size": config.batch_size,
+        "horizon": config.samples.horizon,
+        "loss": config.loss.name(),
+        "resolution": [12, 64, 64],
+    }))
 }
 
 /// `train.world`: 40 Adam steps of the default world-model configuration (simple case, 64 × 64 at

@@ -4,8 +4,9 @@
 //!
 //! Every control step the world model's view of the drive ([`FrameHistory`]) takes a frame, the
 //! past encoder turns the last `N` (ego-motion compensated) into the world features, the radar is
-//! read, and the route target and desired speed come from the planner agents' rule
-//! ([`tarmac_agents::route_target`]). The policy's action then passes the same safety layers as
+//! read, the route target and desired speed come from the planner agents' rule
+//! ([`tarmac_agents::route_target`]), and the situation from their weight rule on a 12-channel
+//! frame at the world model's resolution (as in the training samples). The policy's action then passes the same safety layers as
 //! the planner agents' plans ([`tarmac_agents::governed_control`]: throttle cut above the desired
 //! speed, steer limited to the lateral-acceleration bound), so that policy and MPC are compared
 //! on what they decide, not on their guards.
