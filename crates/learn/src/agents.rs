@@ -5,6 +5,8 @@
 //! - `policy`: the shipped policy trained on cost + BC (or the policy directory in
 //!   `$TARMAC_POLICY_MODEL`); `policy-cost` and `policy-bc`: the shipped policies trained on the
 //!   cost alone and on BC alone (thesis §5.3.2's comparison);
+//! - `policy-5hz`: `policy` with its world features recomputed every fourth control step (the
+//!   past encoder is most of the policy's compute);
 //! - `policy+mpc`: the `mpc` agent starting from the `policy`'s unrolled action sequence when it
 //!   costs less than its warm start (the policy prior, [`crate::policy::agent`]).
 
@@ -20,10 +22,14 @@ use crate::world::predict::WorldModelPredictor;
 pub const LEARNED_AGENTS: &[&str] = &[
     "mpc-world",
     "policy",
+    "policy-5hz",
     "policy-cost",
     "policy-bc",
     "policy+mpc",
 ];
+
+/// Control steps between world-feature refreshes of `policy-5hz` (20 Hz / 4).
+pub const POLICY_5HZ_REFRESH: usize = 4;
 
 /// The shipped policy of each training loss: `assets/models/policy/<dir>`.
 pub const SHIPPED_POLICIES: [(&str, &str); 3] = [
@@ -42,7 +48,11 @@ pub fn shipped_policy_dir(dir: &str) -> PathBuf {
 
 /// The policy directory of agent `name` (`policy`, `policy-cost`, `policy-bc`, `policy+mpc`).
 fn policy_dir(name: &str) -> PathBuf {
-    let base = if name == "policy+mpc" { "policy" } else { name };
+    let base = if matches!(name, "policy+mpc" | "policy-5hz") {
+        "policy"
+    } else {
+        name
+    };
     if base == "policy"
         && let Some(dir) = std::env::var_os("TARMAC_POLICY_MODEL")
     {
@@ -87,7 +97,12 @@ pub fn make_learned_agent(name: &str, seed: u64) -> Option<Result<Box<dyn Agent>
                     mpc_agent(seed, &dir)?.with_prior(name, Box::new(prior)),
                 ))
             }
-            _ => Ok(Box::new(PolicyAgent::load(name, &policy_dir(name))?)),
+            "policy-5hz" => Ok(Box::new(PolicyAgent::load(
+                name,
+                &policy_dir(name),
+                POLICY_5HZ_REFRESH,
+            )?)),
+            _ => Ok(Box::new(PolicyAgent::load(name, &policy_dir(name), 1)?)),
         }
     };
     Some(build())

@@ -48,9 +48,17 @@ pub struct PolicyDriver {
     ego_model: KinematicBicycle,
     /// The grid the world features are pooled over.
     grid: usize,
-    /// A full 12-channel frame at the world model's resolution, for the situation rule.
+    /// A full 12-channel frame at the world model's resolution, for the situation rule; the
+    /// world model's channels are taken from it.
     full: BevConfig,
     full_view: Option<SimView>,
+    /// Index in the full frame of each of the world model's channels.
+    model_channels: Vec<usize>,
+    /// Recompute the world features every this many control steps (1: every step).
+    refresh: usize,
+    /// Control steps observed, and the last features with the step they were computed at.
+    steps: u64,
+    features: Option<(u64, Tensor<2>)>,
     rule: RouteSituationalWeights,
     device: Device,
 }
@@ -91,6 +99,7 @@ impl PolicyDriver {
             .map(|n| Channel::from_name(n).ok_or_else(|| bad(format!("unknown channel `{n}`"))))
             .collect::<Result<Vec<_>>>()?;
         let s = wfile.model.size;
+        let model_channels = channels.iter().map(|c| c.index()).collect();
         let config = BevConfig::new(s, s, wfile.model.meters_per_pixel, channels)
             .map_err(|e| bad(e.to_string()))?;
         let history = FrameHistory::new(config, wfile.model.context, wfile.compensate);
@@ -107,11 +116,24 @@ impl PolicyDriver {
             grid,
             full,
             full_view: None,
+            model_channels,
+            refresh: 1,
+            steps: 0,
+            features: None,
             rule: RouteSituationalWeights {
                 sets: agent.weights,
             },
             device,
         })
+    }
+
+    /// Recomputes the world features only every `refresh` control steps (≥ 1) and reuses them in
+    /// between; the frames are still taken every step, so each refresh sees the last `N`. The
+    /// past encoder is most of a step's compute (its convolutions over `N` frames), so
+    /// `refresh = 4` (features at 5 Hz) cuts the policy's cost to about a third.
+    pub fn with_refresh(mut self, refresh: usize) -> Self {
+        self.refresh = refresh.max(1);
+        self
     }
 
     /// Observes `world` and returns the fixed part of the policy's input for this step, or
@@ -122,9 +144,6 @@ impl PolicyDriver {
         target: &Target,
         v_des: f64,
     ) -> std::result::Result<Option<PolicyObservation>, AgentError> {
-        if !self.history.observe(world)? {
-            return Ok(None);
-        }
         let Some(ego) = world.ego_state() else {
             return Ok(None);
         };
@@ -134,6 +153,7 @@ impl PolicyDriver {
             .is_some_and(|v| v.is_for(world.roads()))
         {
             self.full_view = Some(SimView::new(world.roads(), self.full.clone())?);
+            self.history.clear();
         }
         let Some(view) = self.full_view.as_mut() else {
             return Ok(None);
@@ -141,15 +161,25 @@ impl PolicyDriver {
         if !view.render(world, None)? {
             return Ok(None);
         }
+        let frame = view.dense()?;
+        self.history
+            .push_from([ego.x, ego.y, ego.yaw], &frame, &self.model_channels);
         let situation = self.rule.classify(&WeightContext {
             state: &[0.0, 0.0, 0.0, ego.v.max(0.0)],
-            frame: &view.dense()?,
+            frame: &frame,
             target,
         });
-        let context = self.history.context_tensors(&self.device);
-        let features = self
-            .world
-            .past_features(&self.world.context(&context), self.grid);
+        let step = self.steps;
+        self.steps += 1;
+        let features = match &self.features {
+            Some((made, f)) if step - made < self.refresh as u64 => f.clone(),
+            _ => {
+                let context = self.history.context_tensors(&self.device);
+                let f = self.world.past_features_of(&context, self.grid);
+                self.features = Some((step, f.clone()));
+                f
+            }
+        };
         let mut radar = [0.0f64; 8];
         world.radar(&world.scenario().radar, &mut radar);
         let radar: Vec<f32> = radar.iter().map(|&r| radar_proximity(r)).collect();
@@ -217,9 +247,10 @@ impl std::fmt::Debug for PolicyAgent {
 
 impl PolicyAgent {
     /// The policy in `dir` driving, reported as `name`, with the planner agents' default target
-    /// rule and safety layers.
-    pub fn load(name: &'static str, dir: &Path) -> Result<Self> {
-        let driver = PolicyDriver::load(dir)?;
+    /// rule and safety layers, its world features refreshed every `refresh` control steps
+    /// ([`PolicyDriver::with_refresh`]).
+    pub fn load(name: &'static str, dir: &Path, refresh: usize) -> Result<Self> {
+        let driver = PolicyDriver::load(dir)?.with_refresh(refresh);
         let cfg = AgentConfig::new(PlannerKind::Mpc).map_err(|e| LearnError::Model {
             path: dir.join("policy.json"),
             message: e.to_string(),
@@ -329,7 +360,7 @@ mod tests {
             Some(route),
         )
         .unwrap();
-        let mut agent = PolicyAgent::load("policy", &dir).unwrap();
+        let mut agent = PolicyAgent::load("policy", &dir, 2).unwrap();
         let mut prior = PolicyPrior::load(&dir).unwrap();
         assert_eq!(agent.name(), "policy");
         for _ in 0..6 {
@@ -361,7 +392,9 @@ mod tests {
 
         // Retrain the world model's weights under the policy: refused, naming policy.json.
         crate::policy::train::tests::tiny_world_model_seeded(&root.join("world"), 77);
-        let err = PolicyAgent::load("policy", &dir).unwrap_err().to_string();
+        let err = PolicyAgent::load("policy", &dir, 1)
+            .unwrap_err()
+            .to_string();
         assert!(
             err.contains("policy.json") && err.contains("world model"),
             "{err}"

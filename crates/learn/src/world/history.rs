@@ -10,6 +10,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use tarmac_agents::AgentError;
 use tarmac_agents::view::SimView;
 use tarmac_bev::BevConfig;
+use tarmac_cost::BevView;
 use tarmac_sim::world::World as SimWorld;
 
 use crate::world::data::reproject;
@@ -77,6 +78,27 @@ impl FrameHistory {
         }
         self.frames.push_back(([ego.x, ego.y, ego.yaw], frame));
         Ok(true)
+    }
+
+    /// Appends a frame rendered elsewhere (dropping the oldest beyond `N`): channels
+    /// `channels` of `frame` (which must have this history's size and resolution), in model
+    /// order, seen from `pose`. Saves a second render when the caller draws a frame with more
+    /// channels anyway.
+    pub fn push_from(&mut self, pose: [f64; 3], frame: &BevView<'_>, channels: &[usize]) {
+        let plane = frame.height() * frame.width();
+        let mut data = Vec::with_capacity(channels.len() * plane);
+        for &c in channels {
+            data.extend(frame.channel(c).iter().map(|&b| f32::from(b != 0)));
+        }
+        if self.frames.len() == self.context {
+            self.frames.pop_front();
+        }
+        self.frames.push_back((pose, data));
+    }
+
+    /// Forgets every frame (a new drive or map).
+    pub fn clear(&mut self) {
+        self.frames.clear();
     }
 
     /// The ego pose of the newest frame.

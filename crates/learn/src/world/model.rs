@@ -321,6 +321,29 @@ impl WorldModel {
         burn::tensor::module::adaptive_avg_pool2d(p, [g, g]).reshape([b, c * g * g])
     }
 
+    /// [`WorldModel::past_features`] of the context `frames` (`N` tensors `[B, C, S, S]`, oldest
+    /// first) in one pass: the `N` frames go through the stem as one batch of `N·B` (one call of
+    /// each convolution instead of `N`, which is what a control step pays for), the same numbers
+    /// as `past_features(&context(frames), grid)`.
+    pub fn past_features_of(&self, frames: &[Tensor<4>], grid: usize) -> Tensor<2> {
+        let n = frames.len();
+        let [b, ..] = frames[0].dims();
+        let eighth = self
+            .past_stem
+            .forward(Tensor::cat(frames.to_vec(), 0))
+            .eighth;
+        let [_, w, h, wd] = eighth.dims();
+        let cat = eighth
+            .reshape([n, b, w, h, wd])
+            .swap_dims(0, 1)
+            .reshape([b, n * w, h, wd]);
+        let fused = leaky_relu(self.fuse_1x1.forward(cat), SLOPE);
+        let p = leaky_relu(self.fuse_3x3.forward(fused), SLOPE);
+        let [_, c, ..] = p.dims();
+        let g = grid.max(1);
+        burn::tensor::module::adaptive_avg_pool2d(p, [g, g]).reshape([b, c * g * g])
+    }
+
     /// The Gaussian of a head's output `[B, 2Z, S/8, S/8]`, averaged over space.
     fn gaussian(&self, conv_out: Tensor<4>) -> Gaussian {
         let [b, two_z, ..] = conv_out.dims();
@@ -443,6 +466,27 @@ mod tests {
         assert_eq!(ctx.len(), 3);
         assert_eq!(m.past_features(&ctx, 1).dims(), [2, 16]);
         assert_eq!(m.past_features(&ctx, 2).dims(), [2, 64]);
+        // The one-pass features are the windowed ones.
+        let window: Vec<Tensor<4>> = frames[1..]
+            .iter()
+            .cloned()
+            .chain([probabilities(
+                m.step(&m.context(&frames), None, eps.clone()).logits,
+            )])
+            .collect();
+        let a = m
+            .past_features(&m.context(&window), 2)
+            .to_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let b = m
+            .past_features_of(&window, 2)
+            .to_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() <= 1e-6 * x.abs().max(1.0), "{x} vs {y}");
+        }
         assert!(m.step(&ctx, None, eps).posterior.is_none());
     }
 
