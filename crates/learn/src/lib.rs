@@ -22,6 +22,7 @@
 
 pub mod agents;
 pub mod atomic;
+pub mod checkpoint;
 pub mod collect;
 pub mod data;
 pub mod error;

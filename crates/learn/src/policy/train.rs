@@ -28,6 +28,9 @@ use serde::{Deserialize, Serialize};
 use tarmac_cost::CostParams;
 
 use crate::atomic::{read_json, read_toml_config, write_atomic, write_json_atomic};
+use crate::checkpoint::{
+    CheckpointFiles, already_checkpointed, check_resume, read_checkpoint, write_checkpoint,
+};
 use crate::data::Split;
 use crate::error::{LearnError, Result};
 use crate::model::BurnBicycle;
@@ -314,14 +317,8 @@ struct State {
     config: PolicyTrainConfig,
     step: usize,
     history: Vec<PolicyLog>,
-    model_file: String,
-    model_fnv1a: String,
-    optim_file: String,
-    optim_fnv1a: String,
-    best_step: usize,
-    best_val: f64,
-    best_file: String,
-    best_fnv1a: String,
+    #[serde(flatten)]
+    files: CheckpointFiles,
     pending: [f64; 2],
 }
 
@@ -517,11 +514,7 @@ pub fn train_policy(
     let ckpt = out.join("checkpoint");
     let state_path = ckpt.join("state.json");
     if !resume && state_path.exists() {
-        return Err(model_error(
-            &state_path,
-            "a training run is already checkpointed here; pass --resume to continue it or \
-             choose another --out",
-        ));
+        return Err(already_checkpointed(&state_path));
     }
     let mut report_samples = |d: usize, t: usize| progress(PolicyProgress::Samples(d, t));
     let train_s = load_or_build(
@@ -582,42 +575,15 @@ pub fn train_policy(
             steps: config.steps,
             ..state.config.clone()
         };
-        if same != *config {
-            return Err(model_error(
-                &state_path,
-                "the checkpoint was trained with a different configuration; pass the same \
-                 --config (only `steps` may grow) to resume",
-            ));
-        }
-        if state.step > config.steps {
-            return Err(model_error(
-                &state_path,
-                format!(
-                    "the checkpoint is at step {}, past the {} asked for",
-                    state.step, config.steps
-                ),
-            ));
-        }
-        let read_checked = |file: &str, want: &str| -> Result<Vec<u8>> {
-            let path = ckpt.join(file);
-            let bytes = std::fs::read(&path).map_err(|e| LearnError::io(&path, e))?;
-            if fnv1a(&bytes) != want {
-                return Err(model_error(
-                    &path,
-                    "checksum mismatch (truncated or corrupted checkpoint)",
-                ));
-            }
-            Ok(bytes)
-        };
-        let bytes = read_checked(&state.model_file, &state.model_fnv1a)?;
-        load_safetensors_into(&mut net, bytes, &ckpt.join(&state.model_file))?;
-        let obytes = read_checked(&state.optim_file, &state.optim_fnv1a)?;
-        optim = AdamConfig::new()
-            .init()
-            .from_bytes(burn::tensor::Bytes::from_bytes_vec(obytes))
-            .map_err(|e| model_error(&ckpt.join(&state.optim_file), e.to_string()))?;
-        let bbytes = read_checked(&state.best_file, &state.best_fnv1a)?;
-        best = Some((state.best_step, state.best_val, bbytes));
+        check_resume(&state_path, &same, config, state.step, config.steps)?;
+        let restored = read_checkpoint(&ckpt, &state.files)?;
+        load_safetensors_into(
+            &mut net,
+            restored.model,
+            &ckpt.join(&state.files.model_file),
+        )?;
+        optim = restored.optim;
+        best = Some((state.files.best_step, state.files.best_val, restored.best));
         step = state.step;
         history = state.history;
         pending = state.pending;
@@ -688,33 +654,22 @@ pub fn train_policy(
             }
             history.push(log);
             let (best_step, best_val, best_bytes) = best.as_ref().expect("set above");
-            let model_file = format!("model-s{step:07}.safetensors");
-            let optim_file = format!("optim-s{step:07}.bpk");
-            let best_file = format!("best-s{best_step:07}.safetensors");
             let mbytes = model_to_safetensors_tagged(&net, POLICY_FORMAT)?;
-            let obytes: Vec<u8> = optim
-                .into_bytes()
-                .map_err(|e| model_error(&ckpt.join(&optim_file), e.to_string()))?
-                .to_vec();
-            write_atomic(&ckpt.join(&model_file), &mbytes)?;
-            write_atomic(&ckpt.join(&optim_file), &obytes)?;
-            write_atomic(&ckpt.join(&best_file), best_bytes)?;
+            let files = write_checkpoint(
+                &ckpt,
+                step,
+                &mbytes,
+                &optim,
+                (*best_step, *best_val, best_bytes),
+            )?;
             let state = State {
                 config: config.clone(),
                 step,
                 history: history.clone(),
-                model_fnv1a: fnv1a(&mbytes),
-                model_file: model_file.clone(),
-                optim_fnv1a: fnv1a(&obytes),
-                optim_file: optim_file.clone(),
-                best_step: *best_step,
-                best_val: *best_val,
-                best_fnv1a: fnv1a(best_bytes),
-                best_file: best_file.clone(),
                 pending,
+                files,
             };
             write_json_atomic(&state_path, &state)?;
-            prune(&ckpt, &[model_file, optim_file, best_file]);
             write_policy_dir(out, &net_cfg, config, &world, best_bytes)?;
             plot_history(out, &history)?;
         }
@@ -736,21 +691,6 @@ pub fn train_policy(
     };
     write_json_atomic(&out.join("training.json"), &report)?;
     Ok(report)
-}
-
-/// Removes checkpoint files that `state.json` no longer names (best effort).
-fn prune(ckpt: &Path, keep: &[String]) {
-    if let Ok(entries) = std::fs::read_dir(ckpt) {
-        for entry in entries.flatten() {
-            let name = entry.file_name().to_string_lossy().into_owned();
-            let ours = ["model-s", "optim-s", "best-s"]
-                .iter()
-                .any(|p| name.starts_with(p));
-            if ours && !keep.contains(&name) {
-                let _ = std::fs::remove_file(entry.path());
-            }
-        }
-    }
 }
 
 /// Writes a policy directory (`policy.json` naming `policy.safetensors` = `best`) into `out`.
