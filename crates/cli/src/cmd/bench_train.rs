@@ -45,8 +45,9 @@ pub fn run() -> anyhow::Result<Vec<serde_json::Value>> {
 }
 
 /// `train.policy`: 100 Adam steps of the default policy configuration (cost + BC, batch 32,
-/// T = 10 unrolled through the ego model with the cost over 64 × 64 maps) on samples of 6 expert
-/// drives in Town01 (every 16th frame) made with the shipped world model. One sample is one
+/// T = 10 unrolled through the ego model with the cost over 64 × 64 maps) on samples of 12 expert
+/// drives in Town01 (every 16th frame; 12 so that the validation split has a drive) made with the
+/// shipped world model. One sample is one
 /// 10-step unroll with its backward pass; building the samples is not timed.
 fn policy() -> anyhow::Result<serde_json::Value> {
     use tarmac_learn::policy::samples::SampleConfig;
@@ -56,7 +57,7 @@ fn policy() -> anyhow::Result<serde_json::Value> {
     let dir = std::env::temp_dir().join(format!("tarmac-bench-policy-{}", std::process::id()));
     let town = TownMap::load("Town01", &crate::town::resolve_town("Town01")?)?;
     let collect_cfg = WorldCollectConfig {
-        episodes: 6,
+        episodes: 12,
         seed: 1,
         ..WorldCollectConfig::default()
     };
