@@ -61,7 +61,7 @@ pub struct DriveArgs {
 
 /// Builds the agent named `name`: the simulator's `expert` or a planner agent of
 /// `tarmac-agents` (`mpc`, `gradcem`, `mppi`) or a learned agent of `tarmac-learn` (`mpc-world`,
-/// `policy`, `policy-cost`, `policy-bc`, `policy+mpc`),
+/// `policy`, `policy-5hz`, `policy-cost`, `policy-bc`, `policy+mpc`),
 /// seeded with the episode's seed.
 pub fn make_agent(name: &str, seed: u64) -> Result<Box<dyn Agent>> {
     if name == "expert" {
