@@ -10,9 +10,9 @@
 //! - the planner agents' situation, one-hot (drive / stop at a red light / turn): the rule that
 //!   picks the MPC's weight set (`tarmac_agents::RouteSituationalWeights`: a red stop line on the
 //!   route within the braking reach ahead, or a target bearing past the turn threshold). The
-//!   thesis's inputs carry no light state; without it, policies trained on our data drove
-//!   through red lights (three of four red lights on two Town01 routes, DS 34–42), because the
-//!   world features alone did not tell them — the MPC gets the same flag through its weights;
+//!   thesis's inputs carry no light state; without it, BC policies trained on our data drove
+//!   through red lights (three on one Town01 route, one on another, DS 34–42), because the world
+//!   features alone did not tell them — the MPC gets the same flag through its weights;
 //! - radar proximity `(R − d)/R` per radar (`d` the reading, `R` = 10 m; 0 when nothing is seen),
 //!   so that nearer obstacles give larger inputs and "nothing" is 0;
 //! - the world model's past-encoder features (`4w` numbers per cell of a coarse grid,
