@@ -675,9 +675,22 @@ mod tests {
         assert_eq!(
             names,
             [
-                "actions", "ego", "frames", "light", "radar", "shape", "turning"
+                "actions", "ego", "frames", "light", "radar", "shape", "target", "turning"
             ]
         );
+        // The planner agents' route target is recorded for every frame: a point ahead of the
+        // ego, and a positive desired speed.
+        for ep in &ds.episodes {
+            let target = ep.target.as_ref().expect("targets recorded");
+            for t in 0..ep.len() {
+                let (dx, dy) = (
+                    target[[t, 0]] - ep.ego[[t, 0]],
+                    target[[t, 1]] - ep.ego[[t, 1]],
+                );
+                let ahead = dx * ep.ego[[t, 2]].cos() + dy * ep.ego[[t, 2]].sin();
+                assert!(ahead > 0.0 && target[[t, 3]] > 0.0, "target at {t}");
+            }
+        }
         let raw: Array3<u8> = npz.by_name::<OwnedRepr<u8>, Ix3>("frames").unwrap();
         let shape: Array1<i64> = npz.by_name::<OwnedRepr<i64>, Ix1>("shape").unwrap();
         let n = m.episodes[0].frames;
