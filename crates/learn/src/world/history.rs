@@ -50,11 +50,6 @@ impl FrameHistory {
         }
     }
 
-    /// The frame configuration.
-    pub fn config(&self) -> &BevConfig {
-        &self.config
-    }
-
     /// Renders the model's view of `world` and appends it (dropping the oldest beyond `N`); a
     /// new map clears the history. `false` without an ego.
     pub fn observe(&mut self, world: &SimWorld) -> Result<bool, AgentError> {

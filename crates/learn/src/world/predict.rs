@@ -117,11 +117,6 @@ impl WorldModelPredictor {
         self.refresh = refresh.max(1);
         self
     }
-
-    /// The context horizon `N`.
-    pub fn context(&self) -> usize {
-        self.file.model.context
-    }
 }
 
 impl WorldPredictor for WorldModelPredictor {
