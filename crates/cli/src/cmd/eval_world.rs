@@ -1,14 +1,16 @@
 //! `tarmac eval-world --data DIR [--model DIR]... [--json]`: per-class IoU, precision, recall and
 //! F1 of world models over a 10-step prediction horizon on the test split, for all, straight and
-//! turning windows, in the thesis's table layout (Appendix A.1/A.2); optionally the picture of
-//! thesis Fig. 4.6.
+//! turning windows, in the thesis's table layout (Appendix A.1/A.2); optionally the persistence
+//! baseline on the same windows and the picture of thesis Fig. 4.6.
 
 use std::path::PathBuf;
 
 use clap::Args;
 use tarmac_learn::data::Split;
 use tarmac_learn::world::data::{WorldDataset, world_windows};
-use tarmac_learn::world::eval::{eval_world, markdown_table, save_prediction_figure, spec_for};
+use tarmac_learn::world::eval::{
+    Predictor, eval_world, markdown_table, save_prediction_figure, spec_for,
+};
 use tarmac_learn::world::train::WorldModelFile;
 
 use crate::town::assets_dir;
@@ -35,6 +37,10 @@ pub struct EvalWorldArgs {
     /// Write the Fig. 4.6 picture of the first model (two straight and one turning window) here.
     #[arg(long)]
     figure: Option<PathBuf>,
+    /// After each model, a row for the persistence baseline on the same windows: the newest
+    /// context frame repeated over the horizon.
+    #[arg(long)]
+    baseline: bool,
     /// Print one JSON object per model instead of Markdown tables.
     #[arg(long)]
     json: bool,
@@ -71,20 +77,28 @@ pub fn run(args: EvalWorldArgs) -> anyhow::Result<()> {
     let data = WorldDataset::load(&args.data)?;
     let device = tarmac_learn::inference_device();
     let mut reports = Vec::new();
+    let predictors: &[Predictor] = if args.baseline {
+        &[Predictor::Model, Predictor::LastFrame]
+    } else {
+        &[Predictor::Model]
+    };
     for dir in &models {
-        let report = eval_world(
-            &data,
-            &args.data,
-            dir,
-            split,
-            args.horizon,
-            args.max_windows,
-            &device,
-        )?;
-        if args.json {
-            println!("{}", serde_json::to_string(&report)?);
+        for &predictor in predictors {
+            let report = eval_world(
+                &data,
+                &args.data,
+                dir,
+                predictor,
+                split,
+                args.horizon,
+                args.max_windows,
+                &device,
+            )?;
+            if args.json {
+                println!("{}", serde_json::to_string(&report)?);
+            }
+            reports.push(report);
         }
-        reports.push(report);
     }
     if !args.json {
         for group in ["all", "straight", "turning"] {

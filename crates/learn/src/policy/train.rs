@@ -765,6 +765,7 @@ pub(crate) mod tests {
             context: 2,
             width: 4,
             latent: 2,
+            persistence_logit: 0.0,
         };
         let model = WorldModel::new(&cfg, &crate::inference_device(), seed).unwrap();
         let bytes = model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT).unwrap();

@@ -50,11 +50,24 @@ pub struct GroupMetrics {
     pub classes: Vec<(String, ClassMetrics)>,
 }
 
+/// What produces the predicted frames of an evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Predictor {
+    /// The world model, rolled out on its own predictions with `z` from its prior.
+    Model,
+    /// The persistence baseline: the newest context frame repeated over the horizon, on the model's
+    /// own windows (channels, N, rate, mode), so the two rows compare like for like.
+    LastFrame,
+}
+
 /// The evaluation of one model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorldEvalReport {
     /// The model's directory.
     pub model: String,
+    /// The model itself or the persistence baseline on its windows.
+    pub predictor: Predictor,
     /// `simple` or `hard` (from the model's channels), for the table.
     pub case: String,
     /// Context horizon N.
@@ -157,12 +170,15 @@ fn case_name(channels: &[String]) -> String {
     }
 }
 
-/// Evaluates the model in `model_dir` on `ds`'s `split` over `horizon` steps, on at most
-/// `max_windows` windows (evenly spaced), batch by batch on `device` (no autodiff needed).
+/// Evaluates the model in `model_dir` (or, with [`Predictor::LastFrame`], the persistence baseline
+/// on the model's windows) on `ds`'s `split` over `horizon` steps, on at most `max_windows` windows
+/// (evenly spaced), batch by batch on `device` (no autodiff needed).
+#[allow(clippy::too_many_arguments)] // data, model, predictor and the evaluation's settings
 pub fn eval_world(
     ds: &WorldDataset,
     data_dir: &Path,
     model_dir: &Path,
+    predictor: Predictor,
     split: Split,
     horizon: usize,
     max_windows: usize,
@@ -199,7 +215,10 @@ pub fn eval_world(
     for (bi, chunk) in windows.chunks(8).enumerate() {
         let refs: Vec<&WorldWindow> = chunk.iter().collect();
         let frames = batch_frames(ds, &refs, &spec, device);
-        let preds = rollout(&model, &frames[..spec.context], horizon, bi as u64);
+        let preds = match predictor {
+            Predictor::Model => rollout(&model, &frames[..spec.context], horizon, bi as u64),
+            Predictor::LastFrame => vec![frames[spec.context - 1].clone(); horizon],
+        };
         for (s, (pred, truth)) in preds.into_iter().zip(&frames[spec.context..]).enumerate() {
             let (p, t) = (to_vec(pred), to_vec(truth.clone()));
             let px = p.len() / (chunk.len() * c);
@@ -254,6 +273,7 @@ pub fn eval_world(
         .collect();
     Ok(WorldEvalReport {
         model: model_dir.display().to_string(),
+        predictor,
         case: case_name(names),
         context: file.model.context,
         train_horizon: file.train.horizon,
@@ -304,11 +324,15 @@ pub fn markdown_table(reports: &[WorldEvalReport], group: &str) -> String {
         for (k, (name, m)) in g.classes.iter().enumerate() {
             let lead = if k == 0 {
                 format!(
-                    "{} | {} | {} | {} ({} windows)",
+                    "{} | {} | {} | {}{} ({} windows)",
                     r.case,
                     r.context,
                     r.train_horizon,
                     if r.compensate { "compensated" } else { "plain" },
+                    match r.predictor {
+                        Predictor::Model => "",
+                        Predictor::LastFrame => ", last frame repeated",
+                    },
                     g.windows
                 )
             } else {

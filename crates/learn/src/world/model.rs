@@ -17,7 +17,10 @@
 //!   convolutions back to `S`, concatenating the stem features of the newest context frame at
 //!   `S/4` and `S/2`, and at full resolution the newest frame itself before a last 3×3
 //!   convolution (the conditioning on the past that keeps the scene sharp and makes "the world as
-//!   it is, moved a little" easy to express); it outputs per-channel logits.
+//!   it is, moved a little" easy to express); it outputs per-channel logits. Optionally
+//!   ([`WorldModelConfig::persistence_logit`]) those logits are offset towards the newest frame,
+//!   so that the decoder learns the change from the scene as it is: the thesis's decoder, trained
+//!   briefly on a CPU, predicted vehicles worse than repeating the last frame does.
 //!
 //! The stem of a frame is computed once and reused while the frame stays in the context window of
 //! an unroll ([`Context`]), so a `T`-step unroll encodes `N + 2T` frames, not `T·(N + 1)`.
@@ -52,6 +55,11 @@ pub struct WorldModelConfig {
     pub width: usize,
     /// Size of the global latent `z`.
     pub latent: usize,
+    /// Offset of the decoder's logits towards the newest context frame: `+k` where it is on, `−k`
+    /// where it is off (linear in between), so a fresh model predicts the scene as it is (the
+    /// persistence baseline) and learns only the change. 0, the default, is the thesis's decoder.
+    #[serde(default)]
+    pub persistence_logit: f64,
 }
 
 impl WorldModelConfig {
@@ -71,6 +79,12 @@ impl WorldModelConfig {
         }
         if !(self.meters_per_pixel.is_finite() && self.meters_per_pixel > 0.0) {
             return Err(format!("bad meters_per_pixel {}", self.meters_per_pixel));
+        }
+        if !(self.persistence_logit.is_finite() && self.persistence_logit >= 0.0) {
+            return Err(format!(
+                "persistence_logit {} must be finite and non-negative",
+                self.persistence_logit
+            ));
         }
         Ok(())
     }
@@ -179,6 +193,9 @@ pub struct WorldModel {
     dec_c2: Conv2d,
     dec_up3: ConvTranspose2d,
     dec_out: Conv2d,
+    /// [`WorldModelConfig::persistence_logit`] (a setting, not a weight).
+    #[module(skip)]
+    persistence_logit: f64,
 }
 
 /// Mean and log-variance of a diagonal Gaussian over the latent, `[B, Z, 1, 1]` each.
@@ -278,6 +295,7 @@ impl WorldModel {
             dec_c2: conv(2 * w, w, 3, 1, device),
             dec_up3: up(w, w, device),
             dec_out: conv(w + c, c, 3, 1, device),
+            persistence_logit: config.persistence_logit,
         });
         // Parameter ids in visiting order, so that an optimiser state saved by one process
         // matches the parameters of a model rebuilt by another (resuming a run).
@@ -386,8 +404,15 @@ impl WorldModel {
         let h = Tensor::cat(vec![h, newest.half.clone()], 1);
         let h = leaky_relu(self.dec_c2.forward(h), SLOPE);
         let h = leaky_relu(self.dec_up3.forward(h), SLOPE);
-        self.dec_out
-            .forward(Tensor::cat(vec![h, ctx.newest_frame.clone()], 1))
+        let logits = self
+            .dec_out
+            .forward(Tensor::cat(vec![h, ctx.newest_frame.clone()], 1));
+        let k = self.persistence_logit;
+        if k == 0.0 {
+            logits
+        } else {
+            logits + ctx.newest_frame.clone().mul_scalar(2.0 * k).sub_scalar(k)
+        }
     }
 
     /// One step: with `future` (training) `z` is drawn from the posterior, without it (inference)
@@ -440,6 +465,7 @@ mod tests {
             context: n,
             width: 4,
             latent: 2,
+            persistence_logit: 0.0,
         }
     }
 
@@ -488,6 +514,47 @@ mod tests {
             assert!((x - y).abs() <= 1e-6 * x.abs().max(1.0), "{x} vs {y}");
         }
         assert!(m.step(&ctx, None, eps).posterior.is_none());
+    }
+
+    /// With a persistence offset the decoder's logits move by exactly `±k` with the newest frame,
+    /// so a large `k` makes a fresh model repeat the newest frame; the offset adds no weights (one
+    /// seed gives the same weights with and without it).
+    #[test]
+    fn persistence_offset_starts_from_the_newest_frame() {
+        let device = Device::flex();
+        let frames: Vec<_> = (0..3)
+            .map(|k| {
+                let v: Vec<f32> = (0..2 * 3 * 16 * 16)
+                    .map(|i| f32::from(u8::from((i * 7 + k) % 5 < 2)))
+                    .collect();
+                Tensor::<4>::from_data(TensorData::new(v, [2, 3, 16, 16]), &device)
+            })
+            .collect();
+        let eps = Tensor::<4>::zeros([2, 2, 1, 1], &device);
+        let logits = |k: f64| -> Vec<f32> {
+            let cfg = WorldModelConfig {
+                persistence_logit: k,
+                ..config(3)
+            };
+            let m = WorldModel::new(&cfg, &device, 5).unwrap();
+            m.step(&m.context(&frames), None, eps.clone())
+                .logits
+                .to_data()
+                .try_to_vec::<f32>()
+                .unwrap()
+        };
+        let newest = frames[2].to_data().try_to_vec::<f32>().unwrap();
+        let (plain, offset) = (logits(0.0), logits(30.0));
+        for ((a, b), on) in plain.iter().zip(&offset).zip(&newest) {
+            let want = a + if *on > 0.5 { 30.0 } else { -30.0 };
+            assert!((b - want).abs() < 1e-4, "{b} vs {want}");
+            assert_eq!(*b > 0.0, *on > 0.5);
+        }
+        let bad = WorldModelConfig {
+            persistence_logit: -1.0,
+            ..config(3)
+        };
+        assert!(bad.validate().unwrap_err().contains("persistence_logit"));
     }
 
     #[test]

@@ -218,6 +218,7 @@ mod tests {
             context: 3,
             width: 4,
             latent: 2,
+            persistence_logit: 0.0,
         };
         let model = WorldModel::new(&cfg, &crate::inference_device(), 1).unwrap();
         let bytes = crate::train::model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT).unwrap();

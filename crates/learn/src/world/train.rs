@@ -93,6 +93,9 @@ pub struct WorldTrainConfig {
     pub width: usize,
     /// Size of the global latent `z`.
     pub latent: usize,
+    /// [`WorldModelConfig::persistence_logit`]: 0 (the thesis's decoder) or the logit by which
+    /// the decoder starts from the newest context frame.
+    pub persistence_logit: f64,
     /// Weight β of the KL term (thesis: 1e-4).
     pub beta: f64,
     /// Positive-pixel weights of the BCE by channel name (absent: 1).
@@ -120,6 +123,7 @@ impl Default for WorldTrainConfig {
             compensate: false,
             width: 16,
             latent: 16,
+            persistence_logit: 0.0,
             beta: 1e-4,
             pos_weight: BTreeMap::new(),
             batch_size: 8,
@@ -160,6 +164,12 @@ impl WorldTrainConfig {
         }
         if !(self.beta.is_finite() && self.beta >= 0.0) {
             return Err(format!("bad beta {}", self.beta));
+        }
+        if !(self.persistence_logit.is_finite() && self.persistence_logit >= 0.0) {
+            return Err(format!(
+                "`persistence_logit` {} must be finite and non-negative",
+                self.persistence_logit
+            ));
         }
         let channels = self.case.channels();
         for (name, w) in &self.pos_weight {
@@ -426,6 +436,7 @@ fn model_config(config: &WorldTrainConfig, ds: &WorldDataset) -> WorldModelConfi
         context: config.context,
         width: config.width,
         latent: config.latent,
+        persistence_logit: config.persistence_logit,
     }
 }
 
@@ -706,6 +717,7 @@ mod tests {
             context: 2,
             width: 4,
             latent: 2,
+            persistence_logit: 0.0,
         }
     }
 
@@ -897,6 +909,26 @@ mod tests {
             predict(&whole, &a.files.model_file),
             predict(&half, &b.files.model_file)
         );
+
+        // The evaluation on the model's windows: the persistence baseline is exact on the static
+        // classes and not on the moving vehicle; the model's own rollout is scored on the same
+        // windows.
+        use crate::world::eval::{Predictor, eval_world};
+        let report = |predictor| {
+            eval_world(&ds, &dir, &whole, predictor, Split::Val, 2, 100, &plain).unwrap()
+        };
+        let (model, last) = (report(Predictor::Model), report(Predictor::LastFrame));
+        let iou = |r: &crate::world::eval::WorldEvalReport, class: &str| {
+            let all = r.groups.iter().find(|g| g.group == "all").unwrap();
+            assert!(all.windows > 0);
+            all.classes.iter().find(|(n, _)| n == class).unwrap().1.iou
+        };
+        assert_eq!(iou(&last, "road"), 1.0);
+        assert_eq!(iou(&last, "offroad"), 1.0);
+        let vehicles = iou(&last, "vehicles");
+        assert!(vehicles > 0.3 && vehicles < 1.0, "vehicles {vehicles}");
+        assert_eq!(model.predictor, Predictor::Model);
+        assert!((0.0..=1.0).contains(&iou(&model, "vehicles")));
         std::fs::remove_dir_all(&dir).ok();
     }
 
@@ -913,6 +945,7 @@ mod tests {
             context: n,
             width: 8,
             latent: 2,
+            persistence_logit: 0.0,
         };
         let mut model = WorldModel::new(&cfg, &device, 3).unwrap();
         let mut optim: ModuleOptimizer = AdamConfig::new().init();
