@@ -2,7 +2,10 @@
 //! recall and F1 over a prediction horizon, the model running on its own predictions and drawing
 //! `z` from its prior, split into straight and turning windows; and the picture of Fig. 4.6.
 //!
-//! A predicted pixel is on when its probability is above 0.5. For each class and horizon step the
+//! A predicted pixel is on when the probability it stands for is above 0.5: a channel trained with
+//! a positive weight `w` in its BCE learns the odds of the weighted likelihood, `w` times the true
+//! odds, so its output `p` is read back as `p / (w − (w − 1)·p)` and the threshold on `p` is
+//! `w / (1 + w)` ([`decision_thresholds`]; 0.5 where `w` = 1). For each class and horizon step the
 //! true/false positives and false negatives are summed over all evaluated windows; a step's IoU is
 //! `TP / (TP + FP + FN)` and the reported IoU is its mean over the horizon's steps (thesis eq. 4.23);
 //! precision, recall and F1 likewise.
@@ -158,6 +161,22 @@ pub fn rollout(
     out
 }
 
+/// Per channel of `channels`, the output above which a pixel is predicted on: `w / (1 + w)` for
+/// the channel's BCE positive weight `w` (absent: 1, threshold 0.5), where the probability the
+/// output stands for, `p / (w − (w − 1)·p)`, crosses 0.5 (see the module docs).
+pub fn decision_thresholds(
+    channels: &[String],
+    pos_weight: &std::collections::BTreeMap<String, f32>,
+) -> Vec<f32> {
+    channels
+        .iter()
+        .map(|c| {
+            let w = pos_weight.get(c).copied().unwrap_or(1.0);
+            w / (1.0 + w)
+        })
+        .collect()
+}
+
 /// The case name of a model's channel list.
 fn case_name(channels: &[String]) -> String {
     use crate::world::train::Case;
@@ -200,6 +219,7 @@ pub fn eval_world(
     }
     let c = spec.channels.len();
     let names = &file.model.channels;
+    let thresholds = decision_thresholds(names, &file.train.pos_weight);
     let coverage = if file.compensate {
         let find = |n: &str| names.iter().position(|x| x == n);
         find("road").zip(find("offroad"))
@@ -235,6 +255,7 @@ pub fn eval_world(
                 for k in 0..c {
                     let base = (wi * c + k) * px;
                     let mut tally = [0u64; 3];
+                    let threshold = thresholds[k];
                     for (q, (&pv, &tv)) in p[base..base + px]
                         .iter()
                         .zip(&t[base..base + px])
@@ -243,7 +264,7 @@ pub fn eval_world(
                         if !covered[q] {
                             continue;
                         }
-                        let (on, truth_on) = (pv > 0.5, tv > 0.5);
+                        let (on, truth_on) = (pv > threshold, tv > 0.5);
                         tally[0] += u64::from(on && truth_on);
                         tally[1] += u64::from(on && !truth_on);
                         tally[2] += u64::from(!on && truth_on);
@@ -347,8 +368,9 @@ pub fn markdown_table(reports: &[WorldEvalReport], group: &str) -> String {
     s
 }
 
-/// Paints a `[C, S, S]` probability frame (channels named `names`) like the BEV pictures.
-fn paint(frame: &[f32], names: &[String], size: usize) -> RgbImage {
+/// Paints a `[C, S, S]` probability frame (channels named `names`, each on above its threshold)
+/// like the BEV pictures.
+fn paint(frame: &[f32], names: &[String], thresholds: &[f32], size: usize) -> RgbImage {
     let px = size * size;
     let mut img = RgbImage::from_pixel(size as u32, size as u32, image::Rgb([0, 0, 0]));
     let classes: Vec<Option<Channel>> = names.iter().map(|n| Channel::from_name(n)).collect();
@@ -358,7 +380,7 @@ fn paint(frame: &[f32], names: &[String], size: usize) -> RgbImage {
         };
         let rgb = image::Rgb(color(class));
         for (p, &v) in frame[k * px..(k + 1) * px].iter().enumerate() {
-            if v > 0.5 {
+            if v > thresholds[k] {
                 img.put_pixel((p % size) as u32, (p / size) as u32, rgb);
             }
         }
@@ -381,6 +403,7 @@ pub fn save_prediction_figure(
     let spec = spec_for(file, ds, data_dir, horizon)?;
     let size = file.model.size;
     let names = &file.model.channels;
+    let thresholds = decision_thresholds(names, &file.train.pos_weight);
     let scale = (192 / size).max(1) as u32;
     let blank = RgbImage::from_pixel(
         size as u32 * scale,
@@ -400,13 +423,18 @@ pub fn save_prediction_figure(
         let fut_idx = pick(horizon, shown);
         for &i in &ctx_idx {
             tiles.push(upscale(
-                &paint(&to_vec(frames[i].clone()), names, size),
+                &paint(&to_vec(frames[i].clone()), names, &thresholds, size),
                 scale,
             ));
         }
         for &i in &fut_idx {
             tiles.push(upscale(
-                &paint(&to_vec(frames[spec.context + i].clone()), names, size),
+                &paint(
+                    &to_vec(frames[spec.context + i].clone()),
+                    names,
+                    &thresholds,
+                    size,
+                ),
                 scale,
             ));
         }
@@ -415,7 +443,7 @@ pub fn save_prediction_figure(
         }
         for &i in &fut_idx {
             tiles.push(upscale(
-                &paint(&to_vec(preds[i].clone()), names, size),
+                &paint(&to_vec(preds[i].clone()), names, &thresholds, size),
                 scale,
             ));
         }
@@ -432,6 +460,21 @@ mod tests {
 
     /// IoU, precision, recall and F1 per step from the counts, averaged over the horizon; a class
     /// absent from both truth and prediction scores 0 (as in the thesis's green-light rows).
+    /// The threshold where the true probability crosses 0.5: with positive weight `w` the
+    /// weighted-likelihood odds `p / (1 − p)` are `w` times the true odds, so at `p = w / (1 + w)`
+    /// the true odds are 1.
+    #[test]
+    fn thresholds_undo_the_positive_weights() {
+        let names: Vec<String> = ["road", "vehicles"].iter().map(|s| s.to_string()).collect();
+        let weights = [("vehicles".to_string(), 10.0f32)].into_iter().collect();
+        let t = decision_thresholds(&names, &weights);
+        assert_eq!(t[0], 0.5);
+        let (p, w) = (t[1], 10.0f32);
+        let true_odds = p / (1.0 - p) / w;
+        assert!((true_odds - 1.0).abs() < 1e-5, "{true_odds}");
+        assert!((p / (w - (w - 1.0) * p) - 0.5).abs() < 1e-6);
+    }
+
     #[test]
     fn metrics_from_counts_by_hand() {
         let mut counts = Counts::new(2, 2);
