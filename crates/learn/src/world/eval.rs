@@ -252,10 +252,9 @@ pub fn eval_world(
                         .collect(),
                     None => vec![true; px],
                 };
-                for k in 0..c {
+                for (k, &threshold) in thresholds.iter().enumerate() {
                     let base = (wi * c + k) * px;
                     let mut tally = [0u64; 3];
-                    let threshold = thresholds[k];
                     for (q, (&pv, &tv)) in p[base..base + px]
                         .iter()
                         .zip(&t[base..base + px])
