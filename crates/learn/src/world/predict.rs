@@ -9,6 +9,12 @@
 //! (the model's 0.6 m copy would only blur it), and the lights' state over the 0.5 s horizon is
 //! better taken as it is now than from a prediction that may miss a red light (a first closed-loop
 //! drive that also took the predicted light channels ran three red lights).
+//!
+//! A cost pixel is a vehicle where the model's output is above 0.5. For a model trained with the
+//! vehicles' BCE positive weight `w` (10 in the shipped configurations) that is where the
+//! probability the output stands for is above `1 / (1 + w)`: the planner keeps clear of vehicles
+//! the model gives one chance in eleven, a margin on the safe side (`tarmac eval-world` scores the
+//! outputs at the threshold where that probability is 0.5, see [`crate::world::eval`]).
 
 use std::path::Path;
 
