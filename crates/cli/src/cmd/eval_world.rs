@@ -9,7 +9,7 @@ use clap::Args;
 use tarmac_learn::data::Split;
 use tarmac_learn::world::data::{WorldDataset, world_windows};
 use tarmac_learn::world::eval::{
-    Predictor, eval_world, markdown_table, save_prediction_figure, spec_for,
+    Predictor, Threshold, eval_world, markdown_table, save_prediction_figure, spec_for,
 };
 use tarmac_learn::world::train::WorldModelFile;
 
@@ -37,6 +37,10 @@ pub struct EvalWorldArgs {
     /// Write the Fig. 4.6 picture of the first model (two straight and one turning window) here.
     #[arg(long)]
     figure: Option<PathBuf>,
+    /// Read each channel's output at the threshold where the probability it stands for is 0.5,
+    /// `w / (1 + w)` for its BCE positive weight `w`, instead of at 0.5 (the thesis's reading).
+    #[arg(long)]
+    calibrated: bool,
     /// After each model, a row for the persistence baseline on the same windows: the newest
     /// context frame repeated over the horizon.
     #[arg(long)]
@@ -82,6 +86,11 @@ pub fn run(args: EvalWorldArgs) -> anyhow::Result<()> {
     } else {
         &[Predictor::Model]
     };
+    let threshold = if args.calibrated {
+        Threshold::Calibrated
+    } else {
+        Threshold::Half
+    };
     for dir in &models {
         for &predictor in predictors {
             let report = eval_world(
@@ -89,6 +98,7 @@ pub fn run(args: EvalWorldArgs) -> anyhow::Result<()> {
                 &args.data,
                 dir,
                 predictor,
+                threshold,
                 split,
                 args.horizon,
                 args.max_windows,
@@ -129,7 +139,7 @@ pub fn run(args: EvalWorldArgs) -> anyhow::Result<()> {
             &args.data,
             (&file, &model),
             &picks,
-            args.horizon,
+            (args.horizon, threshold),
             4,
             path,
         )?;

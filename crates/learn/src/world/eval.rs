@@ -2,10 +2,11 @@
 //! recall and F1 over a prediction horizon, the model running on its own predictions and drawing
 //! `z` from its prior, split into straight and turning windows; and the picture of Fig. 4.6.
 //!
-//! A predicted pixel is on when the probability it stands for is above 0.5: a channel trained with
-//! a positive weight `w` in its BCE learns the odds of the weighted likelihood, `w` times the true
-//! odds, so its output `p` is read back as `p / (w − (w − 1)·p)` and the threshold on `p` is
-//! `w / (1 + w)` ([`decision_thresholds`]; 0.5 where `w` = 1). For each class and horizon step the
+//! A predicted pixel is on when the model's output is above 0.5, as in the thesis
+//! ([`Threshold::Half`]), or, with [`Threshold::Calibrated`], when the probability it stands for
+//! is: a channel trained with a positive weight `w` in its BCE learns the odds of the weighted
+//! likelihood, `w` times the true odds, so its output `p` stands for `p / (w − (w − 1)·p)` and the
+//! threshold on `p` is `w / (1 + w)` ([`decision_thresholds`]). For each class and horizon step the
 //! true/false positives and false negatives are summed over all evaluated windows; a step's IoU is
 //! `TP / (TP + FP + FN)` and the reported IoU is its mean over the horizon's steps (thesis eq. 4.23);
 //! precision, recall and F1 likewise.
@@ -64,6 +65,31 @@ pub enum Predictor {
     LastFrame,
 }
 
+/// Where a predicted pixel is on (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Threshold {
+    /// The output above 0.5 (the thesis's reading).
+    Half,
+    /// The output above `w / (1 + w)` for the channel's BCE positive weight `w`.
+    Calibrated,
+}
+
+impl Threshold {
+    /// The per-channel thresholds on the outputs of a model of `channels` trained with
+    /// `pos_weight`.
+    pub fn per_channel(
+        self,
+        channels: &[String],
+        pos_weight: &std::collections::BTreeMap<String, f32>,
+    ) -> Vec<f32> {
+        match self {
+            Threshold::Half => vec![0.5; channels.len()],
+            Threshold::Calibrated => decision_thresholds(channels, pos_weight),
+        }
+    }
+}
+
 /// The evaluation of one model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorldEvalReport {
@@ -71,6 +97,8 @@ pub struct WorldEvalReport {
     pub model: String,
     /// The model itself or the persistence baseline on its windows.
     pub predictor: Predictor,
+    /// How its outputs were read.
+    pub threshold: Threshold,
     /// `simple` or `hard` (from the model's channels), for the table.
     pub case: String,
     /// Context horizon N.
@@ -192,12 +220,13 @@ fn case_name(channels: &[String]) -> String {
 /// Evaluates the model in `model_dir` (or, with [`Predictor::LastFrame`], the persistence baseline
 /// on the model's windows) on `ds`'s `split` over `horizon` steps, on at most `max_windows` windows
 /// (evenly spaced), batch by batch on `device` (no autodiff needed).
-#[allow(clippy::too_many_arguments)] // data, model, predictor and the evaluation's settings
+#[allow(clippy::too_many_arguments)] // data, model, predictor, threshold and the settings
 pub fn eval_world(
     ds: &WorldDataset,
     data_dir: &Path,
     model_dir: &Path,
     predictor: Predictor,
+    threshold: Threshold,
     split: Split,
     horizon: usize,
     max_windows: usize,
@@ -219,7 +248,7 @@ pub fn eval_world(
     }
     let c = spec.channels.len();
     let names = &file.model.channels;
-    let thresholds = decision_thresholds(names, &file.train.pos_weight);
+    let thresholds = threshold.per_channel(names, &file.train.pos_weight);
     let coverage = if file.compensate {
         let find = |n: &str| names.iter().position(|x| x == n);
         find("road").zip(find("offroad"))
@@ -294,6 +323,7 @@ pub fn eval_world(
     Ok(WorldEvalReport {
         model: model_dir.display().to_string(),
         predictor,
+        threshold,
         case: case_name(names),
         context: file.model.context,
         train_horizon: file.train.horizon,
@@ -349,9 +379,10 @@ pub fn markdown_table(reports: &[WorldEvalReport], group: &str) -> String {
                     r.context,
                     r.train_horizon,
                     if r.compensate { "compensated" } else { "plain" },
-                    match r.predictor {
-                        Predictor::Model => "",
-                        Predictor::LastFrame => ", last frame repeated",
+                    match (r.predictor, r.threshold) {
+                        (Predictor::LastFrame, _) => ", last frame repeated",
+                        (Predictor::Model, Threshold::Half) => "",
+                        (Predictor::Model, Threshold::Calibrated) => ", calibrated threshold",
                     },
                     g.windows
                 )
@@ -394,7 +425,7 @@ pub fn save_prediction_figure(
     data_dir: &Path,
     (file, model): (&WorldModelFile, &WorldModel),
     windows: &[WorldWindow],
-    horizon: usize,
+    (horizon, threshold): (usize, Threshold),
     shown: usize,
     out: &Path,
 ) -> Result<()> {
@@ -402,7 +433,7 @@ pub fn save_prediction_figure(
     let spec = spec_for(file, ds, data_dir, horizon)?;
     let size = file.model.size;
     let names = &file.model.channels;
-    let thresholds = decision_thresholds(names, &file.train.pos_weight);
+    let thresholds = threshold.per_channel(names, &file.train.pos_weight);
     let scale = (192 / size).max(1) as u32;
     let blank = RgbImage::from_pixel(
         size as u32 * scale,
@@ -467,6 +498,8 @@ mod tests {
         let names: Vec<String> = ["road", "vehicles"].iter().map(|s| s.to_string()).collect();
         let weights = [("vehicles".to_string(), 10.0f32)].into_iter().collect();
         let t = decision_thresholds(&names, &weights);
+        assert_eq!(t, Threshold::Calibrated.per_channel(&names, &weights));
+        assert_eq!(Threshold::Half.per_channel(&names, &weights), vec![0.5; 2]);
         assert_eq!(t[0], 0.5);
         let (p, w) = (t[1], 10.0f32);
         let true_odds = p / (1.0 - p) / w;

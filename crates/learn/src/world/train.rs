@@ -913,9 +913,10 @@ mod tests {
         // The evaluation on the model's windows: the persistence baseline is exact on the static
         // classes and not on the moving vehicle; the model's own rollout is scored on the same
         // windows.
-        use crate::world::eval::{Predictor, eval_world};
+        use crate::world::eval::{Predictor, Threshold, eval_world};
         let report = |predictor| {
-            eval_world(&ds, &dir, &whole, predictor, Split::Val, 2, 100, &plain).unwrap()
+            let t = Threshold::Half;
+            eval_world(&ds, &dir, &whole, predictor, t, Split::Val, 2, 100, &plain).unwrap()
         };
         let (model, last) = (report(Predictor::Model), report(Predictor::LastFrame));
         let iou = |r: &crate::world::eval::WorldEvalReport, class: &str| {
