@@ -63,8 +63,8 @@ pub struct TrainWorldArgs {
     #[arg(long)]
     out: PathBuf,
     /// Training configuration (TOML; fields case = "simple"|"hard", context, horizon,
-    /// compensate, width, latent, beta, batch_size, learning_rate, steps, val_every,
-    /// val_windows, seed, [pos_weight]); defaults otherwise.
+    /// compensate, width, latent, persistence_logit, transport, motion_lag, beta, batch_size,
+    /// learning_rate, steps, val_every, val_windows, seed, [pos_weight]); defaults otherwise.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Continue from OUT/checkpoint (same configuration; more steps allowed).

@@ -103,12 +103,15 @@ impl PolicyNet {
                 hidden.push(LinearConfig::new(width, config.hidden).init(device));
                 width = config.hidden;
             }
+            // burn draws initial values lazily, on first use: renumbering is that use, so it
+            // happens under the seeded lock.
             Self {
                 hidden,
                 out: LinearConfig::new(width, 2).init(device),
             }
+            .map(&mut SequentialIds(0x5b_0000))
         });
-        Ok(net.map(&mut SequentialIds(0x5b_0000)))
+        Ok(net)
     }
 
     /// The actions `[B, 2]` for inputs `[B, D]`.

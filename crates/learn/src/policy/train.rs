@@ -766,6 +766,8 @@ pub(crate) mod tests {
             width: 4,
             latent: 2,
             persistence_logit: 0.0,
+            transport: 0,
+            motion_lag: 0,
         };
         let model = WorldModel::new(&cfg, &crate::inference_device(), seed).unwrap();
         let bytes = model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT).unwrap();

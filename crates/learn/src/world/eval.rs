@@ -109,6 +109,13 @@ pub struct WorldEvalReport {
     pub horizon: usize,
     /// Whether the model predicts ego-motion compensated frames.
     pub compensate: bool,
+    /// The model's decoder: [`crate::world::model::WorldModelConfig::persistence_logit`] (0: the
+    /// thesis's decoder) …
+    pub persistence_logit: f64,
+    /// … [`crate::world::model::WorldModelConfig::transport`] (0: none) …
+    pub transport: usize,
+    /// … and [`crate::world::model::WorldModelConfig::motion_lag`] (0: none).
+    pub motion_lag: usize,
     /// Frame side and resolution.
     pub size: usize,
     /// Metres per pixel.
@@ -329,6 +336,9 @@ pub fn eval_world(
         train_horizon: file.train.horizon,
         horizon,
         compensate: file.compensate,
+        persistence_logit: file.model.persistence_logit,
+        transport: file.model.transport,
+        motion_lag: file.model.motion_lag,
         size: file.model.size,
         meters_per_pixel: file.model.meters_per_pixel,
         groups,
@@ -373,8 +383,20 @@ pub fn markdown_table(reports: &[WorldEvalReport], group: &str) -> String {
         };
         for (k, (name, m)) in g.classes.iter().enumerate() {
             let lead = if k == 0 {
+                let decoder = match (r.predictor, r.persistence_logit, r.transport) {
+                    (Predictor::LastFrame, ..) => String::new(),
+                    (_, k, 0) if k > 0.0 => format!(", persistence offset {k}"),
+                    (_, k, t) if k > 0.0 => {
+                        let motion = match r.motion_lag {
+                            0 => String::new(),
+                            lag => format!(", motion lag {lag}"),
+                        };
+                        format!(", persistence offset {k}, transport {t}×{t}{motion}")
+                    }
+                    _ => String::new(),
+                };
                 format!(
-                    "{} | {} | {} | {}{} ({} windows)",
+                    "{} | {} | {} | {}{decoder}{} ({} windows)",
                     r.case,
                     r.context,
                     r.train_horizon,

@@ -20,7 +20,11 @@
 //!   it is, moved a little" easy to express); it outputs per-channel logits. Optionally
 //!   ([`WorldModelConfig::persistence_logit`]) those logits are offset towards the newest frame,
 //!   so that the decoder learns the change from the scene as it is: the thesis's decoder, trained
-//!   briefly on a CPU, predicted vehicles worse than repeating the last frame does.
+//!   briefly on a CPU, predicted vehicles worse than repeating the last frame does. With a
+//!   transport head ([`WorldModelConfig::transport`]) the offset points instead at the newest
+//!   frame moved by learned per-pixel `K × K` weights (dynamic filters), so moving a vehicle is a
+//!   change of weights rather than of every logit it covers; both heads then start at zero, so a
+//!   fresh model predicts persistence exactly.
 //!
 //! The stem of a frame is computed once and reused while the frame stays in the context window of
 //! an unroll ([`Context`]), so a `T`-step unroll encodes `N + 2T` frames, not `T·(N + 1)`.
@@ -60,6 +64,20 @@ pub struct WorldModelConfig {
     /// persistence baseline) and learns only the change. 0, the default, is the thesis's decoder.
     #[serde(default)]
     pub persistence_logit: f64,
+    /// Side `K` of a learned per-pixel transport of the newest frame (0: off; odd, 3–7): each
+    /// pixel of each channel takes a softmax-weighted mix of its `K × K` neighbourhood in the
+    /// newest frame (the dynamic filters of De Brabandere et al. 2016 / CDNA of Finn et al.
+    /// 2016), and the persistence offset points at that moved frame instead of the newest one.
+    /// A fresh model starts from the identity (the offset's persistence); moving a vehicle is
+    /// then a change of a few weights, not a redrawing of its pixels. Needs a positive
+    /// `persistence_logit`.
+    #[serde(default)]
+    pub transport: usize,
+    /// With the transport: also give its head the newest frame minus the frame this many steps
+    /// before it (0: off; below `context`), the full-resolution evidence of which way each
+    /// vehicle moves that the past encoder's `S/8` features blur.
+    #[serde(default)]
+    pub motion_lag: usize,
 }
 
 impl WorldModelConfig {
@@ -86,6 +104,23 @@ impl WorldModelConfig {
                 self.persistence_logit
             ));
         }
+        if self.transport != 0 {
+            if !(3..=7).contains(&self.transport) || self.transport.is_multiple_of(2) {
+                return Err(format!(
+                    "transport kernel side {} must be 0 (off) or odd in 3..=7",
+                    self.transport
+                ));
+            }
+            if self.persistence_logit <= 0.0 {
+                return Err("transport needs a positive persistence_logit".into());
+            }
+        }
+        if self.motion_lag != 0 && (self.transport == 0 || self.motion_lag >= self.context) {
+            return Err(format!(
+                "motion_lag {} needs the transport and must be below the context {}",
+                self.motion_lag, self.context
+            ));
+        }
         Ok(())
     }
 
@@ -100,6 +135,14 @@ fn conv(cin: usize, cout: usize, k: usize, stride: usize, device: &Device) -> Co
     Conv2dConfig::new([cin, cout], [k, k])
         .with_stride([stride, stride])
         .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+        .init(device)
+}
+
+/// A 3×3 convolution whose weights and bias start at zero.
+fn zero_conv(cin: usize, cout: usize, device: &Device) -> Conv2d {
+    Conv2dConfig::new([cin, cout], [3, 3])
+        .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+        .with_initializer(burn::nn::Initializer::Zeros)
         .init(device)
 }
 
@@ -121,10 +164,11 @@ impl ModuleMapper for SequentialIds {
     }
 }
 
-/// Runs `init` (which draws a module's initial weights) with burn's backend RNG seeded with
-/// `seed`, under a lock that every model construction of this crate shares: the RNG is
-/// process-global, and two models built at once on different threads would otherwise draw from
-/// each other's sequence.
+/// Runs `init` (which draws a module's initial weights; burn draws lazily, so `init` must also
+/// touch every parameter, as renumbering them does) with burn's backend RNG seeded with `seed`,
+/// under a lock that every model construction of this crate shares: the RNG is process-global,
+/// and two models built at once on different threads would otherwise draw from each other's
+/// sequence.
 pub(crate) fn with_seeded_init<T>(device: &Device, seed: u64, init: impl FnOnce() -> T) -> T {
     static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let _guard = INIT
@@ -196,7 +240,21 @@ pub struct WorldModel {
     /// [`WorldModelConfig::persistence_logit`] (a setting, not a weight).
     #[module(skip)]
     persistence_logit: f64,
+    /// The transport head: `K²·C` weight logits per pixel (`k·C + c`: offset `k` of channel
+    /// `c`), from the decoder's last features and the newest frame. Last in the struct, so a
+    /// model without it numbers its parameters as before.
+    dec_transport: Option<Conv2d>,
+    /// [`WorldModelConfig::transport`].
+    #[module(skip)]
+    transport: usize,
+    /// [`WorldModelConfig::motion_lag`].
+    #[module(skip)]
+    motion_lag: usize,
 }
+
+/// Logit added to the centre offset of the transport weights, so that a fresh transport head
+/// keeps ~98 % of each pixel in place (`e⁶ / (e⁶ + 8)` for `K = 3`).
+const TRANSPORT_CENTRE_LOGIT: f64 = 6.0;
 
 /// Mean and log-variance of a diagonal Gaussian over the latent, `[B, Z, 1, 1]` each.
 #[derive(Debug, Clone)]
@@ -232,6 +290,8 @@ impl Gaussian {
 #[derive(Debug, Clone)]
 pub struct Context {
     stems: Vec<Stem>,
+    /// The window's frames, oldest first.
+    frames: Vec<Tensor<4>>,
     newest_frame: Tensor<4>,
 }
 
@@ -279,33 +339,53 @@ impl WorldModel {
             config.latent,
         );
         let p = 4 * w;
-        let model = with_seeded_init(device, seed, || Self {
-            past_stem: StemNet::new(c, w, device),
-            fuse_1x1: conv(n * w, p, 1, 1, device),
-            fuse_3x3: conv(p, p, 3, 1, device),
-            future_stem: StemNet::new(c, w, device),
-            future_proj: conv(w, p, 1, 1, device),
-            posterior: conv(p, 2 * z, 3, 1, device),
-            prior_hidden: conv(p, p, 3, 1, device),
-            prior: conv(p, 2 * z, 3, 1, device),
-            dec_in: conv(p + z, p, 3, 1, device),
-            dec_up1: up(p, 2 * w, device),
-            dec_c1: conv(4 * w, 2 * w, 3, 1, device),
-            dec_up2: up(2 * w, w, device),
-            dec_c2: conv(2 * w, w, 3, 1, device),
-            dec_up3: up(w, w, device),
-            dec_out: conv(w + c, c, 3, 1, device),
-            persistence_logit: config.persistence_logit,
+        // burn draws a parameter's initial values lazily, on first use: the renumbering below is
+        // that first use, so it runs under the seeded lock too (parameter ids in visiting order,
+        // so that an optimiser state saved by one process matches the parameters of a model
+        // rebuilt by another when resuming a run).
+        let model = with_seeded_init(device, seed, || {
+            Self {
+                past_stem: StemNet::new(c, w, device),
+                fuse_1x1: conv(n * w, p, 1, 1, device),
+                fuse_3x3: conv(p, p, 3, 1, device),
+                future_stem: StemNet::new(c, w, device),
+                future_proj: conv(w, p, 1, 1, device),
+                posterior: conv(p, 2 * z, 3, 1, device),
+                prior_hidden: conv(p, p, 3, 1, device),
+                prior: conv(p, 2 * z, 3, 1, device),
+                dec_in: conv(p + z, p, 3, 1, device),
+                dec_up1: up(p, 2 * w, device),
+                dec_c1: conv(4 * w, 2 * w, 3, 1, device),
+                dec_up2: up(2 * w, w, device),
+                dec_c2: conv(2 * w, w, 3, 1, device),
+                dec_up3: up(w, w, device),
+                // With the transport the residual head starts at zero (as the last layers of
+                // residual networks do), so a fresh model predicts the newest frame moved by the
+                // transport head's initial weights: its centre bias plus a small random
+                // convolution, ~98 % of each pixel in place.
+                dec_out: if config.transport > 0 {
+                    zero_conv(w + c, c, device)
+                } else {
+                    conv(w + c, c, 3, 1, device)
+                },
+                persistence_logit: config.persistence_logit,
+                dec_transport: (config.transport > 0).then(|| {
+                    let motion = if config.motion_lag > 0 { c } else { 0 };
+                    conv(w + c + motion, c * config.transport.pow(2), 3, 1, device)
+                }),
+                transport: config.transport,
+                motion_lag: config.motion_lag,
+            }
+            .map(&mut SequentialIds(0x3a_0000))
         });
-        // Parameter ids in visiting order, so that an optimiser state saved by one process
-        // matches the parameters of a model rebuilt by another (resuming a run).
-        Ok(model.map(&mut SequentialIds(0x3a_0000)))
+        Ok(model)
     }
 
     /// The context of `frames`: `N` tensors `[B, C, S, S]`, oldest first.
     pub fn context(&self, frames: &[Tensor<4>]) -> Context {
         Context {
             newest_frame: frames.last().expect("N >= 1 context frames").clone(),
+            frames: frames.to_vec(),
             stems: frames
                 .iter()
                 .map(|f| self.past_stem.forward(f.clone()))
@@ -318,6 +398,8 @@ impl WorldModel {
     pub fn push(&self, ctx: &mut Context, frame: Tensor<4>) {
         ctx.stems.remove(0);
         ctx.stems.push(self.past_stem.forward(frame.clone()));
+        ctx.frames.remove(0);
+        ctx.frames.push(frame.clone());
         ctx.newest_frame = frame;
     }
 
@@ -404,15 +486,30 @@ impl WorldModel {
         let h = Tensor::cat(vec![h, newest.half.clone()], 1);
         let h = leaky_relu(self.dec_c2.forward(h), SLOPE);
         let h = leaky_relu(self.dec_up3.forward(h), SLOPE);
-        let logits = self
-            .dec_out
-            .forward(Tensor::cat(vec![h, ctx.newest_frame.clone()], 1));
+        let features = Tensor::cat(vec![h, ctx.newest_frame.clone()], 1);
+        let logits = self.dec_out.forward(features.clone());
         let k = self.persistence_logit;
         if k == 0.0 {
-            logits
-        } else {
-            logits + ctx.newest_frame.clone().mul_scalar(2.0 * k).sub_scalar(k)
+            return logits;
         }
+        let anchor = match &self.dec_transport {
+            Some(head) => {
+                let input = if self.motion_lag > 0 {
+                    let lagged = &ctx.frames[ctx.frames.len() - 1 - self.motion_lag];
+                    let motion = ctx.newest_frame.clone() - lagged.clone();
+                    Tensor::cat(vec![features, motion], 1)
+                } else {
+                    features
+                };
+                transport(
+                    ctx.newest_frame.clone(),
+                    head.forward(input),
+                    self.transport,
+                )
+            }
+            None => ctx.newest_frame.clone(),
+        };
+        logits + anchor.mul_scalar(2.0 * k).sub_scalar(k)
     }
 
     /// One step: with `future` (training) `z` is drawn from the posterior, without it (inference)
@@ -428,6 +525,40 @@ impl WorldModel {
             posterior,
         }
     }
+}
+
+/// Moves `frame [B, C, S, S]` by per-pixel weights: output pixel `(c, y, x)` is
+/// `Σ_k softmax_k(weight_logits)·frame[c, y + dy_k, x + dx_k]` over the `K × K` offsets
+/// (`weight_logits [B, K²·C, S, S]`, offset-major; the edge pixels repeat beyond the border, so
+/// a road that runs out of the frame stays a road). A convex mix of the frame's own pixels, so
+/// the result stays in `[0, 1]`.
+fn transport(frame: Tensor<4>, weight_logits: Tensor<4>, side: usize) -> Tensor<4> {
+    let [b, c, h, w] = frame.dims();
+    let r = side / 2;
+    let device = frame.device();
+    let padded = frame.pad([(r, r), (r, r)], burn::tensor::ops::PadMode::Edge);
+    let shifted: Vec<Tensor<4>> = (0..side)
+        .flat_map(|dy| (0..side).map(move |dx| (dy, dx)))
+        .map(|(dy, dx)| padded.clone().slice([0..b, 0..c, dy..dy + h, dx..dx + w]))
+        .collect();
+    let shifted = Tensor::stack::<5>(shifted, 1);
+    let centre = side * side / 2;
+    let bias: Vec<f32> = (0..side * side)
+        .map(|k| {
+            if k == centre {
+                TRANSPORT_CENTRE_LOGIT as f32
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let bias = Tensor::<1>::from_data(burn::tensor::TensorData::new(bias, [side * side]), &device)
+        .reshape([1, side * side, 1, 1, 1]);
+    let weights = burn::tensor::activation::softmax(
+        weight_logits.reshape([b, side * side, c, h, w]) + bias,
+        1,
+    );
+    (weights * shifted).sum_dim(1).reshape([b, c, h, w])
 }
 
 /// Per-channel binary cross-entropy with logits, each channel's mean over batch and pixels, then
@@ -466,6 +597,8 @@ mod tests {
             width: 4,
             latent: 2,
             persistence_logit: 0.0,
+            transport: 0,
+            motion_lag: 0,
         }
     }
 
@@ -516,20 +649,25 @@ mod tests {
         assert!(m.step(&ctx, None, eps).posterior.is_none());
     }
 
+    /// Three 0/1 context frames `[2, 3, 16, 16]`, oldest first.
+    fn binary_frames(device: &Device) -> Vec<Tensor<4>> {
+        (0..3)
+            .map(|k| {
+                let v: Vec<f32> = (0..2 * 3 * 16 * 16)
+                    .map(|i| f32::from(u8::from((i * 7 + k) % 5 < 2)))
+                    .collect();
+                Tensor::<4>::from_data(TensorData::new(v, [2, 3, 16, 16]), device)
+            })
+            .collect()
+    }
+
     /// With a persistence offset the decoder's logits move by exactly `±k` with the newest frame,
     /// so a large `k` makes a fresh model repeat the newest frame; the offset adds no weights (one
     /// seed gives the same weights with and without it).
     #[test]
     fn persistence_offset_starts_from_the_newest_frame() {
         let device = Device::flex();
-        let frames: Vec<_> = (0..3)
-            .map(|k| {
-                let v: Vec<f32> = (0..2 * 3 * 16 * 16)
-                    .map(|i| f32::from(u8::from((i * 7 + k) % 5 < 2)))
-                    .collect();
-                Tensor::<4>::from_data(TensorData::new(v, [2, 3, 16, 16]), &device)
-            })
-            .collect();
+        let frames = binary_frames(&device);
         let eps = Tensor::<4>::zeros([2, 2, 1, 1], &device);
         let logits = |k: f64| -> Vec<f32> {
             let cfg = WorldModelConfig {
@@ -555,6 +693,94 @@ mod tests {
             ..config(3)
         };
         assert!(bad.validate().unwrap_err().contains("persistence_logit"));
+    }
+
+    /// The transport moves a channel by exactly one pixel when its weights pick one offset, keeps
+    /// it where the centre wins (a fresh head), repeats the edge beyond the border, and a fresh
+    /// transport model starts from persistence; bad sides are refused.
+    #[test]
+    fn transport_moves_pixels_and_starts_in_place() {
+        let device = Device::flex();
+        let (s, c) = (6usize, 2usize);
+        let v: Vec<f32> = (0..c * s * s).map(|i| (i % 7) as f32 / 6.0).collect();
+        let frame = Tensor::<4>::from_data(TensorData::new(v.clone(), [1, c, s, s]), &device);
+        // Channel 0 takes offset 5 (dy = 1, dx = 2: the pixel to the right, one row down —
+        // offsets are row-major over dy, dx ∈ {0, 1, 2}, centre 4), channel 1 keeps the centre.
+        let mut logits = vec![0.0f32; 9 * c * s * s];
+        for k in 0..9 {
+            for ch in 0..c {
+                let want = if ch == 0 { 5 } else { 4 };
+                let value = if k == want { 60.0 } else { -60.0 };
+                for px in 0..s * s {
+                    logits[(k * c + ch) * s * s + px] = value;
+                }
+            }
+        }
+        let logits = Tensor::<4>::from_data(TensorData::new(logits, [1, 9 * c, s, s]), &device);
+        let out = transport(frame.clone(), logits, 3)
+            .to_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        for y in 0..s {
+            for x in 0..s {
+                let src = |ch: usize, yy: usize, xx: usize| v[(ch * s + yy) * s + xx];
+                let moved = src(0, y, (x + 1).min(s - 1));
+                assert!((out[y * s + x] - moved).abs() < 1e-5, "({y}, {x})");
+                assert!((out[(s + y) * s + x] - src(1, y, x)).abs() < 1e-5);
+            }
+        }
+        // A fresh transport model starts at persistence: zero residual logits and transport
+        // weights near their centre bias, so each logit is the offset of a mix of the newest
+        // frame that keeps most of each pixel.
+        let cfg = WorldModelConfig {
+            persistence_logit: 3.0,
+            transport: 3,
+            ..config(3)
+        };
+        let m = WorldModel::new(&cfg, &device, 2).unwrap();
+        let frames = binary_frames(&device);
+        let eps = Tensor::<4>::zeros([2, 2, 1, 1], &device);
+        let logits = m
+            .step(&m.context(&frames), None, eps)
+            .logits
+            .to_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let newest = frames[2].to_data().try_to_vec::<f32>().unwrap();
+        for (i, (l, on)) in logits.iter().zip(&newest).enumerate() {
+            // At least 90 % of each pixel stays in place: |logit| ≥ 3·(2·0.9 − 1), on its side.
+            assert!(l.abs() >= 2.4, "pixel {i}: logit {l}");
+            assert_eq!(*l > 0.0, *on > 0.5, "pixel {i}");
+        }
+        // The motion input widens the transport head only; a step runs on the same context.
+        let moving = WorldModelConfig {
+            motion_lag: 2,
+            ..cfg.clone()
+        };
+        let mm = WorldModel::new(&moving, &device, 2).unwrap();
+        let eps = Tensor::<4>::zeros([2, 2, 1, 1], &device);
+        let out = mm.step(&mm.context(&frames), None, eps);
+        assert_eq!(out.logits.dims(), [2, 3, 16, 16]);
+        for lag in [3, 4] {
+            let bad = WorldModelConfig {
+                motion_lag: lag,
+                ..cfg.clone()
+            };
+            assert!(bad.validate().unwrap_err().contains("motion_lag"));
+        }
+        let no_transport = WorldModelConfig {
+            motion_lag: 1,
+            ..config(3)
+        };
+        assert!(no_transport.validate().unwrap_err().contains("motion_lag"));
+        for bad in [(2, 3.0), (9, 3.0), (3, 0.0)] {
+            let cfg = WorldModelConfig {
+                transport: bad.0,
+                persistence_logit: bad.1,
+                ..config(3)
+            };
+            assert!(cfg.validate().unwrap_err().contains("transport"));
+        }
     }
 
     #[test]

@@ -96,6 +96,12 @@ pub struct WorldTrainConfig {
     /// [`WorldModelConfig::persistence_logit`]: 0 (the thesis's decoder) or the logit by which
     /// the decoder starts from the newest context frame.
     pub persistence_logit: f64,
+    /// [`WorldModelConfig::transport`]: 0 (off) or the side of the learned per-pixel transport
+    /// of the newest frame that the persistence offset then points at.
+    pub transport: usize,
+    /// [`WorldModelConfig::motion_lag`]: 0 (off) or the lag of the frame difference the
+    /// transport head also sees.
+    pub motion_lag: usize,
     /// Weight β of the KL term (thesis: 1e-4).
     pub beta: f64,
     /// Positive-pixel weights of the BCE by channel name (absent: 1).
@@ -124,6 +130,8 @@ impl Default for WorldTrainConfig {
             width: 16,
             latent: 16,
             persistence_logit: 0.0,
+            transport: 0,
+            motion_lag: 0,
             beta: 1e-4,
             pos_weight: BTreeMap::new(),
             batch_size: 8,
@@ -169,6 +177,23 @@ impl WorldTrainConfig {
             return Err(format!(
                 "`persistence_logit` {} must be finite and non-negative",
                 self.persistence_logit
+            ));
+        }
+        if self.transport != 0
+            && (!(3..=7).contains(&self.transport) || self.transport.is_multiple_of(2))
+        {
+            return Err(format!(
+                "`transport` {} must be 0 (off) or odd in 3..=7",
+                self.transport
+            ));
+        }
+        if self.transport != 0 && self.persistence_logit <= 0.0 {
+            return Err("`transport` needs a positive `persistence_logit`".into());
+        }
+        if self.motion_lag != 0 && (self.transport == 0 || self.motion_lag >= self.context) {
+            return Err(format!(
+                "`motion_lag` {} needs `transport` and must be below `context` {}",
+                self.motion_lag, self.context
             ));
         }
         let channels = self.case.channels();
@@ -437,6 +462,8 @@ fn model_config(config: &WorldTrainConfig, ds: &WorldDataset) -> WorldModelConfi
         width: config.width,
         latent: config.latent,
         persistence_logit: config.persistence_logit,
+        transport: config.transport,
+        motion_lag: config.motion_lag,
     }
 }
 
@@ -718,6 +745,8 @@ mod tests {
             width: 4,
             latent: 2,
             persistence_logit: 0.0,
+            transport: 0,
+            motion_lag: 0,
         }
     }
 
@@ -947,6 +976,8 @@ mod tests {
             width: 8,
             latent: 2,
             persistence_logit: 0.0,
+            transport: 0,
+            motion_lag: 0,
         };
         let mut model = WorldModel::new(&cfg, &device, 3).unwrap();
         let mut optim: ModuleOptimizer = AdamConfig::new().init();
