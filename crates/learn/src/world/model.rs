@@ -23,8 +23,9 @@
 //!   briefly on a CPU, predicted vehicles worse than repeating the last frame does. With a
 //!   transport head ([`WorldModelConfig::transport`]) the offset points instead at the newest
 //!   frame moved by learned per-pixel `K × K` weights (dynamic filters), so moving a vehicle is a
-//!   change of weights rather than of every logit it covers; both heads then start at zero, so a
-//!   fresh model predicts persistence exactly.
+//!   change of weights rather than of every logit it covers; the residual head then starts at
+//!   zero, so a fresh model predicts the newest frame moved by the transport's initial weights
+//!   (~98 % of each pixel in place).
 //!
 //! The stem of a frame is computed once and reused while the frame stays in the context window of
 //! an unroll ([`Context`]), so a `T`-step unroll encodes `N + 2T` frames, not `T·(N + 1)`.
@@ -98,30 +99,12 @@ impl WorldModelConfig {
         if !(self.meters_per_pixel.is_finite() && self.meters_per_pixel > 0.0) {
             return Err(format!("bad meters_per_pixel {}", self.meters_per_pixel));
         }
-        if !(self.persistence_logit.is_finite() && self.persistence_logit >= 0.0) {
-            return Err(format!(
-                "persistence_logit {} must be finite and non-negative",
-                self.persistence_logit
-            ));
-        }
-        if self.transport != 0 {
-            if !(3..=7).contains(&self.transport) || self.transport.is_multiple_of(2) {
-                return Err(format!(
-                    "transport kernel side {} must be 0 (off) or odd in 3..=7",
-                    self.transport
-                ));
-            }
-            if self.persistence_logit <= 0.0 {
-                return Err("transport needs a positive persistence_logit".into());
-            }
-        }
-        if self.motion_lag != 0 && (self.transport == 0 || self.motion_lag >= self.context) {
-            return Err(format!(
-                "motion_lag {} needs the transport and must be below the context {}",
-                self.motion_lag, self.context
-            ));
-        }
-        Ok(())
+        check_decoder(
+            self.persistence_logit,
+            self.transport,
+            self.motion_lag,
+            self.context,
+        )
     }
 
     /// Number of modelled channels `C`.
@@ -136,6 +119,38 @@ fn conv(cin: usize, cout: usize, k: usize, stride: usize, device: &Device) -> Co
         .with_stride([stride, stride])
         .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
         .init(device)
+}
+
+/// Checks the decoder settings of [`WorldModelConfig`] (shared with the training configuration,
+/// which names the same fields): `persistence_logit ≥ 0`, `transport` 0 or odd in 3–7 and only
+/// with a positive offset, `motion_lag` only with the transport and below the context `N`.
+pub(crate) fn check_decoder(
+    persistence_logit: f64,
+    transport: usize,
+    motion_lag: usize,
+    context: usize,
+) -> std::result::Result<(), String> {
+    if !(persistence_logit.is_finite() && persistence_logit >= 0.0) {
+        return Err(format!(
+            "`persistence_logit` {persistence_logit} must be finite and non-negative"
+        ));
+    }
+    if transport != 0 {
+        if !(3..=7).contains(&transport) || transport.is_multiple_of(2) {
+            return Err(format!(
+                "`transport` {transport} must be 0 (off) or odd in 3..=7"
+            ));
+        }
+        if persistence_logit <= 0.0 {
+            return Err("`transport` needs a positive `persistence_logit`".into());
+        }
+    }
+    if motion_lag != 0 && (transport == 0 || motion_lag >= context) {
+        return Err(format!(
+            "`motion_lag` {motion_lag} needs `transport` and must be below `context` {context}"
+        ));
+    }
+    Ok(())
 }
 
 /// A 3×3 convolution whose weights and bias start at zero.
@@ -292,7 +307,6 @@ pub struct Context {
     stems: Vec<Stem>,
     /// The window's frames, oldest first.
     frames: Vec<Tensor<4>>,
-    newest_frame: Tensor<4>,
 }
 
 impl Context {
@@ -309,6 +323,11 @@ impl Context {
     /// The stem of the newest frame (the decoder's skip features).
     pub fn newest(&self) -> &Stem {
         self.stems.last().expect("a context holds N >= 1 frames")
+    }
+
+    /// The newest frame itself.
+    fn newest_frame(&self) -> &Tensor<4> {
+        self.frames.last().expect("a context holds N >= 1 frames")
     }
 }
 
@@ -384,7 +403,6 @@ impl WorldModel {
     /// The context of `frames`: `N` tensors `[B, C, S, S]`, oldest first.
     pub fn context(&self, frames: &[Tensor<4>]) -> Context {
         Context {
-            newest_frame: frames.last().expect("N >= 1 context frames").clone(),
             frames: frames.to_vec(),
             stems: frames
                 .iter()
@@ -399,8 +417,7 @@ impl WorldModel {
         ctx.stems.remove(0);
         ctx.stems.push(self.past_stem.forward(frame.clone()));
         ctx.frames.remove(0);
-        ctx.frames.push(frame.clone());
-        ctx.newest_frame = frame;
+        ctx.frames.push(frame);
     }
 
     /// The past encoder's feature map `P`, `[B, 4w, S/8, S/8]`.
@@ -486,7 +503,8 @@ impl WorldModel {
         let h = Tensor::cat(vec![h, newest.half.clone()], 1);
         let h = leaky_relu(self.dec_c2.forward(h), SLOPE);
         let h = leaky_relu(self.dec_up3.forward(h), SLOPE);
-        let features = Tensor::cat(vec![h, ctx.newest_frame.clone()], 1);
+        let newest_frame = ctx.newest_frame().clone();
+        let features = Tensor::cat(vec![h, newest_frame.clone()], 1);
         let logits = self.dec_out.forward(features.clone());
         let k = self.persistence_logit;
         if k == 0.0 {
@@ -496,18 +514,14 @@ impl WorldModel {
             Some(head) => {
                 let input = if self.motion_lag > 0 {
                     let lagged = &ctx.frames[ctx.frames.len() - 1 - self.motion_lag];
-                    let motion = ctx.newest_frame.clone() - lagged.clone();
+                    let motion = newest_frame.clone() - lagged.clone();
                     Tensor::cat(vec![features, motion], 1)
                 } else {
                     features
                 };
-                transport(
-                    ctx.newest_frame.clone(),
-                    head.forward(input),
-                    self.transport,
-                )
+                transport(newest_frame, head.forward(input), self.transport)
             }
-            None => ctx.newest_frame.clone(),
+            None => newest_frame,
         };
         logits + anchor.mul_scalar(2.0 * k).sub_scalar(k)
     }

@@ -173,29 +173,12 @@ impl WorldTrainConfig {
         if !(self.beta.is_finite() && self.beta >= 0.0) {
             return Err(format!("bad beta {}", self.beta));
         }
-        if !(self.persistence_logit.is_finite() && self.persistence_logit >= 0.0) {
-            return Err(format!(
-                "`persistence_logit` {} must be finite and non-negative",
-                self.persistence_logit
-            ));
-        }
-        if self.transport != 0
-            && (!(3..=7).contains(&self.transport) || self.transport.is_multiple_of(2))
-        {
-            return Err(format!(
-                "`transport` {} must be 0 (off) or odd in 3..=7",
-                self.transport
-            ));
-        }
-        if self.transport != 0 && self.persistence_logit <= 0.0 {
-            return Err("`transport` needs a positive `persistence_logit`".into());
-        }
-        if self.motion_lag != 0 && (self.transport == 0 || self.motion_lag >= self.context) {
-            return Err(format!(
-                "`motion_lag` {} needs `transport` and must be below `context` {}",
-                self.motion_lag, self.context
-            ));
-        }
+        crate::world::model::check_decoder(
+            self.persistence_logit,
+            self.transport,
+            self.motion_lag,
+            self.context,
+        )?;
         let channels = self.case.channels();
         for (name, w) in &self.pos_weight {
             if !channels.contains(name) {
