@@ -535,7 +535,19 @@ fn jerk(actions: &[Action], w: &CostWeights, grad: Option<&mut [Action]>) -> f64
 }
 
 /// `map[px] = Σ_k W_k·[M_k(px) ≠ 0]` (written to vectorise: branch-free over each channel).
+/// Dispatches to an AVX-512 build that adds every channel into a vector of pixels before storing
+/// it, where the CPU has it and the map is `f32`.
 fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
+    #[cfg(target_arch = "x86_64")]
+    if class_w.len() <= COMBINE_MAX_CHANNELS
+        && let Some(map) = R::as_f32_mut(map)
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+    {
+        // SAFETY: the CPU supports the target features `combine_avx512` is compiled for.
+        return unsafe { combine_avx512(frame, class_w, map) };
+    }
     for (k, &wk) in class_w.iter().enumerate() {
         if wk == 0.0 {
             continue;
@@ -548,6 +560,46 @@ fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
     }
 }
 
+/// Channels [`combine_avx512`] takes (more go the generic way).
+#[cfg(target_arch = "x86_64")]
+const COMBINE_MAX_CHANNELS: usize = 32;
+
+/// [`combine`] for `f32` maps, 16 pixels at a time: each channel's bytes become a lane mask
+/// (`vptestmb`) under which its weight is added, in the channels' order (so the sums round as the
+/// generic code's do).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+fn combine_avx512(frame: &BevView<'_>, class_w: &[f64], map: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let n = map.len();
+    // The channels with a weight, on the stack (a control step allocates nothing).
+    let mut planes: [&[u8]; COMBINE_MAX_CHANNELS] = [&[]; COMBINE_MAX_CHANNELS];
+    let mut weights = [0f32; COMBINE_MAX_CHANNELS];
+    let mut used = 0;
+    for (k, &wk) in class_w.iter().enumerate() {
+        if wk != 0.0 {
+            planes[used] = frame.channel(k);
+            weights[used] = wk as f32;
+            used += 1;
+        }
+    }
+    for start in (0..n).step_by(16) {
+        let count = (n - start).min(16);
+        let lanes = ((1u32 << count) - 1) as __mmask16;
+        let mut acc = _mm512_setzero_ps();
+        for (plane, &wk) in planes[..used].iter().zip(&weights) {
+            let bytes = &plane[start..start + count];
+            // SAFETY: only the first `count` lanes are enabled and `bytes` holds `count` bytes;
+            // masked-off lanes are neither read nor able to fault.
+            let b = unsafe { _mm_maskz_loadu_epi8(lanes, bytes.as_ptr().cast()) };
+            acc = _mm512_mask_add_ps(acc, _mm_test_epi8_mask(b, b), acc, _mm512_set1_ps(wk));
+        }
+        let out = &mut map[start..start + count];
+        // SAFETY: as above, with `out` holding `count` f32s.
+        unsafe { _mm512_mask_storeu_ps(out.as_mut_ptr(), lanes, acc) };
+    }
+}
+
 /// Raw overlaps `Σ_px H·M_k` of one pose with every channel of a frame, in precision `R` per row
 /// (summed in `f64`). Dispatches to an AVX2 build of the same code where the CPU has it.
 fn class_overlaps<R: Real>(
@@ -557,6 +609,23 @@ fn class_overlaps<R: Real>(
     out: &mut [f64],
     heat: &mut Vec<R>,
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if R::as_f32_slice(heat).is_some()
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+    {
+        let setup = PoseSetup::new(hp, pose[2], pose[3]);
+        let geom = MapGeom {
+            height: f.height(),
+            width: f.width(),
+            res: f.meters_per_pixel(),
+        };
+        // SAFETY: the CPU supports the target features `overlaps` is compiled for.
+        return unsafe {
+            crate::heatmap::simd::avx512::overlaps(f.data(), geom, hp, pose, &setup, out)
+        };
+    }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports the target features `class_overlaps_avx2` is compiled for.
@@ -636,6 +705,64 @@ fn class_overlaps_body<R: Real>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bev::Bev;
+
+    /// A `c`-channel frame of seeded random bits (about a third set) on a 37 × 53 raster at
+    /// 0.25 m/px, whose pixel count is not a multiple of any vector width.
+    fn random_frame(c: usize, seed: u64) -> Bev {
+        let mut bev = Bev::zeros(c, 37, 53, 0.25).expect("frame");
+        let mut x = seed;
+        for b in bev.data_mut() {
+            x = x
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            *b = u8::from((x >> 33).is_multiple_of(3)) * ((x >> 40) as u8 | 1);
+        }
+        bev
+    }
+
+    /// The dispatched (on this CPU possibly AVX-512) weighted map and per-class overlaps agree
+    /// with the generic code: the map exactly, the overlaps to `f32` precision against `f64`,
+    /// for channel counts that take one, several and partial passes.
+    #[test]
+    fn fast_combine_and_overlaps_match_the_generic_code() {
+        let hp = HeatmapParams::default();
+        for (c, seed) in [(12, 1), (7, 2), (3, 3), (17, 4)] {
+            let bev = random_frame(c, seed);
+            let f = bev.view();
+            let w: Vec<f64> = (0..c)
+                .map(|k| if k == 1 { 0.0 } else { 0.3 * k as f64 - 1.0 })
+                .collect();
+            let mut fast = vec![0f32; 37 * 53];
+            combine(&f, &w, &mut fast);
+            let mut expected = vec![0f32; 37 * 53];
+            for (k, &wk) in w.iter().enumerate().filter(|&(_, &wk)| wk != 0.0) {
+                for (m, &b) in expected.iter_mut().zip(f.channel(k)) {
+                    *m += if b != 0 { wk as f32 } else { 0.0 };
+                }
+            }
+            assert_eq!(fast, expected, "{c} channels");
+            for pose in [
+                [4.0, 0.5, 0.3, 2.0],
+                [2.5, -1.0, 1.4, 0.0],
+                [6.0, 2.0, -2.5, 5.0],
+            ] {
+                let (mut o32, mut o64) = (vec![0.0; c], vec![0.0; c]);
+                class_overlaps::<f32>(&f, &hp, &pose, &mut o32, &mut Vec::new());
+                class_overlaps_body::<f64>(&f, &hp, &pose, &mut o64, &mut Vec::new());
+                assert!(
+                    o64.iter().any(|&o| o > 1.0),
+                    "pose {pose:?} misses the frame"
+                );
+                for (a, b) in o32.iter().zip(&o64) {
+                    assert!(
+                        (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                        "{c} channels: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn wrap_angle_range() {

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 
 #[cfg(target_arch = "x86_64")]
-mod simd;
+pub(crate) mod simd;
 
 /// Parameters of the heatmap (SPEC §4; defaults are the thesis code's).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -198,6 +198,12 @@ pub trait Real:
         let _ = s;
         None
     }
+    /// [`Real::as_f32_slice`] for a buffer to fill.
+    #[inline(always)]
+    fn as_f32_mut(s: &mut [Self]) -> Option<&mut [f32]> {
+        let _ = s;
+        None
+    }
 }
 
 impl Real for f64 {
@@ -250,6 +256,10 @@ impl Real for f32 {
     }
     #[inline(always)]
     fn as_f32_slice(s: &[Self]) -> Option<&[f32]> {
+        Some(s)
+    }
+    #[inline(always)]
+    fn as_f32_mut(s: &mut [Self]) -> Option<&mut [f32]> {
         Some(s)
     }
 }
@@ -330,14 +340,20 @@ pub(crate) struct PoseSetup {
 
 impl PoseSetup {
     pub(crate) fn new(p: &HeatmapParams, yaw: f64, v: f64) -> Self {
+        let (sin, cos) = yaw.sin_cos();
+        Self::from_sin_cos(p, sin, cos, v)
+    }
+
+    /// The setup of a pose whose yaw's sine and cosine are already known.
+    pub(crate) fn from_sin_cos(p: &HeatmapParams, sin: f64, cos: f64, v: f64) -> Self {
         let (d_lat, d_long) = p.margins(v);
         Self {
             d_lat,
             d_long,
             inv_lat: 1.0 / (d_lat - p.width / 2.0),
             inv_long: 1.0 / (d_long - p.length / 2.0),
-            cos: yaw.cos(),
-            sin: yaw.sin(),
+            cos,
+            sin,
         }
     }
 }
@@ -619,8 +635,9 @@ fn kernel_body<R: Real, const GRAD: bool>(
     geom: MapGeom,
     hp: &HeatmapParams,
     pose: &[f64; 4],
+    setup: &PoseSetup,
 ) -> StepTerm {
-    let setup = PoseSetup::new(hp, pose[2], pose[3]);
+    let setup = *setup;
     let k = K {
         d_lat: R::from_f64(setup.d_lat),
         d_long: R::from_f64(setup.d_long),
@@ -726,41 +743,53 @@ fn kernel_avx2<R: Real, const GRAD: bool>(
     geom: MapGeom,
     hp: &HeatmapParams,
     pose: &[f64; 4],
+    setup: &PoseSetup,
 ) -> StepTerm {
-    kernel_body::<R, GRAD>(map, geom, hp, pose)
+    kernel_body::<R, GRAD>(map, geom, hp, pose, setup)
 }
 
-/// `Σ_px H·M_w` (and with `GRAD` its pose gradient) for one pose over an `H × W` weighted map.
-/// Dispatches at run time to an AVX2 build of the same code where the CPU has it.
+/// `Σ_px H·M_w` (and with `GRAD` its pose gradient) for one pose over an `H × W` weighted map, in
+/// its row layout whatever the pose's heading (the tests' reference for [`step_term_best`]).
+#[cfg(test)]
 pub(crate) fn step_term<R: Real, const GRAD: bool>(
     map: &[R],
     geom: MapGeom,
     hp: &HeatmapParams,
     pose: &[f64; 4],
 ) -> StepTerm {
+    step_term_with::<R, GRAD>(map, geom, hp, pose, &PoseSetup::new(hp, pose[2], pose[3]))
+}
+
+/// `Σ_px H·M_w` (and with `GRAD` its pose gradient) for one pose over an `H × W` weighted map, with
+/// the pose's setup given. Dispatches at run time to the AVX-512 or AVX2 build where the CPU has it.
+fn step_term_with<R: Real, const GRAD: bool>(
+    map: &[R],
+    geom: MapGeom,
+    hp: &HeatmapParams,
+    pose: &[f64; 4],
+    setup: &PoseSetup,
+) -> StepTerm {
     #[cfg(target_arch = "x86_64")]
     {
         if let Some(map) = R::as_f32_slice(map)
             && std::arch::is_x86_feature_detected!("avx512f")
         {
-            let setup = PoseSetup::new(hp, pose[2], pose[3]);
             // SAFETY: the CPU supports the target feature `simd::avx512::sums` is compiled for.
-            let sums = unsafe { simd::avx512::sums::<GRAD>(map, geom, hp, pose, &setup) };
-            return finish::<GRAD>(&sums, &setup, hp);
+            let sums = unsafe { simd::avx512::sums::<GRAD>(map, geom, hp, pose, setup) };
+            return finish::<GRAD>(&sums, setup, hp);
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             if let Some(map) = R::as_f32_slice(map) {
-                let setup = PoseSetup::new(hp, pose[2], pose[3]);
                 // SAFETY: the CPU supports the target features `simd::avx2::sums` is compiled for.
-                let sums = unsafe { simd::avx2::sums::<GRAD>(map, geom, hp, pose, &setup) };
-                return finish::<GRAD>(&sums, &setup, hp);
+                let sums = unsafe { simd::avx2::sums::<GRAD>(map, geom, hp, pose, setup) };
+                return finish::<GRAD>(&sums, setup, hp);
             }
             // SAFETY: the CPU supports the target features `kernel_avx2` is compiled for.
-            return unsafe { kernel_avx2::<R, GRAD>(map, geom, hp, pose) };
+            return unsafe { kernel_avx2::<R, GRAD>(map, geom, hp, pose, setup) };
         }
     }
-    kernel_body::<R, GRAD>(map, geom, hp, pose)
+    kernel_body::<R, GRAD>(map, geom, hp, pose, setup)
 }
 
 /// `map` transposed: `out[j·H + i] = map[i·W + j]` for an `H × W` map, in cache-sized tiles.
@@ -779,9 +808,9 @@ pub(crate) fn transpose_into<R: Real>(map: &[R], height: usize, width: usize, ou
     }
 }
 
-/// [`step_term`] over whichever layout of the weighted map gives the pose's support the longer
-/// row spans: `map` (`H × W`) when the pose heads across the image (`|sin yaw| ≥ |cos yaw|`),
-/// otherwise its transpose `map_t` (`W × H`, from [`transpose_into`]).
+/// The step term (see [`step_term_with`]) over whichever layout of the weighted map gives the
+/// pose's support the longer row spans: `map` (`H × W`) when the pose heads across the image
+/// (`|sin yaw| ≥ |cos yaw|`), otherwise its transpose `map_t` (`W × H`, from [`transpose_into`]).
 ///
 /// The kernel's cost per row is about that of a vector of pixels, and a pose heading along the
 /// image's forward axis has a support ~21 px wide and ~100 rows tall at 0.2 m/px, so walking the
@@ -798,7 +827,8 @@ pub(crate) fn step_term_best<R: Real, const GRAD: bool>(
 ) -> StepTerm {
     let (sin, cos) = pose[2].sin_cos();
     if sin.abs() >= cos.abs() {
-        return step_term::<R, GRAD>(map, geom, hp, pose);
+        let setup = PoseSetup::from_sin_cos(hp, sin, cos, pose[3]);
+        return step_term_with::<R, GRAD>(map, geom, hp, pose, &setup);
     }
     let geom_t = MapGeom {
         height: geom.width,
@@ -811,7 +841,9 @@ pub(crate) fn step_term_best<R: Real, const GRAD: bool>(
         std::f64::consts::FRAC_PI_2 - pose[2],
         pose[3],
     ];
-    let term = step_term::<R, GRAD>(map_t, geom_t, hp, &pose_t);
+    // sin(π/2 − yaw) = cos yaw and cos(π/2 − yaw) = sin yaw.
+    let setup_t = PoseSetup::from_sin_cos(hp, cos, sin, pose[3]);
+    let term = step_term_with::<R, GRAD>(map_t, geom_t, hp, &pose_t, &setup_t);
     let g = term.grad;
     StepTerm {
         value: term.value,
@@ -901,10 +933,11 @@ mod tests {
             [14.0, 2.0, 2.9, 1.0],
             [10.0, 0.7, std::f64::consts::FRAC_PI_2, 3.0],
         ] {
-            let exact = kernel_body::<f64, true>(&map64, geom, &hp, &pose);
+            let setup = PoseSetup::new(&hp, pose[2], pose[3]);
+            let exact = kernel_body::<f64, true>(&map64, geom, &hp, &pose, &setup);
             assert!(exact.value.abs() > 1e-3, "pose {pose:?} misses the map");
             close(
-                &kernel_body::<f32, true>(&map32, geom, &hp, &pose),
+                &kernel_body::<f32, true>(&map32, geom, &hp, &pose, &setup),
                 &exact,
                 "generic",
             );
@@ -917,7 +950,6 @@ mod tests {
             assert!((value_only.value - exact.value).abs() <= 2e-5 * (1.0 + exact.value.abs()));
             #[cfg(target_arch = "x86_64")]
             {
-                let setup = PoseSetup::new(&hp, pose[2], pose[3]);
                 if std::arch::is_x86_feature_detected!("avx2")
                     && std::arch::is_x86_feature_detected!("fma")
                 {

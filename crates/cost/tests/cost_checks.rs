@@ -204,6 +204,12 @@ proptest! {
         let mut b = CostBreakdown::default();
         e64.breakdown(&model, &s0, &actions, &world, &mut b).unwrap();
         prop_assert!((b.total - c64).abs() <= 1e-9 * (1.0 + c64.abs()));
+        // The fast (f32) breakdown's overlaps agree with the exact ones.
+        let mut b32 = CostBreakdown::default();
+        e32.breakdown(&model, &s0, &actions, &world, &mut b32).unwrap();
+        for (fast, exact) in b32.overlap.iter().zip(&b.overlap) {
+            prop_assert!((fast - exact).abs() <= 1e-5 * (1.0 + exact.abs()), "{fast} vs {exact}");
+        }
         let sum: f64 = b.per_class.iter().sum();
         prop_assert!((sum - b.map).abs() <= 1e-9 * (1.0 + b.map.abs()));
         let mut w_map = w.clone();

@@ -51,7 +51,8 @@ impl Optimiser {
 
     /// Runs `iterations` Adam steps of size `lr` on `actions` (in place) from fresh moments: each step
     /// takes ∇C, scales it to norm `clip_norm` if longer (`clip_norm ≤ 0` disables), updates, then
-    /// clamps every component to `[-1, 1]`. Returns the cost of the final actions.
+    /// clamps every component to `[-1, 1]`. Returns the cost of the final actions, which is the
+    /// engine's last evaluation.
     #[allow(clippy::too_many_arguments)] // the optimisation problem and its settings, all needed
     pub fn run<M: EgoModel>(
         &mut self,

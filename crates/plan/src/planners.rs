@@ -150,13 +150,19 @@ impl<M: EgoModel> Core<M> {
     }
 
     /// Fills the plan for the chosen actions (trajectory, cost, breakdown) and remembers them.
+    /// `evaluated` is their cost when the engine's last evaluation was of exactly these actions
+    /// (its trajectory is then theirs, and is not computed again).
     fn finish(
         &mut self,
         state: &State,
         world: &World<'_>,
         actions: &[Action],
+        evaluated: Option<f64>,
     ) -> Result<(), PlanError> {
-        let cost = self.engine.cost(&self.model, state, actions)?;
+        let cost = match evaluated {
+            Some(cost) => cost,
+            None => self.engine.cost(&self.model, state, actions)?,
+        };
         let p = &mut self.plan;
         p.cost = cost;
         p.trajectory.clear();
@@ -271,7 +277,8 @@ impl<M: EgoModel> Planner for GradientMpc<M> {
             use_prior,
             &mut self.actions,
         )?;
-        self.opt.run(
+        // `run` ends with an evaluation of the final actions.
+        let cost = self.opt.run(
             &mut self.core.engine,
             &self.core.model,
             state,
@@ -280,7 +287,7 @@ impl<M: EgoModel> Planner for GradientMpc<M> {
             self.cfg.lr,
             self.cfg.clip_norm,
         )?;
-        self.core.finish(state, world, &self.actions)?;
+        self.core.finish(state, world, &self.actions, Some(cost))?;
         Ok(&self.core.plan)
     }
 
@@ -476,7 +483,7 @@ impl<M: EgoModel> Planner for GradCem<M> {
             }
         }
         let best = std::mem::take(&mut self.best);
-        let out = self.core.finish(state, world, &best);
+        let out = self.core.finish(state, world, &best, None);
         self.best = best;
         out?;
         Ok(&self.core.plan)
@@ -618,7 +625,7 @@ impl<M: EgoModel> Planner for Mppi<M> {
             self.mean.iter_mut().flatten().for_each(|a| *a /= wsum);
         }
         let mean = std::mem::take(&mut self.mean);
-        let out = self.core.finish(state, world, &mean);
+        let out = self.core.finish(state, world, &mean, None);
         self.mean = mean;
         out?;
         Ok(&self.core.plan)
@@ -759,7 +766,7 @@ impl<M: EgoModel> Planner for MultiStart<M> {
             }
         }
         let best = std::mem::take(&mut self.best);
-        let out = self.core.finish(state, world, &best);
+        let out = self.core.finish(state, world, &best, None);
         self.best = best;
         out?;
         Ok(&self.core.plan)
