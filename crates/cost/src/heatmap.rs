@@ -932,6 +932,9 @@ mod tests {
             [3.0, -5.5, -1.2, 4.0],
             [14.0, 2.0, 2.9, 1.0],
             [10.0, 0.7, std::f64::consts::FRAC_PI_2, 3.0],
+            // On a row and a column of pixel centres: a_long = 0 and a_lat = 0 exactly there,
+            // where the subgradient takes sign(0) = 0.
+            [5.875, 0.125, 0.0, 2.0],
         ] {
             let setup = PoseSetup::new(&hp, pose[2], pose[3]);
             let exact = kernel_body::<f64, true>(&map64, geom, &hp, &pose, &setup);

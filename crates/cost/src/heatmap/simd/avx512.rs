@@ -212,7 +212,7 @@ fn alpha_pow(p: V, valid: M, k: &K) -> V {
     ra
 }
 
-/// `(L, G, G ≥ 1, L·G)` of one vector of pixels at offsets `al`, `at`: the generic kernel's
+/// `(L, G, G < 1, L·G)` of one vector of pixels at offsets `al`, `at`: the generic kernel's
 /// clamps, except that `G` is not clamped at 0. Where it would be, `L·G ≤ 0` (as `L ≥ 0`), so
 /// the pixel is off the support (`L·G ≤ TINY`) and every term that uses `G` is multiplied by 0.
 #[inline]
@@ -224,9 +224,9 @@ fn lat_long(abs_l: V, abs_t: V, k: &K) -> (V, V, M, V) {
         _mm512_setzero_ps(),
     );
     let graw = _mm512_fnmadd_ps(abs_l, k.inv_long, k.c_long);
-    let g_sat: M = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(graw, one);
+    let g_inside: M = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(graw, one);
     let gv = _mm512_min_ps(graw, one);
-    (lv, gv, g_sat, _mm512_mul_ps(lv, gv))
+    (lv, gv, g_inside, _mm512_mul_ps(lv, gv))
 }
 
 /// Adds one vector of pixels (map values `m`, offsets `al`, `at`) into `acc`; the generic
@@ -237,7 +237,7 @@ fn block<const GRAD: bool>(acc: &mut Acc, m: V, al: V, at: V, k: &K) {
     let zero = _mm512_setzero_ps();
     let abs_l = _mm512_abs_ps(al);
     let abs_t = _mm512_abs_ps(at);
-    let (lv, gv, g_sat, p) = lat_long(abs_l, abs_t, k);
+    let (lv, gv, g_inside, p) = lat_long(abs_l, abs_t, k);
     let valid: M = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(p, _mm512_set1_ps(<f32 as Real>::TINY));
     let ra = alpha_pow(p, valid, k);
     let q = _mm512_mul_ps(ra, m);
@@ -245,26 +245,27 @@ fn block<const GRAD: bool>(acc: &mut Acc, m: V, al: V, at: V, k: &K) {
     if GRAD {
         let sign = _mm512_set1_epi32(i32::MIN);
         let ql = _mm512_mul_ps(q, gv);
-        let qg = _mm512_maskz_mul_ps(!g_sat, q, lv);
-        // q·sign(a) with sign(0) = 0: the sign bit of `a` moved onto `q`, zeroed where a = 0.
-        let ql_sl = _mm512_castsi512_ps(_mm512_maskz_ternarylogic_epi32::<XOR_AND>(
-            _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(at, zero),
+        let qg = _mm512_maskz_mul_ps(g_inside, q, lv);
+        // q·sign(a) with sign(0) = 0: the sign bit of `a` moved onto `q`, and the sums that use
+        // it left alone where a = 0.
+        let ql_sl = _mm512_castsi512_ps(_mm512_ternarylogic_epi32::<XOR_AND>(
             _mm512_castps_si512(ql),
             _mm512_castps_si512(at),
             sign,
         ));
-        let qg_sg = _mm512_castsi512_ps(_mm512_maskz_ternarylogic_epi32::<XOR_AND>(
-            _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(al, zero),
+        let qg_sg = _mm512_castsi512_ps(_mm512_ternarylogic_epi32::<XOR_AND>(
             _mm512_castps_si512(qg),
             _mm512_castps_si512(al),
             sign,
         ));
-        acc.ql_sl = _mm512_add_ps(acc.ql_sl, ql_sl);
+        let at_nz: M = _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(at, zero);
+        let al_nz: M = _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(al, zero);
+        acc.ql_sl = _mm512_mask_add_ps(acc.ql_sl, at_nz, acc.ql_sl, ql_sl);
+        acc.ql_sl_al = _mm512_mask3_fmadd_ps(ql_sl, al, acc.ql_sl_al, at_nz);
+        acc.qg_sg = _mm512_mask_add_ps(acc.qg_sg, al_nz, acc.qg_sg, qg_sg);
+        acc.qg_sg_at = _mm512_mask3_fmadd_ps(qg_sg, at, acc.qg_sg_at, al_nz);
         acc.ql_dm = _mm512_fmadd_ps(ql, _mm512_sub_ps(abs_t, k.half_w), acc.ql_dm);
-        acc.qg_sg = _mm512_add_ps(acc.qg_sg, qg_sg);
         acc.qg_dm = _mm512_fmadd_ps(qg, _mm512_sub_ps(abs_l, k.half_l), acc.qg_dm);
-        acc.qg_sg_at = _mm512_fmadd_ps(qg_sg, at, acc.qg_sg_at);
-        acc.ql_sl_al = _mm512_fmadd_ps(ql_sl, al, acc.ql_sl_al);
     }
 }
 
@@ -283,7 +284,8 @@ pub(in super::super) fn sums<const GRAD: bool>(
     let lanes = _mm512_setr_ps(
         0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0,
     );
-    let step = _mm512_set1_ps(16.0);
+    let step_long = _mm512_mul_ps(k.k_long, _mm512_set1_ps(16.0));
+    let step_lat = _mm512_mul_ps(k.k_lat, _mm512_set1_ps(16.0));
     let mut acc = Acc::zero();
     let mut wide = [_mm512_setzero_pd(); 7];
     let mut pending = 0usize;
@@ -299,15 +301,17 @@ pub(in super::super) fn sums<const GRAD: bool>(
         let j0f = j0 as f64;
         let al0 = _mm512_set1_ps((a_long0 - j0f * setup.sin * geom.res) as f32);
         let at0 = _mm512_set1_ps((a_lat0 - j0f * setup.cos * geom.res) as f32);
-        let mut j = lanes;
+        // The offsets step by 16 pixels from vector to vector (one rounding per step; a row
+        // is at most a few dozen vectors).
+        let mut al = _mm512_fnmadd_ps(lanes, k.k_long, al0);
+        let mut at = _mm512_fnmadd_ps(lanes, k.k_lat, at0);
         let mut chunks = row.chunks_exact(16);
         for chunk in &mut chunks {
             // SAFETY: `chunk` holds exactly 16 f32s; the load is unaligned.
             let m = unsafe { _mm512_loadu_ps(chunk.as_ptr()) };
-            let al = _mm512_fnmadd_ps(j, k.k_long, al0);
-            let at = _mm512_fnmadd_ps(j, k.k_lat, at0);
             block::<GRAD>(&mut acc, m, al, at, &k);
-            j = _mm512_add_ps(j, step);
+            al = _mm512_sub_ps(al, step_long);
+            at = _mm512_sub_ps(at, step_lat);
         }
         let rest = chunks.remainder();
         if !rest.is_empty() {
@@ -316,8 +320,6 @@ pub(in super::super) fn sums<const GRAD: bool>(
             // that many f32s; masked-off lanes are neither read nor able to fault. They load as
             // 0, so their contributions are exactly 0.
             let m = unsafe { _mm512_maskz_loadu_ps(mask, rest.as_ptr()) };
-            let al = _mm512_fnmadd_ps(j, k.k_long, al0);
-            let at = _mm512_fnmadd_ps(j, k.k_lat, at0);
             block::<GRAD>(&mut acc, m, al, at, &k);
         }
         pending += row.len().div_ceil(16);
