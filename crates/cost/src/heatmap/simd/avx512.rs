@@ -100,12 +100,13 @@ struct K {
     t1_lo: V,
     t1_hi: V,
     /// `x_k^(α−1)` and `1/x_k`, `x_k = 1 + (k + ½)/16`.
-    t2: V,
-    t3: V,
+    t2_lo: V,
+    t2_hi: V,
+    t3_lo: V,
+    t3_hi: V,
     /// Taylor coefficients of `(1 + ε)^(α−1)`: `β`, `β(β−1)/2`, `β(β−1)(β−2)/6`, `β = α − 1`.
     c1: V,
     c2: V,
-    c3: V,
     /// The smallest `p` the tables cover.
     p_lo: V,
     /// `2^(−32·(α−1))`: the power's factor for `p` scaled up by `2^32`.
@@ -137,12 +138,17 @@ impl K {
             );
             _mm512_mul_ps(exp(y), _mm512_set1_ps(alpha))
         };
-        let x = _mm512_fmadd_ps(
-            _mm512_add_ps(_mm512_cvtepi32_ps(slots), _mm512_set1_ps(0.5)),
-            _mm512_set1_ps(1.0 / 16.0),
-            _mm512_set1_ps(1.0),
-        );
-        let (b, b1, b2) = (beta as f64, beta as f64 - 1.0, beta as f64 - 2.0);
+        // Midpoints of the 32 sub-intervals of [1, 2), slots 0–15 and 16–31.
+        let x = |slots: __m512i| {
+            _mm512_fmadd_ps(
+                _mm512_add_ps(_mm512_cvtepi32_ps(slots), _mm512_set1_ps(0.5)),
+                _mm512_set1_ps(1.0 / 32.0),
+                _mm512_set1_ps(1.0),
+            )
+        };
+        let (x_lo, x_hi) = (x(slots), x(_mm512_add_epi32(slots, _mm512_set1_epi32(16))));
+        let pow_beta = |x: V| exp(_mm512_mul_ps(_mm512_set1_ps(beta), ln(x)));
+        let (b, b1) = (beta as f64, beta as f64 - 1.0);
         let e_lo = b_top - 127 - 31;
         Self {
             c_lat: _mm512_set1_ps(c_lat),
@@ -155,11 +161,12 @@ impl K {
             k_lat: set(setup.cos * res),
             t1_lo: t1(slots),
             t1_hi: t1(_mm512_add_epi32(slots, _mm512_set1_epi32(16))),
-            t2: exp(_mm512_mul_ps(_mm512_set1_ps(beta), ln(x))),
-            t3: _mm512_div_ps(_mm512_set1_ps(1.0), x),
+            t2_lo: pow_beta(x_lo),
+            t2_hi: pow_beta(x_hi),
+            t3_lo: _mm512_div_ps(_mm512_set1_ps(1.0), x_lo),
+            t3_hi: _mm512_div_ps(_mm512_set1_ps(1.0), x_hi),
             c1: set(b),
             c2: set(b * b1 / 2.0),
-            c3: set(b * b1 * b2 / 6.0),
             p_lo: _mm512_set1_ps(f32::from_bits(((e_lo + 127) as u32) << 23)),
             down: _mm512_set1_ps((-32.0 * b).exp2() as f32),
         }
@@ -173,20 +180,16 @@ fn pow_table(p: V, k: &K) -> V {
     let one = _mm512_set1_ps(1.0);
     let bits = _mm512_castps_si512(p);
     let t1 = _mm512_permutex2var_ps(k.t1_lo, _mm512_srli_epi32::<23>(bits), k.t1_hi);
-    let sixteenth = _mm512_srli_epi32::<19>(bits);
-    let t2 = _mm512_permutexvar_ps(sixteenth, k.t2);
-    let t3 = _mm512_permutexvar_ps(sixteenth, k.t3);
+    let part = _mm512_srli_epi32::<18>(bits);
+    let t2 = _mm512_permutex2var_ps(k.t2_lo, part, k.t2_hi);
+    let t3 = _mm512_permutex2var_ps(k.t3_lo, part, k.t3_hi);
     let mant = _mm512_castsi512_ps(_mm512_ternarylogic_epi32::<AND_OR>(
         bits,
         _mm512_set1_epi32(0x007f_ffff),
         _mm512_set1_epi32(0x3f80_0000),
     ));
     let eps = _mm512_fmsub_ps(mant, t3, one);
-    let poly = _mm512_fmadd_ps(
-        _mm512_fmadd_ps(_mm512_fmadd_ps(k.c3, eps, k.c2), eps, k.c1),
-        eps,
-        one,
-    );
+    let poly = _mm512_fmadd_ps(_mm512_fmadd_ps(k.c2, eps, k.c1), eps, one);
     _mm512_mul_ps(_mm512_mul_ps(t1, t2), poly)
 }
 
