@@ -297,7 +297,7 @@ impl<R: Real> CostEngine<R> {
         for t in 1..=n {
             let f = world.frame(t).ok_or(CostError::NoFrames)?;
             let map = &mut self.maps[t - 1];
-            map.clear();
+            // `combine` writes every element.
             map.resize(px, R::ZERO);
             combine(f, &weights.class, map);
             crate::heatmap::transpose_into(map, f.height(), f.width(), &mut self.maps_t[t - 1]);
@@ -534,7 +534,8 @@ fn jerk(actions: &[Action], w: &CostWeights, grad: Option<&mut [Action]>) -> f64
     total
 }
 
-/// `map[px] = Σ_k W_k·[M_k(px) ≠ 0]` (written to vectorise: branch-free over each channel).
+/// `map[px] = Σ_k W_k·[M_k(px) ≠ 0]`, overwriting `map` (written to vectorise: branch-free over
+/// each channel).
 /// Dispatches to an AVX-512 build that adds every channel into a vector of pixels before storing
 /// it, where the CPU has it and the map is `f32`.
 fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
@@ -548,6 +549,7 @@ fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
         // SAFETY: the CPU supports the target features `combine_avx512` is compiled for.
         return unsafe { combine_avx512(frame, class_w, map) };
     }
+    map.fill(R::ZERO);
     for (k, &wk) in class_w.iter().enumerate() {
         if wk == 0.0 {
             continue;
@@ -733,7 +735,8 @@ mod tests {
             let w: Vec<f64> = (0..c)
                 .map(|k| if k == 1 { 0.0 } else { 0.3 * k as f64 - 1.0 })
                 .collect();
-            let mut fast = vec![0f32; 37 * 53];
+            // Stale contents are overwritten.
+            let mut fast = vec![7.0f32; 37 * 53];
             combine(&f, &w, &mut fast);
             let mut expected = vec![0f32; 37 * 53];
             for (k, &wk) in w.iter().enumerate().filter(|&(_, &wk)| wk != 0.0) {

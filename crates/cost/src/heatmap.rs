@@ -793,10 +793,19 @@ fn step_term_with<R: Real, const GRAD: bool>(
 }
 
 /// `map` transposed: `out[j·H + i] = map[i·W + j]` for an `H × W` map, in cache-sized tiles.
+/// Dispatches to an AVX-512 build (one 16-row gather per output vector) for `f32` maps where the
+/// CPU has it.
 pub(crate) fn transpose_into<R: Real>(map: &[R], height: usize, width: usize, out: &mut Vec<R>) {
     const TILE: usize = 16;
-    out.clear();
+    // Every element is written below, so the old contents need not be cleared.
     out.resize(height * width, R::ZERO);
+    #[cfg(target_arch = "x86_64")]
+    if let (Some(src), Some(dst)) = (R::as_f32_slice(map), R::as_f32_mut(out))
+        && std::arch::is_x86_feature_detected!("avx512f")
+    {
+        // SAFETY: the CPU supports the target feature `transpose` is compiled for.
+        return unsafe { simd::avx512::transpose(src, height, width, dst) };
+    }
     for i0 in (0..height).step_by(TILE) {
         for j0 in (0..width).step_by(TILE) {
             for i in i0..(i0 + TILE).min(height) {
@@ -980,6 +989,18 @@ mod tests {
         transpose_into(&map64, h, w, &mut t64);
         transpose_into(&map32, h, w, &mut t32);
         assert_eq!(t64[5 * h + 7], map64[7 * w + 5]);
+        // Every element, on this map and on one whose sides are not multiples of 16 (the fast
+        // build's vector width).
+        let odd: Vec<f32> = (0..37 * 53).map(|x| x as f32).collect();
+        let mut odd_t = Vec::new();
+        transpose_into(&odd, 37, 53, &mut odd_t);
+        for (map, (hh, ww), t) in [(&map32, (h, w), &t32), (&odd, (37, 53), &odd_t)] {
+            for i in 0..hh {
+                for j in 0..ww {
+                    assert_eq!(t[j * hh + i], map[i * ww + j]);
+                }
+            }
+        }
         let hp = HeatmapParams::default();
         for pose in [
             [5.0, 0.0, 0.0, 2.0],

@@ -453,6 +453,38 @@ fn overlap_pass<const C: usize>(
     C
 }
 
+/// `out[j·H + i] = map[i·W + j]` for an `H × W` map: each output vector gathers 16 rows of one
+/// input column (`vgatherdps`).
+#[target_feature(enable = "avx512f")]
+pub(in super::super) fn transpose(map: &[f32], height: usize, width: usize, out: &mut [f32]) {
+    let n = height * width;
+    assert!(
+        map.len() == n && out.len() == n && i32::try_from(n).is_ok(),
+        "transpose of a {height} × {width} map"
+    );
+    if n == 0 {
+        return;
+    }
+    let rows = _mm512_mullo_epi32(
+        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+        _mm512_set1_epi32(width as i32),
+    );
+    for (j, column) in out.chunks_exact_mut(height).enumerate() {
+        for (i0, dst) in (0..height).step_by(16).zip(column.chunks_mut(16)) {
+            let lanes = ((1u32 << dst.len()) - 1) as M;
+            let index = _mm512_add_epi32(rows, _mm512_set1_epi32((i0 * width + j) as i32));
+            // SAFETY: enabled lane `l` reads `map[(i0 + l)·W + j]` with `i0 + l < H` and
+            // `j < W`, inside `map` (`H·W` elements, indexable by i32: checked above);
+            // disabled lanes read nothing. `dst` holds `popcount(lanes)` f32s.
+            unsafe {
+                let v =
+                    _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), lanes, index, map.as_ptr());
+                _mm512_mask_storeu_ps(dst.as_mut_ptr(), lanes, v);
+            }
+        }
+    }
+}
+
 /// `ln x` lane-wise for normal positive `x`: `x = m·2^e` with `m ∈ [0.75, 1.5)` from
 /// `getmant`/`getexp`, then `ln(1 + u)`, `u = m − 1`, as `u − u²/2 + u³·P(u)` with `P` a
 /// least-squares fit of degree 4 on that range: absolute error < 1e-6.
