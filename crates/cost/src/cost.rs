@@ -670,14 +670,13 @@ fn class_overlaps_body<R: Real>(
         i,
         j0,
         j1,
-        a_long0,
-        a_lat0,
+        a_long,
+        a_lat,
     } in SupportRows::new(h, w, res, pose, &setup)
     {
         // Offsets relative to the span's first pixel, so that `R = f32` keeps precision.
-        let j0f = j0 as f64;
-        let al0 = R::from_f64(a_long0 - j0f * setup.sin * res);
-        let at0 = R::from_f64(a_lat0 - j0f * setup.cos * res);
+        let al0 = R::from_f64(a_long);
+        let at0 = R::from_f64(a_lat);
         heat.clear();
         heat.extend((0..j1 - j0).map(|d| {
             let df = R::from_f64(d as f64);

@@ -359,38 +359,92 @@ impl PoseSetup {
 }
 
 /// One row of a pose's support: row `i`, columns `j0..j1` (exclusive), and the offsets
-/// `(a_long0, a_lat0)` of pixel `(i, 0)` in the pose frame; along the row, pixel `j` has
-/// `a_long = a_long0 − j·sin(yaw)·res`, `a_lat = a_lat0 − j·cos(yaw)·res`.
+/// `(a_long, a_lat)` of its first pixel `(i, j0)` in the pose frame; along the row, pixel `j0 + d`
+/// has `a_long − d·sin(yaw)·res`, `a_lat − d·cos(yaw)·res`.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct RowSpan {
     pub i: usize,
     pub j0: usize,
     pub j1: usize,
-    pub a_long0: f64,
-    pub a_lat0: f64,
+    pub a_long: f64,
+    pub a_lat: f64,
 }
 
-/// The rows of an `H × W` raster at `res` m/px that a pose's support can touch, each with the column
-/// interval inside the support. The interval's ends are rounded outwards (`floor`/`ceil` of the
-/// exact crossings), which keeps up to one pixel outside each end against rounding; the
-/// heatmap is exactly 0 there anyway. (An iterator rather than a callback so the kernel's body stays
-/// in the caller and is compiled with its target features.)
+/// The rows of an `H × W` raster at `res` m/px that a pose's support can touch, each with a column
+/// interval that holds every support pixel of the row: the exact crossings of the support's edges,
+/// rounded outwards (up to about one pixel outside each end, where the heatmap is exactly 0
+/// anyway). (An iterator rather than a callback so the kernel's body stays in the caller and is
+/// compiled with its target features.)
+///
+/// Per row it is a handful of fused multiply-adds and plain `max`/`min`s: the kernels call it for
+/// every row of every pose, and with short rows (a pose at an angle to the layout's rows) its
+/// set-up is a large share of a row's time.
 pub(crate) struct SupportRows {
     i: usize,
     i_end: usize,
-    width: usize,
-    h: f64,
+    /// `i` as `f64`.
+    fi: f64,
+    /// The last column, `W − 1`.
+    last: f64,
+    /// `dx = c0 − i·res`: the row's forward offset from the pose.
+    c0: f64,
     res: f64,
-    x: f64,
-    left0: f64,
     cos: f64,
     sin: f64,
-    d_lat: f64,
-    d_long: f64,
-    /// `1/(sin·res)`, or 0 where `|sin·res| < 1e-12` (the row's `a_long` is then constant).
-    inv_k_long: f64,
-    /// `1/(cos·res)`, or 0 where `|cos·res| < 1e-12`.
-    inv_k_lat: f64,
+    /// `sin·left0` and `cos·left0`, `left0` the left offset of column 0 from the pose.
+    sin_left: f64,
+    cos_left: f64,
+    long: Edge,
+    lat: Edge,
+    /// `sin·res`, `cos·res`: the change of `a_long`, `a_lat` per column.
+    k_long: f64,
+    k_lat: f64,
+}
+
+/// One of the support's two constraints `|f0 − j·k| < d` along a row (`f0` the offset of column
+/// 0): the crossings `(f0 ∓ d)/k` in column units, as `f0·inv_k − d·inv_k`, ordered by the sign of
+/// `k`; or, where `k ≈ 0`, a test on `f0` alone.
+#[derive(Clone, Copy)]
+struct Edge {
+    /// `1/k`, or 0 where `|k| < 1e-12` (the offset does not vary along the row).
+    inv_k: f64,
+    /// `d·|1/k|`.
+    half: f64,
+    d: f64,
+}
+
+impl Edge {
+    fn new(k: f64, d: f64) -> Self {
+        let inv_k = inv_or_zero(k);
+        Self {
+            inv_k,
+            half: d * inv_k.abs(),
+            d,
+        }
+    }
+
+    /// `(lo, hi)` in column units with every column of the row inside the constraint in
+    /// `[lo, hi]`, or `None` when no column is.
+    #[inline(always)]
+    fn bounds(&self, f0: f64) -> Option<(f64, f64)> {
+        if self.inv_k == 0.0 {
+            return (f0.abs() < self.d).then_some((f64::NEG_INFINITY, f64::INFINITY));
+        }
+        let mid = f0 * self.inv_k;
+        Some((mid - self.half, mid + self.half))
+    }
+}
+
+/// `a > b ? a : b` without `f64::max`'s NaN handling (the operands are finite).
+#[inline(always)]
+fn max2(a: f64, b: f64) -> f64 {
+    if a > b { a } else { b }
+}
+
+/// `a < b ? a : b` without `f64::min`'s NaN handling.
+#[inline(always)]
+fn min2(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
 }
 
 impl SupportRows {
@@ -409,25 +463,27 @@ impl SupportRows {
         // fwd_i = (H − 0.5 − i)·res ∈ [x − ext_f, x + ext_f]
         let i_min = (h - 0.5 - (x + ext_f) / res).floor().max(0.0);
         let i_max = (h - 0.5 - (x - ext_f) / res).ceil().min(h - 1.0);
-        let (i, i_end) = if i_min <= i_max {
+        let (i, i_end) = if i_min <= i_max && width > 0 {
             (i_min as usize, i_max as usize + 1)
         } else {
             (0, 0)
         };
+        let left0 = (width as f64 / 2.0 - 0.5) * res - y;
         Self {
             i,
             i_end,
-            width,
-            h,
+            fi: i as f64,
+            last: width as f64 - 1.0,
+            c0: (h - 0.5) * res - x,
             res,
-            x,
-            left0: (width as f64 / 2.0 - 0.5) * res - y,
             cos: s.cos,
             sin: s.sin,
-            d_lat: s.d_lat,
-            d_long: s.d_long,
-            inv_k_long: inv_or_zero(s.sin * res),
-            inv_k_lat: inv_or_zero(s.cos * res),
+            sin_left: s.sin * left0,
+            cos_left: s.cos * left0,
+            long: Edge::new(s.sin * res, s.d_long),
+            lat: Edge::new(s.cos * res, s.d_lat),
+            k_long: s.sin * res,
+            k_lat: s.cos * res,
         }
     }
 }
@@ -445,37 +501,31 @@ impl Iterator for SupportRows {
     fn next(&mut self) -> Option<RowSpan> {
         while self.i < self.i_end {
             let i = self.i;
+            let dx = self.c0 - self.fi * self.res;
             self.i += 1;
-            let dx = (self.h - 0.5 - i as f64) * self.res - self.x;
-            let a_long0 = self.cos * dx + self.sin * self.left0;
-            let a_lat0 = -self.sin * dx + self.cos * self.left0;
-            let (mut lo, mut hi) = (0.0_f64, self.width as f64 - 1.0);
-            let spans = [
-                (a_long0, self.inv_k_long, self.d_long),
-                (a_lat0, self.inv_k_lat, self.d_lat),
-            ];
-            for (f0, inv_k, d) in spans {
-                // |f0 − j·k| < d
-                if inv_k == 0.0 {
-                    if f0.abs() >= d {
-                        lo = 1.0;
-                        hi = 0.0;
-                    }
-                } else {
-                    // Multiplying by 1/k (not dividing) moves the crossings by an ulp or so, far
-                    // inside the outward rounding.
-                    let (j1, j2) = ((f0 - d) * inv_k, (f0 + d) * inv_k);
-                    lo = lo.max(j1.min(j2).floor());
-                    hi = hi.min(j1.max(j2).ceil());
-                }
-            }
+            self.fi += 1.0;
+            let a_long0 = self.cos * dx + self.sin_left;
+            let a_lat0 = -self.sin * dx + self.cos_left;
+            let (Some((l0, l1)), Some((t0, t1))) =
+                (self.long.bounds(a_long0), self.lat.bounds(a_lat0))
+            else {
+                continue;
+            };
+            // A support column j has lo < j < hi for both edges and 0 ≤ j ≤ W − 1.
+            let lo = max2(max2(l0, t0), 0.0);
+            let hi = min2(min2(l1, t1), self.last);
             if lo <= hi {
+                // Outwards: truncation is the floor for lo ≥ 0; hi's ceiling is at most one
+                // past its truncation, and the next column is clamped to the row.
+                let j0 = lo as usize;
+                let j_hi = min2(hi + 1.0, self.last) as usize;
+                let d = j0 as f64;
                 return Some(RowSpan {
                     i,
-                    j0: lo as usize,
-                    j1: hi as usize + 1,
-                    a_long0,
-                    a_lat0,
+                    j0,
+                    j1: j_hi + 1,
+                    a_long: a_long0 - d * self.k_long,
+                    a_lat: a_lat0 - d * self.k_lat,
                 });
             }
         }
@@ -662,14 +712,13 @@ fn kernel_body<R: Real, const GRAD: bool>(
             i,
             j0,
             j1,
-            a_long0,
-            a_lat0,
+            a_long,
+            a_lat,
         } = span;
         let row = &map[i * w + j0..i * w + j1];
         // Offsets relative to the first pixel of the span, so that R = f32 keeps precision.
-        let j0f = j0 as f64;
-        let al0 = R::from_f64(a_long0 - j0f * setup.sin * geom.res);
-        let at0 = R::from_f64(a_lat0 - j0f * setup.cos * geom.res);
+        let al0 = R::from_f64(a_long);
+        let at0 = R::from_f64(a_lat);
         let mut chunks = row.chunks_exact(BLOCK);
         let mut off = R::ZERO;
         let step = R::from_f64(BLOCK as f64);

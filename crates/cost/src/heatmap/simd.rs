@@ -164,13 +164,12 @@ macro_rules! simd_rows {
                     i,
                     j0,
                     j1,
-                    a_long0,
-                    a_lat0,
+                    a_long,
+                    a_lat,
                 } = span;
                 let row = &map[i * w + j0..i * w + j1];
-                let j0f = j0 as f64;
-                let al0 = set(a_long0 - j0f * setup.sin * geom.res);
-                let at0 = set(a_lat0 - j0f * setup.cos * geom.res);
+                let al0 = set(a_long);
+                let at0 = set(a_lat);
                 let mut chunks = row.chunks_exact(LANES);
                 let mut j = lane_index();
                 for chunk in &mut chunks {

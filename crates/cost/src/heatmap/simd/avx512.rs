@@ -297,13 +297,12 @@ pub(in super::super) fn sums<const GRAD: bool>(
             i,
             j0,
             j1,
-            a_long0,
-            a_lat0,
+            a_long,
+            a_lat,
         } = span;
         let row = &map[i * w + j0..i * w + j1];
-        let j0f = j0 as f64;
-        let al0 = _mm512_set1_ps((a_long0 - j0f * setup.sin * geom.res) as f32);
-        let at0 = _mm512_set1_ps((a_lat0 - j0f * setup.cos * geom.res) as f32);
+        let al0 = _mm512_set1_ps(a_long as f32);
+        let at0 = _mm512_set1_ps(a_lat as f32);
         // The offsets step by 16 pixels from vector to vector (one rounding per step; a row
         // is at most a few dozen vectors).
         let mut al = _mm512_fnmadd_ps(lanes, k.k_long, al0);
@@ -410,12 +409,11 @@ fn overlap_pass<const C: usize>(
             i,
             j0,
             j1,
-            a_long0,
-            a_lat0,
+            a_long,
+            a_lat,
         } = span;
-        let j0f = j0 as f64;
-        let al0 = _mm512_set1_ps((a_long0 - j0f * setup.sin * geom.res) as f32);
-        let at0 = _mm512_set1_ps((a_lat0 - j0f * setup.cos * geom.res) as f32);
+        let al0 = _mm512_set1_ps(a_long as f32);
+        let at0 = _mm512_set1_ps(a_lat as f32);
         let mut j = lanes;
         for start in (i * w + j0..i * w + j1).step_by(16) {
             let count = (i * w + j1 - start).min(16);
