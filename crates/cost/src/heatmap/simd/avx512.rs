@@ -23,8 +23,8 @@ type V = __m512;
 type M = __mmask16;
 
 /// Vectors accumulated in `f32` lanes before they are added to the `f64` sums (bounds the
-/// rounding error of long sums; about one row of a pose heading along its rows).
-const FLUSH_VECTORS: usize = 16;
+/// rounding error of long sums: at most about 32 products per lane, a relative 2e-6).
+const FLUSH_VECTORS: usize = 32;
 
 /// `vpternlogd` truth table of `a ^ (b & c)` (a sign transfer with `c` the sign mask).
 const XOR_AND: i32 = 0x78;
