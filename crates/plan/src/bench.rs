@@ -145,18 +145,22 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         repetitions: reps * 10,
     });
 
-    let control =
-        |planner: &mut dyn Planner, world: &World<'_>| -> Result<(f64, Option<f64>), PlanError> {
-            for _ in 0..3 {
-                planner.plan(&state, world, &target)?;
-            }
-            time(30, 1, 1e3, || {
-                std::hint::black_box(planner.plan(&state, world, &target)?);
-                Ok(())
-            })
-        };
+    // Repetitions per planner: enough for a stable median on a shared machine (~0.2 s each).
+    let (mpc_reps, cem_reps) = (200, 30);
+    let control = |planner: &mut dyn Planner,
+                   world: &World<'_>,
+                   reps: usize|
+     -> Result<(f64, Option<f64>), PlanError> {
+        for _ in 0..3 {
+            planner.plan(&state, world, &target)?;
+        }
+        time(reps, 1, 1e3, || {
+            std::hint::black_box(planner.plan(&state, world, &target)?);
+            Ok(())
+        })
+    };
     let mut mpc = GradientMpc::thesis(model)?;
-    let (value, cpu_value) = control(&mut mpc, &world)?;
+    let (value, cpu_value) = control(&mut mpc, &world, mpc_reps)?;
     out.push(BenchResult {
         name: "mpc.control_step",
         value,
@@ -165,10 +169,10 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         gradient_evaluations: 40,
         horizon: 10,
         resolution: res,
-        repetitions: 30,
+        repetitions: mpc_reps,
     });
     let mut cem = GradCem::thesis(model)?;
-    let (value, cpu_value) = control(&mut cem, &world)?;
+    let (value, cpu_value) = control(&mut cem, &world, cem_reps)?;
     out.push(BenchResult {
         name: "gradcem.control_step",
         value,
@@ -177,14 +181,14 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         gradient_evaluations: 10 * 5 * 8,
         horizon: 10,
         resolution: res,
-        repetitions: 30,
+        repetitions: cem_reps,
     });
     let frames: Vec<Bev> = (0..10)
         .map(|t| synthetic_frame(20.0 - 0.2 * t as f64))
         .collect();
     let views: Vec<_> = frames.iter().map(Bev::view).collect();
     let mut mpc = GradientMpc::thesis(model)?;
-    let (value, cpu_value) = control(&mut mpc, &World::Predicted(&views))?;
+    let (value, cpu_value) = control(&mut mpc, &World::Predicted(&views), mpc_reps)?;
     out.push(BenchResult {
         name: "mpc.control_step.predicted_frames",
         value,
@@ -193,7 +197,7 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         gradient_evaluations: 40,
         horizon: 10,
         resolution: res,
-        repetitions: 30,
+        repetitions: mpc_reps,
     });
     Ok(out)
 }
