@@ -4,7 +4,7 @@
 use crate::{GradCem, GradientMpc, PlanError, Planner};
 use std::time::Instant;
 use tarmac_cost::{
-    Bev, CostEngine, CostParams, CostWeights, KinematicBicycle, Target, World, channel,
+    Bev, CostEngine, CostParams, CostWeights, KinematicBicycle, State, Target, World, channel,
 };
 
 /// One benchmark result.
@@ -108,8 +108,8 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Runs the four benchmarks (`cost.eval`, `mpc.control_step`, `gradcem.control_step`,
-/// `mpc.control_step.predicted_frames`) on the calling thread.
+/// Runs the five benchmarks (`cost.eval`, `mpc.control_step`, `mpc.control_step.oblique`,
+/// `gradcem.control_step`, `mpc.control_step.predicted_frames`) on the calling thread.
 pub fn run() -> Result<Vec<BenchResult>, PlanError> {
     let model = KinematicBicycle::default();
     let frame = synthetic_frame(20.0);
@@ -149,18 +149,20 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
     let (mpc_reps, cem_reps) = (200, 30);
     let control = |planner: &mut dyn Planner,
                    world: &World<'_>,
+                   (state, target): (&State, &Target),
                    reps: usize|
      -> Result<(f64, Option<f64>), PlanError> {
         for _ in 0..3 {
-            planner.plan(&state, world, &target)?;
+            planner.plan(state, world, target)?;
         }
         time(reps, 1, 1e3, || {
-            std::hint::black_box(planner.plan(&state, world, &target)?);
+            std::hint::black_box(planner.plan(state, world, target)?);
             Ok(())
         })
     };
+    let ahead = (&state, &target);
     let mut mpc = GradientMpc::thesis(model)?;
-    let (value, cpu_value) = control(&mut mpc, &world, mpc_reps)?;
+    let (value, cpu_value) = control(&mut mpc, &world, ahead, mpc_reps)?;
     out.push(BenchResult {
         name: "mpc.control_step",
         value,
@@ -171,8 +173,30 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         resolution: res,
         repetitions: mpc_reps,
     });
+    // The ego heading 0.4 rad off the raster's axes (as in a turn), its target 40 m ahead: the
+    // heatmap's support then crosses the rows at an angle, in ~3.5 times as many shorter spans.
+    let yaw: f64 = 0.4;
+    let oblique_state = [0.0, 0.0, yaw, 6.0];
+    let oblique_target = Target {
+        x: 40.0 * yaw.cos(),
+        y: 40.0 * yaw.sin(),
+        yaw: None,
+    };
+    let mut mpc = GradientMpc::thesis(model)?;
+    let oblique = (&oblique_state, &oblique_target);
+    let (value, cpu_value) = control(&mut mpc, &world, oblique, mpc_reps)?;
+    out.push(BenchResult {
+        name: "mpc.control_step.oblique",
+        value,
+        cpu_value,
+        unit: "ms",
+        gradient_evaluations: 40,
+        horizon: 10,
+        resolution: res,
+        repetitions: mpc_reps,
+    });
     let mut cem = GradCem::thesis(model)?;
-    let (value, cpu_value) = control(&mut cem, &world, cem_reps)?;
+    let (value, cpu_value) = control(&mut cem, &world, ahead, cem_reps)?;
     out.push(BenchResult {
         name: "gradcem.control_step",
         value,
@@ -188,7 +212,7 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         .collect();
     let views: Vec<_> = frames.iter().map(Bev::view).collect();
     let mut mpc = GradientMpc::thesis(model)?;
-    let (value, cpu_value) = control(&mut mpc, &World::Predicted(&views), mpc_reps)?;
+    let (value, cpu_value) = control(&mut mpc, &World::Predicted(&views), ahead, mpc_reps)?;
     out.push(BenchResult {
         name: "mpc.control_step.predicted_frames",
         value,

@@ -5,7 +5,8 @@ use serde_json::json;
 
 /// Runs the cost/planner benchmarks and returns one record per benchmark:
 /// `cost.eval` (µs per cost + gradient evaluation over T = 10), `mpc.control_step` (ms, 40 Adam
-/// iterations), `gradcem.control_step` (ms, 10 samples × 5 CEM × 8 gradient iterations) and
+/// iterations), `mpc.control_step.oblique` (the same with the ego heading 0.4 rad off the raster's
+/// axes), `gradcem.control_step` (ms, 10 samples × 5 CEM × 8 gradient iterations) and
 /// `mpc.control_step.predicted_frames` (ms, 10 distinct frames instead of the repeated one).
 pub fn run() -> anyhow::Result<Vec<serde_json::Value>> {
     let results = tarmac_plan::bench::run()?;
