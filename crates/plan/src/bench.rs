@@ -174,7 +174,7 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         repetitions: mpc_reps,
     });
     // The ego heading 0.4 rad off the raster's axes (as in a turn), its target 40 m ahead: the
-    // heatmap's support then crosses the rows at an angle, in ~3.5 times as many shorter spans.
+    // heatmap's support then crosses the rows at an angle, in ~3 times as many shorter spans.
     let yaw: f64 = 0.4;
     let oblique_state = [0.0, 0.0, yaw, 6.0];
     let oblique_target = Target {
