@@ -292,7 +292,12 @@ pub(in super::super) fn sums<const GRAD: bool>(
     let mut acc = Acc::zero();
     let mut wide = [_mm512_setzero_pd(); 7];
     let mut pending = 0usize;
-    for span in SupportRows::new(geom.height, w, geom.res, pose, setup) {
+    let mut rows = SupportRows::new(geom.height, w, geom.res, pose, setup);
+    let mut upcoming = rows.next();
+    while let Some(span) = upcoming {
+        // The next span's set-up is independent of this row's pixels: started first, it
+        // overlaps them instead of waiting behind the inner loop's exit.
+        upcoming = rows.next();
         let RowSpan {
             i,
             j0,
