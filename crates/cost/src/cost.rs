@@ -603,7 +603,8 @@ fn combine_avx512(frame: &BevView<'_>, class_w: &[f64], map: &mut [f32]) {
 }
 
 /// Raw overlaps `Σ_px H·M_k` of one pose with every channel of a frame, in precision `R` per row
-/// (summed in `f64`). Dispatches to an AVX2 build of the same code where the CPU has it.
+/// (summed in `f64`). Dispatches, for `f32`, to the AVX-512 or AVX2 pass where the CPU has it,
+/// and for `f64` to an AVX2 build of the generic code.
 fn class_overlaps<R: Real>(
     f: &BevView<'_>,
     hp: &HeatmapParams,
@@ -630,6 +631,18 @@ fn class_overlaps<R: Real>(
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        if R::as_f32_slice(heat).is_some() {
+            let setup = PoseSetup::new(hp, pose[2], pose[3]);
+            let geom = MapGeom {
+                height: f.height(),
+                width: f.width(),
+                res: f.meters_per_pixel(),
+            };
+            // SAFETY: the CPU supports the target features `overlaps` is compiled for.
+            return unsafe {
+                crate::heatmap::simd::avx2::overlaps(f.data(), geom, hp, pose, &setup, out)
+            };
+        }
         // SAFETY: the CPU supports the target features `class_overlaps_avx2` is compiled for.
         return unsafe { class_overlaps_avx2(f, hp, pose, out, heat) };
     }
@@ -756,11 +769,38 @@ mod tests {
                     o64.iter().any(|&o| o > 1.0),
                     "pose {pose:?} misses the frame"
                 );
-                for (a, b) in o32.iter().zip(&o64) {
-                    assert!(
-                        (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
-                        "{c} channels: {a} vs {b}"
-                    );
+                let close = |fast: &[f64], what: &str| {
+                    for (a, b) in fast.iter().zip(&o64) {
+                        assert!(
+                            (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                            "{what}, {c} channels: {a} vs {b}"
+                        );
+                    }
+                };
+                close(&o32, "dispatch");
+                #[cfg(target_arch = "x86_64")]
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    let geom = MapGeom {
+                        height: 37,
+                        width: 53,
+                        res: 0.25,
+                    };
+                    let setup = PoseSetup::new(&hp, pose[2], pose[3]);
+                    let mut o = vec![0.0; c];
+                    // SAFETY: the CPU has the features this build is compiled for.
+                    unsafe {
+                        crate::heatmap::simd::avx2::overlaps(
+                            f.data(),
+                            geom,
+                            &hp,
+                            &pose,
+                            &setup,
+                            &mut o,
+                        )
+                    };
+                    close(&o, "avx2");
                 }
             }
         }

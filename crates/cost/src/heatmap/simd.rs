@@ -159,7 +159,11 @@ macro_rules! simd_rows {
             let mut acc = Acc::zero();
             let mut rows = 0usize;
             let step = splat(LANES as f32);
-            for span in SupportRows::new(geom.height, w, geom.res, pose, setup) {
+            let mut spans = SupportRows::new(geom.height, w, geom.res, pose, setup);
+            let mut upcoming = spans.next();
+            while let Some(span) = upcoming {
+                // The next span's set-up first, so that it overlaps this row's pixels.
+                upcoming = spans.next();
                 let RowSpan {
                     i,
                     j0,
@@ -193,7 +197,7 @@ macro_rules! simd_rows {
 }
 
 /// AVX2 + FMA primitives (8 lanes; masks are all-ones/all-zeros lanes of a `__m256`).
-pub(super) mod avx2 {
+pub(crate) mod avx2 {
     use std::arch::x86_64::*;
 
     type V = __m256;
@@ -203,6 +207,109 @@ pub(super) mod avx2 {
 
     simd_kernel!("avx2,fma");
     simd_rows!("avx2,fma");
+
+    /// Adds the raw overlaps `Σ_px H·[M_k ≠ 0]` of one pose with each of the first `out.len()`
+    /// channels of `data` (channel-major `u8` planes of `geom`'s size) to `out`: the AVX2 form
+    /// of the AVX-512 build's pass (channels in passes of up to 12, the heatmap once per vector,
+    /// one byte-mask and add per channel, sums in `f32` for up to `FLUSH_ROWS` rows).
+    #[target_feature(enable = "avx2,fma")]
+    pub(crate) fn overlaps(
+        data: &[u8],
+        geom: MapGeom,
+        hp: &HeatmapParams,
+        pose: &[f64; 4],
+        setup: &PoseSetup,
+        out: &mut [f64],
+    ) {
+        let n = geom.height * geom.width;
+        assert!(data.len() >= out.len() * n, "fewer planes than channels");
+        let mut first = 0;
+        while first < out.len() {
+            let left = out.len() - first;
+            let planes = &data[first * n..];
+            let sums = &mut out[first..];
+            first += if left >= 12 {
+                overlap_pass::<12>(planes, geom, hp, pose, setup, sums)
+            } else if left >= 4 {
+                overlap_pass::<4>(planes, geom, hp, pose, setup, sums)
+            } else {
+                overlap_pass::<1>(planes, geom, hp, pose, setup, sums)
+            };
+        }
+    }
+
+    /// One pass of [`overlaps`] over the first `C` planes of `data`; returns `C`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn overlap_pass<const C: usize>(
+        data: &[u8],
+        geom: MapGeom,
+        hp: &HeatmapParams,
+        pose: &[f64; 4],
+        setup: &PoseSetup,
+        out: &mut [f64],
+    ) -> usize {
+        let k = K::new(hp, setup, geom.res);
+        let (w, n) = (geom.width, geom.height * geom.width);
+        let planes: [&[u8]; C] = std::array::from_fn(|c| &data[c * n..(c + 1) * n]);
+        let one = splat(1.0);
+        let mut acc = [zero(); C];
+        let mut rows = 0usize;
+        for span in SupportRows::new(geom.height, w, geom.res, pose, setup) {
+            let RowSpan {
+                i,
+                j0,
+                j1,
+                a_long,
+                a_lat,
+            } = span;
+            let (al0, at0) = (splat(a_long as f32), splat(a_lat as f32));
+            let mut j = lane_index();
+            for start in (i * w + j0..i * w + j1).step_by(LANES) {
+                let count = (i * w + j1 - start).min(LANES);
+                let inside = gt(splat(count as f32), lane_index());
+                let abs_l = abs(fnmadd(j, k.k_long, al0));
+                let abs_t = abs(fnmadd(j, k.k_lat, at0));
+                let lv = max(mul(sub(k.d_lat, abs_t), k.inv_lat), zero());
+                let gv = min(max(mul(sub(k.d_long, abs_l), k.inv_long), zero()), one);
+                let p = mul(lv, gv);
+                let valid = gt(p, splat(<f32 as Real>::TINY));
+                let ps = select(valid, p, one);
+                // H = p·p^(α−1), 0 off the support and past the span.
+                let h = and_m(
+                    mul(ps, exp(mul(k.alpha_m1, ln(ps)))),
+                    _mm256_and_ps(valid, inside),
+                );
+                for (a, plane) in acc.iter_mut().zip(&planes) {
+                    // Eight bytes from `start` (past the span they meet H = 0); the plane's last
+                    // few pixels through a copy.
+                    let bytes = match plane.get(start..start + LANES) {
+                        Some(b) => u64::from_le_bytes(b.try_into().expect("eight bytes")),
+                        None => {
+                            let mut b = [0u8; LANES];
+                            b[..n - start].copy_from_slice(&plane[start..]);
+                            u64::from_le_bytes(b)
+                        }
+                    };
+                    let wide = _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(bytes as i64));
+                    let on = _mm256_castsi256_ps(_mm256_cmpgt_epi32(wide, _mm256_setzero_si256()));
+                    *a = add(*a, _mm256_and_ps(h, on));
+                }
+                j = add(j, splat(LANES as f32));
+            }
+            rows += 1;
+            if rows.is_multiple_of(FLUSH_ROWS) {
+                for (a, o) in acc.iter_mut().zip(out.iter_mut()) {
+                    *o += hsum(*a);
+                    *a = zero();
+                }
+            }
+        }
+        for (a, o) in acc.iter().zip(out.iter_mut()) {
+            *o += hsum(*a);
+        }
+        C
+    }
 
     /// `ln x` lane-wise for normal positive `x`: the vector form of
     /// [`super::super::fast_ln_f32`] with a shorter polynomial (a least-squares fit of degree
