@@ -1,14 +1,15 @@
 //! The AVX-512 build of the fused kernel (16 lanes per `__m512`): the generic kernel's formulas,
-//! subgradients and row spans, with three changes that halve its instruction count per pixel.
+//! subgradients and row spans, with changes that cut its instruction count per pixel to about a
+//! third.
 //!
 //! - `p^(α−1)` by tables instead of `exp((α−1)·ln p)`: `p = 2^e·m`, `m ∈ [1, 2)`, and
-//!   `p^(α−1) = T1[e]·T2[k]·(1 + ε)^(α−1)` where `k` is the top four bits of `m`'s mantissa,
-//!   `ε = m/x_k − 1` for the midpoint `x_k` of that sixteenth (`|ε| ≤ 1/33`), and the last factor
-//!   is its Taylor polynomial of degree 3 (error < 2e-8 for α = 1.1). `T1` covers the 32 exponents
-//!   below `L`'s maximum in two registers (`vpermt2ps`), `T2` and `1/x_k` one register each
-//!   (`vpermps`); lanes below that range (`p < 2^-30` at the thesis's margins, pixels within
-//!   ~1e-9 of the support's edge) are scaled into it by powers of 2^32 on a rarely taken branch.
-//!   The tables are built per pose with a vector `exp`/`ln` (a few dozen instructions).
+//!   `p^(α−1) = T1[e]·T2[k]·(1 + ε)^(α−1)` where `k` is the top five bits of `m`'s mantissa,
+//!   `ε = m/x_k − 1` for the midpoint `x_k` of that 32nd of `[1, 2)` (`|ε| ≤ 1/65`), and the last
+//!   factor is its Taylor polynomial of degree 2 (error ~1e-7 for α = 1.1). `T1` covers the 32
+//!   exponents below `L`'s maximum, `T2` and `1/x_k` the 32 sub-intervals, each in two registers
+//!   (`vpermt2ps`); lanes below the exponent range (`p < 2^-31` at the thesis's margins, pixels
+//!   within ~1e-9 of the support's edge) are scaled into it by powers of 2^32 on a rarely taken
+//!   branch. The tables are built per pose with a vector `exp`/`ln` (a few dozen instructions).
 //! - `α` folded into `T1`, so `α·p^(α−1)·M` is one product and the cost sum `Σ α·H·M` is
 //!   divided by `α` once at the end.
 //! - Sign transfers and masks as single `vpternlogd`/masked instructions.
@@ -99,12 +100,12 @@ struct K {
     /// `α·2^((α−1)·e)` at slot `(e + 127) mod 32`, slots 0–15 and 16–31.
     t1_lo: V,
     t1_hi: V,
-    /// `x_k^(α−1)` and `1/x_k`, `x_k = 1 + (k + ½)/16`.
+    /// `x_k^(α−1)` and `1/x_k`, `x_k = 1 + (k + ½)/32`, slots 0–15 and 16–31.
     t2_lo: V,
     t2_hi: V,
     t3_lo: V,
     t3_hi: V,
-    /// Taylor coefficients of `(1 + ε)^(α−1)`: `β`, `β(β−1)/2`, `β(β−1)(β−2)/6`, `β = α − 1`.
+    /// Taylor coefficients of `(1 + ε)^(α−1)`: `β` and `β(β−1)/2`, `β = α − 1`.
     c1: V,
     c2: V,
     /// The smallest `p` the tables cover.
