@@ -613,24 +613,9 @@ fn class_overlaps<R: Real>(
     heat: &mut Vec<R>,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if R::as_f32_slice(heat).is_some()
-        && std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512bw")
-        && std::arch::is_x86_feature_detected!("avx512vl")
     {
-        let setup = PoseSetup::new(hp, pose[2], pose[3]);
-        let geom = MapGeom {
-            height: f.height(),
-            width: f.width(),
-            res: f.meters_per_pixel(),
-        };
-        // SAFETY: the CPU supports the target features `overlaps` is compiled for.
-        return unsafe {
-            crate::heatmap::simd::avx512::overlaps(f.data(), geom, hp, pose, &setup, out)
-        };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        use std::arch::is_x86_feature_detected as has;
+        let avx2 = has!("avx2") && has!("fma");
         if R::as_f32_slice(heat).is_some() {
             let setup = PoseSetup::new(hp, pose[2], pose[3]);
             let geom = MapGeom {
@@ -638,13 +623,24 @@ fn class_overlaps<R: Real>(
                 width: f.width(),
                 res: f.meters_per_pixel(),
             };
-            // SAFETY: the CPU supports the target features `overlaps` is compiled for.
-            return unsafe {
-                crate::heatmap::simd::avx2::overlaps(f.data(), geom, hp, pose, &setup, out)
-            };
+            let data = f.data();
+            if has!("avx512f") && has!("avx512bw") && has!("avx512vl") {
+                // SAFETY: the CPU supports the target features `overlaps` is compiled for.
+                return unsafe {
+                    crate::heatmap::simd::avx512::overlaps(data, geom, hp, pose, &setup, out)
+                };
+            }
+            if avx2 {
+                // SAFETY: the CPU supports the target features `overlaps` is compiled for.
+                return unsafe {
+                    crate::heatmap::simd::avx2::overlaps(data, geom, hp, pose, &setup, out)
+                };
+            }
         }
-        // SAFETY: the CPU supports the target features `class_overlaps_avx2` is compiled for.
-        return unsafe { class_overlaps_avx2(f, hp, pose, out, heat) };
+        if avx2 {
+            // SAFETY: the CPU supports the target features `class_overlaps_avx2` is compiled for.
+            return unsafe { class_overlaps_avx2(f, hp, pose, out, heat) };
+        }
     }
     class_overlaps_body(f, hp, pose, out, heat);
 }

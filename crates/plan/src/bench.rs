@@ -147,32 +147,41 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
 
     // Repetitions per planner: enough for a stable median on a shared machine (~0.2 s each).
     let (mpc_reps, cem_reps) = (200, 30);
-    let control = |planner: &mut dyn Planner,
+    // Times `reps` control steps of `planner` (after three to warm up) as the record `name`.
+    let control = |name: &'static str,
+                   planner: &mut dyn Planner,
                    world: &World<'_>,
                    (state, target): (&State, &Target),
-                   reps: usize|
-     -> Result<(f64, Option<f64>), PlanError> {
+                   (reps, gradient_evaluations): (usize, usize)|
+     -> Result<BenchResult, PlanError> {
         for _ in 0..3 {
             planner.plan(state, world, target)?;
         }
-        time(reps, 1, 1e3, || {
+        let (value, cpu_value) = time(reps, 1, 1e3, || {
             std::hint::black_box(planner.plan(state, world, target)?);
-            Ok(())
+            Ok::<(), PlanError>(())
+        })?;
+        Ok(BenchResult {
+            name,
+            value,
+            cpu_value,
+            unit: "ms",
+            gradient_evaluations,
+            horizon: 10,
+            resolution: res,
+            repetitions: reps,
         })
     };
     let ahead = (&state, &target);
+    let mpc_run = (mpc_reps, 40);
     let mut mpc = GradientMpc::thesis(model)?;
-    let (value, cpu_value) = control(&mut mpc, &world, ahead, mpc_reps)?;
-    out.push(BenchResult {
-        name: "mpc.control_step",
-        value,
-        cpu_value,
-        unit: "ms",
-        gradient_evaluations: 40,
-        horizon: 10,
-        resolution: res,
-        repetitions: mpc_reps,
-    });
+    out.push(control(
+        "mpc.control_step",
+        &mut mpc,
+        &world,
+        ahead,
+        mpc_run,
+    )?);
     // The ego heading 0.4 rad off the raster's axes (as in a turn), its target 40 m ahead: the
     // heatmap's support then crosses the rows at an angle, in ~3 times as many shorter spans.
     let yaw: f64 = 0.4;
@@ -182,46 +191,36 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         y: 40.0 * yaw.sin(),
         yaw: None,
     };
-    let mut mpc = GradientMpc::thesis(model)?;
     let oblique = (&oblique_state, &oblique_target);
-    let (value, cpu_value) = control(&mut mpc, &world, oblique, mpc_reps)?;
-    out.push(BenchResult {
-        name: "mpc.control_step.oblique",
-        value,
-        cpu_value,
-        unit: "ms",
-        gradient_evaluations: 40,
-        horizon: 10,
-        resolution: res,
-        repetitions: mpc_reps,
-    });
+    let mut mpc = GradientMpc::thesis(model)?;
+    out.push(control(
+        "mpc.control_step.oblique",
+        &mut mpc,
+        &world,
+        oblique,
+        mpc_run,
+    )?);
     let mut cem = GradCem::thesis(model)?;
-    let (value, cpu_value) = control(&mut cem, &world, ahead, cem_reps)?;
-    out.push(BenchResult {
-        name: "gradcem.control_step",
-        value,
-        cpu_value,
-        unit: "ms",
-        gradient_evaluations: 10 * 5 * 8,
-        horizon: 10,
-        resolution: res,
-        repetitions: cem_reps,
-    });
+    let cem_run = (cem_reps, 10 * 5 * 8);
+    out.push(control(
+        "gradcem.control_step",
+        &mut cem,
+        &world,
+        ahead,
+        cem_run,
+    )?);
     let frames: Vec<Bev> = (0..10)
         .map(|t| synthetic_frame(20.0 - 0.2 * t as f64))
         .collect();
     let views: Vec<_> = frames.iter().map(Bev::view).collect();
+    let predicted = World::Predicted(&views);
     let mut mpc = GradientMpc::thesis(model)?;
-    let (value, cpu_value) = control(&mut mpc, &World::Predicted(&views), ahead, mpc_reps)?;
-    out.push(BenchResult {
-        name: "mpc.control_step.predicted_frames",
-        value,
-        cpu_value,
-        unit: "ms",
-        gradient_evaluations: 40,
-        horizon: 10,
-        resolution: res,
-        repetitions: mpc_reps,
-    });
+    out.push(control(
+        "mpc.control_step.predicted_frames",
+        &mut mpc,
+        &predicted,
+        ahead,
+        mpc_run,
+    )?);
     Ok(out)
 }
