@@ -4,6 +4,22 @@
 //! plus one partial one. The seven lane sums stay in registers and are flushed to `f64` every few
 //! rows. (The auto-vectorised generic code kept its lane sums in memory, behind masked stores.)
 
+/// Channels per pass of the breakdown's passes (`overlaps`): the BEV's twelve, so a frame takes
+/// one pass, each pass keeping one lane sum per channel in registers.
+const OVERLAP_GROUP: usize = 12;
+
+/// The breakdown's passes over `channels` channels, as `(first channel, width)`: passes of
+/// [`OVERLAP_GROUP`], then of 4, then of 1 (the widths the passes are compiled for).
+fn channel_passes(channels: usize) -> impl Iterator<Item = (usize, usize)> {
+    let mut first = 0;
+    std::iter::from_fn(move || {
+        let left = channels - first;
+        let width = [OVERLAP_GROUP, 4, 1].into_iter().find(|&w| w <= left)?;
+        first += width;
+        Some((first - width, width))
+    })
+}
+
 /// The kernel body over the primitives of the enclosing module: `V` (vector), `M` (lane mask),
 /// `I` (integer vector), `LANES`, and the `#[target_feature]` string `$feat` (written over
 /// primitives; the AVX2 build is its one user since AVX-512 got its own body).
@@ -223,33 +239,30 @@ pub(crate) mod avx2 {
     ) {
         let n = geom.height * geom.width;
         assert!(data.len() >= out.len() * n, "fewer planes than channels");
-        let mut first = 0;
-        while first < out.len() {
-            let left = out.len() - first;
-            let planes = &data[first * n..];
-            let sums = &mut out[first..];
-            first += if left >= 12 {
-                overlap_pass::<12>(planes, geom, hp, pose, setup, sums)
-            } else if left >= 4 {
-                overlap_pass::<4>(planes, geom, hp, pose, setup, sums)
-            } else {
-                overlap_pass::<1>(planes, geom, hp, pose, setup, sums)
-            };
+        let k = K::new(hp, setup, geom.res);
+        for (first, width) in super::channel_passes(out.len()) {
+            let (planes, sums) = (&data[first * n..], &mut out[first..first + width]);
+            match width {
+                super::OVERLAP_GROUP => {
+                    overlap_pass::<{ super::OVERLAP_GROUP }>(planes, geom, pose, setup, &k, sums)
+                }
+                4 => overlap_pass::<4>(planes, geom, pose, setup, &k, sums),
+                _ => overlap_pass::<1>(planes, geom, pose, setup, &k, sums),
+            }
         }
     }
 
-    /// One pass of [`overlaps`] over the first `C` planes of `data`; returns `C`.
+    /// One pass of [`overlaps`] over the first `C` planes of `data`.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     fn overlap_pass<const C: usize>(
         data: &[u8],
         geom: MapGeom,
-        hp: &HeatmapParams,
         pose: &[f64; 4],
         setup: &PoseSetup,
+        k: &K,
         out: &mut [f64],
-    ) -> usize {
-        let k = K::new(hp, setup, geom.res);
+    ) {
         let (w, n) = (geom.width, geom.height * geom.width);
         let planes: [&[u8]; C] = std::array::from_fn(|c| &data[c * n..(c + 1) * n]);
         let one = splat(1.0);
@@ -308,7 +321,6 @@ pub(crate) mod avx2 {
         for (a, o) in acc.iter().zip(out.iter_mut()) {
             *o += hsum(*a);
         }
-        C
     }
 
     /// `ln x` lane-wise for normal positive `x`: the vector form of

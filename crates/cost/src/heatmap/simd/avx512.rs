@@ -18,6 +18,7 @@
 //! rows run along the support's long axis, so a tail is a small share of a row.
 
 use super::super::{HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows};
+use super::OVERLAP_GROUP;
 use std::arch::x86_64::*;
 
 type V = __m512;
@@ -367,18 +368,13 @@ pub(crate) fn overlaps(
     let n = geom.height * geom.width;
     assert!(data.len() >= out.len() * n, "fewer planes than channels");
     let k = K::new(hp, setup, geom.res);
-    let mut first = 0;
-    while first < out.len() {
-        let left = out.len() - first;
-        let planes = &data[first * n..];
-        let sums = &mut out[first..];
-        first += if left >= OVERLAP_GROUP {
-            overlap_pass::<OVERLAP_GROUP>(planes, geom, pose, setup, &k, sums)
-        } else if left >= 4 {
-            overlap_pass::<4>(planes, geom, pose, setup, &k, sums)
-        } else {
-            overlap_pass::<1>(planes, geom, pose, setup, &k, sums)
-        };
+    for (first, width) in super::channel_passes(out.len()) {
+        let (planes, sums) = (&data[first * n..], &mut out[first..first + width]);
+        match width {
+            OVERLAP_GROUP => overlap_pass::<OVERLAP_GROUP>(planes, geom, pose, setup, &k, sums),
+            4 => overlap_pass::<4>(planes, geom, pose, setup, &k, sums),
+            _ => overlap_pass::<1>(planes, geom, pose, setup, &k, sums),
+        }
     }
     let inv_alpha = 1.0 / hp.alpha as f32 as f64;
     for o in out.iter_mut() {
@@ -386,13 +382,11 @@ pub(crate) fn overlaps(
     }
 }
 
-/// Channels per pass of [`overlaps`]: the BEV's twelve, so a frame takes one pass.
-const OVERLAP_GROUP: usize = 12;
 /// Rows summed in `f32` lanes by [`overlaps`] before they are added to the `f64` sums.
 const OVERLAP_FLUSH_ROWS: usize = 8;
 
 /// One pass of [`overlaps`] over the first `C` planes of `data`: adds `α·Σ_px H·[M_k ≠ 0]` to
-/// `out[k]` for `k < C` and returns `C`.
+/// `out[k]` for `k < C`.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 fn overlap_pass<const C: usize>(
@@ -402,7 +396,7 @@ fn overlap_pass<const C: usize>(
     setup: &PoseSetup,
     k: &K,
     out: &mut [f64],
-) -> usize {
+) {
     let (w, n) = (geom.width, geom.height * geom.width);
     let planes: [&[u8]; C] = std::array::from_fn(|c| &data[c * n..(c + 1) * n]);
     let lanes = _mm512_setr_ps(
@@ -454,7 +448,6 @@ fn overlap_pass<const C: usize>(
     for (a, o) in acc.iter().zip(out.iter_mut()) {
         *o += hsum(*a);
     }
-    C
 }
 
 /// `out[j·H + i] = map[i·W + j]` for an `H × W` map: each output vector gathers 16 rows of one
