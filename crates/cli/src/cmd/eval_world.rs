@@ -1,7 +1,7 @@
 //! `tarmac eval-world --data DIR [--model DIR]... [--json]`: per-class IoU, precision, recall and
 //! F1 of world models over a 10-step prediction horizon on the test split, for all, straight and
 //! turning windows, in the thesis's table layout (Appendix A.1/A.2); optionally the persistence
-//! baseline on the same windows and the picture of thesis Fig. 4.6.
+//! and constant-velocity baselines on the same windows and the picture of thesis Fig. 4.6.
 
 use std::path::PathBuf;
 
@@ -41,8 +41,9 @@ pub struct EvalWorldArgs {
     /// `w / (1 + w)` for its BCE positive weight `w`, instead of at 0.5 (the thesis's reading).
     #[arg(long)]
     calibrated: bool,
-    /// After each model, a row for the persistence baseline on the same windows: the newest
-    /// context frame repeated over the horizon.
+    /// After each model, rows for two baselines on the same windows: the newest context frame
+    /// repeated over the horizon (persistence), and its vehicles moved on at the velocity they
+    /// were tracked at over the last 0.4 s (constant velocity).
     #[arg(long)]
     baseline: bool,
     /// Print one JSON object per model instead of Markdown tables.
@@ -82,7 +83,11 @@ pub fn run(args: EvalWorldArgs) -> anyhow::Result<()> {
     let device = tarmac_learn::inference_device();
     let mut reports = Vec::new();
     let predictors: &[Predictor] = if args.baseline {
-        &[Predictor::Model, Predictor::LastFrame]
+        &[
+            Predictor::Model,
+            Predictor::LastFrame,
+            Predictor::ConstantVelocity,
+        ]
     } else {
         &[Predictor::Model]
     };

@@ -768,6 +768,7 @@ pub(crate) mod tests {
             persistence_logit: 0.0,
             transport: 0,
             motion_lag: 0,
+            velocity_anchor: None,
         };
         let model = WorldModel::new(&cfg, &crate::inference_device(), seed).unwrap();
         let bytes = model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT).unwrap();

@@ -28,6 +28,7 @@ use crate::data::Split;
 use crate::error::{LearnError, Result};
 use crate::world::data::{WindowSpec, WorldDataset, WorldWindow, world_windows};
 use crate::world::model::{WorldModel, probabilities};
+use crate::world::motion::ConstantVelocity;
 use crate::world::train::{WorldModelFile, batch_frames, channel_indices, normal_eps, spread};
 
 /// Metrics of one class.
@@ -63,6 +64,10 @@ pub enum Predictor {
     /// The persistence baseline: the newest context frame repeated over the horizon, on the model's
     /// own windows (channels, N, rate, mode), so the two rows compare like for like.
     LastFrame,
+    /// The constant-velocity baseline ([`crate::world::motion`]): every vehicle blob of the
+    /// newest context frame tracked back 0.4 s and moved on at that velocity, the rest of the
+    /// newest frame repeated; on the model's own windows like [`Predictor::LastFrame`].
+    ConstantVelocity,
 }
 
 /// Where a predicted pixel is on (see the module docs).
@@ -114,8 +119,12 @@ pub struct WorldEvalReport {
     pub persistence_logit: f64,
     /// … [`crate::world::model::WorldModelConfig::transport`] (0: none) …
     pub transport: usize,
-    /// … and [`crate::world::model::WorldModelConfig::motion_lag`] (0: none).
+    /// … [`crate::world::model::WorldModelConfig::motion_lag`] (0: none) …
     pub motion_lag: usize,
+    /// … and whether it is anchored at the constant-velocity extrapolation
+    /// ([`crate::world::model::WorldModelConfig::velocity_anchor`]).
+    #[serde(default)]
+    pub velocity_anchor: bool,
     /// Frame side and resolution.
     pub size: usize,
     /// Metres per pixel.
@@ -268,12 +277,20 @@ pub fn eval_world(
         Counts::new(c, horizon),
     ];
     let mut n = [0usize; 3];
+    let velocity = match predictor {
+        Predictor::ConstantVelocity => Some(velocity_baseline(&file, data_dir)?),
+        _ => None,
+    };
     for (bi, chunk) in windows.chunks(8).enumerate() {
         let refs: Vec<&WorldWindow> = chunk.iter().collect();
         let frames = batch_frames(ds, &refs, &spec, device);
         let preds = match predictor {
             Predictor::Model => rollout(&model, &frames[..spec.context], horizon, bi as u64),
             Predictor::LastFrame => vec![frames[spec.context - 1].clone(); horizon],
+            Predictor::ConstantVelocity => {
+                let (cv, vehicles) = velocity.expect("set for this predictor");
+                cv.extrapolated_frames(&frames[..spec.context], vehicles, horizon)
+            }
         };
         for (s, (pred, truth)) in preds.into_iter().zip(&frames[spec.context..]).enumerate() {
             let (p, t) = (to_vec(pred), to_vec(truth.clone()));
@@ -339,10 +356,27 @@ pub fn eval_world(
         persistence_logit: file.model.persistence_logit,
         transport: file.model.transport,
         motion_lag: file.model.motion_lag,
+        velocity_anchor: file.model.velocity_anchor.is_some() && predictor == Predictor::Model,
         size: file.model.size,
         meters_per_pixel: file.model.meters_per_pixel,
         groups,
     })
+}
+
+/// The constant-velocity baseline at a model's rate and resolution, and its vehicle channel.
+fn velocity_baseline(file: &WorldModelFile, data_dir: &Path) -> Result<(ConstantVelocity, usize)> {
+    let vehicles = file
+        .model
+        .channels
+        .iter()
+        .position(|c| c == "vehicles")
+        .ok_or_else(|| LearnError::Config {
+            path: data_dir.to_path_buf(),
+            message: "the constant-velocity baseline needs a `vehicles` channel".into(),
+        })?;
+    let cv =
+        ConstantVelocity::for_rate(file.stride as f64 * crate::DT, file.model.meters_per_pixel);
+    Ok((cv, vehicles))
 }
 
 /// The window spec a model needs on `ds`: its channels (by name), context, stride and mode.
@@ -384,7 +418,7 @@ pub fn markdown_table(reports: &[WorldEvalReport], group: &str) -> String {
         for (k, (name, m)) in g.classes.iter().enumerate() {
             let lead = if k == 0 {
                 let decoder = match (r.predictor, r.persistence_logit, r.transport) {
-                    (Predictor::LastFrame, ..) => String::new(),
+                    (Predictor::LastFrame | Predictor::ConstantVelocity, ..) => String::new(),
                     (_, k, 0) if k > 0.0 => format!(", persistence offset {k}"),
                     (_, k, t) if k > 0.0 => {
                         let motion = match r.motion_lag {
@@ -395,14 +429,20 @@ pub fn markdown_table(reports: &[WorldEvalReport], group: &str) -> String {
                     }
                     _ => String::new(),
                 };
+                let anchor = if r.velocity_anchor {
+                    ", velocity anchor"
+                } else {
+                    ""
+                };
                 format!(
-                    "{} | {} | {} | {}{decoder}{} ({} windows)",
+                    "{} | {} | {} | {}{decoder}{anchor}{} ({} windows)",
                     r.case,
                     r.context,
                     r.train_horizon,
                     if r.compensate { "compensated" } else { "plain" },
                     match (r.predictor, r.threshold) {
                         (Predictor::LastFrame, _) => ", last frame repeated",
+                        (Predictor::ConstantVelocity, _) => ", constant velocity",
                         (Predictor::Model, Threshold::Half) => "",
                         (Predictor::Model, Threshold::Calibrated) => ", calibrated threshold",
                     },

@@ -4,7 +4,8 @@
 //!    stored bit-packed per episode with ego states, actions, light states and radar ([`data`]);
 //! 2. [`data`]: windows of `N` context and `T` future frames, a channel subset and a rate, plain or
 //!    ego-motion compensated;
-//! 3. [`model`]: the CVAE (past and future encoders, posterior and learned prior, decoder);
+//! 3. [`model`]: the CVAE (past and future encoders, posterior and learned prior, decoder), and
+//!    [`motion`]: the constant-velocity extrapolation of vehicles (a baseline, and an anchor);
 //! 4. [`train`]: Adam on the unrolled BCE + β·KL loss, feeding predictions back, with checkpoints;
 //! 5. [`eval`]: per-class IoU / precision / recall / F1 over the horizon, straight vs turning, and
 //!    the picture of thesis Fig. 4.6;
@@ -15,6 +16,7 @@ pub mod data;
 pub mod eval;
 pub mod history;
 pub mod model;
+pub mod motion;
 pub mod predict;
 pub mod train;
 

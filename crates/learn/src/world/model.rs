@@ -40,6 +40,7 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{LearnError, Result};
+use crate::world::motion::{ConstantVelocity, Extrapolation};
 
 /// Negative slope of the leaky ReLUs.
 const SLOPE: f64 = 0.2;
@@ -79,6 +80,12 @@ pub struct WorldModelConfig {
     /// vehicle moves that the past encoder's `S/8` features blur.
     #[serde(default)]
     pub motion_lag: usize,
+    /// Anchor the persistence offset (and the transport) at the newest frame with its vehicles
+    /// moved on at constant velocity ([`crate::world::motion`]), tracked once from the real
+    /// context frames, instead of at the newest frame: the decoder then learns what constant
+    /// velocity gets wrong. Needs a positive `persistence_logit` and a `vehicles` channel.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_anchor: Option<ConstantVelocity>,
 }
 
 impl WorldModelConfig {
@@ -104,7 +111,28 @@ impl WorldModelConfig {
             self.transport,
             self.motion_lag,
             self.context,
-        )
+        )?;
+        if let Some(cv) = &self.velocity_anchor {
+            if self.persistence_logit <= 0.0 {
+                return Err("`velocity_anchor` needs a positive `persistence_logit`".into());
+            }
+            if self.vehicle_channel().is_none() {
+                return Err("`velocity_anchor` needs a `vehicles` channel".into());
+            }
+            if cv.lag == 0 || cv.lag >= self.context || cv.max_shift == 0 {
+                return Err(format!(
+                    "velocity anchor lag {} must be in 1..{} (the context) and its search \
+                     ({} px) positive",
+                    cv.lag, self.context, cv.max_shift
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Index of the `vehicles` channel, if modelled.
+    pub fn vehicle_channel(&self) -> Option<usize> {
+        self.channels.iter().position(|c| c == "vehicles")
     }
 
     /// Number of modelled channels `C`.
@@ -265,6 +293,9 @@ pub struct WorldModel {
     /// [`WorldModelConfig::motion_lag`].
     #[module(skip)]
     motion_lag: usize,
+    /// [`WorldModelConfig::velocity_anchor`] and the channel it moves.
+    #[module(skip)]
+    velocity_anchor: Option<(ConstantVelocity, usize)>,
 }
 
 /// Logit added to the centre offset of the transport weights, so that a fresh transport head
@@ -307,6 +338,10 @@ pub struct Context {
     stems: Vec<Stem>,
     /// The window's frames, oldest first.
     frames: Vec<Tensor<4>>,
+    /// With a velocity anchor: the tracks of the context the window was built from.
+    extrapolation: Option<Extrapolation>,
+    /// Frames pushed since the window was built (the step being predicted is one more).
+    pushed: usize,
 }
 
 impl Context {
@@ -394,6 +429,7 @@ impl WorldModel {
                 }),
                 transport: config.transport,
                 motion_lag: config.motion_lag,
+                velocity_anchor: config.velocity_anchor.zip(config.vehicle_channel()),
             }
             .map(&mut SequentialIds(0x3a_0000))
         });
@@ -408,6 +444,10 @@ impl WorldModel {
                 .iter()
                 .map(|f| self.past_stem.forward(f.clone()))
                 .collect(),
+            extrapolation: self
+                .velocity_anchor
+                .map(|(cv, channel)| Extrapolation::of(&cv, frames, channel)),
+            pushed: 0,
         }
     }
 
@@ -418,6 +458,7 @@ impl WorldModel {
         ctx.stems.push(self.past_stem.forward(frame.clone()));
         ctx.frames.remove(0);
         ctx.frames.push(frame);
+        ctx.pushed += 1;
     }
 
     /// The past encoder's feature map `P`, `[B, 4w, S/8, S/8]`.
@@ -510,6 +551,10 @@ impl WorldModel {
         if k == 0.0 {
             return logits;
         }
+        let base = match &ctx.extrapolation {
+            Some(e) => e.frame(ctx.pushed + 1),
+            None => newest_frame.clone(),
+        };
         let anchor = match &self.dec_transport {
             Some(head) => {
                 let input = if self.motion_lag > 0 {
@@ -519,9 +564,9 @@ impl WorldModel {
                 } else {
                     features
                 };
-                transport(newest_frame, head.forward(input), self.transport)
+                transport(base, head.forward(input), self.transport)
             }
-            None => newest_frame,
+            None => base,
         };
         logits + anchor.mul_scalar(2.0 * k).sub_scalar(k)
     }
@@ -613,6 +658,83 @@ mod tests {
             persistence_logit: 0.0,
             transport: 0,
             motion_lag: 0,
+            velocity_anchor: None,
+        }
+    }
+
+    /// With a velocity anchor a fresh transport model starts from the newest frame with its
+    /// vehicles moved on at their tracked velocity, step after step of an unroll (the tracks come
+    /// from the real context, whatever is pushed); the anchor needs its prerequisites.
+    #[test]
+    fn velocity_anchor_starts_from_the_extrapolated_frame() {
+        let device = Device::flex();
+        let s = 16;
+        // One sample, three frames: road on the left half, a 2 × 3 car driving right 1 px/frame.
+        let frame = |col: usize| {
+            let mut v = vec![0.0f32; 3 * s * s];
+            for y in 0..s {
+                for x in 0..s / 2 {
+                    v[y * s + x] = 1.0;
+                }
+            }
+            for y in 6..8 {
+                for x in col..col + 3 {
+                    v[(s + y) * s + x] = 1.0;
+                }
+            }
+            Tensor::<4>::from_data(TensorData::new(v, [1, 3, s, s]), &device)
+        };
+        let frames = vec![frame(2), frame(3), frame(4)];
+        let cfg = WorldModelConfig {
+            persistence_logit: 3.0,
+            transport: 3,
+            velocity_anchor: Some(ConstantVelocity {
+                lag: 2,
+                max_shift: 3,
+            }),
+            ..config(3)
+        };
+        let m = WorldModel::new(&cfg, &device, 2).unwrap();
+        let mut ctx = m.context(&frames);
+        for step in 1..=3 {
+            let eps = Tensor::<4>::zeros([1, 2, 1, 1], &device);
+            let logits = m.step(&ctx, None, eps).logits;
+            let want = frame(4 + step).to_data().try_to_vec::<f32>().unwrap();
+            let got = logits.clone().to_data().try_to_vec::<f32>().unwrap();
+            for (i, (l, on)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(*l > 0.0, *on > 0.5, "step {step}, pixel {i}: logit {l}");
+            }
+            // What is pushed does not change the tracks: here the newest frame again.
+            m.push(&mut ctx, frames[2].clone());
+        }
+        for (bad, what) in [
+            (
+                WorldModelConfig {
+                    persistence_logit: 0.0,
+                    transport: 0,
+                    ..cfg.clone()
+                },
+                "persistence_logit",
+            ),
+            (
+                WorldModelConfig {
+                    channels: vec!["road".into(), "offroad".into(), "lane_markings".into()],
+                    ..cfg.clone()
+                },
+                "vehicles",
+            ),
+            (
+                WorldModelConfig {
+                    velocity_anchor: Some(ConstantVelocity {
+                        lag: 3,
+                        max_shift: 3,
+                    }),
+                    ..cfg.clone()
+                },
+                "lag",
+            ),
+        ] {
+            assert!(bad.validate().unwrap_err().contains(what), "{what}");
         }
     }
 

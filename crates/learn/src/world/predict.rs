@@ -227,6 +227,7 @@ mod tests {
             persistence_logit: 0.0,
             transport: 0,
             motion_lag: 0,
+            velocity_anchor: None,
         };
         let model = WorldModel::new(&cfg, &crate::inference_device(), 1).unwrap();
         let bytes = crate::train::model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT).unwrap();

@@ -19,7 +19,7 @@
 //!   the best model so far, with checksums.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -27,6 +27,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
+use crate::DT;
 use crate::atomic::{read_json, write_atomic, write_json_atomic};
 use crate::checkpoint::{
     CheckpointFiles, already_checkpointed, check_resume, read_checkpoint, write_checkpoint,
@@ -36,6 +37,7 @@ use crate::error::{LearnError, Result};
 use crate::train::{fnv1a, load_safetensors_into, model_to_safetensors_tagged};
 use crate::world::data::{WindowSpec, WorldDataset, WorldWindow, fill_window, world_windows};
 use crate::world::model::{WorldModel, WorldModelConfig, bce_per_channel, probabilities};
+use crate::world::motion::ConstantVelocity;
 
 /// The safetensors format tag of world models.
 pub const WORLD_MODEL_FORMAT: &str = "tarmac.world.v1";
@@ -102,6 +104,12 @@ pub struct WorldTrainConfig {
     /// [`WorldModelConfig::motion_lag`]: 0 (off) or the lag of the frame difference the
     /// transport head also sees.
     pub motion_lag: usize,
+    /// [`WorldModelConfig::velocity_anchor`]: anchor the decoder at the newest frame with its
+    /// vehicles moved on at constant velocity (tracked over 0.4 s, [`ConstantVelocity::for_rate`]).
+    pub velocity_anchor: bool,
+    /// Start from the weights of this trained model directory (its architecture must match,
+    /// the anchor aside) instead of a fresh draw: a finer decoder from a coarser one's weights.
+    pub init: Option<PathBuf>,
     /// Weight β of the KL term (thesis: 1e-4).
     pub beta: f64,
     /// Positive-pixel weights of the BCE by channel name (absent: 1).
@@ -132,6 +140,8 @@ impl Default for WorldTrainConfig {
             persistence_logit: 0.0,
             transport: 0,
             motion_lag: 0,
+            velocity_anchor: false,
+            init: None,
             beta: 1e-4,
             pos_weight: BTreeMap::new(),
             batch_size: 8,
@@ -179,6 +189,12 @@ impl WorldTrainConfig {
             self.motion_lag,
             self.context,
         )?;
+        if self.velocity_anchor && (self.persistence_logit <= 0.0 || self.context < 2) {
+            return Err(
+                "`velocity_anchor` needs a positive `persistence_logit` and a context of 2 or more"
+                    .into(),
+            );
+        }
         let channels = self.case.channels();
         for (name, w) in &self.pos_weight {
             if !channels.contains(name) {
@@ -447,7 +463,41 @@ fn model_config(config: &WorldTrainConfig, ds: &WorldDataset) -> WorldModelConfi
         persistence_logit: config.persistence_logit,
         transport: config.transport,
         motion_lag: config.motion_lag,
+        velocity_anchor: config.velocity_anchor.then(|| {
+            let meters_per_pixel = ds.manifest.frame.meters_per_pixel;
+            let cv = ConstantVelocity::for_rate(config.case.stride() as f64 * DT, meters_per_pixel);
+            ConstantVelocity {
+                lag: cv.lag.min(config.context - 1),
+                ..cv
+            }
+        }),
     }
+}
+
+/// Copies the weights of the trained model in `dir` into `model` (of architecture `mcfg`), after
+/// checking that the two architectures match but for the velocity anchor (which has no weights).
+fn init_from(
+    model: &mut WorldModel,
+    mcfg: &WorldModelConfig,
+    dir: &Path,
+    device: &Device,
+) -> Result<()> {
+    let (file, init) = WorldModelFile::load(dir, device)?;
+    let comparable = WorldModelConfig {
+        velocity_anchor: mcfg.velocity_anchor,
+        ..file.model.clone()
+    };
+    if &comparable != mcfg {
+        return Err(model_error(
+            &dir.join("world.json"),
+            format!(
+                "`init`: this model's architecture ({:?}) does not match the run's ({mcfg:?})",
+                file.model
+            ),
+        ));
+    }
+    let bytes = model_to_safetensors_tagged(&init, WORLD_MODEL_FORMAT)?;
+    load_safetensors_into(model, bytes, &dir.join(&file.weights))
 }
 
 /// Mean validation loss per step over `windows` (posterior draws seeded by the window index).
@@ -552,6 +602,8 @@ pub fn train_world(
         pending = state.pending;
     } else if state_path.exists() {
         return Err(already_checkpointed(&state_path));
+    } else if let Some(dir) = &config.init {
+        init_from(&mut model, &mcfg, dir, device)?;
     }
 
     let pw = pos_weights(config);
@@ -730,6 +782,7 @@ mod tests {
             persistence_logit: 0.0,
             transport: 0,
             motion_lag: 0,
+            velocity_anchor: None,
         }
     }
 
@@ -942,6 +995,62 @@ mod tests {
         assert!(vehicles > 0.3 && vehicles < 1.0, "vehicles {vehicles}");
         assert_eq!(model.predictor, Predictor::Model);
         assert!((0.0..=1.0).contains(&iou(&model, "vehicles")));
+        let cv = report(Predictor::ConstantVelocity);
+        assert_eq!(iou(&cv, "road"), 1.0);
+        assert!((0.0..=1.0).contains(&iou(&cv, "vehicles")));
+
+        // `init` copies a trained model's weights; another architecture is refused, naming the
+        // file. An anchored run (its lag clamped to the context) trains from an anchored init.
+        let output = |m: &WorldModel| {
+            let x = Tensor::<4>::ones([1, 6, s, s], &plain).mul_scalar(0.5);
+            let eps = Tensor::<4>::zeros([1, 2, 1, 1], &plain);
+            let out = m.step(&m.context(&[x.clone(), x]), None, eps).logits;
+            out.to_data().try_to_vec::<f32>().unwrap()
+        };
+        let mcfg = model_config(&config, &ds);
+        let mut fresh = WorldModel::new(&mcfg, &plain, 7).unwrap();
+        init_from(&mut fresh, &mcfg, &whole, &plain).unwrap();
+        let (_, trained) = WorldModelFile::load(&whole, &plain).unwrap();
+        assert_eq!(output(&fresh), output(&trained));
+        let anchored = WorldTrainConfig {
+            persistence_logit: 3.0,
+            transport: 3,
+            velocity_anchor: true,
+            ..config.clone()
+        };
+        let acfg = model_config(&anchored, &ds);
+        assert_eq!(acfg.velocity_anchor.map(|cv| cv.lag), Some(1));
+        let mut other = WorldModel::new(&acfg, &plain, 7).unwrap();
+        let err = init_from(&mut other, &acfg, &whole, &plain)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("world.json") && err.contains("architecture"),
+            "{err}"
+        );
+        let base = dir.join("anchored");
+        train_world(&ds, &dir, &base, &anchored, false, &device, &mut |_| {}).unwrap();
+        let warm = WorldTrainConfig {
+            init: Some(base.clone()),
+            steps: 2,
+            ..anchored.clone()
+        };
+        let report = train_world(
+            &ds,
+            &dir,
+            &dir.join("warm"),
+            &warm,
+            false,
+            &device,
+            &mut |_| {},
+        )
+        .unwrap();
+        assert!(report.history.iter().all(|h| h.val.is_finite()));
+        std::fs::write(&toml_path, "velocity_anchor = true\n").unwrap();
+        let err = WorldTrainConfig::from_toml_file(&toml_path)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("velocity_anchor"), "{err}");
         std::fs::remove_dir_all(&dir).ok();
     }
 
@@ -961,6 +1070,7 @@ mod tests {
             persistence_logit: 0.0,
             transport: 0,
             motion_lag: 0,
+            velocity_anchor: None,
         };
         let mut model = WorldModel::new(&cfg, &device, 3).unwrap();
         let mut optim: ModuleOptimizer = AdamConfig::new().init();
