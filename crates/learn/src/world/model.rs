@@ -119,11 +119,11 @@ impl WorldModelConfig {
             if self.vehicle_channel().is_none() {
                 return Err("`velocity_anchor` needs a `vehicles` channel".into());
             }
-            if cv.lag == 0 || cv.lag >= self.context || cv.max_shift == 0 {
+            if !cv.is_valid() || cv.lag >= self.context {
                 return Err(format!(
-                    "velocity anchor lag {} must be in 1..{} (the context) and its search \
-                     ({} px) positive",
-                    cv.lag, self.context, cv.max_shift
+                    "velocity anchor lag {} must be in 1..{} (the context), its spacing {} in \
+                     1..=lag and its search ({} px per frame) positive",
+                    cv.lag, self.context, cv.every, cv.reach
                 ));
             }
         }
@@ -690,7 +690,8 @@ mod tests {
             transport: 3,
             velocity_anchor: Some(ConstantVelocity {
                 lag: 2,
-                max_shift: 3,
+                every: 1,
+                reach: 1.5,
             }),
             ..config(3)
         };
@@ -727,7 +728,8 @@ mod tests {
                 WorldModelConfig {
                     velocity_anchor: Some(ConstantVelocity {
                         lag: 3,
-                        max_shift: 3,
+                        every: 1,
+                        reach: 1.5,
                     }),
                     ..cfg.clone()
                 },

@@ -105,7 +105,7 @@ pub struct WorldTrainConfig {
     /// transport head also sees.
     pub motion_lag: usize,
     /// [`WorldModelConfig::velocity_anchor`]: anchor the decoder at the newest frame with its
-    /// vehicles moved on at constant velocity (tracked over 0.4 s, [`ConstantVelocity::for_rate`]).
+    /// vehicles moved on at constant velocity (tracked over 0.6 s, [`ConstantVelocity::for_rate`]).
     pub velocity_anchor: bool,
     /// Start from the weights of this trained model directory (its architecture must match,
     /// the anchor aside) instead of a fresh draw: a finer decoder from a coarser one's weights.
@@ -466,8 +466,10 @@ fn model_config(config: &WorldTrainConfig, ds: &WorldDataset) -> WorldModelConfi
         velocity_anchor: config.velocity_anchor.then(|| {
             let meters_per_pixel = ds.manifest.frame.meters_per_pixel;
             let cv = ConstantVelocity::for_rate(config.case.stride() as f64 * DT, meters_per_pixel);
+            let lag = cv.lag.min(config.context - 1);
             ConstantVelocity {
-                lag: cv.lag.min(config.context - 1),
+                lag,
+                every: cv.every.min(lag),
                 ..cv
             }
         }),
