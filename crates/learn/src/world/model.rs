@@ -637,6 +637,17 @@ pub fn bce_per_channel(logits: Tensor<4>, target: Tensor<4>, pos_weight: &[f32])
     loss.mean_dims(&[0, 2, 3]).reshape([c])
 }
 
+/// Per channel, the soft IoU of probabilities `p` against a 0/1 `target` (both `[B, C, S, S]`)
+/// over the batch and pixels, `Σ p·t / Σ (p + t − p·t)` (1 where both are empty): the IoU itself
+/// where `p` is 0/1, and differentiable. Returns `[C]`.
+pub fn soft_iou_per_channel(p: Tensor<4>, target: Tensor<4>) -> Tensor<1> {
+    let [_, c, ..] = p.dims();
+    let both = p.clone() * target.clone();
+    let inter = both.clone().sum_dims(&[0, 2, 3]).reshape([c]);
+    let union = (p + target - both).sum_dims(&[0, 2, 3]).reshape([c]);
+    (inter.add_scalar(1e-3)) / (union.add_scalar(1e-3))
+}
+
 /// Probabilities from logits.
 pub fn probabilities(logits: Tensor<4>) -> Tensor<4> {
     sigmoid(logits)
@@ -934,6 +945,29 @@ mod tests {
         assert!((kl - want).abs() < 1e-5, "{kl} vs {want}");
         let zero: f32 = g(0.3, -0.2).kl(&g(0.3, -0.2)).into_scalar();
         assert!(zero.abs() < 1e-6);
+    }
+
+    /// The soft IoU is the IoU on 0/1 outputs, by hand on soft ones, and 1 on empty channels.
+    #[test]
+    fn soft_iou_by_hand() {
+        let device = Device::flex();
+        let t = |v: Vec<f32>| Tensor::<4>::from_data(TensorData::new(v, [1, 2, 2, 2]), &device);
+        let target = t(vec![1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let hard = t(vec![1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let soft = t(vec![0.5, 1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let iou = |p| {
+            soft_iou_per_channel(p, target.clone())
+                .to_data()
+                .try_to_vec::<f32>()
+                .unwrap()
+        };
+        let (a, b) = (iou(hard), iou(soft));
+        assert!(
+            (a[0] - 1.001 / 3.001).abs() < 1e-6 && (a[1] - 1.0).abs() < 1e-6,
+            "{a:?}"
+        );
+        // Σ p·t = 1.5; Σ (p + t − p·t) = 2.0 + 2.0 − 1.5 = 2.5.
+        assert!((b[0] - 1.501 / 2.501).abs() < 1e-6, "{b:?}");
     }
 
     #[test]

@@ -36,7 +36,9 @@ use crate::data::Split;
 use crate::error::{LearnError, Result};
 use crate::train::{fnv1a, load_safetensors_into, model_to_safetensors_tagged};
 use crate::world::data::{WindowSpec, WorldDataset, WorldWindow, fill_window, world_windows};
-use crate::world::model::{WorldModel, WorldModelConfig, bce_per_channel, probabilities};
+use crate::world::model::{
+    WorldModel, WorldModelConfig, bce_per_channel, probabilities, soft_iou_per_channel,
+};
 use crate::world::motion::ConstantVelocity;
 
 /// The safetensors format tag of world models.
@@ -112,6 +114,11 @@ pub struct WorldTrainConfig {
     pub init: Option<PathBuf>,
     /// Weight β of the KL term (thesis: 1e-4).
     pub beta: f64,
+    /// Weight of a soft-IoU term added to the BCE (0: the thesis's loss): per step and channel,
+    /// `1 − Σ p·t / Σ (p + t − p·t)` over the batch, summed over channels. The BCE rewards
+    /// hedging a pixel it is unsure of below 0.5, which the thesis's 0.5 reading scores as a
+    /// miss; this term prices the misses and false alarms the way the IoU does.
+    pub iou_weight: f64,
     /// Positive-pixel weights of the BCE by channel name (absent: 1).
     pub pos_weight: BTreeMap<String, f32>,
     /// Windows per Adam step.
@@ -143,6 +150,7 @@ impl Default for WorldTrainConfig {
             velocity_anchor: false,
             init: None,
             beta: 1e-4,
+            iou_weight: 0.0,
             pos_weight: BTreeMap::new(),
             batch_size: 8,
             learning_rate: 1e-3,
@@ -182,6 +190,9 @@ impl WorldTrainConfig {
         }
         if !(self.beta.is_finite() && self.beta >= 0.0) {
             return Err(format!("bad beta {}", self.beta));
+        }
+        if !(self.iou_weight.is_finite() && self.iou_weight >= 0.0) {
+            return Err(format!("bad iou_weight {}", self.iou_weight));
         }
         crate::world::model::check_decoder(
             self.persistence_logit,
@@ -402,13 +413,23 @@ pub fn batch_frames(
         .collect()
 }
 
+/// The weights of an unrolled loss's terms.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LossWeights {
+    /// β of the KL term.
+    pub beta: f64,
+    /// Per channel, the BCE weight of positive pixels.
+    pub pos_weight: Vec<f32>,
+    /// Weight of the soft-IoU term ([`WorldTrainConfig::iou_weight`]).
+    pub iou: f64,
+}
+
 /// The unrolled loss of a batch (mean per step), its KL part, and the loss tensor for backprop.
 pub fn unrolled_loss(
     model: &WorldModel,
     frames: &[Tensor<4>],
     context: usize,
-    beta: f64,
-    pos_weight: &[f32],
+    weights: &LossWeights,
     rng: &mut impl Rng,
 ) -> (Tensor<1>, f64) {
     let device = frames[0].device();
@@ -424,7 +445,14 @@ pub fn unrolled_loss(
         };
         let eps = normal_eps(rng, [b, past_dims[1], past_dims[2], past_dims[3]], &device);
         let out = model.step(&ctx, Some(target.clone()), eps);
-        let recon = bce_per_channel(out.logits.clone(), target.clone(), pos_weight).sum();
+        let mut recon =
+            bce_per_channel(out.logits.clone(), target.clone(), &weights.pos_weight).sum();
+        if weights.iou > 0.0 {
+            let miss = soft_iou_per_channel(probabilities(out.logits.clone()), target.clone())
+                .neg()
+                .add_scalar(1.0);
+            recon = recon + miss.sum().mul_scalar(weights.iou);
+        }
         let kl = out
             .posterior
             .as_ref()
@@ -432,7 +460,7 @@ pub fn unrolled_loss(
             .kl(&out.prior)
             .mean();
         kl_sum += f64::from(kl.clone().into_scalar::<f32>());
-        let step = recon + kl.mul_scalar(beta);
+        let step = recon + kl.mul_scalar(weights.beta);
         total = Some(match total {
             Some(t) => t + step,
             None => step,
@@ -441,6 +469,15 @@ pub fn unrolled_loss(
     }
     let loss = total.expect("horizon >= 1").div_scalar(horizon as f64);
     (loss, kl_sum / horizon as f64)
+}
+
+/// The loss weights of `config`.
+fn loss_weights(config: &WorldTrainConfig) -> LossWeights {
+    LossWeights {
+        beta: config.beta,
+        pos_weight: pos_weights(config),
+        iou: config.iou_weight,
+    }
 }
 
 fn pos_weights(config: &WorldTrainConfig) -> Vec<f32> {
@@ -511,14 +548,14 @@ fn validation_loss(
     config: &WorldTrainConfig,
     device: &Device,
 ) -> f64 {
-    let pw = pos_weights(config);
+    let weights = loss_weights(config);
     let mut sum = 0.0;
     let mut n = 0usize;
     for (k, chunk) in windows.chunks(config.batch_size).enumerate() {
         let refs: Vec<&WorldWindow> = chunk.iter().collect();
         let frames = batch_frames(ds, &refs, spec, device);
         let mut rng = rng_for(config.seed ^ 0x5a17, 0, k as u64);
-        let (loss, _) = unrolled_loss(model, &frames, spec.context, config.beta, &pw, &mut rng);
+        let (loss, _) = unrolled_loss(model, &frames, spec.context, &weights, &mut rng);
         sum += f64::from(loss.into_scalar::<f32>()) * chunk.len() as f64;
         n += chunk.len();
     }
@@ -608,7 +645,7 @@ pub fn train_world(
         init_from(&mut model, &mcfg, dir, device)?;
     }
 
-    let pw = pos_weights(config);
+    let weights = loss_weights(config);
     let t0 = Instant::now();
     let first_step = step;
     let mut step_secs = 0.0;
@@ -619,7 +656,7 @@ pub fn train_world(
             .map(|_| &train_w[rng.random_range(0..train_w.len())])
             .collect();
         let frames = batch_frames(ds, &picks, &spec, device);
-        let (loss, kl) = unrolled_loss(&model, &frames, spec.context, config.beta, &pw, &mut rng);
+        let (loss, kl) = unrolled_loss(&model, &frames, spec.context, &weights, &mut rng);
         let value = f64::from(loss.clone().into_scalar::<f32>());
         if !value.is_finite() {
             return Err(model_error(
@@ -1087,7 +1124,12 @@ mod tests {
         let mut rng = rng_for(7, 0, 0);
         let mut last = f64::NAN;
         for _ in 0..400 {
-            let (loss, kl) = unrolled_loss(&model, &frames, n, 1e-4, &[1.0, 4.0, 1.0], &mut rng);
+            let weights = LossWeights {
+                beta: 1e-4,
+                pos_weight: vec![1.0, 4.0, 1.0],
+                iou: 0.5,
+            };
+            let (loss, kl) = unrolled_loss(&model, &frames, n, &weights, &mut rng);
             last = f64::from(loss.clone().into_scalar::<f32>());
             assert!(last.is_finite() && kl.is_finite(), "loss {last}, kl {kl}");
             let grads = GradientsParams::from_grads(loss.backward(), &model);
