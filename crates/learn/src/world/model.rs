@@ -622,8 +622,14 @@ fn transport(frame: Tensor<4>, weight_logits: Tensor<4>, side: usize) -> Tensor<
 
 /// Per-channel binary cross-entropy with logits, each channel's mean over batch and pixels, then
 /// summed over channels; `pos_weight[c]` multiplies the loss of channel `c`'s positive pixels.
-/// Returns `[C]` (per channel) so callers can log the channels separately.
-pub fn bce_per_channel(logits: Tensor<4>, target: Tensor<4>, pos_weight: &[f32]) -> Tensor<1> {
+/// Returns `[C]` (per channel) so callers can log the channels separately. With `mask`
+/// (`[B, 1, S, S]`, 0/1) only the pixels where it is 1 count (still divided by all pixels).
+pub fn bce_per_channel(
+    logits: Tensor<4>,
+    target: Tensor<4>,
+    pos_weight: &[f32],
+    mask: Option<&Tensor<4>>,
+) -> Tensor<1> {
     let [_, c, ..] = logits.dims();
     let device = logits.device();
     let pos = log_sigmoid(logits.clone());
@@ -634,14 +640,27 @@ pub fn bce_per_channel(logits: Tensor<4>, target: Tensor<4>, pos_weight: &[f32])
     )
     .reshape([1, c, 1, 1]);
     let loss = (target.clone() * pos * w + target.neg().add_scalar(1.0) * neg).neg();
+    let loss = match mask {
+        Some(m) => loss * m.clone(),
+        None => loss,
+    };
     loss.mean_dims(&[0, 2, 3]).reshape([c])
 }
 
 /// Per channel, the soft IoU of probabilities `p` against a 0/1 `target` (both `[B, C, S, S]`)
 /// over the batch and pixels, `Σ p·t / Σ (p + t − p·t)` (1 where both are empty): the IoU itself
-/// where `p` is 0/1, and differentiable. Returns `[C]`.
-pub fn soft_iou_per_channel(p: Tensor<4>, target: Tensor<4>) -> Tensor<1> {
+/// where `p` is 0/1, and differentiable; with `mask` (`[B, 1, S, S]`, 0/1) over its pixels only.
+/// Returns `[C]`.
+pub fn soft_iou_per_channel(
+    p: Tensor<4>,
+    target: Tensor<4>,
+    mask: Option<&Tensor<4>>,
+) -> Tensor<1> {
     let [_, c, ..] = p.dims();
+    let (p, target) = match mask {
+        Some(m) => (p * m.clone(), target * m.clone()),
+        None => (p, target),
+    };
     let both = p.clone() * target.clone();
     let inter = both.clone().sum_dims(&[0, 2, 3]).reshape([c]);
     let union = (p + target - both).sum_dims(&[0, 2, 3]).reshape([c]);
@@ -956,18 +975,28 @@ mod tests {
         let hard = t(vec![1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
         let soft = t(vec![0.5, 1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0]);
         let iou = |p| {
-            soft_iou_per_channel(p, target.clone())
+            soft_iou_per_channel(p, target.clone(), None)
                 .to_data()
                 .try_to_vec::<f32>()
                 .unwrap()
         };
-        let (a, b) = (iou(hard), iou(soft));
+        let (a, b) = (iou(hard.clone()), iou(soft));
         assert!(
             (a[0] - 1.001 / 3.001).abs() < 1e-6 && (a[1] - 1.0).abs() < 1e-6,
             "{a:?}"
         );
         // Σ p·t = 1.5; Σ (p + t − p·t) = 2.0 + 2.0 − 1.5 = 2.5.
         assert!((b[0] - 1.501 / 2.501).abs() < 1e-6, "{b:?}");
+        // A mask leaving out the false alarm's pixel leaves one hit and one miss.
+        let mask = Tensor::<4>::from_data(
+            TensorData::new(vec![1.0, 1.0, 0.0, 1.0], [1, 1, 2, 2]),
+            &device,
+        );
+        let m = soft_iou_per_channel(hard, target.clone(), Some(&mask))
+            .to_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!((m[0] - 1.001 / 2.001).abs() < 1e-6, "{m:?}");
     }
 
     #[test]
@@ -975,7 +1004,7 @@ mod tests {
         let device = Device::flex();
         let x = Tensor::<4>::from_data(TensorData::new(vec![2.0f32, -1.0], [1, 2, 1, 1]), &device);
         let y = Tensor::<4>::from_data(TensorData::new(vec![1.0f32, 1.0], [1, 2, 1, 1]), &device);
-        let l = bce_per_channel(x, y, &[1.0, 3.0])
+        let l = bce_per_channel(x, y, &[1.0, 3.0], None)
             .to_data()
             .try_to_vec::<f32>()
             .unwrap();

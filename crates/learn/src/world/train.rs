@@ -107,7 +107,7 @@ pub struct WorldTrainConfig {
     /// transport head also sees.
     pub motion_lag: usize,
     /// [`WorldModelConfig::velocity_anchor`]: anchor the decoder at the newest frame with its
-    /// vehicles moved on at constant velocity (tracked over 0.6 s, [`ConstantVelocity::for_rate`]).
+    /// vehicles moved on at constant velocity (tracked over 0.95 s, [`ConstantVelocity::for_rate`]).
     pub velocity_anchor: bool,
     /// Start from the weights of this trained model directory (its architecture must match,
     /// the anchor aside) instead of a fresh draw: a finer decoder from a coarser one's weights.
@@ -119,6 +119,9 @@ pub struct WorldTrainConfig {
     /// hedging a pixel it is unsure of below 0.5, which the thesis's 0.5 reading scores as a
     /// miss; this term prices the misses and false alarms the way the IoU does.
     pub iou_weight: f64,
+    /// In the compensated mode, leave the pixels the future ego did not see out of the loss
+    /// ([`LossWeights::coverage`]).
+    pub masked_loss: bool,
     /// Positive-pixel weights of the BCE by channel name (absent: 1).
     pub pos_weight: BTreeMap<String, f32>,
     /// Windows per Adam step.
@@ -151,6 +154,7 @@ impl Default for WorldTrainConfig {
             init: None,
             beta: 1e-4,
             iou_weight: 0.0,
+            masked_loss: false,
             pos_weight: BTreeMap::new(),
             batch_size: 8,
             learning_rate: 1e-3,
@@ -422,6 +426,11 @@ pub struct LossWeights {
     pub pos_weight: Vec<f32>,
     /// Weight of the soft-IoU term ([`WorldTrainConfig::iou_weight`]).
     pub iou: f64,
+    /// In the compensated mode, the model-order indices of `road` and `offroad`: the loss then
+    /// counts only the pixels of a true frame that the future ego saw (road or offroad), as the
+    /// evaluation does; elsewhere every channel is 0 for want of a view, not of things there, and
+    /// learning that taught the decoder to fade vehicles near the frame's edges.
+    pub coverage: Option<(usize, usize)>,
 }
 
 /// The unrolled loss of a batch (mean per step), its KL part, and the loss tensor for backprop.
@@ -445,10 +454,19 @@ pub fn unrolled_loss(
         };
         let eps = normal_eps(rng, [b, past_dims[1], past_dims[2], past_dims[3]], &device);
         let out = model.step(&ctx, Some(target.clone()), eps);
-        let mut recon =
-            bce_per_channel(out.logits.clone(), target.clone(), &weights.pos_weight).sum();
+        let mask = weights.coverage.map(|(road, off)| {
+            (target.clone().narrow(1, road, 1) + target.clone().narrow(1, off, 1)).clamp(0.0, 1.0)
+        });
+        let mut recon = bce_per_channel(
+            out.logits.clone(),
+            target.clone(),
+            &weights.pos_weight,
+            mask.as_ref(),
+        )
+        .sum();
         if weights.iou > 0.0 {
-            let miss = soft_iou_per_channel(probabilities(out.logits.clone()), target.clone())
+            let p = probabilities(out.logits.clone());
+            let miss = soft_iou_per_channel(p, target.clone(), mask.as_ref())
                 .neg()
                 .add_scalar(1.0);
             recon = recon + miss.sum().mul_scalar(weights.iou);
@@ -477,6 +495,13 @@ fn loss_weights(config: &WorldTrainConfig) -> LossWeights {
         beta: config.beta,
         pos_weight: pos_weights(config),
         iou: config.iou_weight,
+        coverage: if config.compensate && config.masked_loss {
+            let channels = config.case.channels();
+            let find = |n: &str| channels.iter().position(|c| c == n);
+            find("road").zip(find("offroad"))
+        } else {
+            None
+        },
     }
 }
 
@@ -1128,6 +1153,7 @@ mod tests {
                 beta: 1e-4,
                 pos_weight: vec![1.0, 4.0, 1.0],
                 iou: 0.5,
+                coverage: Some((0, 2)),
             };
             let (loss, kl) = unrolled_loss(&model, &frames, n, &weights, &mut rng);
             last = f64::from(loss.clone().into_scalar::<f32>());
