@@ -84,12 +84,14 @@ fn blobs(plane: &[f32], size: usize) -> Vec<Vec<(i32, i32)>> {
     out
 }
 
-/// Where `blob` was in `earlier`: the displacement within `±max_shift` pixels that lands the most
-/// of its pixels on pixels of `earlier` (ties: the shorter one), or `None` if none lands any.
+/// Where `blob` was in `earlier`: the offset within `±max_shift` pixels of `around` that lands
+/// the most of its pixels on pixels of `earlier` (ties: the one nearest `around`), or `None` if
+/// none lands any.
 fn displacement(
     blob: &[(i32, i32)],
     earlier: &[f32],
     size: usize,
+    around: (i32, i32),
     max_shift: usize,
 ) -> Option<(i32, i32)> {
     let s = size as i32;
@@ -99,31 +101,39 @@ fn displacement(
     let mut best = (0usize, 0i32, 0i32, 0i32);
     for dr in -m..=m {
         for dc in -m..=m {
-            let overlap = blob.iter().filter(|&&(r, c)| on(r + dr, c + dc)).count();
+            let (or, oc) = (around.0 + dr, around.1 + dc);
+            let overlap = blob.iter().filter(|&&(r, c)| on(r + or, c + oc)).count();
             let dist = dr * dr + dc * dc;
             if overlap > best.0 || (overlap == best.0 && dist < best.1) {
-                best = (overlap, dist, dr, dc);
+                best = (overlap, dist, or, oc);
             }
         }
     }
     (best.0 > 0).then_some((best.2, best.3))
 }
 
-/// Tracks every blob of `newest` back into each plane of `earlier` (with its lag in frames; all
-/// planes `size × size`), searching `reach` pixels per frame of lag. A blob's velocity is the
-/// lag-weighted mean of `−displacement / lag` over the planes it was found in, i.e. minus the
-/// summed displacements over the summed lags (a short lag reacts to braking, a long one resolves
-/// slow motion below a pixel per frame); found in none, it stands still.
+/// Tracks every blob of `newest` back through the planes of `earlier` (with their lags in
+/// frames, shortest first; all planes `size × size`): in each plane it is searched within
+/// `reach` pixels per frame of lag of where it was found in the plane before, so a track follows
+/// one car back frame by frame and cannot jump to another car a long lag's search would also
+/// reach; the track ends at the first plane the blob is not found in (it left the view). The
+/// velocity is minus the summed offsets over the summed lags of the planes it was found in (the
+/// lag-weighted mean of `−offset / lag`: short lags react to braking, long ones resolve slow
+/// motion below a pixel per frame); found in none, it stands still.
 pub fn track(newest: &[f32], earlier: &[(&[f32], usize)], size: usize, reach: f64) -> Vec<Track> {
     blobs(newest, size)
         .into_iter()
         .map(|pixels| {
             let (mut dr, mut dc, mut lags) = (0i32, 0i32, 0usize);
+            let (mut at, mut at_lag) = ((0i32, 0i32), 0usize);
             for &(plane, lag) in earlier {
-                let max_shift = ((reach * lag as f64).ceil() as usize).max(1);
-                if let Some((r, c)) = displacement(&pixels, plane, size, max_shift) {
-                    (dr, dc, lags) = (dr + r, dc + c, lags + lag);
-                }
+                let step = lag.saturating_sub(at_lag);
+                let max_shift = ((reach * step as f64).ceil() as usize).max(1);
+                let Some(found) = displacement(&pixels, plane, size, at, max_shift) else {
+                    break;
+                };
+                (at, at_lag) = (found, lag);
+                (dr, dc, lags) = (dr + found.0, dc + found.1, lags + lag);
             }
             let per_frame = |d: i32| {
                 if lags == 0 {
@@ -159,20 +169,20 @@ pub fn extrapolate(tracks: &[Track], size: usize, steps: usize) -> Vec<f32> {
     out
 }
 
-/// The longest lag of the tracking by default, seconds: long enough that a car at 5 m/s moves
-/// several pixels at 0.6 m/px, short enough that it has not turned much.
-pub const DEFAULT_LAG_SECONDS: f64 = 0.6;
+/// The longest lag of the tracking by default, seconds: the whole context of N = 20 frames at
+/// 20 Hz, so a car at 2 m/s still moves several pixels at 0.6 m/px.
+pub const DEFAULT_LAG_SECONDS: f64 = 0.95;
 
-/// The spacing of the tracking's lags by default, seconds.
-pub const DEFAULT_EVERY_SECONDS: f64 = 0.1;
+/// The spacing of the tracking's lags by default, seconds: every frame at 20 Hz.
+pub const DEFAULT_EVERY_SECONDS: f64 = 0.05;
 
 /// The fastest motion searched for by default, m/s.
 pub const DEFAULT_MAX_SPEED: f64 = 15.0;
 
 /// The settings of the extrapolation: blobs are tracked back `every`, `2·every`, … up to `lag`
-/// frames. At 20 Hz the defaults are lags 2, 4, …, 12; on 100 validation windows of the shipped
-/// data (pooled vehicle IoU over 10 steps) they tracked better than one lag of 8 (0.724 against
-/// 0.712) or 4, 8, 12 (0.720).
+/// frames. At 20 Hz the defaults are every frame back to lag 19 (the whole N = 20 context),
+/// chosen on 100 validation windows of the shipped data (pooled vehicle IoU over 10 steps):
+/// 0.756 against 0.752 for lags 2, 4, …, 12 and 0.738 for 2, 4, 6, 8.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConstantVelocity {
@@ -341,6 +351,31 @@ mod tests {
         assert_eq!(v(&[(&empty, 4)]), (0.0, 0.0));
     }
 
+    /// A track ends where the car is lost: a car that was out of view two frames ago is not
+    /// matched to another car that a long lag's search would reach, and stands still.
+    #[test]
+    fn a_lost_track_does_not_jump_to_another_car() {
+        let size = 32;
+        let now = plane(size, &[(4, 6, 3, 6)]);
+        let (one, empty, other) = (
+            plane(size, &[(4, 6, 3, 6)]),
+            plane(size, &[]),
+            plane(size, &[(4, 12, 3, 6)]),
+        );
+        let v = |earlier: &[(&[f32], usize)]| track(&now, earlier, size, 0.75)[0].velocity();
+        assert_eq!(v(&[(&empty, 2), (&other, 8)]), (0.0, 0.0));
+        // Found standing at lag 1, the search at lag 8 starts there.
+        assert_eq!(v(&[(&one, 1), (&empty, 8)]), (0.0, 0.0));
+        // Followed frame by frame, a car moving a pixel per frame is tracked at every lag.
+        let steps: Vec<Vec<f32>> = (1..=4).map(|k| plane(size, &[(4, 6 - k, 3, 6)])).collect();
+        let earlier: Vec<(&[f32], usize)> = steps
+            .iter()
+            .enumerate()
+            .map(|(k, p)| (&p[..], k + 1))
+            .collect();
+        assert_eq!(track(&now, &earlier, size, 0.75)[0].velocity(), (0.0, 1.0));
+    }
+
     /// Blobs are 4-connected: a diagonal neighbour is a separate blob.
     #[test]
     fn blobs_are_four_connected() {
@@ -366,7 +401,7 @@ mod tests {
         let (c, d) = (plane(size, &[(9, 9, 2, 2)]), plane(size, &[(10, 9, 2, 2)]));
         let context = [frame([&road, &a, &road, &c]), frame([&road, &b, &road, &d])];
         let cv = ConstantVelocity::for_rate(0.05, 0.6);
-        assert_eq!((cv.lag, cv.every), (12, 2));
+        assert_eq!((cv.lag, cv.every), (19, 1));
         let out = cv.extrapolated_frames(&context, 1, 2);
         let got = out[1].to_data().try_to_vec::<f32>().unwrap();
         let px = size * size;
