@@ -43,7 +43,7 @@ pub struct EvalWorldArgs {
     calibrated: bool,
     /// After each model, rows for two baselines on the same windows: the newest context frame
     /// repeated over the horizon (persistence), and its vehicles moved on at the velocity they
-    /// were tracked at over the last 0.95 s (constant velocity).
+    /// were tracked at, frame by frame over up to the last 0.95 s (constant velocity).
     #[arg(long)]
     baseline: bool,
     /// Print one JSON object per model instead of Markdown tables.

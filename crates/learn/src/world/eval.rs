@@ -65,8 +65,9 @@ pub enum Predictor {
     /// own windows (channels, N, rate, mode), so the two rows compare like for like.
     LastFrame,
     /// The constant-velocity baseline ([`crate::world::motion`]): every vehicle blob of the
-    /// newest context frame tracked back frame by frame (up to 0.95 s) and moved on at that velocity, the rest of the
-    /// newest frame repeated; on the model's own windows like [`Predictor::LastFrame`].
+    /// newest context frame tracked back frame by frame (up to 0.95 s) and moved on at that
+    /// velocity, the rest of the newest frame repeated; on the model's own windows like
+    /// [`Predictor::LastFrame`].
     ConstantVelocity,
 }
 

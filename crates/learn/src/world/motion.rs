@@ -182,7 +182,7 @@ pub const DEFAULT_MAX_SPEED: f64 = 15.0;
 /// The settings of the extrapolation: blobs are tracked back `every`, `2·every`, … up to `lag`
 /// frames. At 20 Hz the defaults are every frame back to lag 19 (the whole N = 20 context),
 /// chosen on 100 validation windows of the shipped data (pooled vehicle IoU over 10 steps):
-/// 0.756 against 0.752 for lags 2, 4, …, 12 and 0.738 for 2, 4, 6, 8.
+/// 0.757, against 0.752 for lags 2, 4, …, 12 and 0.738 for 2, 4, 6, 8 (BENCHMARKS.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConstantVelocity {
@@ -357,23 +357,19 @@ mod tests {
     fn a_lost_track_does_not_jump_to_another_car() {
         let size = 32;
         let now = plane(size, &[(4, 6, 3, 6)]);
-        let (one, empty, other) = (
-            plane(size, &[(4, 6, 3, 6)]),
-            plane(size, &[]),
-            plane(size, &[(4, 12, 3, 6)]),
-        );
-        let v = |earlier: &[(&[f32], usize)]| track(&now, earlier, size, 0.75)[0].velocity();
-        assert_eq!(v(&[(&empty, 2), (&other, 8)]), (0.0, 0.0));
-        // Found standing at lag 1, the search at lag 8 starts there.
-        assert_eq!(v(&[(&one, 1), (&empty, 8)]), (0.0, 0.0));
-        // Followed frame by frame, a car moving a pixel per frame is tracked at every lag.
+        let (empty, other) = (plane(size, &[]), plane(size, &[(4, 12, 3, 6)]));
+        let v = track(&now, &[(&empty, 2), (&other, 8)], size, 0.75)[0].velocity();
+        assert_eq!(v, (0.0, 0.0));
+        // Each search is centred where the car was found a frame later: at 0.5 px per frame of
+        // lag, a car moving a pixel per frame is followed to lag 4 (4 px back), beyond the 2 px
+        // one search from the newest place would reach.
         let steps: Vec<Vec<f32>> = (1..=4).map(|k| plane(size, &[(4, 6 - k, 3, 6)])).collect();
         let earlier: Vec<(&[f32], usize)> = steps
             .iter()
             .enumerate()
             .map(|(k, p)| (&p[..], k + 1))
             .collect();
-        assert_eq!(track(&now, &earlier, size, 0.75)[0].velocity(), (0.0, 1.0));
+        assert_eq!(track(&now, &earlier, size, 0.5)[0].velocity(), (0.0, 1.0));
     }
 
     /// Blobs are 4-connected: a diagonal neighbour is a separate blob.
