@@ -740,6 +740,14 @@ pub fn fill_window(ds: &WorldDataset, w: &WorldWindow, spec: &WindowSpec, out: &
     }
 }
 
+/// Where `channels` (a model's channel names) hold `road` and `offroad`: in a re-projected frame
+/// a pixel the ego saw is one or the other, and every channel is 0 elsewhere ([`reproject`]), so
+/// the two give the pixels a compensated frame covers. `None` when either is missing.
+pub fn coverage_channels<S: AsRef<str>>(channels: &[S]) -> Option<(usize, usize)> {
+    let find = |name: &str| channels.iter().position(|c| c.as_ref() == name);
+    find("road").zip(find("offroad"))
+}
+
 /// Re-projects a `[C, H, W]` frame rendered at world pose `src_pose = (x, y, yaw)` into the ego
 /// frame at `dst_pose`, nearest neighbour: every output pixel takes the source pixel that covers
 /// the same world point, or 0 where that point is outside the source frame. Frame geometry as

@@ -26,7 +26,7 @@ use tarmac_bev::legend::{PAINT_ORDER, color, upscale};
 
 use crate::data::Split;
 use crate::error::{LearnError, Result};
-use crate::world::data::{WindowSpec, WorldDataset, WorldWindow, world_windows};
+use crate::world::data::{WindowSpec, WorldDataset, WorldWindow, coverage_channels, world_windows};
 use crate::world::model::{WorldModel, probabilities};
 use crate::world::motion::ConstantVelocity;
 use crate::world::train::{WorldModelFile, batch_frames, channel_indices, normal_eps, spread};
@@ -267,8 +267,7 @@ pub fn eval_world(
     let names = &file.model.channels;
     let thresholds = threshold.per_channel(names, &file.train.pos_weight);
     let coverage = if file.compensate {
-        let find = |n: &str| names.iter().position(|x| x == n);
-        find("road").zip(find("offroad"))
+        coverage_channels(names)
     } else {
         None
     };

@@ -181,8 +181,9 @@ pub const DEFAULT_MAX_SPEED: f64 = 15.0;
 
 /// The settings of the extrapolation: blobs are tracked back `every`, `2·every`, … up to `lag`
 /// frames. At 20 Hz the defaults are every frame back to lag 19 (the whole N = 20 context),
-/// chosen on 100 validation windows of the shipped data (pooled vehicle IoU over 10 steps):
-/// 0.757, against 0.752 for lags 2, 4, …, 12 and 0.738 for 2, 4, 6, 8 (BENCHMARKS.md).
+/// chosen on 100 validation windows of the shipped data (pooled vehicle IoU over 10 steps, 0.757
+/// with `eval-world --baseline --split val --max-windows 100`); shorter lag sets tracked worse
+/// (BENCHMARKS.md, "How the tracker was chosen").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConstantVelocity {

@@ -35,7 +35,9 @@ use crate::checkpoint::{
 use crate::data::Split;
 use crate::error::{LearnError, Result};
 use crate::train::{fnv1a, load_safetensors_into, model_to_safetensors_tagged};
-use crate::world::data::{WindowSpec, WorldDataset, WorldWindow, fill_window, world_windows};
+use crate::world::data::{
+    WindowSpec, WorldDataset, WorldWindow, coverage_channels, fill_window, world_windows,
+};
 use crate::world::model::{
     WorldModel, WorldModelConfig, bce_per_channel, probabilities, soft_iou_per_channel,
 };
@@ -107,7 +109,8 @@ pub struct WorldTrainConfig {
     /// transport head also sees.
     pub motion_lag: usize,
     /// [`WorldModelConfig::velocity_anchor`]: anchor the decoder at the newest frame with its
-    /// vehicles moved on at constant velocity (tracked over 0.95 s, [`ConstantVelocity::for_rate`]).
+    /// vehicles moved on at constant velocity (tracked back up to 0.95 s,
+    /// [`ConstantVelocity::for_rate`]).
     pub velocity_anchor: bool,
     /// Start from the weights of this trained model directory (its architecture must match,
     /// the anchor aside) instead of a fresh draw: a finer decoder from a coarser one's weights.
@@ -496,9 +499,7 @@ fn loss_weights(config: &WorldTrainConfig) -> LossWeights {
         pos_weight: pos_weights(config),
         iou: config.iou_weight,
         coverage: if config.compensate && config.masked_loss {
-            let channels = config.case.channels();
-            let find = |n: &str| channels.iter().position(|c| c == n);
-            find("road").zip(find("offroad"))
+            coverage_channels(&config.case.channels())
         } else {
             None
         },
