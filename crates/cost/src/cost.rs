@@ -12,6 +12,7 @@
 use crate::bev::{BevError, BevView};
 use crate::ego::{Action, EgoModel, State, StepJacobian};
 use crate::heatmap::{HeatmapError, HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, SupportRows};
+use crate::kernel::{Kernel, KernelError};
 use crate::weights::CostWeights;
 use serde::{Deserialize, Serialize};
 
@@ -138,6 +139,9 @@ pub enum CostError {
     /// Bad BEV frame.
     #[error(transparent)]
     Bev(#[from] BevError),
+    /// The kernel asked for (`TARMAC_SIMD`) is unknown or not supported by this CPU.
+    #[error(transparent)]
+    Kernel(#[from] KernelError),
 }
 
 /// Wraps an angle to `(−π, π]`.
@@ -193,6 +197,8 @@ pub struct CostBreakdown {
 #[derive(Debug, Clone)]
 pub struct CostEngine<R: Real = f32> {
     params: CostParams,
+    /// The build of the hot loops this engine runs (supported by this CPU).
+    kernel: Kernel,
     maps: Vec<Vec<R>>,
     /// The transposes of `maps` (see [`crate::heatmap::step_term_best`]).
     maps_t: Vec<Vec<R>>,
@@ -209,14 +215,23 @@ pub struct CostEngine<R: Real = f32> {
 }
 
 impl<R: Real> CostEngine<R> {
-    /// A new engine; fails on invalid heatmap parameters or discount.
+    /// A new engine running the process's kernel ([`Kernel::from_env`]); fails on invalid heatmap
+    /// parameters or discount, or a `TARMAC_SIMD` this CPU cannot run.
     pub fn new(params: CostParams) -> Result<Self, CostError> {
+        Self::with_kernel(params, Kernel::from_env()?)
+    }
+
+    /// A new engine running `kernel`; fails as [`CostEngine::new`] does, or when this CPU cannot
+    /// run `kernel`.
+    pub fn with_kernel(params: CostParams, kernel: Kernel) -> Result<Self, CostError> {
+        Kernel::parse(kernel.name())?;
         params.heatmap.validate()?;
         if !(params.discount > 0.0 && params.discount <= 1.0) {
             return Err(CostError::Discount(params.discount));
         }
         Ok(Self {
             params,
+            kernel,
             maps: Vec::new(),
             maps_t: Vec::new(),
             heat: Vec::new(),
@@ -233,6 +248,11 @@ impl<R: Real> CostEngine<R> {
             jacs: Vec::new(),
             dstate: Vec::new(),
         })
+    }
+
+    /// The build of the hot loops this engine runs.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
     }
 
     /// The parameters.
@@ -299,8 +319,9 @@ impl<R: Real> CostEngine<R> {
             let map = &mut self.maps[t - 1];
             // `combine` writes every element.
             map.resize(px, R::ZERO);
-            combine(f, &weights.class, map);
-            crate::heatmap::transpose_into(map, f.height(), f.width(), &mut self.maps_t[t - 1]);
+            combine(f, &weights.class, map, self.kernel);
+            let map_t = &mut self.maps_t[t - 1];
+            crate::heatmap::transpose_into(map, f.height(), f.width(), map_t, self.kernel);
         }
         self.n_maps = n;
         self.repeated = matches!(world, World::Repeated(_));
@@ -394,6 +415,7 @@ impl<R: Real> CostEngine<R> {
                 geom,
                 &hp,
                 &s,
+                self.kernel,
             );
             let (ex, ey) = (s[0] - target.x, s[1] - target.y);
             let mut step_cost = term.value + wt.location * (ex.abs() + ey.abs());
@@ -480,7 +502,7 @@ impl<R: Real> CostEngine<R> {
             s = model.step(&s, a);
             let f = world.frame(t + 1).ok_or(CostError::NoFrames)?;
             let row_overlap = &mut out.overlap[t * c..(t + 1) * c];
-            class_overlaps(f, &hp, &s, row_overlap, &mut self.heat);
+            class_overlaps(f, &hp, &s, row_overlap, &mut self.heat, self.kernel);
             let step_map: f64 = row_overlap
                 .iter()
                 .zip(&self.weights.class)
@@ -534,21 +556,35 @@ fn jerk(actions: &[Action], w: &CostWeights, grad: Option<&mut [Action]>) -> f64
     total
 }
 
-/// `map[px] = Σ_k W_k·[M_k(px) ≠ 0]`, overwriting `map` (written to vectorise: branch-free over
-/// each channel).
-/// Dispatches to an AVX-512 build that adds every channel into a vector of pixels before storing
-/// it, where the CPU has it and the map is `f32`.
-fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
-    #[cfg(target_arch = "x86_64")]
-    if class_w.len() <= COMBINE_MAX_CHANNELS
-        && let Some(map) = R::as_f32_mut(map)
-        && std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512bw")
-        && std::arch::is_x86_feature_detected!("avx512vl")
-    {
-        // SAFETY: the CPU supports the target features `combine_avx512` is compiled for.
-        return unsafe { combine_avx512(frame, class_w, map) };
+/// `map[px] = Σ_k W_k·[M_k(px) ≠ 0]`, overwriting `map`, by the build `kernel` names: AVX-512 adds
+/// every channel into a vector of pixels before storing it (`f32` maps); the others run the
+/// generic code, compiled for AVX2 where that is chosen.
+fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R], kernel: Kernel) {
+    let f32_map = R::as_f32_slice(map).is_some();
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512 if class_w.len() <= COMBINE_MAX_CHANNELS && f32_map => {
+            let map = R::as_f32_mut(map).expect("an f32 map");
+            // SAFETY: the kernel was checked to be supported by this CPU.
+            unsafe { combine_avx512(frame, class_w, map) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX2 and FMA are implied by both kernels, checked to be supported by this CPU.
+        Kernel::Avx2 | Kernel::Avx512 => unsafe { combine_avx2(frame, class_w, map) },
+        _ => combine_body(frame, class_w, map),
     }
+}
+
+/// [`combine_body`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn combine_avx2<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
+    combine_body(frame, class_w, map);
+}
+
+/// The generic [`combine`] (written to vectorise: branch-free over each channel).
+#[inline(always)]
+fn combine_body<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
     map.fill(R::ZERO);
     for (k, &wk) in class_w.iter().enumerate() {
         if wk == 0.0 {
@@ -603,45 +639,47 @@ fn combine_avx512(frame: &BevView<'_>, class_w: &[f64], map: &mut [f32]) {
 }
 
 /// Raw overlaps `Σ_px H·M_k` of one pose with every channel of a frame, in precision `R` per row
-/// (summed in `f64`). Dispatches, for `f32`, to the AVX-512 or AVX2 pass where the CPU has it,
-/// and for `f64` to an AVX2 build of the generic code.
+/// (summed in `f64`), by the build `kernel` names: for `f32`, the AVX-512 or AVX2 pass; otherwise
+/// the generic code, compiled for AVX2 where that is chosen.
 fn class_overlaps<R: Real>(
     f: &BevView<'_>,
     hp: &HeatmapParams,
     pose: &State,
     out: &mut [f64],
     heat: &mut Vec<R>,
+    kernel: Kernel,
 ) {
     #[cfg(target_arch = "x86_64")]
     {
-        use std::arch::is_x86_feature_detected as has;
-        let avx2 = has!("avx2") && has!("fma");
-        if R::as_f32_slice(heat).is_some() {
-            let setup = PoseSetup::new(hp, pose[2], pose[3]);
-            let geom = MapGeom {
-                height: f.height(),
-                width: f.width(),
-                res: f.meters_per_pixel(),
-            };
-            let data = f.data();
-            if has!("avx512f") && has!("avx512bw") && has!("avx512vl") {
-                // SAFETY: the CPU supports the target features `overlaps` is compiled for.
+        let setup = PoseSetup::new(hp, pose[2], pose[3]);
+        let geom = MapGeom {
+            height: f.height(),
+            width: f.width(),
+            res: f.meters_per_pixel(),
+        };
+        let (data, f32_path) = (f.data(), R::as_f32_slice(heat).is_some());
+        match kernel {
+            Kernel::Avx512 if f32_path => {
+                // SAFETY: the kernel was checked to be supported by this CPU.
                 return unsafe {
                     crate::heatmap::simd::avx512::overlaps(data, geom, hp, pose, &setup, out)
                 };
             }
-            if avx2 {
-                // SAFETY: the CPU supports the target features `overlaps` is compiled for.
+            Kernel::Avx2 if f32_path => {
+                // SAFETY: the kernel was checked to be supported by this CPU.
                 return unsafe {
                     crate::heatmap::simd::avx2::overlaps(data, geom, hp, pose, &setup, out)
                 };
             }
-        }
-        if avx2 {
-            // SAFETY: the CPU supports the target features `class_overlaps_avx2` is compiled for.
-            return unsafe { class_overlaps_avx2(f, hp, pose, out, heat) };
+            Kernel::Avx2 | Kernel::Avx512 => {
+                // SAFETY: AVX2 and FMA are implied by both kernels, checked to be supported.
+                return unsafe { class_overlaps_avx2(f, hp, pose, out, heat) };
+            }
+            Kernel::Generic => {}
         }
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = kernel;
     class_overlaps_body(f, hp, pose, out, heat);
 }
 
@@ -731,8 +769,8 @@ mod tests {
         bev
     }
 
-    /// The dispatched (on this CPU possibly AVX-512) weighted map and per-class overlaps agree
-    /// with the generic code: the map exactly, the overlaps to `f32` precision against `f64`,
+    /// Every build's weighted map and per-class overlaps (each kernel this CPU runs) agree with
+    /// the generic code: the map exactly, the overlaps to `f32` precision against `f64`,
     /// for channel counts that take one, several and partial passes.
     #[test]
     fn fast_combine_and_overlaps_match_the_generic_code() {
@@ -743,60 +781,43 @@ mod tests {
             let w: Vec<f64> = (0..c)
                 .map(|k| if k == 1 { 0.0 } else { 0.3 * k as f64 - 1.0 })
                 .collect();
-            // Stale contents are overwritten.
-            let mut fast = vec![7.0f32; 37 * 53];
-            combine(&f, &w, &mut fast);
             let mut expected = vec![0f32; 37 * 53];
             for (k, &wk) in w.iter().enumerate().filter(|&(_, &wk)| wk != 0.0) {
                 for (m, &b) in expected.iter_mut().zip(f.channel(k)) {
                     *m += if b != 0 { wk as f32 } else { 0.0 };
                 }
             }
-            assert_eq!(fast, expected, "{c} channels");
+            for kernel in Kernel::supported() {
+                // Stale contents are overwritten.
+                let mut fast = vec![7.0f32; 37 * 53];
+                combine(&f, &w, &mut fast, kernel);
+                assert_eq!(fast, expected, "{kernel}, {c} channels");
+            }
             for pose in [
                 [4.0, 0.5, 0.3, 2.0],
                 [2.5, -1.0, 1.4, 0.0],
                 [6.0, 2.0, -2.5, 5.0],
             ] {
-                let (mut o32, mut o64) = (vec![0.0; c], vec![0.0; c]);
-                class_overlaps::<f32>(&f, &hp, &pose, &mut o32, &mut Vec::new());
+                let mut o64 = vec![0.0; c];
                 class_overlaps_body::<f64>(&f, &hp, &pose, &mut o64, &mut Vec::new());
                 assert!(
                     o64.iter().any(|&o| o > 1.0),
                     "pose {pose:?} misses the frame"
                 );
-                let close = |fast: &[f64], what: &str| {
-                    for (a, b) in fast.iter().zip(&o64) {
+                for kernel in Kernel::supported() {
+                    let mut o32 = vec![0.0; c];
+                    class_overlaps::<f32>(&f, &hp, &pose, &mut o32, &mut Vec::new(), kernel);
+                    for (a, b) in o32.iter().zip(&o64) {
                         assert!(
                             (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
-                            "{what}, {c} channels: {a} vs {b}"
+                            "{kernel}, {c} channels: {a} vs {b}"
                         );
                     }
-                };
-                close(&o32, "dispatch");
-                #[cfg(target_arch = "x86_64")]
-                if std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-                {
-                    let geom = MapGeom {
-                        height: 37,
-                        width: 53,
-                        res: 0.25,
-                    };
-                    let setup = PoseSetup::new(&hp, pose[2], pose[3]);
                     let mut o = vec![0.0; c];
-                    // SAFETY: the CPU has the features this build is compiled for.
-                    unsafe {
-                        crate::heatmap::simd::avx2::overlaps(
-                            f.data(),
-                            geom,
-                            &hp,
-                            &pose,
-                            &setup,
-                            &mut o,
-                        )
-                    };
-                    close(&o, "avx2");
+                    class_overlaps::<f64>(&f, &hp, &pose, &mut o, &mut Vec::new(), kernel);
+                    for (a, b) in o.iter().zip(&o64) {
+                        assert!((a - b).abs() <= 1e-9 * (1.0 + b.abs()), "{kernel} f64");
+                    }
                 }
             }
         }

@@ -13,6 +13,7 @@
 //! `|a_long| < d_long` therefore contribute nothing, and the kernel visits only the support's rows and,
 //! per row, the exact column interval inside it.
 
+use crate::kernel::Kernel;
 use serde::{Deserialize, Serialize};
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 
@@ -805,56 +806,69 @@ pub(crate) fn step_term<R: Real, const GRAD: bool>(
     geom: MapGeom,
     hp: &HeatmapParams,
     pose: &[f64; 4],
+    kernel: Kernel,
 ) -> StepTerm {
-    step_term_with::<R, GRAD>(map, geom, hp, pose, &PoseSetup::new(hp, pose[2], pose[3]))
+    let setup = PoseSetup::new(hp, pose[2], pose[3]);
+    step_term_with::<R, GRAD>(map, geom, hp, pose, &setup, kernel)
 }
 
 /// `Σ_px H·M_w` (and with `GRAD` its pose gradient) for one pose over an `H × W` weighted map, with
-/// the pose's setup given. Dispatches at run time to the AVX-512 or AVX2 build where the CPU has it.
+/// the pose's setup given, by the build `kernel` names (which the CPU must support: the engine
+/// checks it once). `f64` maps take the generic code, compiled for AVX2 where that is chosen.
 fn step_term_with<R: Real, const GRAD: bool>(
     map: &[R],
     geom: MapGeom,
     hp: &HeatmapParams,
     pose: &[f64; 4],
     setup: &PoseSetup,
+    kernel: Kernel,
 ) -> StepTerm {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if let Some(map) = R::as_f32_slice(map)
-            && std::arch::is_x86_feature_detected!("avx512f")
-        {
-            // SAFETY: the CPU supports the target feature `simd::avx512::sums` is compiled for.
+    match (kernel, R::as_f32_slice(map)) {
+        #[cfg(target_arch = "x86_64")]
+        (Kernel::Avx512, Some(map)) => {
+            // SAFETY: the kernel was checked to be supported by this CPU.
             let sums = unsafe { simd::avx512::sums::<GRAD>(map, geom, hp, pose, setup) };
-            return finish::<GRAD>(&sums, setup, hp);
+            finish::<GRAD>(&sums, setup, hp)
         }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            if let Some(map) = R::as_f32_slice(map) {
-                // SAFETY: the CPU supports the target features `simd::avx2::sums` is compiled for.
-                let sums = unsafe { simd::avx2::sums::<GRAD>(map, geom, hp, pose, setup) };
-                return finish::<GRAD>(&sums, setup, hp);
-            }
-            // SAFETY: the CPU supports the target features `kernel_avx2` is compiled for.
-            return unsafe { kernel_avx2::<R, GRAD>(map, geom, hp, pose, setup) };
+        #[cfg(target_arch = "x86_64")]
+        (Kernel::Avx2, Some(map)) => {
+            // SAFETY: the kernel was checked to be supported by this CPU.
+            let sums = unsafe { simd::avx2::sums::<GRAD>(map, geom, hp, pose, setup) };
+            finish::<GRAD>(&sums, setup, hp)
         }
+        #[cfg(target_arch = "x86_64")]
+        (Kernel::Avx2 | Kernel::Avx512, None) => {
+            // SAFETY: both kernels imply AVX2 and FMA, checked to be supported by this CPU.
+            unsafe { kernel_avx2::<R, GRAD>(map, geom, hp, pose, setup) }
+        }
+        _ => kernel_body::<R, GRAD>(map, geom, hp, pose, setup),
     }
-    kernel_body::<R, GRAD>(map, geom, hp, pose, setup)
 }
 
-/// `map` transposed: `out[j·H + i] = map[i·W + j]` for an `H × W` map, in cache-sized tiles.
-/// Dispatches to an AVX-512 build (one 16-row gather per output vector) for `f32` maps where the
-/// CPU has it.
-pub(crate) fn transpose_into<R: Real>(map: &[R], height: usize, width: usize, out: &mut Vec<R>) {
+/// `map` transposed: `out[j·H + i] = map[i·W + j]` for an `H × W` map, in cache-sized tiles, by
+/// the build `kernel` names (AVX-512: one 16-row gather per output vector; AVX2: 8 × 8 blocks
+/// transposed in registers) for `f32` maps.
+pub(crate) fn transpose_into<R: Real>(
+    map: &[R],
+    height: usize,
+    width: usize,
+    out: &mut Vec<R>,
+    kernel: Kernel,
+) {
     const TILE: usize = 16;
     // Every element is written below, so the old contents need not be cleared.
     out.resize(height * width, R::ZERO);
     #[cfg(target_arch = "x86_64")]
-    if let (Some(src), Some(dst)) = (R::as_f32_slice(map), R::as_f32_mut(out))
-        && std::arch::is_x86_feature_detected!("avx512f")
-    {
-        // SAFETY: the CPU supports the target feature `transpose` is compiled for.
-        return unsafe { simd::avx512::transpose(src, height, width, dst) };
+    if let (Some(src), Some(dst)) = (R::as_f32_slice(map), R::as_f32_mut(out)) {
+        match kernel {
+            // SAFETY (both): the kernel was checked to be supported by this CPU.
+            Kernel::Avx512 => return unsafe { simd::avx512::transpose(src, height, width, dst) },
+            Kernel::Avx2 => return unsafe { simd::avx2::transpose(src, height, width, dst) },
+            Kernel::Generic => {}
+        }
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = kernel;
     for i0 in (0..height).step_by(TILE) {
         for j0 in (0..width).step_by(TILE) {
             for i in i0..(i0 + TILE).min(height) {
@@ -882,11 +896,12 @@ pub(crate) fn step_term_best<R: Real, const GRAD: bool>(
     geom: MapGeom,
     hp: &HeatmapParams,
     pose: &[f64; 4],
+    kernel: Kernel,
 ) -> StepTerm {
     let (sin, cos) = pose[2].sin_cos();
     if sin.abs() >= cos.abs() {
         let setup = PoseSetup::from_sin_cos(hp, sin, cos, pose[3]);
-        return step_term_with::<R, GRAD>(map, geom, hp, pose, &setup);
+        return step_term_with::<R, GRAD>(map, geom, hp, pose, &setup, kernel);
     }
     let geom_t = MapGeom {
         height: geom.width,
@@ -901,7 +916,7 @@ pub(crate) fn step_term_best<R: Real, const GRAD: bool>(
     ];
     // sin(π/2 − yaw) = cos yaw and cos(π/2 − yaw) = sin yaw.
     let setup_t = PoseSetup::from_sin_cos(hp, cos, sin, pose[3]);
-    let term = step_term_with::<R, GRAD>(map_t, geom_t, hp, &pose_t, &setup_t);
+    let term = step_term_with::<R, GRAD>(map_t, geom_t, hp, &pose_t, &setup_t, kernel);
     let g = term.grad;
     StepTerm {
         value: term.value,
@@ -968,8 +983,8 @@ mod tests {
         }
     }
 
-    /// Every build of the kernel (generic `f32`, AVX2, AVX-512 where the CPU has them) agrees with
-    /// the `f64` kernel on a ramp-valued map, over poses at several yaws, speeds and image edges.
+    /// Every build of the kernel this CPU runs (generic `f32`, AVX2, AVX-512) agrees with the `f64`
+    /// kernel on a ramp-valued map, over poses at several yaws, speeds and image edges.
     #[test]
     fn kernel_builds_agree() {
         let (geom, map64, map32) = ramp_map();
@@ -1000,29 +1015,23 @@ mod tests {
             close(
                 &kernel_body::<f32, true>(&map32, geom, &hp, &pose, &setup),
                 &exact,
-                "generic",
+                "generic body",
             );
-            close(
-                &step_term::<f32, true>(&map32, geom, &hp, &pose),
-                &exact,
-                "dispatch",
-            );
-            let value_only = step_term::<f32, false>(&map32, geom, &hp, &pose);
-            assert!((value_only.value - exact.value).abs() <= 2e-5 * (1.0 + exact.value.abs()));
-            #[cfg(target_arch = "x86_64")]
-            {
-                if std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-                {
-                    // SAFETY: the CPU has the features this build is compiled for.
-                    let s = unsafe { simd::avx2::sums::<true>(&map32, geom, &hp, &pose, &setup) };
-                    close(&finish::<true>(&s, &setup, &hp), &exact, "avx2");
-                }
-                if std::arch::is_x86_feature_detected!("avx512f") {
-                    // SAFETY: the CPU has the feature this build is compiled for.
-                    let s = unsafe { simd::avx512::sums::<true>(&map32, geom, &hp, &pose, &setup) };
-                    close(&finish::<true>(&s, &setup, &hp), &exact, "avx512");
-                }
+            for kernel in Kernel::supported() {
+                let what = kernel.name();
+                close(
+                    &step_term::<f32, true>(&map32, geom, &hp, &pose, kernel),
+                    &exact,
+                    what,
+                );
+                let value_only = step_term::<f32, false>(&map32, geom, &hp, &pose, kernel);
+                assert!(
+                    (value_only.value - exact.value).abs() <= 2e-5 * (1.0 + exact.value.abs()),
+                    "{what}: {value_only:?} vs {exact:?}"
+                );
+                // The f64 path of every build is the generic code, to f64 rounding.
+                let f64_term = step_term::<f64, true>(&map64, geom, &hp, &pose, kernel);
+                assert!((f64_term.value - exact.value).abs() <= 1e-9 * (1.0 + exact.value.abs()));
             }
         }
     }
@@ -1035,48 +1044,55 @@ mod tests {
         let (geom, map64, map32) = ramp_map();
         let (h, w) = (geom.height, geom.width);
         let (mut t64, mut t32) = (Vec::new(), Vec::new());
-        transpose_into(&map64, h, w, &mut t64);
-        transpose_into(&map32, h, w, &mut t32);
-        assert_eq!(t64[5 * h + 7], map64[7 * w + 5]);
-        // Every element, on this map and on one whose sides are not multiples of 16 (the fast
-        // build's vector width).
-        let odd: Vec<f32> = (0..37 * 53).map(|x| x as f32).collect();
-        let mut odd_t = Vec::new();
-        transpose_into(&odd, 37, 53, &mut odd_t);
-        for (map, (hh, ww), t) in [(&map32, (h, w), &t32), (&odd, (37, 53), &odd_t)] {
-            for i in 0..hh {
-                for j in 0..ww {
-                    assert_eq!(t[j * hh + i], map[i * ww + j]);
+        for kernel in Kernel::supported() {
+            let what = kernel.name();
+            transpose_into(&map64, h, w, &mut t64, kernel);
+            transpose_into(&map32, h, w, &mut t32, kernel);
+            assert_eq!(t64[5 * h + 7], map64[7 * w + 5]);
+            // Every element, on this map and on ones whose sides are not multiples of 8 or 16
+            // (the fast builds' vector widths), into a buffer holding stale values.
+            for (hh, ww) in [(h, w), (37, 53), (5, 3), (8, 16), (17, 9)] {
+                let odd: Vec<f32> = (0..hh * ww).map(|x| x as f32).collect();
+                let mut odd_t = vec![-1.0; 7];
+                transpose_into(&odd, hh, ww, &mut odd_t, kernel);
+                assert_eq!(odd_t.len(), hh * ww);
+                for i in 0..hh {
+                    for j in 0..ww {
+                        assert_eq!(odd_t[j * hh + i], odd[i * ww + j], "{what} {hh}x{ww}");
+                    }
                 }
             }
-        }
-        let hp = HeatmapParams::default();
-        for pose in [
-            [5.0, 0.0, 0.0, 2.0],
-            [8.0, 1.3, 0.4, 0.0],
-            [3.0, -5.5, -0.7, 4.0],
-            [14.0, 2.0, 2.9, 1.0],
-            [10.0, 0.7, 0.9, 3.0],
-            [1.0, 5.0, -3.0, 6.0],
-        ] {
-            let rows = step_term::<f64, true>(&map64, geom, &hp, &pose);
-            let best = step_term_best::<f64, true>(&map64, &t64, geom, &hp, &pose);
-            assert!(rows.value.abs() > 1e-3, "pose {pose:?} misses the map");
-            let tol = |x: f64| 1e-9 * (1.0 + x.abs());
-            assert!(
-                (rows.value - best.value).abs() <= tol(rows.value),
-                "{rows:?} vs {best:?}"
-            );
-            for (a, b) in rows.grad.iter().zip(&best.grad) {
-                assert!((a - b).abs() <= tol(*a) * 10.0, "{rows:?} vs {best:?}");
-            }
-            let fast = step_term_best::<f32, true>(&map32, &t32, geom, &hp, &pose);
-            assert!((fast.value - rows.value).abs() <= 2e-5 * (1.0 + rows.value.abs()));
-            for (a, b) in fast.grad.iter().zip(&rows.grad) {
+            let hp = HeatmapParams::default();
+            for pose in [
+                [5.0, 0.0, 0.0, 2.0],
+                [8.0, 1.3, 0.4, 0.0],
+                [3.0, -5.5, -0.7, 4.0],
+                [14.0, 2.0, 2.9, 1.0],
+                [10.0, 0.7, 0.9, 3.0],
+                [1.0, 5.0, -3.0, 6.0],
+            ] {
+                let rows = step_term::<f64, true>(&map64, geom, &hp, &pose, kernel);
+                let best = step_term_best::<f64, true>(&map64, &t64, geom, &hp, &pose, kernel);
+                assert!(rows.value.abs() > 1e-3, "pose {pose:?} misses the map");
+                let tol = |x: f64| 1e-9 * (1.0 + x.abs());
                 assert!(
-                    (a - b).abs() <= 2e-4 * (1.0 + b.abs()),
-                    "{fast:?} vs {rows:?}"
+                    (rows.value - best.value).abs() <= tol(rows.value),
+                    "{what}: {rows:?} vs {best:?}"
                 );
+                for (a, b) in rows.grad.iter().zip(&best.grad) {
+                    assert!(
+                        (a - b).abs() <= tol(*a) * 10.0,
+                        "{what}: {rows:?} vs {best:?}"
+                    );
+                }
+                let fast = step_term_best::<f32, true>(&map32, &t32, geom, &hp, &pose, kernel);
+                assert!((fast.value - rows.value).abs() <= 2e-5 * (1.0 + rows.value.abs()));
+                for (a, b) in fast.grad.iter().zip(&rows.grad) {
+                    assert!(
+                        (a - b).abs() <= 2e-4 * (1.0 + b.abs()),
+                        "{what}: {fast:?} vs {rows:?}"
+                    );
+                }
             }
         }
     }

@@ -7,6 +7,7 @@
 //! - [`weights`]: class / target / jerk weights: constant, normal-distributed, situational.
 //! - [`cost`]: the total cost over a horizon, its gradient w.r.t. the actions, and the breakdown.
 //! - [`io`]: the `tarmac cost eval` request and answer (SPEC §9).
+//! - [`kernel`]: which build of the hot loops runs (generic, AVX2, AVX-512; `TARMAC_SIMD`).
 //!
 //! This crate does not depend on the map, simulator or BEV renderer crates: the world enters as raw
 //! rasters, the ego as `(x, y, yaw, v)` in the raster's ego frame.
@@ -16,12 +17,14 @@ pub mod cost;
 pub mod ego;
 pub mod heatmap;
 pub mod io;
+pub mod kernel;
 pub mod weights;
 
 pub use bev::{Bev, BevError, BevView, channel};
 pub use cost::{CostBreakdown, CostEngine, CostError, CostParams, Target, World, wrap_angle};
 pub use ego::{Action, EgoModel, EgoModelError, KinematicBicycle, State, StepJacobian};
 pub use heatmap::{HeatmapError, HeatmapParams, Real};
+pub use kernel::{Kernel, KernelError, SIMD_ENV};
 pub use weights::{
     ConstantWeights, CostWeights, NormalWeights, Situation, SituationRule, SituationalWeights,
     WeightContext, WeightError, WeightFunction,
