@@ -252,7 +252,8 @@ impl Real for f32 {
     #[inline(always)]
     fn pow_and_ratio(self, alpha: Self) -> (Self, Self) {
         // self^(α−1) from one exp; self^α = self·self^(α−1) (one rounding more, no division).
-        let r = fast_exp_f32((alpha - 1.0) * fast_ln_f32(self));
+        // The kernel's shorter polynomials: its sums need ~1e-6, not the last ulp.
+        let r = kernel_exp_f32((alpha - 1.0) * kernel_ln_f32(self));
         (self * r, r)
     }
     #[inline(always)]
@@ -317,6 +318,45 @@ pub fn fast_exp_f32(y: f32) -> f32 {
     let p = q * (r * r) + r + 1.0;
     let scale = f32::from_bits(((ni + 127) as u32) << 23);
     p * scale
+}
+
+/// `ln x` for normal positive `f32` with the shorter polynomial the generic kernel's power uses
+/// ([`fast_ln_f32`]'s reduction, then `u − u²/2 + u³·P(u)` with `P` a least-squares fit of
+/// degree 4): absolute error < 1e-6, in about two thirds of the operations.
+#[inline(always)]
+fn kernel_ln_f32(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let e = ((bits >> 23) & 0xff) as i32 - 127;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    let big = m > std::f32::consts::SQRT_2;
+    let m = if big { m * 0.5 } else { m };
+    let e = (e + big as i32) as f32;
+    let u = m - 1.0;
+    let u2 = u * u;
+    let p = 0.111_671_05 * u - 0.182_494_45;
+    let p = p * u + 0.205_381_26;
+    let p = p * u - 0.249_557_8;
+    let p = p * u + 0.333_162_2;
+    let y = u * u2 * p + e * -2.121_944_4e-4 - 0.5 * u2;
+    u + y + e * 0.693_359_4
+}
+
+/// `exp y` for `f32` in `[-87, 88]` (clamped) with the shorter polynomial the generic kernel's
+/// power uses ([`fast_exp_f32`]'s reduction, then a least-squares fit of degree 5): relative
+/// error < 5e-7.
+#[inline(always)]
+fn kernel_exp_f32(y: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5·2^23
+    let y = y.clamp(-87.0, 88.0);
+    let t = y * std::f32::consts::LOG2_E + MAGIC;
+    let n = t - MAGIC;
+    let ni = (t.to_bits() as i32) - (MAGIC.to_bits() as i32);
+    let r = (y - n * 0.693_359_4) - n * -2.121_944_4e-4;
+    let q = 8.366_396e-3 * r + 4.187_948_3e-2;
+    let q = q * r + 0.166_665_4;
+    let q = q * r + 0.499_992_9;
+    let p = q * (r * r) + r + 1.0;
+    p * f32::from_bits(((ni + 127) as u32) << 23)
 }
 
 /// The heatmap dot a weighted map, and its gradient w.r.t. the pose, for one predicted step.
@@ -534,9 +574,15 @@ impl Iterator for SupportRows {
     }
 }
 
-/// Pixels per block of the kernel: each block is computed element-wise into stack arrays (a loop the
-/// compiler vectorises), accumulated lane-wise and flushed to `f64` every `FLUSH_ROWS` rows.
+/// Lanes of the generic kernel's partial sums: the per-pixel terms are added `BLOCK` pixels at a
+/// time into one lane each, and flushed to `f64` every `FLUSH_ROWS` rows.
 const BLOCK: usize = 16;
+
+/// Pixels of a row the generic kernel computes per pass (a multiple of [`BLOCK`]).
+const PIECE: usize = 64;
+
+/// The seven per-pixel terms of up to [`PIECE`] pixels, in the order of [`Block`]'s sums.
+type Terms<R> = [[R; PIECE]; 7];
 
 /// Per-lane partial sums of the kernel (structure of arrays, one lane per block position), flushed
 /// to `f64` every few rows.
@@ -587,20 +633,33 @@ struct K<R> {
     half_l: R,
 }
 
-/// Adds one block into the lane sums: pixel `l` has weighted-map value `m[l]` and offsets
-/// `al0 − l·k_long`, `at0 − l·k_lat`. Element-wise and branch-free (selects only), so it vectorises.
+/// The seven per-pixel terms (cost, then the six gradient sums in [`Block`]'s order) of the
+/// first `n` pixels of a piece: pixel `d` has weighted-map value `m[d]` and offsets
+/// `al0 − idx[d]·k_long`, `at0 − idx[d]·k_lat`. A map over the pixels, element-wise and
+/// branch-free (selects only), so that the compiler vectorises it for whatever the target has
+/// (SSE2, NEON, AVX2); the sums are taken afterwards in lanes ([`add_terms`]). (Written as one
+/// loop over a fixed-size block, the same code was unrolled and left scalar.)
 #[inline(always)]
-fn block<R: Real, const GRAD: bool>(
-    out: &mut Block<R>,
-    m: &[R; BLOCK],
-    idx: &[R; BLOCK],
-    al0: R,
-    at0: R,
+fn pixel_terms<R: Real, const GRAD: bool>(
+    out: &mut Terms<R>,
+    m: &[R; PIECE],
+    idx: &[R; PIECE],
+    n: usize,
+    (al0, at0): (R, R),
     k: &K<R>,
 ) {
-    for l in 0..BLOCK {
-        let al = al0 - idx[l] * k.k_long;
-        let at = at0 - idx[l] * k.k_lat;
+    let [
+        cost,
+        ql_sl_out,
+        ql_dm_out,
+        qg_sg_out,
+        qg_dm_out,
+        qg_sg_at_out,
+        ql_sl_al_out,
+    ] = out;
+    for d in 0..n.min(PIECE) {
+        let al = al0 - idx[d] * k.k_long;
+        let at = at0 - idx[d] * k.k_lat;
         let abs_l = al.abs();
         let abs_t = at.abs();
         let lv = (k.d_lat - abs_t) * k.inv_lat;
@@ -614,21 +673,42 @@ fn block<R: Real, const GRAD: bool>(
         let ps = if valid { p } else { R::ONE };
         let (h, ratio) = ps.pow_and_ratio(k.alpha);
         let h = if valid { h } else { R::ZERO };
-        out.cost[l] += m[l] * h;
+        cost[d] = m[d] * h;
         if GRAD {
             let ratio = if valid { ratio } else { R::ZERO };
-            let q = k.alpha * ratio * m[l];
+            let q = k.alpha * ratio * m[d];
             let ql = q * gv;
             let qg = if g_sat { R::ZERO } else { q * lv };
-            let sl = sign(at);
-            let sg = sign(al);
-            out.ql_sl[l] += ql * sl;
-            out.ql_dm[l] += ql * (abs_t - k.half_w);
-            out.qg_sg[l] += qg * sg;
-            out.qg_dm[l] += qg * (abs_l - k.half_l);
-            out.qg_sg_at[l] += qg * sg * at;
-            out.ql_sl_al[l] += ql * sl * al;
+            let ql_sl = ql * sign(at);
+            let qg_sg = qg * sign(al);
+            ql_sl_out[d] = ql_sl;
+            ql_dm_out[d] = ql * (abs_t - k.half_w);
+            qg_sg_out[d] = qg_sg;
+            qg_dm_out[d] = qg * (abs_l - k.half_l);
+            qg_sg_at_out[d] = qg_sg * at;
+            ql_sl_al_out[d] = ql_sl * al;
         }
+    }
+}
+
+/// Adds the first `n` (a multiple of [`BLOCK`]) per-pixel terms of `terms` into the lane sums.
+#[inline(always)]
+fn add_terms<R: Real, const GRAD: bool>(sums: &mut Block<R>, terms: &Terms<R>, n: usize) {
+    let add = |lanes: &mut [R; BLOCK], terms: &[R; PIECE]| {
+        for chunk in terms[..n].chunks_exact(BLOCK) {
+            for (a, &t) in lanes.iter_mut().zip(chunk) {
+                *a += t;
+            }
+        }
+    };
+    add(&mut sums.cost, &terms[0]);
+    if GRAD {
+        add(&mut sums.ql_sl, &terms[1]);
+        add(&mut sums.ql_dm, &terms[2]);
+        add(&mut sums.qg_sg, &terms[3]);
+        add(&mut sums.qg_dm, &terms[4]);
+        add(&mut sums.qg_sg_at, &terms[5]);
+        add(&mut sums.ql_sl_al, &terms[6]);
     }
 }
 
@@ -704,10 +784,12 @@ fn kernel_body<R: Real, const GRAD: bool>(
     let w = geom.width;
     let mut blk = Block::<R>::new();
     let mut rows = 0usize;
-    let mut idx = [R::ZERO; BLOCK];
-    for (l, x) in idx.iter_mut().enumerate() {
-        *x = R::from_f64(l as f64);
+    let mut idx = [R::ZERO; PIECE];
+    for (d, x) in idx.iter_mut().enumerate() {
+        *x = R::from_f64(d as f64);
     }
+    let mut m = [R::ZERO; PIECE];
+    let mut terms: Terms<R> = [[R::ZERO; PIECE]; 7];
     for span in SupportRows::new(geom.height, w, geom.res, pose, &setup) {
         let RowSpan {
             i,
@@ -717,41 +799,19 @@ fn kernel_body<R: Real, const GRAD: bool>(
             a_lat,
         } = span;
         let row = &map[i * w + j0..i * w + j1];
-        // Offsets relative to the first pixel of the span, so that R = f32 keeps precision.
-        let al0 = R::from_f64(a_long);
-        let at0 = R::from_f64(a_lat);
-        let mut chunks = row.chunks_exact(BLOCK);
-        let mut off = R::ZERO;
-        let step = R::from_f64(BLOCK as f64);
-        for chunk in &mut chunks {
-            let m: &[R; BLOCK] = chunk
-                .try_into()
-                .expect("chunks_exact yields BLOCK elements");
-            block::<R, GRAD>(
-                &mut blk,
-                m,
-                &idx,
-                al0 - off * k.k_long,
-                at0 - off * k.k_lat,
-                &k,
+        for (p, piece) in row.chunks(PIECE).enumerate() {
+            // Offsets relative to the piece's first pixel, so that R = f32 keeps precision; the
+            // last block padded with zero map values, whose terms are exactly 0.
+            let start = (p * PIECE) as f64;
+            let offsets = (
+                R::from_f64(a_long - start * setup.sin * geom.res),
+                R::from_f64(a_lat - start * setup.cos * geom.res),
             );
-            off += step;
-        }
-        let rest = chunks.remainder();
-        if !rest.is_empty() {
-            // Pad the last block with zero map values: their contributions are exactly 0.
-            let mut m = [R::ZERO; BLOCK];
-            for (d, &v) in m.iter_mut().zip(rest) {
-                *d = v;
-            }
-            block::<R, GRAD>(
-                &mut blk,
-                &m,
-                &idx,
-                al0 - off * k.k_long,
-                at0 - off * k.k_lat,
-                &k,
-            );
+            let n = piece.len().div_ceil(BLOCK) * BLOCK;
+            m[..piece.len()].copy_from_slice(piece);
+            m[piece.len()..n].fill(R::ZERO);
+            pixel_terms::<R, GRAD>(&mut terms, &m, &idx, n, offsets, &k);
+            add_terms::<R, GRAD>(&mut blk, &terms, n);
         }
         rows += 1;
         if rows.is_multiple_of(FLUSH_ROWS) {
