@@ -61,6 +61,11 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(code);
         }
     };
+    // A `TARMAC_SIMD` the CPU cannot run is an error before any work starts.
+    if let Err(err) = tarmac_cost::Kernel::from_env() {
+        eprintln!("error: {err}");
+        return std::process::ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Map(c) => cmd::map::run(c),
         Command::Drive(a) => cmd::drive::run(a),

@@ -560,6 +560,7 @@ fn jerk(actions: &[Action], w: &CostWeights, grad: Option<&mut [Action]>) -> f64
 /// every channel into a vector of pixels before storing it (`f32` maps); the others run the
 /// generic code, compiled for AVX2 where that is chosen.
 fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R], kernel: Kernel) {
+    #[cfg(target_arch = "x86_64")]
     let f32_map = R::as_f32_slice(map).is_some();
     match kernel {
         #[cfg(target_arch = "x86_64")]

@@ -1,8 +1,9 @@
 //! `tarmac bench <what>`: the hot-path benchmarks, one JSON object per result (SPEC §9).
 //!
 //! Each area's measurements live in its own `bench_<area>` module; this one only dispatches and
-//! prints. Results are `{"bench": NAME, "value": NUMBER, "unit": UNIT, ...}`, one per line with
-//! `--json`, a readable table otherwise.
+//! prints. Results are `{"bench": NAME, "value": NUMBER, "unit": UNIT, "cpu": MODEL, "kernel":
+//! KERNEL, ...}` (the CPU's model name and the cost kernel that ran, see `TARMAC_SIMD`), one per
+//! line with `--json`, a readable table otherwise.
 
 use anyhow::Result;
 use clap::{Args, ValueEnum};
@@ -45,6 +46,18 @@ pub fn run(args: BenchArgs) -> Result<()> {
         BenchTarget::Mpc => only(super::bench_cost::run()?, &["mpc.", "gradcem."]),
         BenchTarget::Train => super::bench_train::run()?,
     };
+    // Every record names the machine and the cost kernel that produced it.
+    let (cpu, kernel) = (cpu_model(), tarmac_cost::Kernel::from_env()?);
+    let records: Vec<Value> = records
+        .into_iter()
+        .map(|mut r| {
+            if let Some(fields) = r.as_object_mut() {
+                fields.insert("cpu".into(), cpu.clone().into());
+                fields.insert("kernel".into(), kernel.name().into());
+            }
+            r
+        })
+        .collect();
     for record in &records {
         if args.json {
             println!("{record}");
@@ -56,6 +69,19 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The CPU's model name (`/proc/cpuinfo`'s `model name` on Linux), or the architecture where
+/// none can be read.
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            info.lines()
+                .find_map(|l| l.strip_prefix("model name")?.split_once(':'))
+                .map(|(_, name)| name.trim().to_string())
+        })
+        .unwrap_or_else(|| format!("unknown {}", std::env::consts::ARCH))
 }
 
 /// Keeps the records whose name starts with one of `prefixes`.

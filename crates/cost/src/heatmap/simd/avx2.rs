@@ -20,7 +20,7 @@
 //! Rows are walked as full vectors plus one masked tail: `step_term_best` picks the layout whose
 //! rows run along the support's long axis, so a tail is a small share of a row.
 
-use super::super::{HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows};
+use super::super::{Edge, HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows};
 use super::OVERLAP_GROUP;
 use std::arch::x86_64::*;
 
@@ -360,6 +360,97 @@ fn piece_sums<const GRAD: bool>(
     (al_v, at_v)
 }
 
+/// A placeholder span (never read: [`next_spans`] says how many are filled).
+const EMPTY_SPAN: RowSpan = RowSpan {
+    i: 0,
+    j0: 0,
+    j1: 0,
+    a_long: 0.0,
+    a_lat: 0.0,
+};
+
+/// The next spans of `rows`, four rows at a time in `f64` vectors: [`SupportRows`]'s formulas
+/// (the same operations in the same order, so the same spans), written to the front of `out`
+/// with their count, 0 when the rows are done. Row by row, the scalar set-up was about half of
+/// an oblique pose's time.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+fn next_spans(rows: &mut SupportRows, out: &mut [RowSpan; 4]) -> usize {
+    loop {
+        if rows.i >= rows.i_end {
+            return 0;
+        }
+        let set = _mm256_set1_pd;
+        let fi = _mm256_add_pd(set(rows.fi), _mm256_setr_pd(0.0, 1.0, 2.0, 3.0));
+        let dx = _mm256_sub_pd(set(rows.c0), _mm256_mul_pd(fi, set(rows.res)));
+        let a_long0 = _mm256_add_pd(_mm256_mul_pd(set(rows.cos), dx), set(rows.sin_left));
+        let a_lat0 = _mm256_add_pd(_mm256_mul_pd(set(-rows.sin), dx), set(rows.cos_left));
+        let (l0, l1, l_ok) = edge_bounds(&rows.long, a_long0);
+        let (t0, t1, t_ok) = edge_bounds(&rows.lat, a_lat0);
+        let last = set(rows.last);
+        let lo = _mm256_max_pd(_mm256_max_pd(l0, t0), _mm256_setzero_pd());
+        let hi = _mm256_min_pd(_mm256_min_pd(l1, t1), last);
+        let in_rows = _mm256_cmp_pd::<_CMP_LT_OQ>(fi, set(rows.i_end as f64));
+        let valid = _mm256_and_pd(
+            _mm256_and_pd(l_ok, t_ok),
+            _mm256_and_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(lo, hi), in_rows),
+        );
+        let mask = _mm256_movemask_pd(valid);
+        // Truncation is the floor here (lo ≥ 0, and hi + 1 clamped to the row, ≥ 0).
+        let j0 = _mm256_cvttpd_epi32(lo);
+        let j_hi = _mm256_cvttpd_epi32(_mm256_min_pd(_mm256_add_pd(hi, set(1.0)), last));
+        let d = _mm256_cvtepi32_pd(j0);
+        let a_long = _mm256_sub_pd(a_long0, _mm256_mul_pd(d, set(rows.k_long)));
+        let a_lat = _mm256_sub_pd(a_lat0, _mm256_mul_pd(d, set(rows.k_lat)));
+        let (mut j0s, mut j_his) = ([0i32; 4], [0i32; 4]);
+        let (mut longs, mut lats) = ([0f64; 4], [0f64; 4]);
+        // SAFETY: each array holds exactly the four lanes stored; the stores are unaligned.
+        unsafe {
+            _mm_storeu_si128(j0s.as_mut_ptr().cast(), j0);
+            _mm_storeu_si128(j_his.as_mut_ptr().cast(), j_hi);
+            _mm256_storeu_pd(longs.as_mut_ptr(), a_long);
+            _mm256_storeu_pd(lats.as_mut_ptr(), a_lat);
+        }
+        let first = rows.i;
+        let rows_here = (rows.i_end - first).min(4);
+        rows.i += rows_here;
+        rows.fi += rows_here as f64;
+        let mut count = 0;
+        for lane in 0..4 {
+            if mask & (1 << lane) != 0 {
+                out[count] = RowSpan {
+                    i: first + lane,
+                    j0: j0s[lane] as usize,
+                    j1: j_his[lane] as usize + 1,
+                    a_long: longs[lane],
+                    a_lat: lats[lane],
+                };
+                count += 1;
+            }
+        }
+        if count > 0 {
+            return count;
+        }
+    }
+}
+
+/// [`Edge::bounds`] for four rows: `(lo, hi, inside)`, `inside` the lanes with any column in the
+/// constraint.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+fn edge_bounds(edge: &Edge, f0: __m256d) -> (__m256d, __m256d, __m256d) {
+    if edge.inv_k == 0.0 {
+        let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), f0);
+        let inside = _mm256_cmp_pd::<_CMP_LT_OQ>(abs, _mm256_set1_pd(edge.d));
+        let inf = _mm256_set1_pd(f64::INFINITY);
+        return (_mm256_sub_pd(_mm256_setzero_pd(), inf), inf, inside);
+    }
+    let mid = _mm256_mul_pd(f0, _mm256_set1_pd(edge.inv_k));
+    let half = _mm256_set1_pd(edge.half);
+    let all = _mm256_castsi256_pd(_mm256_set1_epi32(-1));
+    (_mm256_sub_pd(mid, half), _mm256_add_pd(mid, half), all)
+}
+
 /// The raw sums of the kernel over one pose's support (the caller turns them into a `StepTerm`):
 /// each row span in whole vectors, its remainder in one masked vector.
 #[target_feature(enable = "avx2,fma")]
@@ -378,49 +469,52 @@ pub(in super::super) fn sums<const GRAD: bool>(
     // `(ql, qg)` of up to CHUNK vectors of a row, between its two passes.
     let mut kept = [(_mm256_setzero_ps(), _mm256_setzero_ps()); CHUNK];
     let mut rows = SupportRows::new(geom.height, w, geom.res, pose, setup);
-    let mut upcoming = rows.next();
-    while let Some(span) = upcoming {
-        // The next span's set-up is independent of this row's pixels: started first, it
-        // overlaps them instead of waiting behind the inner loop's exit.
-        upcoming = rows.next();
-        let RowSpan {
-            i,
-            j0,
-            j1,
-            a_long,
-            a_lat,
-        } = span;
-        let row = &map[i * w + j0..i * w + j1];
-        // The offsets step by 8 pixels from vector to vector (one rounding per step; a row is
-        // at most a few dozen vectors).
-        let mut al = _mm256_fnmadd_ps(lane_index(), k.k_long, _mm256_set1_ps(a_long as f32));
-        let mut at = _mm256_fnmadd_ps(lane_index(), k.k_lat, _mm256_set1_ps(a_lat as f32));
-        // The row's whole vectors in pieces of up to CHUNK, each in two passes: the value part
-        // (the power and `cost`), keeping `(ql, qg)` per vector, then the six gradient sums
-        // over them. Split, each loop keeps its sums in AVX2's sixteen registers; fused, the
-        // sums were spilled and every vector waited on their store-to-load round trips.
-        let mut pieces = row.chunks_exact(LANES * CHUNK);
-        for piece in &mut pieces {
-            (al, at) = piece_sums::<GRAD>(&mut acc, &mut kept, piece, al, at, &k);
+    let mut batch = [EMPTY_SPAN; 4];
+    loop {
+        let count = next_spans(&mut rows, &mut batch);
+        if count == 0 {
+            break;
         }
-        let piece = pieces.remainder();
-        let whole = piece.len() / LANES * LANES;
-        (al, at) = piece_sums::<GRAD>(&mut acc, &mut kept, &piece[..whole], al, at, &k);
-        let tail = &piece[whole..];
-        if !tail.is_empty() {
-            // SAFETY: only the first `tail.len()` lanes are enabled, and `tail` holds that many
-            // f32s; masked-off lanes are neither read nor able to fault. They load as 0, so
-            // their contributions are exactly 0.
-            let m = unsafe { _mm256_maskload_ps(tail.as_ptr(), first_lanes(tail.len())) };
-            let (ql, qg) = value_block(&mut acc.cost, m, al, at, &k);
-            if GRAD {
-                grad_block(&mut acc, ql, qg, al, at, &k);
+        for &span in &batch[..count] {
+            let RowSpan {
+                i,
+                j0,
+                j1,
+                a_long,
+                a_lat,
+            } = span;
+            let row = &map[i * w + j0..i * w + j1];
+            // The offsets step by 8 pixels from vector to vector (one rounding per step; a row is
+            // at most a few dozen vectors).
+            let mut al = _mm256_fnmadd_ps(lane_index(), k.k_long, _mm256_set1_ps(a_long as f32));
+            let mut at = _mm256_fnmadd_ps(lane_index(), k.k_lat, _mm256_set1_ps(a_lat as f32));
+            // The row's whole vectors in pieces of up to CHUNK, each in two passes: the value part
+            // (the power and `cost`), keeping `(ql, qg)` per vector, then the six gradient sums
+            // over them. Split, each loop keeps its sums in AVX2's sixteen registers; fused, the
+            // sums were spilled and every vector waited on their store-to-load round trips.
+            let mut pieces = row.chunks_exact(LANES * CHUNK);
+            for piece in &mut pieces {
+                (al, at) = piece_sums::<GRAD>(&mut acc, &mut kept, piece, al, at, &k);
             }
-        }
-        pending += row.len().div_ceil(LANES);
-        if pending >= FLUSH_VECTORS {
-            acc.flush_into::<GRAD>(&mut wide);
-            pending = 0;
+            let piece = pieces.remainder();
+            let whole = piece.len() / LANES * LANES;
+            (al, at) = piece_sums::<GRAD>(&mut acc, &mut kept, &piece[..whole], al, at, &k);
+            let tail = &piece[whole..];
+            if !tail.is_empty() {
+                // SAFETY: only the first `tail.len()` lanes are enabled, and `tail` holds that many
+                // f32s; masked-off lanes are neither read nor able to fault. They load as 0, so
+                // their contributions are exactly 0.
+                let m = unsafe { _mm256_maskload_ps(tail.as_ptr(), first_lanes(tail.len())) };
+                let (ql, qg) = value_block(&mut acc.cost, m, al, at, &k);
+                if GRAD {
+                    grad_block(&mut acc, ql, qg, al, at, &k);
+                }
+            }
+            pending += row.len().div_ceil(LANES);
+            if pending >= FLUSH_VECTORS {
+                acc.flush_into::<GRAD>(&mut wide);
+                pending = 0;
+            }
         }
     }
     acc.flush_into::<GRAD>(&mut wide);
@@ -686,6 +780,43 @@ fn hsum_pd(v: __m256d) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The four-row span set-up gives exactly the scalar iterator's spans, on rasters of several
+    /// shapes, at yaws on and off the axes (where one edge does not vary along a row) and poses
+    /// in and outside the raster.
+    #[test]
+    fn batched_spans_match_the_iterator() {
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            return;
+        }
+        let hp = HeatmapParams::default();
+        let mut checked = 0;
+        for (h, w, res) in [(192, 192, 0.2), (37, 53, 0.25), (5, 3, 1.0)] {
+            for yaw in [0.0, 0.4, -1.2, std::f64::consts::FRAC_PI_2, 2.9, -3.0] {
+                for (x, y, v) in [(4.0, 0.5, 6.0), (-3.0, 7.0, 0.0), (40.0, 0.0, 2.0)] {
+                    let pose = [x, y, yaw, v];
+                    let setup = PoseSetup::new(&hp, yaw, v);
+                    let want: Vec<_> = SupportRows::new(h, w, res, &pose, &setup).collect();
+                    let mut rows = SupportRows::new(h, w, res, &pose, &setup);
+                    let (mut got, mut batch) = (Vec::new(), [EMPTY_SPAN; 4]);
+                    // SAFETY: the CPU has AVX2 and FMA (checked above).
+                    while let n @ 1.. = unsafe { next_spans(&mut rows, &mut batch) } {
+                        got.extend_from_slice(&batch[..n]);
+                    }
+                    assert_eq!(got.len(), want.len(), "pose {pose:?} on {h} x {w}");
+                    for (a, b) in got.iter().zip(&want) {
+                        assert_eq!((a.i, a.j0, a.j1), (b.i, b.j0, b.j1), "pose {pose:?}");
+                        assert_eq!(a.a_long.to_bits(), b.a_long.to_bits(), "pose {pose:?}");
+                        assert_eq!(a.a_lat.to_bits(), b.a_lat.to_bits(), "pose {pose:?}");
+                    }
+                    checked += want.len();
+                }
+            }
+        }
+        assert!(checked > 500, "only {checked} spans compared");
+    }
 
     /// `α·p^(α−1)` from the tables (with the below-range scaling) matches `f64` (at the `f32` `α`)
     /// to a few `f32` ulps over the whole range of `p`, for exponents below, at and above 1 and
