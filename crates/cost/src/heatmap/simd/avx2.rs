@@ -786,9 +786,7 @@ mod tests {
     /// in and outside the raster.
     #[test]
     fn batched_spans_match_the_iterator() {
-        if !(std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("fma"))
-        {
+        if !crate::kernel::Kernel::Avx2.is_supported() {
             return;
         }
         let hp = HeatmapParams::default();
@@ -823,9 +821,7 @@ mod tests {
     /// supports whose `L` peaks below and above 2.
     #[test]
     fn table_power_matches_f64() {
-        if !(std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("fma"))
-        {
+        if !crate::kernel::Kernel::Avx2.is_supported() {
             return;
         }
         for (alpha, b_lat) in [(1.1, 1.0), (1.3, 0.2), (0.6, 3.0), (2.5, 1.0), (0.5, 1.0)] {

@@ -551,7 +551,7 @@ mod tests {
     /// `L` peaks below and above 2.
     #[test]
     fn table_power_matches_f64() {
-        if !std::arch::is_x86_feature_detected!("avx512f") {
+        if !crate::kernel::Kernel::Avx512.is_supported() {
             return;
         }
         for (alpha, b_lat) in [(1.1, 1.0), (1.3, 0.2), (0.6, 3.0), (2.5, 1.0)] {
