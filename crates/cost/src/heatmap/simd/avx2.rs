@@ -5,8 +5,8 @@
 //! - `p^(α−1)` by tables instead of `exp((α−1)·ln p)`: `p = 2^e·m`, `m ∈ [1, 2)`, and
 //!   `p^(α−1) = T1[e]·T2[k]·(1 + ε)^(α−1)` where `k` is the top three bits of `m`'s mantissa,
 //!   `ε = m/x_k − 1` for the midpoint `x_k` of that eighth of `[1, 2)` (`|ε| ≤ 1/17`), and the
-//!   last factor is its Taylor polynomial of degree 4 (error below 2e-7 for `α ∈ [0.5, 3]`),
-//!   evaluated by Estrin's scheme.
+//!   last factor is its Taylor polynomial of degree 4 economised to degree 3 (error below 1e-6
+//!   for `α ∈ [0.5, 3]`), evaluated by Estrin's scheme.
 //!   `T1` covers the 16 exponents below `L`'s maximum in two registers (two `vpermps` and a
 //!   blend on the exponent's fourth bit), `T2` and `1/x_k` one register each. Lanes below the
 //!   exponent range (`p < 2^-14` at the thesis's margins: pixels within ~1e-4 m of the
@@ -33,6 +33,10 @@ const LANES: usize = 8;
 /// Vectors accumulated in `f32` lanes before they are added to the `f64` sums (bounds the
 /// rounding error of long sums: at most 64 products per lane, a relative 4e-6).
 const FLUSH_VECTORS: usize = 64;
+
+/// The half-width of the interval `ε` lies in (`|ε| ≤ 1/17`, with margin), for the polynomial's
+/// economisation.
+const ECON_H: f64 = 1.0 / 16.0;
 
 /// Vectors of a row per piece of [`sums`]' two passes.
 const CHUNK: usize = 32;
@@ -110,11 +114,12 @@ struct K {
     /// `x_k^(α−1)` and `1/x_k`, `x_k = 1 + (k + ½)/8`.
     t2: V,
     t3: V,
-    /// Taylor coefficients of `(1 + ε)^(α−1)`: `C(β, n)` for `n = 1 … 4`, `β = α − 1`.
+    /// Coefficients of `(1 + ε)^(α−1) ≈ c0 + c1·ε + c2·ε² + c3·ε³`: the Taylor series to `ε⁴`
+    /// (`C(β, n)`, `β = α − 1`), its last term economised.
+    c0: V,
     c1: V,
     c2: V,
     c3: V,
-    c4: V,
     /// The smallest `p` the tables cover.
     p_lo: V,
     /// `2^(−16·(α−1))`: the power's factor for `p` scaled up by `2^16`.
@@ -169,10 +174,12 @@ impl K {
             t1_hi: t1(_mm256_add_epi32(slots, _mm256_set1_epi32(8))),
             t2: exp(_mm256_mul_ps(_mm256_set1_ps(beta), ln(x))),
             t3: _mm256_div_ps(_mm256_set1_ps(1.0), x),
+            // The degree-4 Taylor polynomial economised to degree 3 on |ε| ≤ H (Chebyshev:
+            // ε⁴ ≈ H²·ε² − H⁴/8 there): the ε⁴ term's error falls eightfold.
+            c0: set(1.0 - binomial(4) * ECON_H.powi(4) / 8.0),
             c1: set(binomial(1)),
-            c2: set(binomial(2)),
+            c2: set(binomial(2) + binomial(4) * ECON_H * ECON_H),
             c3: set(binomial(3)),
-            c4: set(binomial(4)),
             p_lo: _mm256_set1_ps(f32::from_bits(((e_lo + 127) as u32) << 23)),
             down: _mm256_set1_ps((-16.0 * b).exp2() as f32),
         }
@@ -204,8 +211,8 @@ fn pow_table(p: V, m: V, k: &K) -> V {
     );
     let eps = _mm256_fmsub_ps(mant, t3, one);
     let eps2 = _mm256_mul_ps(eps, eps);
-    let low = _mm256_fmadd_ps(k.c1, eps, one);
-    let high = _mm256_fmadd_ps(k.c4, eps2, _mm256_fmadd_ps(k.c3, eps, k.c2));
+    let low = _mm256_fmadd_ps(k.c1, eps, k.c0);
+    let high = _mm256_fmadd_ps(k.c3, eps, k.c2);
     let poly = _mm256_fmadd_ps(high, eps2, low);
     _mm256_mul_ps(poly, _mm256_mul_ps(t1, t2m))
 }
