@@ -378,8 +378,8 @@ const EMPTY_SPAN: RowSpan = RowSpan {
 
 /// The next spans of `rows`, four rows at a time in `f64` vectors: [`SupportRows`]'s formulas
 /// (the same operations in the same order, so the same spans), written to the front of `out`
-/// with their count, 0 when the rows are done. Row by row, the scalar set-up was about half of
-/// an oblique pose's time.
+/// with their count, 0 when the rows are done. (The scalar set-up's chain of
+/// dependent `f64` operations, row after row, was a large share of short-row poses.)
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 fn next_spans(rows: &mut SupportRows, out: &mut [RowSpan; 4]) -> usize {
