@@ -18,7 +18,7 @@ pub enum Kernel {
     Generic,
     /// x86-64 with AVX2 and FMA: hand-written 8-lane intrinsics.
     Avx2,
-    /// x86-64 with AVX-512 F, BW and VL: hand-written 16-lane intrinsics.
+    /// x86-64 with AVX-512 F, BW and VL (and AVX2 + FMA): hand-written 16-lane intrinsics.
     Avx512,
 }
 
@@ -60,7 +60,8 @@ impl Kernel {
         match self {
             Kernel::Generic => &[],
             Kernel::Avx2 => &["avx2", "fma"],
-            Kernel::Avx512 => &["avx512f", "avx512bw", "avx512vl"],
+            // The AVX-512 build also runs AVX2 code (the `f64` paths), so it needs those too.
+            Kernel::Avx512 => &["avx2", "fma", "avx512f", "avx512bw", "avx512vl"],
         }
     }
 
