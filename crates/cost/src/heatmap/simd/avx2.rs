@@ -44,32 +44,13 @@ const CHUNK: usize = 32;
 /// Rows summed in `f32` lanes by [`overlaps`] before they are added to the `f64` sums.
 const OVERLAP_FLUSH_ROWS: usize = 8;
 
-/// The seven lane sums of [`Sums`], in registers (`cost` carries the factor `α`).
-#[derive(Clone, Copy)]
-struct Acc {
-    cost: V,
-    ql_sl: V,
-    ql_dm: V,
-    qg_sg: V,
-    qg_dm: V,
-    qg_sg_at: V,
-    ql_sl_al: V,
-}
+type Acc = super::Acc<V>;
 
 impl Acc {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     fn zero() -> Self {
-        let z = _mm256_setzero_ps();
-        Self {
-            cost: z,
-            ql_sl: z,
-            ql_dm: z,
-            qg_sg: z,
-            qg_dm: z,
-            qg_sg_at: z,
-            ql_sl_al: z,
-        }
+        Self::filled(_mm256_setzero_ps())
     }
 
     /// Adds the lanes into `wide` (each half of the `f32` lanes into `f64` lanes) and zeroes
@@ -82,14 +63,8 @@ impl Acc {
             let hi = _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(v));
             *w = _mm256_add_pd(*w, _mm256_add_pd(lo, hi));
         };
-        add(&mut wide[0], self.cost);
-        if GRAD {
-            add(&mut wide[1], self.ql_sl);
-            add(&mut wide[2], self.ql_dm);
-            add(&mut wide[3], self.qg_sg);
-            add(&mut wide[4], self.qg_dm);
-            add(&mut wide[5], self.qg_sg_at);
-            add(&mut wide[6], self.ql_sl_al);
+        for (w, v) in wide.iter_mut().zip(self.lanes()).take(Self::used::<GRAD>()) {
+            add(w, v);
         }
         *self = Self::zero();
     }

@@ -33,32 +33,13 @@ const XOR_AND: i32 = 0x78;
 /// `vpternlogd` truth table of `(a & b) | c` (a mantissa with `b` its mask and `c` the bits of 1.0).
 const AND_OR: i32 = 0xEA;
 
-/// The seven lane sums of [`Sums`], in registers (`cost` carries the factor `α`).
-#[derive(Clone, Copy)]
-struct Acc {
-    cost: V,
-    ql_sl: V,
-    ql_dm: V,
-    qg_sg: V,
-    qg_dm: V,
-    qg_sg_at: V,
-    ql_sl_al: V,
-}
+type Acc = super::Acc<V>;
 
 impl Acc {
     #[inline]
     #[target_feature(enable = "avx512f")]
     fn zero() -> Self {
-        let z = _mm512_setzero_ps();
-        Self {
-            cost: z,
-            ql_sl: z,
-            ql_dm: z,
-            qg_sg: z,
-            qg_dm: z,
-            qg_sg_at: z,
-            ql_sl_al: z,
-        }
+        Self::filled(_mm512_setzero_ps())
     }
 
     /// Adds the lanes into `wide` (pairs of `f32` lanes into `f64` lanes) and zeroes them.
@@ -72,14 +53,8 @@ impl Acc {
             )));
             *w = _mm512_add_pd(*w, _mm512_add_pd(lo, hi));
         };
-        add(&mut wide[0], self.cost);
-        if GRAD {
-            add(&mut wide[1], self.ql_sl);
-            add(&mut wide[2], self.ql_dm);
-            add(&mut wide[3], self.qg_sg);
-            add(&mut wide[4], self.qg_dm);
-            add(&mut wide[5], self.qg_sg_at);
-            add(&mut wide[6], self.ql_sl_al);
+        for (w, v) in wide.iter_mut().zip(self.lanes()).take(Self::used::<GRAD>()) {
+            add(w, v);
         }
         *self = Self::zero();
     }
