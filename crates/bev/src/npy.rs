@@ -58,9 +58,11 @@ impl BevFrame {
     /// values that are all 0 or 1 (what [`BevFrame::write_npy`] writes, or NumPy's
     /// `np.save(path, bev.astype(np.uint8))`).
     pub fn read_npy(path: &Path) -> Result<BevFrame> {
-        let bytes = std::fs::read(path).map_err(|error| BevError::Io {
-            path: path.to_path_buf(),
-            error,
+        let bytes = tarmac_fs::read_limited(path, tarmac_fs::MAX_INPUT_BYTES).map_err(|error| {
+            BevError::Io {
+                path: path.to_path_buf(),
+                error,
+            }
         })?;
         BevFrame::from_npy_bytes(&bytes).map_err(|reason| BevError::Npy {
             path: path.to_path_buf(),

@@ -159,7 +159,7 @@ impl Scene {
 
     /// Reads a scene file.
     pub fn from_file(path: &Path) -> Result<Scene> {
-        let text = std::fs::read_to_string(path).map_err(|error| BevError::Io {
+        let text = tarmac_fs::read_text(path).map_err(|error| BevError::Io {
             path: path.to_path_buf(),
             error,
         })?;

@@ -6,9 +6,9 @@
 //! dithering, no colour shift; richer images fall back to the `gif` crate's NeuQuant quantiser.
 //! Files are written atomically: the GIF goes to a temporary file renamed on [`GifWriter::finish`].
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+
+use tarmac_fs::AtomicFile;
 
 use ::image::RgbImage;
 
@@ -17,8 +17,7 @@ use crate::error::{BevError, Result};
 /// Writes an animated, looping GIF frame by frame.
 pub struct GifWriter {
     path: PathBuf,
-    tmp: PathBuf,
-    encoder: Option<gif::Encoder<BufWriter<File>>>,
+    encoder: Option<gif::Encoder<AtomicFile>>,
     width: u16,
     height: u16,
     delay_cs: u16,
@@ -39,23 +38,19 @@ impl GifWriter {
         if w == 0 || h == 0 {
             return Err(BevError::ImageSize("GIF frames cannot be empty".into()));
         }
-        let mut tmp_name = std::ffi::OsString::from(".");
-        tmp_name.push(path.file_name().unwrap_or_default());
-        tmp_name.push(format!(".tmp{}", std::process::id()));
-        let tmp = path.with_file_name(tmp_name);
+        crate::legend::check_image_size(u64::from(width), u64::from(height))?;
         let gif_err = |e: gif::EncodingError| BevError::Image {
             path: path.to_path_buf(),
             reason: e.to_string(),
         };
-        let file = File::create(&tmp).map_err(|error| BevError::Io {
+        let file = AtomicFile::create(path).map_err(|error| BevError::Io {
             path: path.to_path_buf(),
             error,
         })?;
-        let mut encoder = gif::Encoder::new(BufWriter::new(file), w, h, &[]).map_err(gif_err)?;
+        let mut encoder = gif::Encoder::new(file, w, h, &[]).map_err(gif_err)?;
         encoder.set_repeat(gif::Repeat::Infinite).map_err(gif_err)?;
         Ok(GifWriter {
             path: path.to_path_buf(),
-            tmp,
             encoder: Some(encoder),
             width: w,
             height: h,
@@ -139,23 +134,11 @@ impl GifWriter {
             error,
         };
         let encoder = self.encoder.take().expect("encoder lives until finish");
-        let mut w = encoder.into_inner().map_err(|e| BevError::Image {
+        let file = encoder.into_inner().map_err(|e| BevError::Image {
             path: self.path.clone(),
             reason: e.to_string(),
         })?;
-        w.flush().map_err(io_err)?;
-        drop(w);
-        std::fs::rename(&self.tmp, &self.path).map_err(io_err)
-    }
-}
-
-impl Drop for GifWriter {
-    /// An unfinished GIF (an error, or a writer dropped without `finish`) leaves no file behind.
-    fn drop(&mut self) {
-        if self.encoder.is_some() {
-            self.encoder = None;
-            let _ = std::fs::remove_file(&self.tmp);
-        }
+        file.commit().map_err(io_err)
     }
 }
 
@@ -226,7 +209,7 @@ mod tests {
 
         let mut opts = gif::DecodeOptions::new();
         opts.set_color_output(gif::ColorOutput::RGBA);
-        let mut dec = opts.read_info(File::open(&path).unwrap()).unwrap();
+        let mut dec = opts.read_info(std::fs::File::open(&path).unwrap()).unwrap();
         let mut n = 0;
         while let Some(f) = dec.read_next_frame().unwrap() {
             let want = if n == 0 { &a } else { &b };

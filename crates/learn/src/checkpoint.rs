@@ -93,7 +93,8 @@ pub struct Restored {
 pub fn read_checkpoint(ckpt: &Path, files: &CheckpointFiles) -> Result<Restored> {
     let read_checked = |file: &str, want: &str| -> Result<Vec<u8>> {
         let path = ckpt.join(file);
-        let bytes = std::fs::read(&path).map_err(|e| LearnError::io(&path, e))?;
+        let bytes = tarmac_fs::read_limited(&path, tarmac_fs::MAX_INPUT_BYTES)
+            .map_err(|e| LearnError::io(&path, e))?;
         if fnv1a(&bytes) != want {
             return Err(model_error(
                 &path,

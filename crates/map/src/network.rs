@@ -201,9 +201,11 @@ impl RoadNetwork {
     pub fn from_file(path: impl AsRef<Path>) -> Result<RoadNetwork, MapError> {
         let path = path.as_ref();
         let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| MapError::Io {
-            file: name.clone(),
-            source,
+        let bytes = tarmac_fs::read_limited(path, tarmac_fs::MAX_INPUT_BYTES).map_err(|cause| {
+            MapError::Io {
+                file: name.clone(),
+                cause,
+            }
         })?;
         RoadNetwork::from_bytes(&bytes, &name)
     }
