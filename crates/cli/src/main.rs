@@ -5,7 +5,22 @@
 
 use clap::{Parser, Subcommand};
 
+// Every command prints through `out`, never through std's macros, which panic on a failed write
+// (a full device, a closed pipe). Defined before the modules so these names shadow std's there.
+macro_rules! print {
+    ($($arg:tt)*) => { $crate::out::print(format_args!($($arg)*)) };
+}
+macro_rules! println {
+    () => { $crate::out::print(format_args!("\n")) };
+    ($($arg:tt)*) => { $crate::out::print(format_args!("{}\n", format_args!($($arg)*))) };
+}
+macro_rules! eprintln {
+    () => { $crate::out::eprint(format_args!("\n")) };
+    ($($arg:tt)*) => { $crate::out::eprint(format_args!("{}\n", format_args!($($arg)*))) };
+}
+
 mod cmd;
+mod out;
 mod town;
 
 /// Model-based urban driving on CARLA's towns, embedded and fast.
@@ -55,10 +70,14 @@ fn main() -> std::process::ExitCode {
     // clap would exit with code 2 on bad arguments; SPEC §9 asks for 1 on every failure.
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
-        Err(err) => {
-            let code = if err.use_stderr() { 1 } else { 0 };
+        Err(err) if err.use_stderr() => {
             let _ = err.print();
-            return std::process::ExitCode::from(code);
+            return std::process::ExitCode::FAILURE;
+        }
+        // `--help` and `--version` go to stdout, through `out` like everything else.
+        Err(err) => {
+            print!("{}", err.render());
+            return exit_status(false);
         }
     };
     let result = match cli.command {
@@ -75,10 +94,44 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),
     };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+    let failed = match result {
+        Ok(()) => false,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            eprintln!("error: {}", error_message(&err));
+            true
+        }
+    };
+    exit_status(failed)
+}
+
+/// `err` and its causes joined by `: ` (what `{:#}` prints), leaving out a cause whose text the
+/// message already holds: many errors name their cause in their own message and chain it too,
+/// which printed "(os error 2): No such file or directory (os error 2)" twice over.
+fn error_message(err: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if message.contains(&text) {
+            continue;
+        }
+        if !message.is_empty() {
+            message.push_str(": ");
+        }
+        message.push_str(&text);
+    }
+    message
+}
+
+/// The exit status once the command is done: 1 when it `failed` or stdout could not take its
+/// output, quiet 141 when the reader closed the pipe (see `out`), 0 otherwise.
+fn exit_status(failed: bool) -> std::process::ExitCode {
+    match out::finish() {
+        out::Outcome::Written if !failed => std::process::ExitCode::SUCCESS,
+        out::Outcome::Written => std::process::ExitCode::FAILURE,
+        // 128 + SIGPIPE, the status a shell reports for a reader that went away.
+        out::Outcome::BrokenPipe => std::process::ExitCode::from(141),
+        out::Outcome::Failed(e) => {
+            eprintln!("error: writing to standard output: {e}");
             std::process::ExitCode::FAILURE
         }
     }
@@ -91,5 +144,30 @@ fn restore_default_sigpipe() {
     // SAFETY: called first thing in `main`, before any thread exists; SIG_DFL is a valid handler.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use anyhow::Context;
+
+    #[test]
+    fn a_cause_already_in_the_message_is_not_repeated() {
+        // As a library error naming its cause in its message and chaining it too.
+        let io = std::io::Error::from(std::io::ErrorKind::NotFound);
+        let err = anyhow::Error::new(io)
+            .context("a.xodr: cannot read: entity not found")
+            .context("loading the town");
+        assert_eq!(
+            error_message(&err),
+            "loading the town: a.xodr: cannot read: entity not found"
+        );
+        let plain: anyhow::Result<()> =
+            Err(std::io::Error::other("disk on fire")).context("writing x");
+        assert_eq!(
+            error_message(&plain.unwrap_err()),
+            "writing x: disk on fire"
+        );
     }
 }

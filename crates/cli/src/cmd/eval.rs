@@ -152,7 +152,8 @@ fn run_suite(a: RunArgs) -> Result<()> {
             "wall_s": wall_s,
             "out": out,
         });
-        return emit(&format!("{v}\n"));
+        println!("{v}");
+        return Ok(());
     }
     let mut text = format!(
         "{agent} on {} ({} routes x {} seeds, {} traffic), shard {shard}: ran {}, skipped {} already done, of {} in this shard; {wall_s:.1} s\n",
@@ -175,32 +176,24 @@ fn run_suite(a: RunArgs) -> Result<()> {
             out.display()
         );
     }
-    emit(&text)
+    print!("{text}");
+    Ok(())
 }
 
 fn merge(m: MergeArgs) -> Result<()> {
     let report = merge_dir(&m.dir)?;
     if m.json {
-        emit(&format!("{}\n", serde_json::to_string_pretty(&report)?))
+        println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        emit(&format!(
-            "{}{} result files; wrote {}, {} and {} in {}\n",
+        println!(
+            "{}{} result files; wrote {}, {} and {} in {}",
             markdown(&report),
             report.files,
             RESULTS_MD,
             RESULTS_CSV,
             RESULTS_JSON,
             m.dir.display()
-        ))
+        );
     }
-}
-
-/// Writes `text` to stdout; a closed pipe (`| head`) is not an error.
-fn emit(text: &str) -> Result<()> {
-    use std::io::Write;
-    let mut out = std::io::stdout().lock();
-    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
-        _ => Ok(()),
-    }
+    Ok(())
 }
