@@ -10,12 +10,13 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum MapError {
     /// The file could not be read from disk.
-    #[error("{file}: cannot read: {source}")]
+    // The cause is in the message and not chained as a `source`, so `{:#}` prints it once.
+    #[error("{file}: cannot read: {cause}")]
     Io {
         /// The file name.
         file: String,
         /// The underlying I/O error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The file holds no text at all (or only white space).
     #[error("{file}: empty file (expected an OpenDRIVE XML document)")]

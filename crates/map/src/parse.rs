@@ -11,6 +11,10 @@ use roxmltree::{Document, Node};
 use crate::error::MapError;
 use crate::model::*;
 
+/// How far (m) a `<laneSection>`'s `s` may lie outside its road's `[0, length]` (rounding in
+/// exported files); anything further is an error naming the section.
+const SECTION_SLACK: f64 = 1.0;
+
 /// Upper bound on a road's length (m). Longer roads are rejected as implausible: a single CARLA
 /// road is at most a few hundred metres, and the bound keeps sampling finite on hostile input.
 pub const MAX_ROAD_LENGTH: f64 = 100_000.0;
@@ -208,10 +212,19 @@ impl<'a, 'input> Parser<'a, 'input> {
                 }
             }
         }
+        // Without a header or a road, this is not a road network (an empty `<OpenDRIVE/>` used to
+        // load as one with nothing on it).
         let header = match child(root, "header") {
             Some(h) => self.header(h)?,
-            None => Header::default(),
+            None => return Err(self.err(root, "<OpenDRIVE>", "missing <header>")),
         };
+        if children(root, "road").next().is_none() {
+            return Err(self.err(
+                root,
+                "<OpenDRIVE>",
+                "no <road>: the file holds no road network",
+            ));
+        }
         let controllers = children(root, "controller")
             .map(|n| self.controller(n))
             .collect::<Result<Vec<_>, _>>()?;
@@ -385,6 +398,22 @@ impl<'a, 'input> Parser<'a, 'input> {
             .collect::<Result<Vec<_>, _>>()?;
         if sections.is_empty() {
             return Err(self.err(lanes, &format!("<lanes> in road {id}"), "no <laneSection>"));
+        }
+        // A section starting off the road (`s = -1e9`) would be sampled over its whole made-up
+        // length and end as "network too large" with no place named; say where it is instead.
+        if let Some(i) = sections
+            .iter()
+            .position(|sec| !(-SECTION_SLACK..=length + SECTION_SLACK).contains(&sec.s))
+        {
+            let node = children(lanes, "laneSection").nth(i).unwrap_or(lanes);
+            return Err(self.err(
+                node,
+                &format!("<laneSection> in road {id}"),
+                format!(
+                    "attribute 's' = {} is outside the road's length, [0, {length}] m",
+                    sections[i].s
+                ),
+            ));
         }
         check_sorted(sections.iter().map(|s| s.s)).map_err(|i| {
             let node = children(lanes, "laneSection").nth(i).unwrap_or(lanes);

@@ -176,8 +176,43 @@ fn huge_networks_are_refused() {
         .map(|i| format!(r#"<lane id="-{i}" type="driving"><width sOffset="0" a="3" b="0" c="0" d="0"/></lane>"#))
         .collect();
     let text = format!(
-        r#"<OpenDRIVE><road id="1" length="100000" junction="-1"><planView><geometry s="0" x="0" y="0" hdg="0" length="100000"><line/></geometry></planView><lanes><laneSection s="0"><right>{lanes}</right></laneSection></lanes></road></OpenDRIVE>"#
+        r#"<OpenDRIVE><header revMajor="1" revMinor="4"/><road id="1" length="100000" junction="-1"><planView><geometry s="0" x="0" y="0" hdg="0" length="100000"><line/></geometry></planView><lanes><laneSection s="0"><right>{lanes}</right></laneSection></lanes></road></OpenDRIVE>"#
     );
     let e = err(&text);
     assert!(e.starts_with("test.xodr: network too large"), "{e}");
+}
+
+#[test]
+fn a_file_without_header_or_roads_is_no_network() {
+    let e = err("<OpenDRIVE></OpenDRIVE>");
+    assert_eq!(e, "test.xodr:1: <OpenDRIVE>: missing <header>");
+    let e = err(r#"<OpenDRIVE><header revMajor="1" revMinor="4"/></OpenDRIVE>"#);
+    assert_eq!(
+        e,
+        "test.xodr:1: <OpenDRIVE>: no <road>: the file holds no road network"
+    );
+    let text = STENCIL.replace("<header", "<notheader");
+    assert!(err(&text).contains("missing <header>"), "{}", err(&text));
+}
+
+#[test]
+fn a_lane_section_off_its_road_is_named_with_its_line() {
+    let line = STENCIL
+        .lines()
+        .position(|l| l.contains("<laneSection"))
+        .unwrap()
+        + 1;
+    let text = STENCIL.replacen(
+        r#"<laneSection s="0.0000000000000000e+0""#,
+        r#"<laneSection s="-1e9""#,
+        1,
+    );
+    assert_ne!(text, STENCIL);
+    let e = err(&text);
+    assert!(
+        e.starts_with(&format!(
+            "test.xodr:{line}: <laneSection> in road 1: attribute 's' = -1000000000 is outside"
+        )),
+        "{e}"
+    );
 }

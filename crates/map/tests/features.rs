@@ -251,7 +251,7 @@ fn road_marks_dashes_and_solids() {
 fn small_junction_network_with_signals() {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../fuzz/seeds/junction_signals.xodr"
+        "/../../fuzz/seeds/load_xodr/junction_signals.xodr"
     );
     let net = RoadNetwork::from_file(path).unwrap();
     let lane = |road: &str, section, lane| {
