@@ -46,7 +46,7 @@ pub enum RouteError {
         what: String,
     },
     /// A waypoint of a route file could not be planned through.
-    #[error("{file}:{line}: route '{route}', waypoint {index}: {source}")]
+    #[error("{file}:{line}: route '{route}', waypoint {index}: {cause}")]
     Waypoint {
         /// The file name.
         file: String,
@@ -56,18 +56,16 @@ pub enum RouteError {
         route: String,
         /// 0-based index of the waypoint in its route.
         index: usize,
-        /// The planning error.
-        #[source]
-        source: Box<RouteError>,
+        /// The planning error (in the message, not chained, so `{:#}` prints it once).
+        cause: Box<RouteError>,
     },
     /// Reading or writing a file failed.
-    #[error("{file}: {source}")]
+    #[error("{file}: {cause}")]
     Io {
         /// The file name.
         file: String,
-        /// The I/O error.
-        #[source]
-        source: std::io::Error,
+        /// The I/O error (in the message, not chained, so `{:#}` prints it once).
+        cause: std::io::Error,
     },
     /// Random route sampling found no route in the length range.
     #[error("no route between {min_m} m and {max_m} m found after {tries} random tries")]

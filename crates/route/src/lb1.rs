@@ -112,7 +112,7 @@ impl RouteSpec {
             line: self.waypoints[index].line,
             route: self.id.clone(),
             index,
-            source: Box::new(source),
+            cause: Box::new(source),
         };
         let cands = self
             .waypoints
@@ -135,9 +135,11 @@ impl RouteSpec {
 pub fn load_routes(path: impl AsRef<Path>) -> Result<Vec<RouteSpec>, RouteError> {
     let path = path.as_ref();
     let file = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| RouteError::Io {
-        file: file.clone(),
-        source,
+    let bytes = tarmac_fs::read_limited(path, tarmac_fs::MAX_INPUT_BYTES).map_err(|source| {
+        RouteError::Io {
+            file: file.clone(),
+            cause: source,
+        }
     })?;
     let text = std::str::from_utf8(&bytes).map_err(|e| RouteError::File {
         file: file.clone(),
@@ -156,7 +158,18 @@ pub fn parse_routes(text: &str, file: &str) -> Result<Vec<RouteSpec>, RouteError
     };
     let doc = roxmltree::Document::parse(text)
         .map_err(|e| err(e.pos().row, format!("malformed XML: {e}")))?;
-    let line_of = |n: roxmltree::Node| doc.text_pos_at(n.range().start).row;
+    // roxmltree's `text_pos_at` scans from the start of the text on every call, which made a
+    // file of thousands of waypoints quadratic; the newline offsets, once, make it a search.
+    let newlines: Vec<usize> = text
+        .bytes()
+        .enumerate()
+        .filter(|&(_, b)| b == b'\n')
+        .map(|(i, _)| i)
+        .collect();
+    let line_of = |n: roxmltree::Node| {
+        let before = newlines.partition_point(|&i| i < n.range().start);
+        u32::try_from(before + 1).unwrap_or(u32::MAX)
+    };
     let root = doc.root_element();
     if root.tag_name().name() != "routes" {
         return Err(err(
@@ -168,6 +181,7 @@ pub fn parse_routes(text: &str, file: &str) -> Result<Vec<RouteSpec>, RouteError
         ));
     }
     let mut out = Vec::new();
+    let mut first_line_of_id = std::collections::HashMap::new();
     for r in root.children().filter(|n| n.is_element()) {
         if r.tag_name().name() != "route" {
             continue;
@@ -178,6 +192,14 @@ pub fn parse_routes(text: &str, file: &str) -> Result<Vec<RouteSpec>, RouteError
                 .ok_or_else(|| err(line, format!("<route> is missing attribute '{name}'")))
         };
         let id = attr("id")?.to_string();
+        // Results and `FILE:ID` are keyed by the id: a second route of the same id would
+        // overwrite the first one's result, or be picked silently.
+        if let Some(first) = first_line_of_id.insert(id.clone(), line) {
+            return Err(err(
+                line,
+                format!("<route id=\"{id}\"> repeats the id of the route at line {first}"),
+            ));
+        }
         let town = attr("town")?.to_string();
         if !SUPPORTED_TOWNS.contains(&town.as_str()) {
             return Err(err(
@@ -289,12 +311,9 @@ pub fn write_routes(path: impl AsRef<Path>, routes: &[RouteSpec]) -> Result<(), 
     let file = path.display().to_string();
     let io = |source| RouteError::Io {
         file: file.clone(),
-        source,
+        cause: source,
     };
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    std::fs::write(&tmp, routes_to_xml(routes)).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    tarmac_fs::write_atomic(path, routes_to_xml(routes).as_bytes()).map_err(io)
 }
 
 #[cfg(test)]
@@ -323,6 +342,34 @@ mod tests {
         assert_eq!(w.line, 5);
         assert_eq!(r[0].waypoints[1].y, 4.0);
         assert_eq!(r[0].weather.as_ref().unwrap()[0].0, "cloudiness");
+    }
+
+    #[test]
+    fn duplicate_route_ids_are_an_error_naming_both_lines() {
+        let text = "<routes>\n<route id=\"0\" town=\"Town01\"><waypoint x=\"0\" y=\"0\"/></route>\n\
+                    <route id=\"1\" town=\"Town01\"/>\n<route id=\"0\" town=\"Town02\"/>\n</routes>\n";
+        let e = parse_routes(text, "dup.xml").unwrap_err().to_string();
+        assert!(e.contains("dup.xml") && e.contains('4'), "{e}");
+        assert!(e.contains("repeats the id of the route at line 2"), "{e}");
+    }
+
+    #[test]
+    fn waypoint_lines_are_right_on_long_lines_and_many_lines() {
+        // 16,000 waypoints on one line took 12.7 s with roxmltree's `text_pos_at` (quadratic).
+        let one_line: String = (0..16_000)
+            .map(|i| format!("<waypoint x=\"{i}\" y=\"0\"/>"))
+            .collect();
+        let text = format!(
+            "<routes>\n<route id=\"a\" town=\"Town01\">{one_line}</route>\n\
+             <route id=\"b\" town=\"Town01\">\n<waypoint x=\"1\" y=\"2\"/>\n\n<waypoint x=\"3\" y=\"4\"/>\n</route>\n</routes>"
+        );
+        let r = parse_routes(&text, "long.xml").unwrap();
+        assert_eq!(r[0].waypoints.len(), 16_000);
+        assert!(r[0].waypoints.iter().all(|w| w.line == 2));
+        assert_eq!(
+            (r[1].line, r[1].waypoints[0].line, r[1].waypoints[1].line),
+            (3, 4, 6)
+        );
     }
 
     #[test]
