@@ -6,9 +6,16 @@ use crate::bev::{Bev, BevError};
 use crate::cost::{CostBreakdown, CostEngine, CostError, CostParams, Target, World};
 use crate::ego::{Action, KinematicBicycle, State};
 use crate::weights::{CostWeights, THESIS_MPC_CLASS_WEIGHTS};
-use ndarray::Array3;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+/// The most actions (T) a request may hold: the gradient's cost grows as T², and 10,000 steps
+/// (500 s at 20 Hz) take about half a second; longer horizons are refused before any work.
+pub const MAX_ACTIONS: usize = 10_000;
+
+/// The most BEV values (C × H × W) a request may hold, 2^28 (256 MiB as `uint8`): a `.npy` header
+/// claiming more is refused before anything is allocated.
+pub const MAX_BEV_VALUES: usize = 1 << 28;
 
 /// Errors of `cost eval` input, each naming the file and the field.
 #[derive(Debug, thiserror::Error)]
@@ -40,14 +47,14 @@ pub enum CostIoError {
         message: String,
     },
     /// The `.npy` BEV cannot be read.
-    #[error("{json}: field `bev`: {npy}: {err}")]
+    #[error("{json}: field `bev`: {npy}: {reason}")]
     Npy {
         /// The JSON file naming it.
         json: PathBuf,
         /// The `.npy` file.
         npy: PathBuf,
-        /// The reader's error.
-        err: ndarray_npy::ReadNpyError,
+        /// What is wrong (the header field or the element).
+        reason: String,
     },
     /// Evaluation failed on the validated input.
     #[error("{path}: {err}")]
@@ -60,13 +67,64 @@ pub enum CostIoError {
 }
 
 /// Where the BEV comes from.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum BevSource {
     /// Path to a `.npy` uint8 `[C, H, W]` file (relative paths are relative to the JSON file).
     Path(PathBuf),
     /// The raster inline, `[C][H][W]` of 0/1.
     Nested(Vec<Vec<Vec<u8>>>),
+}
+
+impl<'de> Deserialize<'de> for BevSource {
+    /// A string is a path; anything else must be `[C][H][W]` of 0/1, and a mistake is named by
+    /// its place (`bev[2][10][4] is 300, expected 0 or 1`) rather than serde's "did not match any
+    /// variant".
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        use serde_json::Value;
+        let kind = |v: &Value| match v {
+            Value::Null => "null",
+            Value::Bool(_) => "a boolean",
+            Value::Number(_) => "a number",
+            Value::String(_) => "a string",
+            Value::Array(_) => "an array",
+            Value::Object(_) => "an object",
+        };
+        let array = |v: &Value, at: &str| -> Result<Vec<Value>, D::Error> {
+            match v {
+                Value::Array(a) => Ok(a.clone()),
+                other => Err(D::Error::custom(format!(
+                    "{at} is {}; `bev` is a .npy path or a nested array [C][H][W] of 0/1",
+                    kind(other)
+                ))),
+            }
+        };
+        let value = Value::deserialize(d)?;
+        if let Value::String(p) = value {
+            return Ok(BevSource::Path(PathBuf::from(p)));
+        }
+        let mut channels = Vec::new();
+        for (c, chan) in array(&value, "bev")?.iter().enumerate() {
+            let mut rows = Vec::new();
+            for (i, row) in array(chan, &format!("bev[{c}]"))?.iter().enumerate() {
+                let mut cols = Vec::new();
+                for (j, v) in array(row, &format!("bev[{c}][{i}]"))?.iter().enumerate() {
+                    match v.as_u64() {
+                        Some(b @ (0 | 1)) => cols.push(b as u8),
+                        _ => {
+                            return Err(D::Error::custom(format!(
+                                "bev[{c}][{i}][{j}] is {v}, expected 0 or 1"
+                            )));
+                        }
+                    }
+                }
+                rows.push(cols);
+            }
+            channels.push(rows);
+        }
+        Ok(BevSource::Nested(channels))
+    }
 }
 
 /// Target weights of the JSON request.
@@ -194,7 +252,7 @@ pub struct CostEvalOutput {
 impl CostEvalRequest {
     /// Reads, parses and validates a request file.
     pub fn load(path: &Path) -> Result<Self, CostIoError> {
-        let text = std::fs::read_to_string(path).map_err(|err| CostIoError::Read {
+        let text = tarmac_fs::read_text(path).map_err(|err| CostIoError::Read {
             path: path.to_owned(),
             err,
         })?;
@@ -219,11 +277,20 @@ impl CostEvalRequest {
         if input.actions.is_empty() {
             return Err(field("actions", "needs at least one action".into()));
         }
+        if input.actions.len() > MAX_ACTIONS {
+            return Err(field(
+                "actions",
+                format!(
+                    "{} actions; at most {MAX_ACTIONS} are allowed",
+                    input.actions.len()
+                ),
+            ));
+        }
         for (t, a) in input.actions.iter().enumerate() {
-            if let Some(c) = a.iter().position(|v| !v.is_finite()) {
+            if let Some(c) = a.iter().position(|v| !(-1.0..=1.0).contains(v)) {
                 return Err(field(
                     &format!("actions[{t}][{c}]"),
-                    "not a finite number".into(),
+                    format!("is {}, expected a number in [-1, 1]", a[c]),
                 ));
             }
         }
@@ -266,6 +333,15 @@ impl CostEvalRequest {
                 "not a finite number".into(),
             ));
         }
+        let scalar_weights = [
+            ("target_weights.location", input.target_weights.location),
+            ("target_weights.yaw", input.target_weights.yaw),
+            ("action_weights.acc_jerk", input.action_weights.acc_jerk),
+            ("action_weights.steer_jerk", input.action_weights.steer_jerk),
+        ];
+        if let Some((name, v)) = scalar_weights.iter().find(|(_, v)| !v.is_finite()) {
+            return Err(field(name, format!("is {v}, not a finite number")));
+        }
         let bev = match input.bev {
             BevSource::Path(p) => {
                 let npy = if p.is_relative() {
@@ -273,15 +349,23 @@ impl CostEvalRequest {
                 } else {
                     p
                 };
-                let arr: Array3<u8> =
-                    ndarray_npy::read_npy(&npy).map_err(|err| CostIoError::Npy {
-                        json: path.to_owned(),
-                        npy: npy.clone(),
-                        err,
-                    })?;
-                let (c, h, w) = arr.dim();
-                let data: Vec<u8> = arr.iter().copied().collect();
-                Bev::from_vec(data, c, h, w, input.meters_per_pixel)
+                let npy_err = |reason: String| CostIoError::Npy {
+                    json: path.to_owned(),
+                    npy: npy.clone(),
+                    reason,
+                };
+                // The project's one `.npy` reader: it checks the header's shape against the bytes
+                // actually there before allocating, and every value against {0, 1}.
+                let bytes = tarmac_fs::read_limited(&npy, MAX_BEV_VALUES as u64 + MAX_NPY_HEADER)
+                    .map_err(|e| npy_err(e.to_string()))?;
+                let frame = tarmac_bev::BevFrame::from_npy_bytes(&bytes).map_err(npy_err)?;
+                let (c, h, w) = (frame.channels(), frame.height(), frame.width());
+                if c * h * w > MAX_BEV_VALUES {
+                    return Err(npy_err(format!(
+                        "shape ({c}, {h}, {w}) holds more than {MAX_BEV_VALUES} values"
+                    )));
+                }
+                Bev::from_vec(frame.to_dense_u8(), c, h, w, input.meters_per_pixel)
                     .map_err(|e| bev_field(path, "bev", e))?
             }
             BevSource::Nested(n) => nested_bev(&n, input.meters_per_pixel, path)?,
@@ -329,6 +413,23 @@ impl CostEvalRequest {
         let cost = engine
             .cost_and_grad(&self.ego_model, &self.state, &self.actions, &mut grad)
             .map_err(err)?;
+        if let Some(t) = grad.iter().position(|g| !g.iter().all(|v| v.is_finite())) {
+            return Err(CostIoError::Field {
+                path: path.to_owned(),
+                field: format!("actions[{t}]"),
+                message: "the gradient there is not finite: the inputs or weights are too large"
+                    .into(),
+            });
+        }
+        if !cost.is_finite() {
+            return Err(CostIoError::Field {
+                path: path.to_owned(),
+                field: "weights".into(),
+                message: format!(
+                    "the cost is {cost}, not finite: the inputs or weights are too large"
+                ),
+            });
+        }
         let trajectory = engine.trajectory().to_vec();
         let mut breakdown = CostBreakdown::default();
         engine
@@ -352,6 +453,9 @@ impl CostEvalRequest {
         })
     }
 }
+
+/// Room for a `.npy` header beyond [`MAX_BEV_VALUES`] when reading one.
+const MAX_NPY_HEADER: u64 = 1 << 16;
 
 fn bev_field(path: &Path, field: &str, e: BevError) -> CostIoError {
     CostIoError::Field {
@@ -394,6 +498,7 @@ fn nested_bev(n: &[Vec<Vec<u8>>], res: f64, path: &Path) -> Result<Bev, CostIoEr
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ndarray::Array3;
 
     fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
         let p = dir.join(name);
@@ -488,6 +593,125 @@ mod tests {
                 .to_string();
             assert!(err.contains(&format!("e{i}.json")), "{err}");
             assert!(err.contains(needle), "{err} should mention {needle}");
+        }
+    }
+
+    /// A `.npy` of `len` bytes whose header claims `shape`.
+    fn npy_claiming(shape: &str, data: &[u8]) -> Vec<u8> {
+        let dict = format!("{{'descr': '|u1', 'fortran_order': False, 'shape': {shape}, }}");
+        let mut h = b"\x93NUMPY\x01\x00".to_vec();
+        let pad = 64 - (10 + dict.len() + 1) % 64;
+        let text = format!("{dict}{}\n", " ".repeat(pad % 64));
+        h.extend_from_slice(&(text.len() as u16).to_le_bytes());
+        h.extend_from_slice(text.as_bytes());
+        h.extend_from_slice(data);
+        h
+    }
+
+    #[test]
+    fn bad_values_are_refused_not_evaluated() {
+        let dir = tmpdir("bad-values");
+        let base = r#""state": [0,0,0,3], "target": [5,0]"#;
+        let one = r#"[[[0,1],[1,0]]]"#;
+        let many: Vec<String> = (0..MAX_ACTIONS + 1).map(|_| "[0,0]".to_string()).collect();
+        let cases = [
+            // Weights so large the cost overflows: refused, not `"cost": null`.
+            (
+                format!(
+                    r#"{{{base}, "actions": [[0.5,0.1]], "weights": [1e308], "bev": [[[1,1],[1,1]]]}}"#
+                ),
+                "not finite",
+            ),
+            (
+                format!(
+                    r#"{{{base}, "actions": [[0.5,0.1]], "weights": [1], "target_weights": {{"location": 1e308, "yaw": 1e308}}, "bev": {one}}}"#
+                ),
+                "not finite",
+            ),
+            (
+                format!(r#"{{{base}, "actions": [[1e300, 0]], "weights": [1], "bev": {one}}}"#),
+                "actions[0][0]",
+            ),
+            (
+                format!(
+                    r#"{{{base}, "actions": [[0, 0]], "weights": [1], "bev": [[[0,2],[1,0]]]}}"#
+                ),
+                "bev[0][0][1] is 2, expected 0 or 1",
+            ),
+            (
+                format!(r#"{{{base}, "actions": [[0, 0]], "weights": [1], "bev": [[[0,300]]]}}"#),
+                "bev[0][0][1] is 300",
+            ),
+            (
+                format!(r#"{{{base}, "actions": [[0, 0]], "weights": [1], "bev": [[0, 1]]}}"#),
+                "bev[0][0] is a number",
+            ),
+            (
+                format!(
+                    r#"{{{base}, "actions": [{}], "weights": [1], "bev": {one}}}"#,
+                    many.join(",")
+                ),
+                "at most 10000",
+            ),
+        ];
+        for (i, (text, needle)) in cases.iter().enumerate() {
+            let p = write(&dir, &format!("v{i}.json"), text);
+            let err = CostEvalRequest::load(&p)
+                .and_then(|r| r.evaluate(&p))
+                .map(|_| ())
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(&format!("v{i}.json")), "{err}");
+            assert!(err.contains(needle), "{err} should mention {needle}");
+        }
+    }
+
+    #[test]
+    fn npy_headers_claiming_huge_shapes_are_refused_before_allocating() {
+        let dir = tmpdir("npy-huge");
+        let base = r#""state": [0,0,0,3], "actions": [[0,0]], "target": [5,0], "weights": [1]"#;
+        for (k, (shape, data, needle)) in [
+            ("(12, 100000, 100000)", &[0u8; 16][..], "data bytes"),
+            ("(1000000, 1000000, 1000000)", &[0u8; 16][..], "data bytes"),
+            (
+                "(10000000, 10000000, 10000000)",
+                &[0u8; 16][..],
+                "overflows",
+            ),
+            ("(1, 2, 2)", &[0, 1, 7, 0][..], "is 7, expected 0 or 1"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            std::fs::write(dir.join(format!("h{k}.npy")), npy_claiming(shape, data)).unwrap();
+            let p = write(
+                &dir,
+                &format!("h{k}.json"),
+                &format!(r#"{{{base}, "bev": "h{k}.npy"}}"#),
+            );
+            let err = CostEvalRequest::load(&p)
+                .map(|_| ())
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(&format!("h{k}.npy")), "{err}");
+            assert!(err.contains(needle), "{err} should mention {needle}");
+        }
+        // A "file" without end is read only up to the limit.
+        #[cfg(unix)]
+        {
+            let p = write(
+                &dir,
+                "zero.json",
+                &format!(r#"{{{base}, "bev": "/dev/zero"}}"#),
+            );
+            let err = CostEvalRequest::load(&p)
+                .map(|_| ())
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("/dev/zero") && err.contains("larger than"),
+                "{err}"
+            );
         }
     }
 }
