@@ -101,6 +101,22 @@ pub fn to_rgb(frame: &BevFrame, channels: &[Channel]) -> Result<RgbImage> {
     Ok(img)
 }
 
+/// The longest side of an image the project writes (PNG, GIF), in pixels: at most 2^28 pixels,
+/// 768 MiB as RGB, 1 GiB as RGBA.
+pub const MAX_IMAGE_SIDE: u64 = 16_384;
+
+/// `Err` when a side of a `width × height` image is longer than [`MAX_IMAGE_SIDE`]: checked
+/// before the pixels are allocated, so a size from the command line or a file (`--scale 100000`,
+/// `--max-side 1000000`) is an error naming it rather than an abort.
+pub fn check_image_size(width: u64, height: u64) -> Result<()> {
+    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+        return Err(BevError::ImageSize(format!(
+            "{width}×{height} pixels: a side is longer than {MAX_IMAGE_SIDE}"
+        )));
+    }
+    Ok(())
+}
+
 /// `img` enlarged `factor` times by pixel repetition (crisp pixels for figures).
 pub fn upscale(img: &RgbImage, factor: u32) -> RgbImage {
     let f = factor.max(1);
@@ -149,6 +165,13 @@ mod tests {
         assert_eq!(img.get_pixel(2, 0).0, [0, 0, 0]);
         assert!(to_rgb(&f, &Channel::ALL[..3]).is_err());
         let big = upscale(&img, 4);
+        assert!(check_image_size(192 * 85, 192 * 85).is_ok());
+        let e = check_image_size(192 * 100_000, 192 * 100_000)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("longer than 16384"), "{e}");
+        assert!(check_image_size(16_384, 16_384).is_ok());
+        assert!(check_image_size(1, 16_385).is_err());
         assert_eq!((big.width(), big.height()), (12, 8));
         assert_eq!(big.get_pixel(7, 5).0, color(Channel::Pedestrians));
     }

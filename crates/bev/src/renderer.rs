@@ -361,7 +361,21 @@ fn route_lanes_of_polyline(layers: &MapLayers, net: &RoadNetwork, pts: &[Pt]) ->
         }
         let dir = (b[1] - a[1]).atan2(b[0] - a[0]);
         let n = (len / ROUTE_PROBE_STEP).ceil() as usize;
-        for k in 0..n {
+        // Probes off the raster find no lane: only the part of the segment over the map is
+        // probed (the same probes as before there), so the work is bounded by the map's size,
+        // not by the segment's length (a scene's `[[0, 0], [1e10, 1e10]]` used to spin).
+        let (cols, rows) = raster.size();
+        let lo = [raster.x0(), raster.y0()];
+        let hi = [
+            lo[0] + cols as f64 * raster.res(),
+            lo[1] + rows as f64 * raster.res(),
+        ];
+        let Some((t0, t1)) = clip_segment(a, b, lo, hi) else {
+            continue;
+        };
+        let first = (t0 * n as f64).ceil() as usize;
+        let last = ((t1 * n as f64).floor() as usize).min(n.saturating_sub(1));
+        for k in first..=last {
             let t = k as f64 / n as f64;
             let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
             let class = raster.class_at(p[0], p[1]);
@@ -386,6 +400,30 @@ fn route_lanes_of_polyline(layers: &MapLayers, net: &RoadNetwork, pts: &[Pt]) ->
         }
     }
     found
+}
+
+/// The parameter interval `[t0, t1]` ⊆ `[0, 1]` of the segment `a + t (b − a)` inside the box
+/// `lo..hi` (Liang–Barsky), or `None` when it misses the box.
+fn clip_segment(a: Pt, b: Pt, lo: Pt, hi: Pt) -> Option<(f64, f64)> {
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for axis in 0..2 {
+        let d = b[axis] - a[axis];
+        for (p, q) in [(-d, a[axis] - lo[axis]), (d, hi[axis] - a[axis])] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    return None;
+                }
+            } else {
+                let r = q / p;
+                if p < 0.0 {
+                    t0 = t0.max(r);
+                } else {
+                    t1 = t1.min(r);
+                }
+            }
+        }
+    }
+    (t0 <= t1).then_some((t0, t1))
 }
 
 /// Travel heading of `lane`'s centreline at its sample nearest to `p`.

@@ -511,3 +511,20 @@ fn route_lanes_and_other_lanes_split_the_road() {
         }
     }
 }
+
+/// A route segment far longer than the map (`[[0, 0], [1e10, 1e10]]` in a scene file) is probed
+/// only where it crosses the map: one off the map returns at once with no lanes, and one 2e10 m
+/// long through a lane, along it, still finds that lane. (Probing all of it took minutes.)
+#[test]
+fn a_route_segment_far_longer_than_the_map_is_probed_only_over_the_map() {
+    let fx = fixture();
+    let (lane, x, y, yaw) = straight_pose(&fx.net);
+    let mut r = BevRenderer::new(fx.layers.clone(), BevConfig::default()).unwrap();
+    assert!(
+        r.set_route_polyline(&fx.net, &[[1e9, 1e9], [1e10, 1e10]])
+            .is_empty()
+    );
+    let (c, s) = (yaw.cos(), yaw.sin());
+    let far = [[x - 1e10 * c, y - 1e10 * s], [x + 1e10 * c, y + 1e10 * s]];
+    assert!(r.set_route_polyline(&fx.net, &far).contains(&lane));
+}
