@@ -38,13 +38,15 @@ pub use merge::{
 };
 pub use plan::{
     ENV_K8S_INDEX, ENV_SHARD, ENV_SHARD_COUNT, ENV_SLURM_COUNT, ENV_SLURM_ID, ENV_SLURM_MIN,
-    SeedRange, Shard, episode_seed,
+    MAX_SEEDS, SeedRange, Shard, episode_seed,
 };
 pub use result::{
     EndReason, Protocol, RUNS_DIR, RouteResult, path_component, result_path, traffic_name,
     write_atomic, write_json_atomic,
 };
-pub use runner::{EpisodeSpec, RunConfig, RunSummary, Task, check_output_dir, run_tasks, tasks};
+pub use runner::{
+    EpisodeSpec, MAX_JOBS, RunConfig, RunSummary, Task, check_output_dir, run_tasks, tasks,
+};
 pub use suite::{
     Assets, LB1_DEVTEST_FILE, LB1_TRAINING_FILE, MAX_RANDOM_ROUTES, Suite, SuiteRoute, SuiteSpec,
 };

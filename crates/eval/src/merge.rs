@@ -498,9 +498,17 @@ mod tests {
         fs::create_dir_all(&dir).unwrap();
         let e = merge_dir(&dir).unwrap_err().to_string();
         assert!(e.starts_with("no result files under"), "{e}");
-        for (i, r) in runs().iter().enumerate() {
-            let p = dir.join(RUNS_DIR).join(format!("sub{i}/r.json"));
-            crate::result::write_json_atomic(&p, r).unwrap();
+        for r in runs() {
+            let p = crate::result::result_path(
+                &dir,
+                &r.agent,
+                r.traffic,
+                r.protocol,
+                &r.suite,
+                &r.route_id,
+                r.seed,
+            );
+            crate::result::write_json_atomic(&p, &r).unwrap();
         }
         // An unfinished temporary file is ignored.
         fs::write(dir.join(RUNS_DIR).join(".r.json.tmp-1-1"), "{").unwrap();
@@ -520,7 +528,7 @@ mod tests {
 
         // A corrupt result: a clear error naming it, and the earlier tables stay.
         let before = fs::read(dir.join(RESULTS_JSON)).unwrap();
-        let bad = dir.join(RUNS_DIR).join("sub0/bad.json");
+        let bad = dir.join(RUNS_DIR).join("mpc/bad.json");
         fs::write(&bad, "{\"route_completion\": 1").unwrap();
         let e = merge_dir(&dir).unwrap_err().to_string();
         assert!(

@@ -44,6 +44,10 @@ fn splitmix64(x: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// The most global seeds one run may have (as [`crate::MAX_RANDOM_ROUTES`] bounds the routes):
+/// the run's task list is routes × seeds, built before anything starts.
+pub const MAX_SEEDS: u64 = 10_000;
+
 /// The global seeds of a run: `A..B` (half-open, as in Rust: `0..3` is 0, 1, 2), `A..=B`
 /// (inclusive) or a single `S`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -104,6 +108,12 @@ impl FromStr for SeedRange {
             return Err(bad(
                 "the range is empty (A..B runs A up to B-1; use A..=B to include B)",
             ));
+        }
+        if end - start > MAX_SEEDS {
+            return Err(bad(&format!(
+                "{} seeds; at most {MAX_SEEDS} are allowed in one run",
+                end - start
+            )));
         }
         Ok(SeedRange { start, end })
     }
@@ -402,5 +412,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains(ENV_SLURM_COUNT), "{e}");
+    }
+
+    #[test]
+    fn seed_ranges_past_the_limit_are_refused() {
+        assert_eq!("0..10000".parse::<SeedRange>().unwrap().len(), MAX_SEEDS);
+        let e = "0..100000000".parse::<SeedRange>().unwrap_err().to_string();
+        assert!(e.contains("at most 10000"), "{e}");
+        assert!("5..=10004".parse::<SeedRange>().is_ok());
+        assert!("5..=10005".parse::<SeedRange>().is_err());
     }
 }

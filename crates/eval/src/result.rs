@@ -1,7 +1,5 @@
 //! The result of one route × seed (one JSON file), and atomic file output.
 
-use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -125,13 +123,71 @@ pub struct RouteResult {
 }
 
 impl RouteResult {
-    /// Reads a result file; a file that does not parse is [`EvalError::BadResult`].
+    /// Reads a result file and checks it, so a hand-edited, damaged or misplaced file is
+    /// [`EvalError::BadResult`] rather than a finished task: it must parse, its scores must be in
+    /// range (RC 0–100, IP 0–1, DS = RC · IP), and what it says it is (agent, traffic, protocol,
+    /// suite, route, seed) must be what its place in the output directory says ([`result_path`]).
     pub fn read(path: &Path) -> Result<RouteResult, EvalError> {
-        let text = fs::read_to_string(path).map_err(|e| EvalError::io("cannot read", path, e))?;
-        serde_json::from_str(&text).map_err(|e| EvalError::BadResult {
+        let bad = |what: String| EvalError::BadResult {
             path: path.to_path_buf(),
-            what: e.to_string(),
-        })
+            what,
+        };
+        let text = tarmac_fs::read_text(path).map_err(|e| EvalError::io("cannot read", path, e))?;
+        let result: RouteResult = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        result.check(path).map_err(bad)?;
+        Ok(result)
+    }
+
+    /// The checks of [`RouteResult::read`]: a message naming the field, or `Ok`.
+    fn check(&self, path: &Path) -> Result<(), String> {
+        let ranges = [
+            ("route_completion", self.route_completion, 0.0, 100.0),
+            ("infraction_penalty", self.infraction_penalty, 0.0, 1.0),
+            ("driving_score", self.driving_score, 0.0, 100.0),
+            ("distance_m", self.distance_m, 0.0, f64::MAX),
+            ("route_length_m", self.route_length_m, 0.0, f64::MAX),
+            ("sim_time_s", self.sim_time_s, 0.0, f64::MAX),
+        ];
+        for (field, v, lo, hi) in ranges {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(format!(
+                    "`{field}` is {v}, expected a number in [{lo}, {hi}]"
+                ));
+            }
+        }
+        let ds = self.route_completion * self.infraction_penalty;
+        if (self.driving_score - ds).abs() > 1e-6 {
+            return Err(format!(
+                "`driving_score` is {}, but route_completion × infraction_penalty is {ds}",
+                self.driving_score
+            ));
+        }
+        let expected = result_path(
+            Path::new(""),
+            &self.agent,
+            self.traffic,
+            self.protocol,
+            &self.suite,
+            &self.route_id,
+            self.seed,
+        );
+        if !path.ends_with(&expected) {
+            return Err(format!(
+                "it says it is agent `{}`, {} traffic{}, suite `{}`, route `{}`, seed {}, which \
+                 belongs at {}, not here",
+                self.agent,
+                traffic_name(self.traffic),
+                match self.protocol {
+                    Protocol::Leaderboard => "",
+                    Protocol::HaltOnCollision => ", halt on collision",
+                },
+                self.suite,
+                self.route_id,
+                self.seed,
+                expected.display()
+            ));
+        }
+        Ok(())
     }
 
     /// The same result with the wall-clock fields zeroed: what two runs of one task agree on
@@ -196,36 +252,11 @@ pub fn result_path(
         .join(format!("{}-seed{seed}.json", path_component(route_id)))
 }
 
-/// Writes `bytes` to `path` atomically: into a temporary file beside it (`.NAME.tmp-PID-N`),
-/// flushed to disk, then renamed over `path`. A crash leaves either the old file or the new one,
-/// never a torn one; readers skip the dot-files.
+/// Writes `bytes` to `path` atomically (see [`tarmac_fs::AtomicFile`]): into a temporary file
+/// beside it (`.NAME.tmp.PID.N`), flushed to disk, then renamed over `path`. A crash leaves either
+/// the old file or the new one, never a torn one; readers skip the dot-files.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EvalError> {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let dir = path.parent().unwrap_or(Path::new("."));
-    fs::create_dir_all(dir).map_err(|e| EvalError::io("cannot create directory", dir, e))?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(
-        ".{name}.tmp-{}-{}",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    let write = || -> std::io::Result<()> {
-        let mut f = fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()
-    };
-    if let Err(e) = write() {
-        let _ = fs::remove_file(&tmp);
-        return Err(EvalError::io("cannot write", path, e));
-    }
-    fs::rename(&tmp, path).map_err(|e| {
-        let _ = fs::remove_file(&tmp);
-        EvalError::io("cannot write", path, e)
-    })
+    tarmac_fs::write_atomic(path, bytes).map_err(|e| EvalError::io("cannot write", path, e))
 }
 
 /// Writes `value` as pretty JSON (with a final newline) to `path`, atomically.
@@ -244,6 +275,7 @@ pub fn write_json_atomic(path: &Path, value: &impl Serialize) -> Result<(), Eval
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use std::fs;
     use tarmac_sim::scoring::{InfractionKind, score_route};
 
     /// A hand-made result: `rc` completion, these infractions, a route of `length` m.
@@ -360,6 +392,67 @@ pub(crate) mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("y.json")]);
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn results_out_of_range_or_out_of_place_are_refused() {
+        let dir = std::env::temp_dir().join(format!("tarmac-eval-check-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let good = result("expert", "0", 0, 100.0, vec![], 500.0, EndReason::Completed);
+        let at = |r: &RouteResult| {
+            result_path(
+                &dir,
+                &r.agent,
+                r.traffic,
+                r.protocol,
+                &r.suite,
+                &r.route_id,
+                r.seed,
+            )
+        };
+        let expert_path = at(&good);
+        write_json_atomic(&expert_path, &good).unwrap();
+        assert_eq!(RouteResult::read(&expert_path).unwrap(), good);
+        let cases = [
+            (
+                RouteResult {
+                    driving_score: 250.0,
+                    ..good.clone()
+                },
+                "`driving_score` is 250",
+            ),
+            (
+                RouteResult {
+                    route_completion: -5.0,
+                    driving_score: -5.0,
+                    ..good.clone()
+                },
+                "`route_completion` is -5",
+            ),
+            (
+                RouteResult {
+                    driving_score: 40.0,
+                    ..good.clone()
+                },
+                "route_completion × infraction_penalty is 100",
+            ),
+            // Another agent's result stored at the expert's path.
+            (
+                RouteResult {
+                    agent: "mpc".into(),
+                    seed: 99,
+                    ..good.clone()
+                },
+                "agent `mpc`",
+            ),
+        ];
+        for (r, needle) in cases {
+            write_json_atomic(&expert_path, &r).unwrap();
+            let e = RouteResult::read(&expert_path).unwrap_err().to_string();
+            assert!(e.contains(needle), "{e} should say {needle}");
+            assert!(e.contains(expert_path.to_str().unwrap()), "{e}");
+        }
         fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -137,6 +137,9 @@ pub fn check_output_dir(out: &Path) -> Result<(), EvalError> {
     }
 }
 
+/// The most worker threads `--jobs` may ask for.
+pub const MAX_JOBS: usize = 1024;
+
 /// Runs this shard's missing tasks with `episode`, writing one result file per task.
 ///
 /// Before anything runs: the output directory is checked, and every existing result of the shard
@@ -179,8 +182,20 @@ where
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
+    if cfg.jobs > MAX_JOBS {
+        return Err(EvalError::ThreadPool {
+            jobs: cfg.jobs,
+            what: format!("at most {MAX_JOBS} are allowed"),
+        });
+    }
+    // Never more threads than tasks: `--jobs 64` for four tasks starts four.
+    let threads = if cfg.jobs == 0 {
+        0
+    } else {
+        cfg.jobs.min(pending.len().max(1))
+    };
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(cfg.jobs)
+        .num_threads(threads)
         .build()
         .map_err(|e| EvalError::ThreadPool {
             jobs: cfg.jobs,
