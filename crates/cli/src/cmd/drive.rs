@@ -91,17 +91,10 @@ pub fn load_town(town: &str) -> Result<(Arc<RoadNetwork>, Arc<Roads>, RoutePlann
     Ok((net, roads, planner))
 }
 
-/// Writes `text` to `path` atomically (temporary file in the same directory, then rename).
+/// Writes `text` to `path` atomically (see [`tarmac_fs::AtomicFile`]).
 pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp",
-        path.file_name().and_then(|n| n.to_str()).unwrap_or("out")
-    ));
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-    Ok(())
+    tarmac_fs::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// Runs `tarmac drive`.
@@ -116,7 +109,7 @@ pub fn run(args: DriveArgs) -> Result<()> {
     };
     let mut scenario = match &args.scenario {
         Some(path) => {
-            let text = std::fs::read_to_string(path)
+            let text = tarmac_fs::read_text(path)
                 .with_context(|| format!("reading {}", path.display()))?;
             Scenario::from_json(&text, &path.display().to_string())?
         }
@@ -134,9 +127,23 @@ pub fn run(args: DriveArgs) -> Result<()> {
                 .iter()
                 .find(|r| r.id == id)
                 .with_context(|| format!("{file}: no route with id '{id}'"))?;
+            let bundled = crate::town::BUNDLED_TOWNS
+                .iter()
+                .find(|t| t.eq_ignore_ascii_case(&args.town));
+            if let Some(town) = bundled
+                && !wanted.town.eq_ignore_ascii_case(town)
+            {
+                bail!(
+                    "{file}:{}: route '{id}' is for {}, not {town}",
+                    wanted.line,
+                    wanted.town
+                );
+            }
             Some(wanted.plan(&planner)?)
         }
-        None => scenario.plan_route(&planner, args.seed)?,
+        None => scenario
+            .plan_route(&planner, args.seed)
+            .with_context(|| format!("{}: planning the ego's route", args.town))?,
     };
     if route.is_none() {
         bail!("the scenario has no route for the ego (route kind 'none')");

@@ -73,6 +73,9 @@ pub fn run(args: EvalWorldArgs) -> anyhow::Result<()> {
         "test" => Split::Test,
         other => anyhow::bail!("unknown split `{other}` (train, val or test)"),
     };
+    if args.max_windows == 0 {
+        anyhow::bail!("--max-windows must be at least 1");
+    }
     anyhow::ensure!(args.horizon > 0, "--horizon must be positive");
     let models = if args.model.is_empty() {
         shipped_models()?

@@ -63,6 +63,10 @@ pub fn run(cmd: MapCommand) -> Result<()> {
             if max_side < 16 {
                 bail!("--max-side must be at least 16 pixels, not {max_side}");
             }
+            let max = tarmac_bev::legend::MAX_IMAGE_SIDE;
+            if u64::from(max_side) > max {
+                bail!("--max-side must be at most {max} pixels, not {max_side}");
+            }
             let net = load(&town)?;
             let png = render(&net, px_per_m, max_side)?;
             write_atomically(&output, &png)?;
@@ -284,6 +288,7 @@ fn render(net: &RoadNetwork, px_per_m: f64, max_side: u32) -> Result<Vec<u8>> {
         (w_m * scale).ceil().max(1.0) as u32,
         (h_m * scale).ceil().max(1.0) as u32,
     );
+    tarmac_bev::legend::check_image_size(u64::from(w), u64::from(h))?;
     let mut pix = Pixmap::new(w, h).with_context(|| format!("cannot allocate a {w}×{h} image"))?;
     let c = OFFROAD;
     pix.fill(tiny_skia::Color::from_rgba8(c[0], c[1], c[2], c[3]));
@@ -361,26 +366,10 @@ fn render(net: &RoadNetwork, px_per_m: f64, max_side: u32) -> Result<Vec<u8>> {
     pix.encode_png().context("encoding the PNG")
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory and a rename, so an
-/// existing file is never left half-written.
+/// Writes `bytes` to `path` atomically (see [`tarmac_fs::AtomicFile`]), so an existing file is
+/// never left half-written.
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .with_context(|| format!("{}: not a file name", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| {
-        let _ = std::fs::remove_file(&tmp);
-        format!("renaming {} to {}", tmp.display(), path.display())
-    })
+    tarmac_fs::write_atomic(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
 
 #[cfg(test)]
