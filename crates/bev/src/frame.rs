@@ -142,7 +142,7 @@ impl BevFrame {
     /// (length `C·H·W`), without allocating: the hot path of feeding a network.
     pub fn write_dense_f32(&self, out: &mut [f32]) {
         assert_eq!(out.len(), self.channels * self.height * self.width);
-        for (row, dst) in out.chunks_exact_mut(self.width).enumerate() {
+        for (row, dst) in out.chunks_exact_mut(self.width.max(1)).enumerate() {
             let words = &self.words[row * self.words_per_row..(row + 1) * self.words_per_row];
             for (j, d) in dst.iter_mut().enumerate() {
                 *d = ((words[j / 64] >> (j % 64)) & 1) as f32;
@@ -153,7 +153,7 @@ impl BevFrame {
     /// Writes the frame as dense `u8` 0/1 values in `[C, H, W]` order into `out` (length `C·H·W`).
     pub fn write_dense_u8(&self, out: &mut [u8]) {
         assert_eq!(out.len(), self.channels * self.height * self.width);
-        for (row, dst) in out.chunks_exact_mut(self.width).enumerate() {
+        for (row, dst) in out.chunks_exact_mut(self.width.max(1)).enumerate() {
             let words = &self.words[row * self.words_per_row..(row + 1) * self.words_per_row];
             for (j, d) in dst.iter_mut().enumerate() {
                 *d = ((words[j / 64] >> (j % 64)) & 1) as u8;

@@ -114,6 +114,12 @@ impl BevFrame {
         let [c, h, w] = dims[..] else {
             return Err(format!("'shape' is {shape}, expected [C, H, W]"));
         };
+        if c == 0 || h == 0 || w == 0 {
+            return Err(format!(
+                "'shape' ({c}, {h}, {w}) has an empty dimension; a BEV frame has at least one \
+                 channel, row and column"
+            ));
+        }
         let n = c
             .checked_mul(h)
             .and_then(|x| x.checked_mul(w))
@@ -190,6 +196,11 @@ mod tests {
         let mut f4 = header("<f4", &[1, 1, 1]);
         f4.extend_from_slice(&1.0f32.to_le_bytes());
         assert!(BevFrame::from_npy_bytes(&f4).unwrap_err().contains("descr"));
+        // Found by the `npy` fuzz target: a zero-width frame read, then panicked on writing.
+        let empty = header("|u1", &[12, 100_010, 0]);
+        let e = BevFrame::from_npy_bytes(&empty).unwrap_err();
+        assert!(e.contains("empty dimension"), "{e}");
+        assert!(BevFrame::new(2, 3, 0).to_npy_bytes().len() > 10);
     }
 
     #[test]
