@@ -7,12 +7,13 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum LearnError {
     /// An operating-system I/O failure on `path`.
-    #[error("{path}: {source}")]
+    // The cause is in the message and not chained as a `source`, so `{:#}` prints it once.
+    #[error("{path}: {cause}")]
     Io {
         /// The file or directory being read or written.
         path: PathBuf,
         /// The underlying failure.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A `.npz` archive that cannot be opened or whose array cannot be decoded (truncated or
     /// corrupted file, wrong dtype, missing array).
@@ -70,12 +71,12 @@ pub enum LearnError {
         value: f64,
     },
     /// A malformed JSON document (manifest, parameters, checkpoint state).
-    #[error("{path}: invalid JSON: {source}")]
+    #[error("{path}: invalid JSON: {cause}")]
     Json {
         /// The JSON file.
         path: PathBuf,
         /// The parser's error, with line and column.
-        source: serde_json::Error,
+        cause: serde_json::Error,
     },
     /// A malformed TOML training configuration.
     #[error("{path}: invalid training config: {message}")]
@@ -151,7 +152,7 @@ impl LearnError {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Self::Io {
             path: path.into(),
-            source,
+            cause: source,
         }
     }
 }

@@ -27,6 +27,7 @@ pub mod collect;
 pub mod data;
 pub mod error;
 pub mod eval;
+pub mod limits;
 pub mod model;
 pub mod plot;
 pub mod policy;
@@ -83,7 +84,7 @@ pub fn shipped_ego_model() -> Result<tarmac_cost::ego::KinematicBicycle> {
     let model: tarmac_cost::ego::KinematicBicycle = serde_json::from_str(SHIPPED_EGO_JSON)
         .map_err(|source| LearnError::Json {
             path: path.clone(),
-            source,
+            cause: source,
         })?;
     model.validate().map_err(|e| LearnError::Model {
         path,

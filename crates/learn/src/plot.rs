@@ -31,7 +31,7 @@ fn register_font() {
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> LearnError {
     LearnError::Io {
         path: path.to_path_buf(),
-        source: std::io::Error::other(format!("plotting failed: {e}")),
+        cause: std::io::Error::other(format!("plotting failed: {e}")),
     }
 }
 

@@ -85,6 +85,9 @@ impl TrainConfig {
         if self.epochs == 0 || self.batch_size == 0 || self.horizon == 0 {
             return Err("epochs, batch_size and horizon must be positive".into());
         }
+        use crate::limits::*;
+        at_most("batch_size", self.batch_size, MAX_BATCH_SIZE)?;
+        at_most("horizon", self.horizon, MAX_HORIZON)?;
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return Err(format!(
                 "learning_rate must be positive, got {}",
@@ -196,6 +199,7 @@ pub fn load_safetensors_into<M: Module>(model: &mut M, bytes: Vec<u8>, path: &Pa
         path: path.to_path_buf(),
         message,
     };
+    check_finite_safetensors(&bytes).map_err(bad)?;
     let mut store = SafetensorsStore::from_bytes(Some(bytes));
     let applied = model
         .load_from(&mut store)
@@ -206,6 +210,39 @@ pub fn load_safetensors_into<M: Module>(model: &mut M, bytes: Vec<u8>, path: &Pa
             applied.missing.iter().map(|m| &m.0).collect::<Vec<_>>(),
             applied.errors
         )));
+    }
+    Ok(())
+}
+
+/// `Err` naming the first tensor and element of a safetensors file that is NaN or infinite: a
+/// checksum proves the weights are the ones written, not that training wrote numbers, and a NaN
+/// weight would otherwise evaluate quietly (to an IoU of 0, a policy that does nothing).
+pub fn check_finite_safetensors(bytes: &[u8]) -> std::result::Result<(), String> {
+    use safetensors::Dtype;
+    let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| e.to_string())?;
+    for (name, view) in st.tensors() {
+        let data = view.data();
+        let bad = match view.dtype() {
+            Dtype::F32 => data
+                .chunks_exact(4)
+                .position(|b| !f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite()),
+            Dtype::F64 => data.chunks_exact(8).position(|b| {
+                !f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]).is_finite()
+            }),
+            // Exponent bits all set: infinite or NaN.
+            Dtype::F16 => data
+                .chunks_exact(2)
+                .position(|b| u16::from_le_bytes([b[0], b[1]]) & 0x7c00 == 0x7c00),
+            Dtype::BF16 => data
+                .chunks_exact(2)
+                .position(|b| u16::from_le_bytes([b[0], b[1]]) & 0x7f80 == 0x7f80),
+            _ => None,
+        };
+        if let Some(k) = bad {
+            return Err(format!(
+                "tensor `{name}` element {k} is not a finite number (NaN or infinite weights)"
+            ));
+        }
     }
     Ok(())
 }
@@ -235,7 +272,8 @@ pub fn load_model_file(path: &Path) -> Result<LoadedModel> {
         .file_name()
         .is_some_and(|n| n.to_string_lossy().contains("residual"));
     let loaded = if is_st {
-        let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
+        let bytes = tarmac_fs::read_limited(path, tarmac_fs::MAX_INPUT_BYTES)
+            .map_err(|e| LearnError::io(path, e))?;
         let device = Device::flex();
         if residual_name {
             let init = ResidualBicycle {
@@ -259,7 +297,7 @@ pub fn load_model_file(path: &Path) -> Result<LoadedModel> {
         };
         parsed.map_err(|source| LearnError::Json {
             path: path.to_path_buf(),
-            source,
+            cause: source,
         })?
     };
     let (bicycle, mlp_ok) = match &loaded {
@@ -465,7 +503,8 @@ impl<M: Fittable> Run<M> {
         }
         let read_checked = |file: &str, want: &str| -> Result<Vec<u8>> {
             let path = dir.join(file);
-            let bytes = std::fs::read(&path).map_err(|e| LearnError::io(&path, e))?;
+            let bytes = tarmac_fs::read_limited(&path, tarmac_fs::MAX_INPUT_BYTES)
+                .map_err(|e| LearnError::io(&path, e))?;
             if fnv1a(&bytes) != want {
                 return Err(model_error(
                     &path,

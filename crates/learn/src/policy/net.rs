@@ -75,7 +75,10 @@ impl PolicyNetConfig {
                 self.hidden, self.layers
             ));
         }
-        Ok(())
+        use crate::limits::*;
+        at_most("hidden", self.hidden, MAX_HIDDEN)?;
+        at_most("layers", self.layers, MAX_LAYERS)?;
+        at_most("features", self.features, MAX_FEATURES)
     }
 }
 

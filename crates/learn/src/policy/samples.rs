@@ -37,7 +37,9 @@ use crate::data::Split;
 use crate::error::{LearnError, Result};
 use crate::policy::net::radar_proximity;
 use crate::train::fnv1a;
-use crate::world::data::{RADAR_BEAMS, WindowSpec, WorldDataset, WorldWindow, fill_window};
+use crate::world::data::{
+    RADAR_BEAMS, WindowSpec, WorldDataset, WorldEpisode, WorldWindow, fill_window,
+};
 use crate::world::eval::rollout;
 use crate::world::model::WorldModel;
 use crate::world::train::{WorldModelFile, channel_indices};
@@ -407,16 +409,24 @@ fn cache_path(
     split: Split,
     config: &SampleConfig,
 ) -> Result<PathBuf> {
+    // Keyed by content, not by the manifest alone: an episode whose actions or frames changed
+    // under an unchanged manifest must not reuse samples built from its old content.
+    let episodes: Vec<String> = ds
+        .episodes
+        .iter()
+        .map(WorldEpisode::content_fnv1a)
+        .collect();
     let key = serde_json::json!({
         "format": CACHE_FORMAT,
         "manifest": ds.manifest,
+        "episodes_fnv1a": episodes,
         "world_model": file.weights_fnv1a,
         "samples": config,
         "split": split,
     });
     let bytes = serde_json::to_vec(&key).map_err(|e| LearnError::Json {
         path: dir.join("manifest.json"),
-        source: e,
+        cause: e,
     })?;
     Ok(dir
         .join("policy-cache")
@@ -631,4 +641,27 @@ fn build(
         progress(out.len(), frames.len());
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::train::tests::{dataset, tiny_world_model, tmpdir};
+
+    /// An episode whose actions changed under an unchanged manifest gets another cache file, so
+    /// `train policy` rebuilds its samples instead of reusing stale ones.
+    #[test]
+    fn the_cache_is_keyed_by_episode_content_not_the_manifest() {
+        let root = tmpdir("cache-key");
+        tiny_world_model(&root);
+        let (file, _) = WorldModelFile::load(&root, &crate::inference_device()).unwrap();
+        let config = SampleConfig::default();
+        let key = |ds: &WorldDataset| cache_path(ds, &root, &file, Split::Train, &config).unwrap();
+        let mut changed = dataset(true);
+        changed.episodes[0].actions[[3, 0]] = -0.9;
+        assert_eq!(changed.manifest, dataset(true).manifest);
+        assert_eq!(key(&dataset(true)), key(&dataset(true)));
+        assert_ne!(key(&changed), key(&dataset(true)));
+        std::fs::remove_dir_all(&root).ok();
+    }
 }

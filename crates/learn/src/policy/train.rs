@@ -144,6 +144,12 @@ impl PolicyTrainConfig {
         positive("val_samples", self.val_samples)?;
         positive("samples.horizon", self.samples.horizon)?;
         positive("samples.every", self.samples.every)?;
+        use crate::limits::*;
+        at_most("hidden", self.hidden, MAX_HIDDEN)?;
+        at_most("layers", self.layers, MAX_LAYERS)?;
+        at_most("batch_size", self.batch_size, MAX_BATCH_SIZE)?;
+        at_most("val_samples", self.val_samples, MAX_VALIDATION)?;
+        at_most("samples.horizon", self.samples.horizon, MAX_HORIZON)?;
         for (name, v) in [
             ("learning_rate", self.learning_rate),
             ("cost_scale", self.cost_scale),
@@ -217,7 +223,8 @@ impl PolicyFile {
             ));
         }
         let weights = dir.join(&file.weights);
-        let bytes = std::fs::read(&weights).map_err(|e| LearnError::io(&weights, e))?;
+        let bytes = tarmac_fs::read_limited(&weights, tarmac_fs::MAX_INPUT_BYTES)
+            .map_err(|e| LearnError::io(&weights, e))?;
         if fnv1a(&bytes) != file.weights_fnv1a {
             return Err(model_error(
                 &weights,
@@ -510,6 +517,17 @@ pub fn train_policy(
     })?;
     let t0 = Instant::now();
     let world_dir = config.world_model_dir();
+    if !world_dir.join("world.json").is_file() {
+        return Err(LearnError::Config {
+            path: world_dir.clone(),
+            message: format!(
+                "`world_model` = \"{}\" is neither a shipped model ({}) nor a directory \
+                 holding world.json",
+                config.world_model,
+                crate::world::shipped_model_dir("<name>").display()
+            ),
+        });
+    }
     let world: WorldModelFile = read_json(&world_dir.join("world.json"))?;
     let ckpt = out.join("checkpoint");
     let state_path = ckpt.join("state.json");
@@ -888,6 +906,31 @@ pub(crate) mod tests {
         )
         .unwrap();
         (root, report)
+    }
+
+    /// A `world_model` that names nothing is an error naming the field, not a missing file in
+    /// the working directory.
+    #[test]
+    fn an_unknown_world_model_names_the_field() {
+        let root = tmpdir("no-world");
+        let mut cfg = config(&root, PolicyLoss::Bc, 1);
+        cfg.world_model = "nonexistent-model".into();
+        let err = train_policy(
+            &dataset(true),
+            &root,
+            &root.join("out"),
+            &cfg,
+            false,
+            &Device::flex().autodiff(),
+            &mut |_| {},
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("`world_model` = \"nonexistent-model\" is neither a shipped model"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&root).ok();
     }
 
     /// Behaviour cloning learns the expert's (constant) action: the validation BC error falls

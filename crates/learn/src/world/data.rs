@@ -253,6 +253,43 @@ pub struct WorldEpisode {
 const IN_MEMORY: &str = "(in memory)";
 
 impl WorldEpisode {
+    /// An FNV-1a checksum of everything the episode holds (frames, ego states, actions, lights,
+    /// turning flags, radars, targets): what a cache built from it is keyed by, so a changed
+    /// episode never reuses results built from its old content.
+    pub fn content_fnv1a(&self) -> String {
+        let mut h = tarmac_sim::hash::Fnv1a::new();
+        for d in self.shape {
+            h.u64(d as u64);
+        }
+        for a in [&self.ego, &self.actions] {
+            h.u64(a.len() as u64);
+            a.iter().for_each(|&v| h.f64(v));
+        }
+        h.bytes(&self.light);
+        h.bytes(
+            &self
+                .turning
+                .iter()
+                .map(|&t| u8::from(t))
+                .collect::<Vec<_>>(),
+        );
+        h.u64(self.radar.len() as u64);
+        self.radar.iter().for_each(|&v| h.f64(f64::from(v)));
+        match &self.target {
+            None => h.u64(0),
+            Some(t) => {
+                h.u64(1 + t.len() as u64);
+                t.iter().for_each(|&v| h.f64(v));
+            }
+        }
+        h.u64(self.frames.len() as u64);
+        match self.frames.as_slice() {
+            Some(bytes) => h.bytes(bytes),
+            None => self.frames.iter().for_each(|&b| h.bytes(&[b])),
+        }
+        format!("{:016x}", h.finish())
+    }
+
     /// An episode from its parts; `frames` holds `N · C · ⌈H·W/8⌉` packed bytes ([`pack_dense`]
     /// per frame). Checks every shape and value as [`WorldEpisode::read_npz`] does.
     pub fn from_packed(

@@ -253,13 +253,21 @@ pub fn eval_world(
     let spec = spec_for(&file, ds, data_dir, horizon)?;
     let windows = spread(world_windows(ds, split, &spec), max_windows);
     if windows.is_empty() {
-        return Err(LearnError::Config {
-            path: data_dir.to_path_buf(),
+        // The dataset, not a training config, is what lacks them: name its manifest and split.
+        let episodes = ds.split(split).len();
+        return Err(LearnError::Manifest {
+            path: data_dir.join("manifest.json"),
             message: format!(
-                "no {} windows of {} + {horizon} frames at stride {}",
+                "the {} split ({episodes} episodes) has no window of {} + {horizon} frames at \
+                 stride {}{}",
                 split.name(),
                 spec.context,
-                spec.stride
+                spec.stride,
+                if max_windows == 0 {
+                    " (at most 0 windows were asked for)"
+                } else {
+                    ""
+                }
             ),
         });
     }
@@ -542,7 +550,7 @@ pub fn save_prediction_figure(
     }
     tarmac_bev::timelapse::save_png_strip(&tiles, 2 * shown, 4, out).map_err(|e| LearnError::Io {
         path: out.to_path_buf(),
-        source: std::io::Error::other(e.to_string()),
+        cause: std::io::Error::other(e.to_string()),
     })
 }
 

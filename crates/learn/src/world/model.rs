@@ -103,6 +103,12 @@ impl WorldModelConfig {
         if self.context == 0 || self.width == 0 || self.latent == 0 {
             return Err("context, width and latent must be positive".into());
         }
+        use crate::limits::*;
+        at_most("channels", self.channels.len(), MAX_CHANNELS)?;
+        at_most("size", self.size, MAX_FRAME_SIZE)?;
+        at_most("context", self.context, MAX_HORIZON)?;
+        at_most("width", self.width, MAX_WORLD_WIDTH)?;
+        at_most("latent", self.latent, MAX_LATENT)?;
         if !(self.meters_per_pixel.is_finite() && self.meters_per_pixel > 0.0) {
             return Err(format!("bad meters_per_pixel {}", self.meters_per_pixel));
         }

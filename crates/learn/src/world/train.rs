@@ -192,6 +192,13 @@ impl WorldTrainConfig {
                 return Err(format!("`{name}` must be positive"));
             }
         }
+        use crate::limits::*;
+        at_most("context", self.context, MAX_HORIZON)?;
+        at_most("horizon", self.horizon, MAX_HORIZON)?;
+        at_most("width", self.width, MAX_WORLD_WIDTH)?;
+        at_most("latent", self.latent, MAX_LATENT)?;
+        at_most("batch_size", self.batch_size, MAX_BATCH_SIZE)?;
+        at_most("val_windows", self.val_windows, MAX_VALIDATION)?;
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return Err(format!("bad learning_rate {}", self.learning_rate));
         }
@@ -290,7 +297,8 @@ impl WorldModelFile {
             });
         }
         let weights = dir.join(&file.weights);
-        let bytes = std::fs::read(&weights).map_err(|e| LearnError::io(&weights, e))?;
+        let bytes = tarmac_fs::read_limited(&weights, tarmac_fs::MAX_INPUT_BYTES)
+            .map_err(|e| LearnError::io(&weights, e))?;
         if fnv1a(&bytes) != file.weights_fnv1a {
             return Err(LearnError::Model {
                 path: weights,
@@ -909,6 +917,86 @@ mod tests {
             err.contains("world.json") && err.contains("format"),
             "{err}"
         );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Weights that are NaN under a matching checksum, and a `world.json` whose architecture asks
+    /// for more than a machine holds, are errors naming the file, not a model that evaluates to
+    /// nothing or an allocation abort.
+    #[test]
+    fn nan_weights_and_huge_architectures_are_refused() {
+        let device = Device::flex();
+        let dir = tmpdir("nan-model");
+        let model = WorldModel::new(&tiny_config(3), &device, 0).unwrap();
+        let mut bytes = model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT).unwrap();
+        let spec = WindowSpec {
+            context: 2,
+            horizon: 2,
+            stride: 1,
+            channels: vec![0, 1, 2],
+            compensate: true,
+        };
+        // The data section starts after the 8-byte header length and the JSON header; its first
+        // four bytes are the first element of the first (f32) tensor.
+        let header = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        bytes[8 + header..12 + header].copy_from_slice(&f32::NAN.to_le_bytes());
+        write_model_dir(
+            &dir,
+            &tiny_config(3),
+            &WorldTrainConfig::default(),
+            &spec,
+            &bytes,
+        )
+        .unwrap();
+        let err = WorldModelFile::load(&dir, &device).unwrap_err().to_string();
+        assert!(
+            err.contains("world.safetensors") && err.contains("not a finite number"),
+            "{err}"
+        );
+        // The checksum covers the weights, not the architecture: a width of 1e7 is refused
+        // before any tensor is allocated.
+        let json = std::fs::read_to_string(dir.join("world.json")).unwrap();
+        let huge = json.replacen("\"width\": 4", "\"width\": 10000000", 1);
+        assert_ne!(huge, json);
+        std::fs::write(dir.join("world.json"), huge).unwrap();
+        let err = WorldModelFile::load(&dir, &device).unwrap_err().to_string();
+        assert!(
+            err.contains("world.json") && err.contains("`width` is 10000000; at most 256"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Sizes that would not fit any machine are refused when the configuration is read.
+    #[test]
+    fn configs_asking_for_too_much_memory_are_refused_by_name() {
+        let dir = tmpdir("huge-config");
+        for (text, needle) in [
+            (
+                "batch_size = 100000\n",
+                "`batch_size` is 100000; at most 4096",
+            ),
+            ("width = 100000\n", "`width` is 100000; at most 256"),
+            ("horizon = 1000000\n", "`horizon` is 1000000"),
+        ] {
+            let p = dir.join("huge.toml");
+            std::fs::write(&p, text).unwrap();
+            let err = WorldTrainConfig::from_toml_file(&p)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("huge.toml") && err.contains(needle), "{err}");
+        }
+        for (text, needle) in [
+            ("batch_size = 1000000\n", "`batch_size` is 1000000"),
+            ("hidden = 10000000\n", "`hidden` is 10000000; at most 16384"),
+        ] {
+            let p = dir.join("policy.toml");
+            std::fs::write(&p, text).unwrap();
+            let err = crate::policy::train::PolicyTrainConfig::from_toml_file(&p)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("policy.toml") && err.contains(needle), "{err}");
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
 
