@@ -51,7 +51,7 @@ pub enum BevError {
     #[error("invalid frame input: {0}")]
     Input(String),
     /// Frames given to one image or timelapse do not have the same size, or a size is unusable.
-    #[error("image size mismatch: {0}")]
+    #[error("bad image size: {0}")]
     ImageSize(String),
 }
 

@@ -127,7 +127,27 @@ impl RouteSpec {
         let (start, legs) = planner
             .legs_through(&cands, &PlanOptions::ROUTE_FILE)
             .map_err(|(i, e)| wrap(i + 1, e))?;
-        Ok(planner.build_route(&start, &legs))
+        let route = planner.build_route(&start, &legs);
+        // Waypoints that all snap to one place plan to a route of no length, which the simulator
+        // could only refuse later without naming the file ("at least two distinct waypoints").
+        if route.length_m.is_nan() || route.length_m <= 0.0 {
+            return Err(RouteError::File {
+                file: self.file.clone(),
+                line: self.line,
+                what: format!(
+                    "<route id=\"{}\"> has no length: its {} waypoints (lines {}) are all at \
+                     one place",
+                    self.id,
+                    self.waypoints.len(),
+                    self.waypoints
+                        .iter()
+                        .map(|w| w.line.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            });
+        }
+        Ok(route)
     }
 }
 

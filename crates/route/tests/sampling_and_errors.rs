@@ -94,3 +94,15 @@ fn exported_routes_plan_back_to_the_same_path() {
         assert!(route.locate(p.x, p.y, 0, usize::MAX).unwrap().offset < 0.05);
     }
 }
+
+#[test]
+fn identical_waypoints_are_an_error_naming_file_and_lines() {
+    let text = "<routes>\n<route id=\"9\" town=\"Town01\">\n<waypoint x=\"338.7\" y=\"226.7\"/>\n\
+                <waypoint x=\"338.7\" y=\"226.7\"/>\n</route>\n</routes>\n";
+    let specs = parse_routes(text, "same.xml").unwrap();
+    let e = specs[0].plan(planner()).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        "same.xml:2: <route id=\"9\"> has no length: its 2 waypoints (lines 3, 4) are all at one place"
+    );
+}
