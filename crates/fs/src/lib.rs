@@ -39,11 +39,12 @@ impl AtomicFile {
     /// through, refuses other non-regular files, and otherwise creates the temporary sibling
     /// (creating the parent directories if needed).
     pub fn create(path: &Path) -> io::Result<AtomicFile> {
-        let target = follow_symlinks(path)?;
-        match fs::metadata(&target) {
+        // `metadata` and `canonicalize` let the kernel follow the links, /proc's magic ones
+        // (`/dev/stdout` → `/proc/self/fd/1` → a pipe) included.
+        let target = match fs::metadata(path) {
             Ok(meta) if !meta.is_file() => {
                 if is_write_through(&meta) {
-                    let file = OpenOptions::new().write(true).open(&target)?;
+                    let file = OpenOptions::new().write(true).open(path)?;
                     return Ok(AtomicFile {
                         writer: BufWriter::new(file),
                         rename: None,
@@ -52,13 +53,14 @@ impl AtomicFile {
                 return Err(io::Error::other(format!(
                     "{} exists and is not a regular file, a FIFO or a character device; refusing \
                      to replace it",
-                    target.display()
+                    path.display()
                 )));
             }
-            Ok(_) => {}
-            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+            Ok(_) => fs::canonicalize(path)?,
+            // Nothing there yet, or a dangling symlink: the file appears where the links end.
+            Err(e) if e.kind() == io::ErrorKind::NotFound => follow_symlinks(path)?,
             Err(e) => return Err(e),
-        }
+        };
         let name = target
             .file_name()
             .ok_or_else(|| io::Error::other(format!("{}: not a file name", target.display())))?;
@@ -363,6 +365,27 @@ mod tests {
                     .is_char_device()
             );
         }
+    }
+
+    /// `-o /dev/stdout` with stdout a pipe: the link ends at `pipe:[N]`, no path at all; the
+    /// kernel's own following finds the pipe.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_magic_proc_link_to_a_pipe_is_written_through() {
+        use std::io::Read;
+        use std::os::fd::FromRawFd;
+        let mut fds = [0; 2];
+        // SAFETY: `fds` has room for the two descriptors pipe(2) writes.
+        assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
+        let path = PathBuf::from(format!("/proc/self/fd/{}", fds[1]));
+        write_atomic(&path, b"through the pipe").unwrap();
+        // SAFETY: both descriptors are ours and each is closed once, by its File.
+        let (mut reader, writer) =
+            unsafe { (File::from_raw_fd(fds[0]), File::from_raw_fd(fds[1])) };
+        drop(writer);
+        let mut got = Vec::new();
+        reader.read_to_end(&mut got).unwrap();
+        assert_eq!(got, b"through the pipe");
     }
 
     #[cfg(unix)]
