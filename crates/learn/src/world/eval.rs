@@ -592,4 +592,32 @@ mod tests {
         let table = markdown_table(&[], "all");
         assert!(table.starts_with("| case | N | T |"));
     }
+
+    /// A split with no windows names the dataset's manifest and the split, not "invalid training
+    /// config" (the fixture dataset has train and val episodes only).
+    #[test]
+    fn a_split_without_windows_names_the_manifest_and_the_split() {
+        use crate::policy::train::tests::{dataset, tiny_world_model, tmpdir};
+        let root = tmpdir("eval-no-test");
+        tiny_world_model(&root);
+        let err = eval_world(
+            &dataset(true),
+            &root,
+            &root,
+            Predictor::LastFrame,
+            Threshold::Half,
+            Split::Test,
+            2,
+            400,
+            &crate::inference_device(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("manifest.json")
+                && err.contains("the test split (0 episodes) has no window"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&root).ok();
+    }
 }
