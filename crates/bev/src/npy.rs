@@ -58,9 +58,11 @@ impl BevFrame {
     /// values that are all 0 or 1 (what [`BevFrame::write_npy`] writes, or NumPy's
     /// `np.save(path, bev.astype(np.uint8))`).
     pub fn read_npy(path: &Path) -> Result<BevFrame> {
-        let bytes = std::fs::read(path).map_err(|error| BevError::Io {
-            path: path.to_path_buf(),
-            error,
+        let bytes = tarmac_fs::read_limited(path, tarmac_fs::MAX_INPUT_BYTES).map_err(|error| {
+            BevError::Io {
+                path: path.to_path_buf(),
+                error,
+            }
         })?;
         BevFrame::from_npy_bytes(&bytes).map_err(|reason| BevError::Npy {
             path: path.to_path_buf(),
@@ -112,6 +114,12 @@ impl BevFrame {
         let [c, h, w] = dims[..] else {
             return Err(format!("'shape' is {shape}, expected [C, H, W]"));
         };
+        if c == 0 || h == 0 || w == 0 {
+            return Err(format!(
+                "'shape' ({c}, {h}, {w}) has an empty dimension; a BEV frame has at least one \
+                 channel, row and column"
+            ));
+        }
         let n = c
             .checked_mul(h)
             .and_then(|x| x.checked_mul(w))
@@ -188,6 +196,11 @@ mod tests {
         let mut f4 = header("<f4", &[1, 1, 1]);
         f4.extend_from_slice(&1.0f32.to_le_bytes());
         assert!(BevFrame::from_npy_bytes(&f4).unwrap_err().contains("descr"));
+        // Found by the `npy` fuzz target: a zero-width frame read, then panicked on writing.
+        let empty = header("|u1", &[12, 100_010, 0]);
+        let e = BevFrame::from_npy_bytes(&empty).unwrap_err();
+        assert!(e.contains("empty dimension"), "{e}");
+        assert!(BevFrame::new(2, 3, 0).to_npy_bytes().len() > 10);
     }
 
     #[test]

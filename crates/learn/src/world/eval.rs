@@ -253,13 +253,21 @@ pub fn eval_world(
     let spec = spec_for(&file, ds, data_dir, horizon)?;
     let windows = spread(world_windows(ds, split, &spec), max_windows);
     if windows.is_empty() {
-        return Err(LearnError::Config {
-            path: data_dir.to_path_buf(),
+        // The dataset, not a training config, is what lacks them: name its manifest and split.
+        let episodes = ds.split(split).len();
+        return Err(LearnError::Manifest {
+            path: data_dir.join("manifest.json"),
             message: format!(
-                "no {} windows of {} + {horizon} frames at stride {}",
+                "the {} split ({episodes} episodes) has no window of {} + {horizon} frames at \
+                 stride {}{}",
                 split.name(),
                 spec.context,
-                spec.stride
+                spec.stride,
+                if max_windows == 0 {
+                    " (at most 0 windows were asked for)"
+                } else {
+                    ""
+                }
             ),
         });
     }
@@ -542,7 +550,7 @@ pub fn save_prediction_figure(
     }
     tarmac_bev::timelapse::save_png_strip(&tiles, 2 * shown, 4, out).map_err(|e| LearnError::Io {
         path: out.to_path_buf(),
-        source: std::io::Error::other(e.to_string()),
+        cause: std::io::Error::other(e.to_string()),
     })
 }
 
@@ -583,5 +591,33 @@ mod tests {
         assert_eq!(m[1], ClassMetrics::default());
         let table = markdown_table(&[], "all");
         assert!(table.starts_with("| case | N | T |"));
+    }
+
+    /// A split with no windows names the dataset's manifest and the split, not "invalid training
+    /// config" (the fixture dataset has train and val episodes only).
+    #[test]
+    fn a_split_without_windows_names_the_manifest_and_the_split() {
+        use crate::policy::train::tests::{dataset, tiny_world_model, tmpdir};
+        let root = tmpdir("eval-no-test");
+        tiny_world_model(&root);
+        let err = eval_world(
+            &dataset(true),
+            &root,
+            &root,
+            Predictor::LastFrame,
+            Threshold::Half,
+            Split::Test,
+            2,
+            400,
+            &crate::inference_device(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("manifest.json")
+                && err.contains("the test split (0 episodes) has no window"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&root).ok();
     }
 }
