@@ -358,14 +358,13 @@ impl CostEvalRequest {
                 // actually there before allocating, and every value against {0, 1}.
                 let bytes = tarmac_fs::read_limited(&npy, MAX_BEV_VALUES as u64 + MAX_NPY_HEADER)
                     .map_err(|e| npy_err(e.to_string()))?;
-                let frame = tarmac_bev::BevFrame::from_npy_bytes(&bytes).map_err(npy_err)?;
-                let (c, h, w) = (frame.channels(), frame.height(), frame.width());
+                let ([c, h, w], data) = tarmac_fs::npy::parse_binary_3d(&bytes).map_err(npy_err)?;
                 if c * h * w > MAX_BEV_VALUES {
                     return Err(npy_err(format!(
                         "shape ({c}, {h}, {w}) holds more than {MAX_BEV_VALUES} values"
                     )));
                 }
-                Bev::from_vec(frame.to_dense_u8(), c, h, w, input.meters_per_pixel)
+                Bev::from_vec(data.to_vec(), c, h, w, input.meters_per_pixel)
                     .map_err(|e| bev_field(path, "bev", e))?
             }
             BevSource::Nested(n) => nested_bev(&n, input.meters_per_pixel, path)?,

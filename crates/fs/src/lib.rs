@@ -12,6 +12,11 @@
 //! - **stale temporaries** are removed: the first write into a directory in a process deletes the
 //!   `.NAME.tmp.PID[.N]` files there whose process no longer runs (one killed by SIGKILL or SIGTERM
 //!   half-way), so a crash leaves no litter for longer than the next run.
+//!
+//! Reading is bounded ([`read_limited`], [`read_text`]), and [`npy`] is the one reader of the
+//! `.npy` container the BEV and the cost share.
+
+pub mod npy;
 
 use std::collections::HashSet;
 use std::ffi::OsString;
