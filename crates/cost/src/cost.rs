@@ -224,7 +224,7 @@ impl<R: Real> CostEngine<R> {
     /// A new engine running `kernel`; fails as [`CostEngine::new`] does, or when this CPU cannot
     /// run `kernel`.
     pub fn with_kernel(params: CostParams, kernel: Kernel) -> Result<Self, CostError> {
-        Kernel::parse(kernel.name())?;
+        kernel.checked()?;
         params.heatmap.validate()?;
         if !(params.discount > 0.0 && params.discount <= 1.0) {
             return Err(CostError::Discount(params.discount));

@@ -98,20 +98,25 @@ impl Kernel {
         if value.is_empty() || value.eq_ignore_ascii_case("auto") {
             return Ok(Self::best());
         }
-        let kernel = Self::ALL
+        Self::ALL
             .into_iter()
             .find(|k| k.name().eq_ignore_ascii_case(value))
-            .ok_or_else(|| KernelError::Unknown(value.to_string()))?;
-        let missing = kernel.missing_features();
-        if !missing.is_empty() {
-            let supported: Vec<_> = Self::supported().iter().map(|k| k.name()).collect();
-            return Err(KernelError::Unsupported {
-                kernel: kernel.name(),
-                missing: missing.join(", "),
-                supported: supported.join(", "),
-            });
+            .ok_or_else(|| KernelError::Unknown(value.to_string()))?
+            .checked()
+    }
+
+    /// The kernel itself when this CPU can run it, else the error naming what the CPU lacks.
+    pub fn checked(self) -> Result<Kernel, KernelError> {
+        let missing = self.missing_features();
+        if missing.is_empty() {
+            return Ok(self);
         }
-        Ok(kernel)
+        let supported: Vec<_> = Self::supported().iter().map(|k| k.name()).collect();
+        Err(KernelError::Unsupported {
+            kernel: self.name(),
+            missing: missing.join(", "),
+            supported: supported.join(", "),
+        })
     }
 
     /// The process's kernel: `TARMAC_SIMD` when set, else [`Kernel::best`]. Read once and
