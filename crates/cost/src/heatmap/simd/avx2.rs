@@ -5,8 +5,8 @@
 //! - `p^(α−1)` by tables instead of `exp((α−1)·ln p)`: `p = 2^e·m`, `m ∈ [1, 2)`, and
 //!   `p^(α−1) = T1[e]·T2[k]·(1 + ε)^(α−1)` where `k` is the top three bits of `m`'s mantissa,
 //!   `ε = m/x_k − 1` for the midpoint `x_k` of that eighth of `[1, 2)` (`|ε| ≤ 1/17`), and the
-//!   last factor is its Taylor polynomial of degree 4 economised to degree 3 (error below 1e-6
-//!   for `α ∈ [0.5, 3]`), evaluated by Estrin's scheme.
+//!   last factor is its Taylor polynomial of degree 4 economised to degree 3 (its accuracy
+//!   against `f64` is `table_power_matches_f64`'s bound), evaluated by Estrin's scheme.
 //!   `T1` covers the 16 exponents below `L`'s maximum in two registers (two `vpermps` and a
 //!   blend on the exponent's fourth bit), `T2` and `1/x_k` one register each. Lanes below the
 //!   exponent range (`p < 2^-14` at the thesis's margins: pixels within ~1e-4 m of the
