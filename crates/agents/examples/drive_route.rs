@@ -4,7 +4,8 @@
 
 use std::sync::Arc;
 
-use tarmac_agents::{AgentConfig, PlannerAgent, PlannerKind, TargetMode};
+use tarmac_agents::{AgentConfig, PlannerAgent};
+use tarmac_drive::{Perceiving, TargetMode};
 use tarmac_map::RoadNetwork;
 use tarmac_route::RoutePlanner;
 use tarmac_sim::episode::{EpisodeOptions, run_episode};
@@ -17,11 +18,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let town = args.first().map_or("Town01", String::as_str);
     let seed: u64 = args.get(1).map_or(Ok(0), |s| s.parse())?;
-    let kind = match args.get(2).map_or("mpc", String::as_str) {
-        "gradcem" => PlannerKind::GradCem,
-        "mppi" => PlannerKind::Mppi,
-        _ => PlannerKind::Mpc,
-    };
+    let name = args.get(2).map_or("mpc", String::as_str);
+    let kind = tarmac_agents::planner(name).ok_or_else(|| format!("no planner '{name}'"))?;
     let target = match args.get(3).map_or("lookahead", String::as_str) {
         "sparse" => TargetMode::Sparse,
         _ => TargetMode::Lookahead,
@@ -36,15 +34,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scenario = Scenario::default();
     let route = scenario.plan_route(&planner, seed)?;
     let mut cfg = AgentConfig::new(kind)?;
-    cfg.target = target;
+    cfg.rules.target = target;
     cfg.seed = seed;
     // Tuning overrides: LOOKAHEAD_TIME, MIN_LOOKAHEAD, STEER_JERK, CRUISE.
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
     if let Some(v) = env("LOOKAHEAD_TIME") {
-        cfg.lookahead_time = v;
+        cfg.rules.lookahead_time = v;
     }
     if let Some(v) = env("MIN_LOOKAHEAD") {
-        cfg.min_lookahead = v;
+        cfg.rules.min_lookahead = v;
     }
     if let Some(v) = env("STEER_JERK") {
         for set in [
@@ -56,7 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     if let Some(v) = env("CRUISE") {
-        cfg.cruise_speed = v;
+        cfg.rules.cruise_speed = v;
     }
     let mut agent = PlannerAgent::new(cfg)?;
     // TRACE=N prints every Nth control step.
@@ -78,11 +76,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }));
     }
     let mut world = World::new(Arc::clone(&roads), &scenario, seed, route.clone())?;
+    let mut agent = Perceiving::new(agent)?;
     let s = run_episode(&mut world, &mut agent, EpisodeOptions::default(), |_, _| {})
         .ok_or("no route")?;
+    let agent = agent.into_driver();
     println!(
         "{} {town} seed {seed}: DS {:.1} RC {:.1} IP {:.3} end {:?} steps {} dist {:.0}/{:.0} m, {:.2} ms/step, stats {:?}",
-        kind.name(),
+        kind.name,
         s.driving_score,
         s.route_completion,
         s.infraction_penalty,

@@ -5,10 +5,9 @@
 
 use std::path::PathBuf;
 
-use tarmac_agents::{AgentContext, agent_names, make_agent};
+use tarmac_drive::Registry;
 use tarmac_eval::{
-    AgentRegistry, Assets, Protocol, RunConfig, SeedRange, Shard, Suite, SuiteSpec, evaluate,
-    markdown, merge_dir,
+    Assets, Protocol, RunConfig, SeedRange, Shard, Suite, SuiteSpec, evaluate, markdown, merge_dir,
 };
 use tarmac_sim::scenario::{Scenario, TrafficLevel};
 
@@ -17,21 +16,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let [agent, suite, seeds, out] = args.as_slice() else {
         return Err("usage: eval_suite AGENT SUITE SEEDS OUT".into());
     };
-    let mut registry = AgentRegistry::with_expert();
-    for &name in agent_names() {
-        registry.register(name, move |ctx| {
-            match make_agent(
-                name,
-                &AgentContext {
-                    seed: ctx.episode_seed,
-                },
-            ) {
-                Some(Ok(a)) => Ok(a),
-                Some(Err(e)) => Err(e.to_string()),
-                None => Err(format!("unknown agent '{name}'")),
-            }
-        });
-    }
+    let mut registry = Registry::with_expert();
+    tarmac_agents::register(&mut registry);
     let spec: SuiteSpec = suite.parse()?;
     let assets = Assets::under(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets"));
     let suite = Suite::load(&spec, &assets)?;

@@ -1,118 +1,80 @@
-//! The planning agents: each control step renders the ego's BEV, picks a target on the route,
-//! plans with a planner over the differentiable cost (last frame repeated over the horizon, as the
-//! thesis's MPC ran "for computational efficiency", §5.2.4) and executes the first action.
+//! The planning agents: each control step they read the percept's BEV, aim at the percept's
+//! route target, plan with a planner over the differentiable cost (last frame repeated over the
+//! horizon, as the thesis's MPC ran "for computational efficiency", §5.2.4) and execute the first
+//! action through the drive rules' safety layers ([`tarmac_drive::rules`]).
 //!
-//! # Frames and signs
-//! The planner works in the BEV's ego frame: the ego's reference point (the box centre, which is
-//! also the simulator's centre of gravity) at the origin, x forward, y left, so the state is
-//! `(0, 0, 0, v)` and a world target `(x*, y*, ψ*)` becomes `R(−ψ)·(x* − x, y* − y)` with heading
-//! `wrap(ψ* − ψ)`. The model action `(acc, steer)` maps to the simulator's control by SPEC §1
-//! ([`Control::from_action`]: `acc > 0` throttle, `acc < 0` brake); both the cost crate's ego model
-//! and the simulator take `steer > 0` as a left (counter-clockwise) turn, and the kinematic model's
-//! `steer_gain` (0.6 rad) matches the simulator's full-lock road-wheel angle (0.611 rad), so
-//! `steer` passes through unchanged.
+//! A planner agent is a [`Driver`]: it sees the [`Percept`] and nothing else of the world. The
+//! planner comes from a [`PlannerSpec`] (name, description, constructor), so that adding a
+//! planner agent is one [`tarmac_plan::Planner`] implementation plus one [`PlannerSpec`] in
+//! [`crate::PLANNERS`].
 //!
-//! # Targets
-//! - [`TargetMode::Sparse`] (the thesis): the route's next sparse target (§3.1), with its heading.
-//! - [`TargetMode::Lookahead`] (default): the dense route's point `max(min_lookahead,
-//!   lookahead_time · v_des)` metres ahead of the ego's progress, with its heading.
-//!
-//! The target's L1 pull has the same magnitude at any distance (SPEC §4: 300 per metre and step),
-//! so with a far sparse target nothing in the cost limits speed or holds the ego on the lane line;
-//! a near look-ahead point (`max(6 m, 0.8 s · v_des)`, about one horizon ahead) steers like pure
-//! pursuit and keeps the ego on its lane. Measured on random Town01 routes (seeds 0–3, regular
-//! traffic, release): driving scores 98.4 / 97.6 / 98.6 / 96.9 with the look-ahead, 15.0 / 1.4 /
-//! 18.7 / 7.0 with sparse targets (blocked after weaving off the lane line), so the look-ahead is
-//! the default and the sparse target stays available for the thesis's setting.
-//!
-//! # Safety layers around the plan
-//! - **Speed governor**: above the desired speed `v_des = min(cruise_speed,
-//!   √(lateral_accel / κ))` (κ the route's largest curvature within the braking distance ahead)
-//!   the throttle is cut (the plan may still brake).
-//! - **Steer limit**: the executed steer is clamped to the kinematic lateral acceleration
-//!   [`AgentConfig::max_lateral_accel`]; full lock at town speeds saturates the simulated car's
-//!   front tyres and it ploughs straight on.
+//! # Around the plan
 //! - **Standstill restart**: at rest a braking plan has no gradient through the speed
 //!   (`v = max(0, v + a·dt)` is flat for `a < 0`), so a warm start from it never finds the
 //!   throttle again (a local optimum like thesis Fig. 5.8); when the ego stands and last braked,
 //!   the planner starts from zeros.
+//! - A [`WorldPredictor`] ([`PlannerAgent::with_predictor`]) may replace the repeated frame by
+//!   predicted frames (SPEC §5).
+//! - An [`ActionPrior`] ([`PlannerAgent::with_prior`]) may propose the planner's initial sequence
+//!   each step (a learned policy's: "policy + MPC", issue #9); the planner keeps it where it costs
+//!   less than its own warm start ([`Planner::set_prior`]).
 //!
-//! An [`ActionPrior`] ([`PlannerAgent::with_prior`]) may propose the planner's initial sequence
-//! each step (a learned policy's: "policy + MPC", issue #9); the planner keeps it where it costs
-//! less than its own warm start ([`Planner::set_prior`]).
-//!
-//! The target rule ([`route_target`], [`target_in_ego_frame`]) and the speed governor and steer
-//! limit ([`governed_control`], [`steer_limit`]) are public functions, so that an agent that is
-//! not a planner (the learned policy of `tarmac-learn`) drives with exactly the same layers.
+//! Why the defaults are what they are: the look-ahead target and the steer limit are discussed in
+//! [`tarmac_drive::rules`]; the weight changes in [`AgentConfig::lane_keeping`].
 
 use tarmac_bev::{BevConfig, BevFrame};
 use tarmac_cost::{
-    BevView, CostParams, KinematicBicycle, Situation, SituationalWeights, State, Target,
-    WeightContext, World, wrap_angle,
+    BevView, CostParams, KinematicBicycle, Situation, SituationalWeights, State, Target, World,
 };
-use tarmac_plan::{
-    GradCem, GradCemConfig, GradientMpc, MpcConfig, Mppi, MppiConfig, Plan, Planner,
+use tarmac_drive::{
+    DriveRules, Driver, Percept, PerceptConfig, RouteSituationalWeights, ScriptedActors,
 };
-use tarmac_route::Route;
+use tarmac_plan::{Plan, PlanError, Planner};
 use tarmac_sim::Control;
-use tarmac_sim::agent::{Agent, Observation};
-use tarmac_sim::world::{EgoState, World as SimWorld};
+use tarmac_sim::world::EgoState;
 
 use crate::error::AgentError;
-use crate::script::ScriptedActors;
-use crate::view::SimView;
-use crate::weights::RouteSituationalWeights;
 
-/// Which planner drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PlannerKind {
-    /// Gradient MPC, Algorithm 1 (T = 10, n = 40 Adam steps, warm start).
-    Mpc,
-    /// GradCEM: 10 samples × 5 CEM × 8 gradient iterations, top 4 (the thesis code's trial).
-    GradCem,
-    /// MPPI (sampling only).
-    Mppi,
+/// What a [`PlannerSpec`]'s constructor gets.
+pub struct PlannerSettings {
+    /// The ego forward model.
+    pub model: KinematicBicycle,
+    /// Heatmap and discount.
+    pub cost: CostParams,
+    /// The weight rule (the situational sets keyed on the route's stop line).
+    pub weights: Box<dyn tarmac_cost::WeightFunction + Send>,
+    /// The episode's seed (the sampling planners' RNG).
+    pub seed: u64,
 }
 
-impl PlannerKind {
-    /// The agent name (`mpc`, `gradcem`, `mppi`).
-    pub fn name(self) -> &'static str {
-        match self {
-            PlannerKind::Mpc => "mpc",
-            PlannerKind::GradCem => "gradcem",
-            PlannerKind::Mppi => "mppi",
-        }
+/// A planner the agents can drive with: its agent name, a one-line description and its
+/// constructor.
+#[derive(Clone, Copy)]
+pub struct PlannerSpec {
+    /// The agent name (`mpc`, `gradcem`, ...).
+    pub name: &'static str,
+    /// One line for `tarmac agents`.
+    pub description: &'static str,
+    /// Builds the planner.
+    pub build: fn(PlannerSettings) -> Result<Box<dyn Planner + Send>, PlanError>,
+}
+
+impl std::fmt::Debug for PlannerSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PlannerSpec")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
     }
-}
-
-/// How the planning target is chosen (see the module docs).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TargetMode {
-    /// The route's next sparse target (thesis §3.1).
-    Sparse,
-    /// A point on the dense route a speed-dependent distance ahead.
-    Lookahead,
 }
 
 /// Settings of a [`PlannerAgent`]. Defaults: see each field.
 #[derive(Debug, Clone)]
 pub struct AgentConfig {
     /// The planner.
-    pub planner: PlannerKind,
-    /// How the target is chosen (default [`TargetMode::Lookahead`]).
-    pub target: TargetMode,
-    /// Desired speed on straight roads, m/s (7.0, a little under the NPCs' 8.33 m/s town speed).
-    pub cruise_speed: f64,
-    /// Lateral acceleration allowed in bends, m/s² (2.0, the NPCs' comfort value).
-    pub lateral_accel: f64,
-    /// Lateral acceleration the steering is limited to, m/s² (4.0: the simulator's front tyres
-    /// saturate near 9 m/s², and a plan that asks for more makes the car plough straight on).
-    pub max_lateral_accel: f64,
-    /// Look-ahead time of [`TargetMode::Lookahead`], s (0.8).
-    pub lookahead_time: f64,
-    /// Smallest look-ahead distance, m (6.0: from a standstill a nearer point at a junction's turn
-    /// lies inside the ego's turning circle and cannot be reached).
-    pub min_lookahead: f64,
+    pub planner: PlannerSpec,
+    /// Target, desired speed and safety layers (default: [`DriveRules::default`]); the situation
+    /// is read with [`AgentConfig::weights`]' rule.
+    pub rules: DriveRules,
     /// Seed of the sampling planners.
     pub seed: u64,
     /// The BEV (default: SPEC §1's 12 × 192 × 192 at 0.2 m/px).
@@ -125,27 +87,32 @@ pub struct AgentConfig {
     pub weights: SituationalWeights,
     /// Heatmap and discount (default: the thesis code's).
     pub cost: CostParams,
+    /// Scripted actors drawn into the agent's BEV (the scenario tests', see
+    /// [`tarmac_drive::script`]; empty: none).
+    pub script: ScriptedActors,
 }
 
 impl AgentConfig {
     /// The defaults for `planner` (see the fields), with the shipped ego model.
-    pub fn new(planner: PlannerKind) -> Result<AgentConfig, AgentError> {
-        let mut weights = SituationalWeights::default();
-        Self::lane_keeping(&mut weights);
+    pub fn new(planner: PlannerSpec) -> Result<AgentConfig, AgentError> {
         Ok(AgentConfig {
             planner,
-            target: TargetMode::Lookahead,
-            cruise_speed: 7.0,
-            lateral_accel: 2.0,
-            max_lateral_accel: 4.0,
-            lookahead_time: 0.8,
-            min_lookahead: 6.0,
+            rules: DriveRules::default(),
             seed: 0,
             bev: BevConfig::default(),
             ego_model: crate::shipped_ego_model()?,
-            weights,
+            weights: Self::default_weights(),
             cost: CostParams::default(),
+            script: ScriptedActors::default(),
         })
+    }
+
+    /// The cost crate's situational weight sets with [`AgentConfig::lane_keeping`] applied:
+    /// what every planner agent plans with.
+    pub fn default_weights() -> SituationalWeights {
+        let mut weights = SituationalWeights::default();
+        Self::lane_keeping(&mut weights);
+        weights
     }
 
     /// The agent's changes to the thesis code's weight sets: the drive set's other-lanes and
@@ -165,21 +132,7 @@ impl AgentConfig {
     }
 
     fn validate(&self) -> Result<(), AgentError> {
-        let positive = |field: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(AgentError::Option {
-                    field,
-                    reason: format!("{v} must be a positive number"),
-                })
-            }
-        };
-        positive("cruise_speed", self.cruise_speed)?;
-        positive("lateral_accel", self.lateral_accel)?;
-        positive("max_lateral_accel", self.max_lateral_accel)?;
-        positive("lookahead_time", self.lookahead_time)?;
-        positive("min_lookahead", self.min_lookahead)?;
+        self.rules.validate()?;
         self.ego_model.validate().map_err(|e| AgentError::Option {
             field: "ego_model",
             reason: e.to_string(),
@@ -243,11 +196,7 @@ pub struct PlannerAgent {
     predicted: Vec<u8>,
     /// The prior's sequence, `T` actions.
     prior_seq: Vec<[f64; 2]>,
-    /// A copy of the planner's weight rule, to report the situation of each step.
-    rule: RouteSituationalWeights,
     planner: Box<dyn Planner + Send>,
-    view: Option<SimView>,
-    script: Option<ScriptedActors>,
     recorder: Option<Recorder>,
     stats: AgentStats,
     last_error: Option<String>,
@@ -262,14 +211,18 @@ pub const PLAN_HORIZON: usize = 10;
 /// either the last frame repeated or a sequence of predicted frames). Implemented by the learned
 /// world model in `tarmac-learn`; this crate only calls it.
 pub trait WorldPredictor: Send {
-    /// Called every control step with the simulator world and the agent's current dense frame
+    /// The frame the predictor reads from the percept besides the agent's (its own size,
+    /// resolution and channels), if any.
+    fn frame(&self) -> Option<BevConfig>;
+
+    /// Called every control step with the percept and the agent's current dense frame
     /// (`current`, in the ego frame of now). Writes `horizon` frames of `current`'s shape into
     /// `out` (frame-major, 0/1 bytes, in the ego frame of now: the cost places the predicted ego
     /// poses in that frame) and returns `true`; returns `false` when it has nothing to offer, and
     /// the agent then plans on the repeated frame.
     fn predict(
         &mut self,
-        world: &SimWorld,
+        percept: &Percept<'_>,
         current: &BevView<'_>,
         horizon: usize,
         out: &mut Vec<u8>,
@@ -281,16 +234,19 @@ pub trait WorldPredictor: Send {
 /// as TD-MPC seeds its planner with its policy). Implemented by the learned policy in
 /// `tarmac-learn`; this crate only calls it.
 pub trait ActionPrior: Send {
+    /// The frame the prior reads from the percept besides the agent's, if any.
+    fn frame(&self) -> Option<BevConfig>;
+
     /// Called every control step, after the standstill restart and before planning, with the
-    /// simulator world, the planner's start state in the ego frame (`[0, 0, 0, v]`), the target
-    /// in the ego frame, the step's desired speed (m/s) and the planner's horizon. Writes
-    /// `horizon` model actions `(acc, steer)` into `out` and returns `true`; the planner then
-    /// starts from them where they cost less than its own start ([`Planner::set_prior`]). Returns
-    /// `false` when it has nothing to offer. A sequence of another length fails the step (the agent
-    /// brakes and counts a failure).
+    /// percept, the planner's start state in the ego frame (`[0, 0, 0, v]`), the target in the ego
+    /// frame, the step's desired speed (m/s) and the planner's horizon. Writes `horizon` model
+    /// actions `(acc, steer)` into `out` and returns `true`; the planner then starts from them
+    /// where they cost less than its own start ([`Planner::set_prior`]). Returns `false` when it
+    /// has nothing to offer. A sequence of another length fails the step (the agent brakes and
+    /// counts a failure).
     fn propose(
         &mut self,
-        world: &SimWorld,
+        percept: &Percept<'_>,
         state: &State,
         target: &Target,
         desired_speed: f64,
@@ -306,99 +262,11 @@ pub const PEDESTRIAN_WEIGHT: f64 = 360.0;
 
 /// The steer-jerk weight of every set (the thesis's is 10). The simulated car's steering lags
 /// (0.1 s actuator, 1.2 rad/s rate limit) where the kinematic model's is instant, and with 10 the
-/// plans switch lock to lock and the closed loop weaves across the lane with a period of about a
-/// second; 100 damps it (driving scores on four random Town01 routes 59–98 → 97–99).
+/// plans switch lock to lock and the closed loop weaves across the lane; 100 damps it.
 pub const STEER_JERK_WEIGHT: f64 = 100.0;
 
 /// Speed under which the ego counts as standing, m/s.
 const STANDSTILL: f64 = 0.1;
-
-/// The steer magnitude whose kinematic lateral acceleration `v²·tan(δ)/L` is
-/// [`AgentConfig::max_lateral_accel`] at speed `v` (full lock at low speed): the planner agents'
-/// steer limit (module docs), public so that other agents drive with the same limit.
-pub fn steer_limit(cfg: &AgentConfig, v: f64) -> f64 {
-    let m = &cfg.ego_model;
-    if v < 0.5 {
-        return 1.0;
-    }
-    let delta = (m.wheelbase * cfg.max_lateral_accel / (v * v)).atan();
-    (delta / m.steer_gain).clamp(0.05, 1.0)
-}
-
-/// The desired speed at route distance `dist` for the ego now at speed `v` (module docs).
-fn desired_speed(cfg: &AgentConfig, route: &Route, dist: f64, v: f64) -> f64 {
-    let pts = &route.points;
-    let reach = 10.0 + v * v / (2.0 * 3.0);
-    let start = pts.partition_point(|p| p.dist < dist);
-    let mut kappa: f64 = 0.0;
-    let mut k = start;
-    while k + 4 < pts.len() && pts[k].dist < dist + reach {
-        let ds = pts[k + 4].dist - pts[k].dist;
-        if ds > 1.0 {
-            kappa = kappa.max(wrap_angle(pts[k + 4].yaw - pts[k].yaw).abs() / ds);
-        }
-        k += 1;
-    }
-    let cap = if kappa > 1e-6 {
-        (cfg.lateral_accel / kappa).sqrt()
-    } else {
-        f64::INFINITY
-    };
-    cfg.cruise_speed.min(cap).max(1.5)
-}
-
-/// The planner agents' target rule (module docs, [`AgentConfig::target`]): the world-frame target
-/// `(x, y, yaw)` and the desired speed `v_des` of this step; `None` when the world has no route
-/// (or, with [`TargetMode::Sparse`], the observation no sparse target). Public so that other agents
-/// (the learned policy) aim at the same targets as [`PlannerAgent`].
-pub fn route_target(cfg: &AgentConfig, obs: &Observation<'_>) -> Option<([f64; 3], f64)> {
-    let world = obs.world;
-    let route = world.route()?;
-    let dist = world.monitor().map_or(0.0, |m| m.progress().1);
-    let v_des = desired_speed(cfg, route, dist, obs.ego.v);
-    let target = match cfg.target {
-        TargetMode::Sparse => {
-            let t = obs.target?;
-            [t.x, t.y, t.yaw]
-        }
-        TargetMode::Lookahead => {
-            let ahead = (cfg.lookahead_time * v_des).max(cfg.min_lookahead);
-            let pts = &route.points;
-            // Progress is the last passed waypoint; measure the look-ahead from the ego's own
-            // projection, which is within a waypoint spacing of it.
-            let s = dist + ahead;
-            let k = pts.partition_point(|p| p.dist < s).min(pts.len() - 1);
-            let p = &pts[k];
-            [p.x, p.y, p.yaw]
-        }
-    };
-    Some((target, v_des))
-}
-
-/// A world-frame target `(x, y, yaw)` in the ego frame of `ego` (module docs, "Frames and signs"):
-/// `R(−ψ)·(x − x_ego, y − y_ego)` with heading `wrap(yaw − ψ)`.
-pub fn target_in_ego_frame(ego: &EgoState, world_target: [f64; 3]) -> Target {
-    let (sn, cs) = ego.yaw.sin_cos();
-    let (dx, dy) = (world_target[0] - ego.x, world_target[1] - ego.y);
-    Target {
-        x: cs * dx + sn * dy,
-        y: -sn * dx + cs * dy,
-        yaw: Some(wrap_angle(world_target[2] - ego.yaw)),
-    }
-}
-
-/// The planner agents' safety layers (module docs) applied to a model action `(acc, steer)` at
-/// speed `v` with desired speed `v_des`: the throttle is cut above `v_des` (braking stays), the
-/// steer is clamped to [`steer_limit`], and the result maps to the simulator's control by
-/// [`Control::from_action`]. Public so that other agents drive with the same layers.
-pub fn governed_control(cfg: &AgentConfig, action: [f64; 2], v: f64, v_des: f64) -> Control {
-    let [mut acc, steer] = action;
-    if v > v_des {
-        acc = acc.min(0.0);
-    }
-    let limit = steer_limit(cfg, v);
-    Control::from_action(acc, steer.clamp(-limit, limit))
-}
 
 impl std::fmt::Debug for PlannerAgent {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -415,39 +283,14 @@ impl PlannerAgent {
     /// An agent with `cfg` (validated).
     pub fn new(cfg: AgentConfig) -> Result<PlannerAgent, AgentError> {
         cfg.validate()?;
-        let model = cfg.ego_model;
-        let weights = Box::new(RouteSituationalWeights {
-            sets: cfg.weights.clone(),
-        });
-        let rule = RouteSituationalWeights {
-            sets: cfg.weights.clone(),
-        };
-        let planner: Box<dyn Planner + Send> = match cfg.planner {
-            PlannerKind::Mpc => Box::new(GradientMpc::new(
-                model,
-                cfg.cost,
-                weights,
-                MpcConfig::default(),
-            )?),
-            PlannerKind::GradCem => Box::new(GradCem::new(
-                model,
-                cfg.cost,
-                weights,
-                GradCemConfig {
-                    seed: cfg.seed,
-                    ..GradCemConfig::default()
-                },
-            )?),
-            PlannerKind::Mppi => Box::new(Mppi::new(
-                model,
-                cfg.cost,
-                weights,
-                MppiConfig {
-                    seed: cfg.seed,
-                    ..MppiConfig::default()
-                },
-            )?),
-        };
+        let planner = (cfg.planner.build)(PlannerSettings {
+            model: cfg.ego_model,
+            cost: cfg.cost,
+            weights: Box::new(RouteSituationalWeights {
+                sets: cfg.weights.clone(),
+            }),
+            seed: cfg.seed,
+        })?;
         Ok(PlannerAgent {
             cfg,
             predictor: None,
@@ -455,22 +298,12 @@ impl PlannerAgent {
             name: None,
             predicted: Vec::new(),
             prior_seq: Vec::new(),
-            rule,
             planner,
-            view: None,
-            script: None,
             recorder: None,
             stats: AgentStats::default(),
             last_error: None,
             braking: false,
         })
-    }
-
-    /// Adds scripted actors the agent sees in its BEV (the scenario tests' workaround for a
-    /// simulator without scripted actors, see [`crate::script`]).
-    pub fn with_script(mut self, script: ScriptedActors) -> PlannerAgent {
-        self.script = Some(script);
-        self
     }
 
     /// Plans against `predictor`'s frames instead of the last frame repeated (SPEC §5), and
@@ -520,24 +353,16 @@ impl PlannerAgent {
         self.last_error.as_deref()
     }
 
-    fn step(&mut self, obs: &Observation<'_>) -> Result<Control, AgentError> {
-        let world: &SimWorld = obs.world;
-        if !self.view.as_ref().is_some_and(|v| v.is_for(world.roads())) {
-            self.view = Some(SimView::new(world.roads(), self.cfg.bev.clone())?);
+    fn step(&mut self, percept: &Percept<'_>) -> Result<Control, AgentError> {
+        if percept.new_map {
             self.planner.reset();
         }
-        let Some(view) = self.view.as_mut() else {
+        let Some(route) = percept.route else {
             return Ok(Control::BRAKE);
         };
-        if !view.render(world, self.script.as_ref())? {
-            return Ok(Control::BRAKE);
-        }
-        let Some((tw, v_des)) = route_target(&self.cfg, obs) else {
-            return Ok(Control::BRAKE);
-        };
-        let ego = obs.ego;
-        let target = target_in_ego_frame(&ego, tw);
-        let state = [0.0, 0.0, 0.0, ego.v.max(0.0)];
+        let ego = percept.ego;
+        let (target, v_des) = (route.target, route.desired_speed);
+        let state = percept.ego_frame_state();
         if ego.v < STANDSTILL && self.braking {
             // At rest a braking plan has no gradient through the speed (`max(0, v + a·dt)` is flat
             // for `a < 0`), so a warm start from it could never find the throttle again.
@@ -545,7 +370,7 @@ impl PlannerAgent {
         }
         if let Some(prior) = self.prior.as_mut()
             && prior.propose(
-                world,
+                percept,
                 &state,
                 &target,
                 v_des,
@@ -556,22 +381,16 @@ impl PlannerAgent {
             self.planner.set_prior(&self.prior_seq);
             self.stats.prior_steps += 1;
         }
-        let Some(view) = self.view.as_ref() else {
-            return Ok(Control::BRAKE);
-        };
-        let dense = view.dense()?;
-        let situation = self.rule.classify(&WeightContext {
-            state: &state,
-            frame: &dense,
-            target: &target,
-        });
+        let main = percept.main();
+        let dense = main.dense()?;
+        let situation = route.situation;
         self.stats.situations[match situation {
             Situation::Drive => 0,
             Situation::StopAtRed => 1,
             Situation::Turn => 2,
         }] += 1;
         let predicted = match self.predictor.as_mut() {
-            Some(p) => p.predict(world, &dense, PLAN_HORIZON, &mut self.predicted)?,
+            Some(p) => p.predict(percept, &dense, PLAN_HORIZON, &mut self.predicted)?,
             None => false,
         };
         let views: Vec<BevView<'_>> = if predicted {
@@ -598,13 +417,16 @@ impl PlannerAgent {
         };
         let plan = self.planner.plan(&state, &cost_world, &target)?;
         self.braking = plan.first_action[0] < 0.0;
-        let control = governed_control(&self.cfg, plan.first_action, ego.v, v_des);
+        let control =
+            self.cfg
+                .rules
+                .governed_control(&self.cfg.ego_model, plan.first_action, ego.v, v_des);
         if let Some(rec) = self.recorder.as_mut() {
             rec(&Snapshot {
-                t: obs.t,
+                t: percept.t,
                 ego,
-                frame: view.frame(),
-                config: view.config(),
+                frame: main.packed(),
+                config: main.config(),
                 plan,
                 target,
                 control,
@@ -617,16 +439,37 @@ impl PlannerAgent {
     }
 }
 
-impl Agent for PlannerAgent {
+impl Driver for PlannerAgent {
     fn name(&self) -> &str {
-        self.name.unwrap_or(self.cfg.planner.name())
+        self.name.unwrap_or(self.cfg.planner.name)
+    }
+
+    /// The agent's frame first, then the predictor's and the prior's; the situation read with the
+    /// weight sets' rule.
+    fn perception(&self) -> PerceptConfig {
+        let mut p = PerceptConfig {
+            frames: vec![self.cfg.bev.clone()],
+            rules: DriveRules {
+                situation: self.cfg.weights.rule,
+                ..self.cfg.rules.clone()
+            },
+            script: self.cfg.script.clone(),
+        };
+        let extra = [
+            self.predictor.as_ref().and_then(|x| x.frame()),
+            self.prior.as_ref().and_then(|x| x.frame()),
+        ];
+        for frame in extra.into_iter().flatten() {
+            p.request(frame);
+        }
+        p
     }
 
     /// Plans and returns the first action as a control; on a planner or renderer error (which
     /// valid worlds do not produce) it brakes and counts the failure, never panics.
-    fn act(&mut self, obs: &Observation<'_>) -> Control {
+    fn drive(&mut self, percept: &Percept<'_>) -> Control {
         self.stats.steps += 1;
-        match self.step(obs) {
+        match self.step(percept) {
             Ok(c) => c,
             Err(e) => {
                 self.stats.failures += 1;
@@ -649,9 +492,13 @@ mod tests {
     }
 
     impl ActionPrior for ConstantPrior {
+        fn frame(&self) -> Option<BevConfig> {
+            None
+        }
+
         fn propose(
             &mut self,
-            _world: &SimWorld,
+            _percept: &Percept<'_>,
             state: &State,
             target: &Target,
             desired_speed: f64,
@@ -672,10 +519,14 @@ mod tests {
     /// planned sequence.
     fn drive(prior: Option<ConstantPrior>, steps: usize) -> (PlannerAgent, Vec<Vec<[f64; 2]>>) {
         use std::sync::{Arc, Mutex, OnceLock};
+        use tarmac_drive::Perceiving;
         use tarmac_map::RoadNetwork;
+        use tarmac_route::Route;
         use tarmac_route::RoutePlanner;
+        use tarmac_sim::agent::{Agent, Observation};
         use tarmac_sim::roads::Roads;
         use tarmac_sim::scenario::Scenario;
+        use tarmac_sim::world::World as SimWorld;
         static TOWN: OnceLock<(Arc<Roads>, Route)> = OnceLock::new();
         let (roads, route) = TOWN.get_or_init(|| {
             let net = Arc::new(
@@ -698,7 +549,7 @@ mod tests {
         let mut world =
             SimWorld::new(Arc::clone(roads), &scenario, 7, Some(route.clone())).expect("world");
         let mut agent =
-            PlannerAgent::new(AgentConfig::new(PlannerKind::Mpc).expect("config")).expect("agent");
+            PlannerAgent::new(AgentConfig::new(crate::MPC).expect("config")).expect("agent");
         if let Some(p) = prior {
             agent = agent.with_prior("mpc-prior", Box::new(p));
         }
@@ -707,11 +558,13 @@ mod tests {
         agent.set_recorder(Box::new(move |s: &Snapshot<'_>| {
             sink.lock().expect("lock").push(s.plan.actions.clone());
         }));
+        let mut agent = Perceiving::new(agent).expect("perceiver");
         for _ in 0..steps {
             let obs = Observation::of(&world).expect("observation");
             let control = agent.act(&obs);
             world.step(control);
         }
+        let mut agent = agent.into_driver();
         agent.clear_recorder();
         let plans = std::mem::take(&mut *plans.lock().expect("lock"));
         (agent, plans)
@@ -746,46 +599,6 @@ mod tests {
             "{:?}",
             bad.last_error()
         );
-    }
-
-    /// A target ahead and to the left of a rotated ego lands at positive x and y in its frame.
-    #[test]
-    fn target_in_ego_frame_rotates_and_wraps() {
-        let ego = EgoState {
-            x: 10.0,
-            y: 5.0,
-            yaw: std::f64::consts::FRAC_PI_2,
-            v: 3.0,
-        };
-        // 4 m along the ego's heading (+y in the world) and 1 m to its left (−x in the world).
-        let t = target_in_ego_frame(&ego, [9.0, 9.0, -3.0]);
-        assert!(
-            (t.x - 4.0).abs() < 1e-12 && (t.y - 1.0).abs() < 1e-12,
-            "{t:?}"
-        );
-        let yaw = t.yaw.expect("heading");
-        assert!((yaw - wrap_angle(-3.0 - std::f64::consts::FRAC_PI_2)).abs() < 1e-12);
-        assert!((-std::f64::consts::PI..=std::f64::consts::PI).contains(&yaw));
-    }
-
-    /// The governor cuts throttle above v_des but keeps brake, and the steer is clamped.
-    #[test]
-    fn governed_control_applies_both_layers() {
-        let cfg = AgentConfig::new(PlannerKind::Mpc).expect("config");
-        let fast = governed_control(&cfg, [0.8, 1.0], 8.0, 7.0);
-        assert_eq!(fast.throttle, 0.0);
-        let limit = steer_limit(&cfg, 8.0);
-        assert!(limit < 1.0);
-        assert!((fast.steer - limit).abs() < 1e-12, "{fast:?}");
-        assert_eq!(
-            governed_control(&cfg, [-0.5, 0.0], 8.0, 7.0),
-            Control::from_action(-0.5, 0.0)
-        );
-        assert_eq!(
-            governed_control(&cfg, [0.8, -1.0], 3.0, 7.0),
-            Control::from_action(0.8, -steer_limit(&cfg, 3.0))
-        );
-        assert_eq!(steer_limit(&cfg, 0.2), 1.0);
     }
 
     /// The horizon of predicted frames is every planner's horizon.

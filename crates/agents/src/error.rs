@@ -33,9 +33,9 @@ pub enum AgentError {
         /// What is wrong.
         reason: String,
     },
-    /// A scripted scenario cannot be placed on its route.
-    #[error("scripted actor: {0}")]
-    Script(String),
+    /// The driving contract refused a frame, a rule or a scripted actor.
+    #[error(transparent)]
+    Drive(#[from] tarmac_drive::DriveError),
     /// A picture has nothing to show.
     #[error("picture: {0}")]
     Picture(String),

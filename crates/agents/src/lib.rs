@@ -1,79 +1,127 @@
 //! Driving agents that act by optimising the differentiable cost (thesis §5.2.2) in the embedded
-//! simulator, the thesis's pictures of them, and scripted thesis scenarios.
+//! simulator, and the thesis's pictures of them.
 //!
-//! - [`agent`]: [`PlannerAgent`] — BEV of the world each step, target on the route, a planner of
-//!   `tarmac-plan` (gradient MPC, GradCEM, MPPI), first action to the simulator's control.
-//! - [`view`]: the bridge from the simulator's world to the BEV renderer (simulator lights, route
-//!   lanes, reused buffers).
-//! - [`script`]: scripted actors (static box, slow vehicle, crossing pedestrian) for the scenarios.
+//! - [`agent`]: [`PlannerAgent`] — a [`tarmac_drive::Driver`]: the percept's BEV and route target,
+//!   a planner of `tarmac-plan` (gradient MPC, GradCEM, MPPI, multi-start), first action through
+//!   the drive rules' safety layers.
 //! - [`picture`]: the Fig. 5.7 timelapse (BEV with predicted positions over heatmaps) and drive-GIF
 //!   frames.
 //!
-//! The registry ([`agent_names`], [`make_agent`]) is what `tarmac drive` and `tarmac eval` offer.
+//! [`register`] adds every planner of [`PLANNERS`] to a driver registry.
 
 pub mod agent;
 pub mod error;
 pub mod picture;
-pub mod script;
-pub mod view;
-pub mod weights;
 
 pub use agent::{
-    ActionPrior, AgentConfig, AgentStats, PLAN_HORIZON, PlannerAgent, PlannerKind, Recorder,
-    Snapshot, TargetMode, WorldPredictor, governed_control, route_target, steer_limit,
-    target_in_ego_frame,
+    ActionPrior, AgentConfig, AgentStats, PLAN_HORIZON, PlannerAgent, PlannerSettings, PlannerSpec,
+    Recorder, Snapshot, WorldPredictor,
 };
 pub use error::AgentError;
-pub use script::ScriptedActors;
-pub use weights::RouteSituationalWeights;
 
 use std::path::Path;
 
 use tarmac_cost::KinematicBicycle;
-use tarmac_sim::agent::Agent;
+use tarmac_drive::Registry;
+use tarmac_plan::{
+    GradCem, GradCemConfig, GradientMpc, MpcConfig, Mppi, MppiConfig, MultiStart, MultiStartConfig,
+};
 
 /// The shipped ego model (`assets/models/ego/ego.json`, written by `tarmac train ego`), compiled
 /// in so that a fresh clone drives with it from any working directory.
 const SHIPPED_EGO_MODEL: &str = include_str!("../../../assets/models/ego/ego.json");
 
-/// The names [`make_agent`] knows.
-const NAMES: [&str; 3] = ["mpc", "gradcem", "mppi"];
+/// Gradient MPC, Algorithm 1 (T = 10, n = 40 Adam steps, warm start).
+pub const MPC: PlannerSpec = PlannerSpec {
+    name: "mpc",
+    description: "gradient MPC (thesis Algorithm 1): Adam on the action sequence through the cost, warm-started",
+    build: |s| {
+        Ok(Box::new(GradientMpc::new(
+            s.model,
+            s.cost,
+            s.weights,
+            MpcConfig::default(),
+        )?))
+    },
+};
 
-/// The agents of this crate, by name: `mpc` (gradient MPC), `gradcem`, `mppi`.
-pub fn agent_names() -> &'static [&'static str] {
-    &NAMES
+/// GradCEM: 10 samples × 5 CEM × 8 gradient iterations, top 4 (the thesis code's trial).
+pub const GRADCEM: PlannerSpec = PlannerSpec {
+    name: "gradcem",
+    description: "GradCEM: cross-entropy sampling with gradient refinement of every sample",
+    build: |s| {
+        Ok(Box::new(GradCem::new(
+            s.model,
+            s.cost,
+            s.weights,
+            GradCemConfig {
+                seed: s.seed,
+                ..GradCemConfig::default()
+            },
+        )?))
+    },
+};
+
+/// MPPI (sampling only).
+pub const MPPI: PlannerSpec = PlannerSpec {
+    name: "mppi",
+    description: "MPPI: path-integral sampling around the shifted previous solution, no gradients",
+    build: |s| {
+        Ok(Box::new(Mppi::new(
+            s.model,
+            s.cost,
+            s.weights,
+            MppiConfig {
+                seed: s.seed,
+                ..MppiConfig::default()
+            },
+        )?))
+    },
+};
+
+/// Gradient MPC from several starts (warm start, zeros, full brake, gentle left and right turns,
+/// full throttle), keeping the cheapest.
+pub const MULTISTART: PlannerSpec = PlannerSpec {
+    name: "multistart",
+    description: "gradient MPC from six initial sequences (warm start, zeros, brake, left, right, throttle), the cheapest kept",
+    build: |s| {
+        Ok(Box::new(MultiStart::new(
+            s.model,
+            s.cost,
+            s.weights,
+            MultiStartConfig {
+                seed: s.seed,
+                ..MultiStartConfig::default()
+            },
+        )?))
+    },
+};
+
+/// The planners the agents drive with; [`register`] offers each under its name.
+pub const PLANNERS: [PlannerSpec; 4] = [MPC, GRADCEM, MPPI, MULTISTART];
+
+/// The planner named `name`, if it is one of [`PLANNERS`].
+pub fn planner(name: &str) -> Option<PlannerSpec> {
+    PLANNERS.into_iter().find(|p| p.name == name)
 }
 
-/// What [`make_agent`] needs to know about the episode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct AgentContext {
-    /// The episode's seed (the sampling planners' RNG).
-    pub seed: u64,
+/// A fresh planner agent with the default settings ([`AgentConfig::new`]) for one episode
+/// seeded with `seed`.
+pub fn planner_agent(spec: PlannerSpec, seed: u64) -> Result<PlannerAgent, AgentError> {
+    let mut cfg = AgentConfig::new(spec)?;
+    cfg.seed = seed;
+    PlannerAgent::new(cfg)
 }
 
-/// A fresh agent `name` with the default settings ([`AgentConfig::new`]) for one episode; `None`
-/// for a name not in [`agent_names`]. The agent builds its BEV layers from the world it first sees
-/// (cached per town), so it needs no map here.
-pub fn make_agent(name: &str, ctx: &AgentContext) -> Option<Result<Box<dyn Agent>, AgentError>> {
-    make_planner_agent(name, ctx).map(|r| r.map(|a| Box::new(a) as Box<dyn Agent>))
-}
-
-/// As [`make_agent`], as the concrete [`PlannerAgent`] (for recorders: GIFs and timelapses, see
-/// [`picture::DriveRecording::attach`]).
-pub fn make_planner_agent(
-    name: &str,
-    ctx: &AgentContext,
-) -> Option<Result<PlannerAgent, AgentError>> {
-    let kind = match name {
-        "mpc" => PlannerKind::Mpc,
-        "gradcem" => PlannerKind::GradCem,
-        "mppi" => PlannerKind::Mppi,
-        _ => return None,
-    };
-    Some(AgentConfig::new(kind).and_then(|mut cfg| {
-        cfg.seed = ctx.seed;
-        PlannerAgent::new(cfg)
-    }))
+/// Adds every planner of [`PLANNERS`] to `registry` as a (non-privileged) planner agent.
+pub fn register(registry: &mut Registry) {
+    for spec in PLANNERS {
+        registry.register(spec.name, spec.description, move |ctx| {
+            planner_agent(spec, ctx.seed)
+                .map(|a| Box::new(a) as Box<dyn tarmac_drive::Driver>)
+                .map_err(|e| e.to_string())
+        });
+    }
 }
 
 fn parse_ego_model(text: &str, path: &Path) -> Result<KinematicBicycle, AgentError> {
@@ -108,14 +156,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn registry_knows_its_names_only() {
-        for name in agent_names() {
-            let agent = make_agent(name, &AgentContext::default())
-                .expect("known")
-                .expect("builds");
-            assert_eq!(agent.name(), *name);
+    fn every_planner_registers_under_its_name_and_builds() {
+        let mut registry = Registry::new();
+        register(&mut registry);
+        for spec in PLANNERS {
+            let entry = registry.get(spec.name).expect("registered");
+            assert!(!entry.privileged());
+            assert_eq!(entry.build(3).expect("builds").name(), spec.name);
+            assert_eq!(planner(spec.name).map(|p| p.name), Some(spec.name));
         }
-        assert!(make_agent("expert", &AgentContext::default()).is_none());
+        assert_eq!(registry.names().len(), PLANNERS.len());
+        assert!(planner("expert").is_none());
     }
 
     #[test]

@@ -9,7 +9,8 @@
 
 use std::sync::{Arc, OnceLock};
 
-use tarmac_agents::{AgentConfig, PlannerAgent, PlannerKind, ScriptedActors};
+use tarmac_agents::{AgentConfig, MPC, PlannerAgent};
+use tarmac_drive::{Perceiving, ScriptedActors};
 use tarmac_map::RoadNetwork;
 use tarmac_route::{Command, Route, RoutePlanner};
 use tarmac_sim::agent::{Agent, Observation};
@@ -91,9 +92,9 @@ fn drive(
 ) -> (Vec<Sample>, World, PlannerAgent) {
     let town = town01();
     let mut world = World::new(Arc::clone(&town.roads), scenario, 7, Some(route.clone())).unwrap();
-    let mut agent = PlannerAgent::new(AgentConfig::new(PlannerKind::Mpc).unwrap())
-        .unwrap()
-        .with_script(script.clone());
+    let mut cfg = AgentConfig::new(MPC).unwrap();
+    cfg.script = script.clone();
+    let mut agent = Perceiving::new(PlannerAgent::new(cfg).unwrap()).unwrap();
     let mut out = Vec::new();
     let mut index = 0;
     for _ in 0..steps {
@@ -128,6 +129,7 @@ fn drive(
             break;
         }
     }
+    let agent = agent.into_driver();
     assert_eq!(agent.stats().failures, 0, "{:?}", agent.last_error());
     (out, world, agent)
 }

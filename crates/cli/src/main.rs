@@ -36,6 +36,8 @@ enum Command {
     /// Inspect and render road networks.
     #[command(subcommand)]
     Map(cmd::map::MapCommand),
+    /// List the agents `drive` and `eval` know (the driver registry).
+    Agents(cmd::agents::AgentsArgs),
     /// Drive one episode with an agent on a route (writes DIR/summary.json).
     Drive(cmd::drive::DriveArgs),
     /// Plan routes over the lane graph (A*): dense waypoints, commands, sparse targets.
@@ -86,6 +88,7 @@ fn main() -> std::process::ExitCode {
         return std::process::ExitCode::FAILURE;
     }
     let result = match cli.command {
+        Command::Agents(a) => cmd::agents::run(a),
         Command::Map(c) => cmd::map::run(c),
         Command::Drive(a) => cmd::drive::run(a),
         Command::Route(c) => cmd::route::run(c),

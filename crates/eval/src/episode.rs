@@ -1,7 +1,8 @@
-//! Driving one route × seed in the simulator, and the agent registry the caller passes in.
+//! Driving one route × seed in the simulator with an agent of the caller's driver registry.
 //!
-//! The harness does not know the planners: the caller (the CLI) builds an [`AgentRegistry`] of
-//! named factories, and every task asks the factory for a fresh agent on its own worker thread.
+//! The harness does not know the planners: the caller (the CLI) fills a
+//! [`tarmac_drive::Registry`], and every task asks its entry for a fresh agent on its own worker
+//! thread.
 //! The episode loop is the simulator's [`tarmac_sim::episode::run_episode`]; this module adds the
 //! per-step compute timing (mean and max) and turns its summary into a [`RouteResult`].
 
@@ -9,12 +10,11 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 use std::time::Instant;
 
-use tarmac_map::RoadNetwork;
+use tarmac_drive::{Entry, Registry};
 use tarmac_route::Route;
 use tarmac_sim::Control;
 use tarmac_sim::agent::{Agent, Observation};
 use tarmac_sim::episode::{EpisodeOptions, run_episode};
-use tarmac_sim::expert::Expert;
 use tarmac_sim::roads::Roads;
 use tarmac_sim::scenario::Scenario;
 use tarmac_sim::world::World;
@@ -23,76 +23,6 @@ use crate::error::EvalError;
 use crate::result::{EndReason, Protocol, RouteResult};
 use crate::runner::{EpisodeSpec, RunConfig, RunSummary, run_tasks};
 use crate::suite::Suite;
-
-/// What a factory knows when it builds an agent for one episode.
-#[derive(Debug, Clone, Copy)]
-pub struct AgentContext<'a> {
-    /// The registry name asked for.
-    pub name: &'a str,
-    /// The route's town name.
-    pub town: &'a str,
-    /// The town's road network.
-    pub map: &'a Arc<RoadNetwork>,
-    /// The planned route the ego will drive.
-    pub route: &'a Arc<Route>,
-    /// The episode's world seed (for agents that sample).
-    pub episode_seed: u64,
-}
-
-/// Builds a fresh agent for one episode; an `Err` is a message naming what is missing (e.g. a
-/// model file).
-pub type AgentFactory = dyn Fn(&AgentContext<'_>) -> Result<Box<dyn Agent>, String> + Send + Sync;
-
-/// Agents by name, for `--agent`.
-#[derive(Default)]
-pub struct AgentRegistry {
-    factories: BTreeMap<String, Box<AgentFactory>>,
-}
-
-impl std::fmt::Debug for AgentRegistry {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_list().entries(self.factories.keys()).finish()
-    }
-}
-
-impl AgentRegistry {
-    /// An empty registry.
-    pub fn new() -> AgentRegistry {
-        AgentRegistry::default()
-    }
-
-    /// A registry with the simulator's privileged `expert`.
-    pub fn with_expert() -> AgentRegistry {
-        let mut r = AgentRegistry::new();
-        r.register("expert", |_| Ok(Box::new(Expert::new())));
-        r
-    }
-
-    /// Adds (or replaces) the agent `name`.
-    pub fn register(
-        &mut self,
-        name: &str,
-        factory: impl Fn(&AgentContext<'_>) -> Result<Box<dyn Agent>, String> + Send + Sync + 'static,
-    ) {
-        self.factories.insert(name.to_string(), Box::new(factory));
-    }
-
-    /// The registered names, sorted.
-    pub fn names(&self) -> Vec<String> {
-        self.factories.keys().cloned().collect()
-    }
-
-    /// The factory of `name`, or [`EvalError::UnknownAgent`] listing the known ones.
-    pub fn get(&self, name: &str) -> Result<&AgentFactory, EvalError> {
-        self.factories
-            .get(name)
-            .map(|f| f.as_ref())
-            .ok_or_else(|| EvalError::UnknownAgent {
-                name: name.to_string(),
-                known: self.names(),
-            })
-    }
-}
 
 /// Wraps an agent to time each control computation.
 struct Timed {
@@ -120,13 +50,13 @@ impl Agent for Timed {
 
 /// Drives one episode: a world on `roads` with `scenario`'s settings at the spec's traffic
 /// level, seeded with the episode seed, the ego on the spec's route, driven by a fresh agent
-/// from `factory` until the route ends (or the first collision under
+/// from `entry` until the route ends (or the first collision under
 /// [`Protocol::HaltOnCollision`]).
 pub fn drive(
     spec: &EpisodeSpec<'_>,
     roads: &Arc<Roads>,
     scenario: &Scenario,
-    factory: &AgentFactory,
+    entry: &Entry,
 ) -> Result<RouteResult, EvalError> {
     let fail = |what: String| EvalError::Episode {
         route: format!("{}/{}", spec.suite, spec.route.id),
@@ -144,14 +74,9 @@ pub fn drive(
         Some(Route::clone(&spec.route.route)),
     )
     .map_err(|e| fail(e.to_string()))?;
-    let ctx = AgentContext {
-        name: spec.agent,
-        town: &spec.route.town,
-        map: spec.map,
-        route: &spec.route.route,
-        episode_seed: spec.episode_seed,
-    };
-    let inner = factory(&ctx).map_err(|e| fail(format!("agent '{}': {e}", spec.agent)))?;
+    let inner = entry
+        .build(spec.episode_seed)
+        .map_err(|e| fail(e.to_string()))?;
     let mut agent = Timed {
         inner,
         total_s: 0.0,
@@ -206,10 +131,15 @@ pub fn drive(
 pub fn evaluate(
     suite: &Suite,
     cfg: &RunConfig,
-    registry: &AgentRegistry,
+    registry: &Registry,
     scenario: &Scenario,
 ) -> Result<RunSummary, EvalError> {
-    let factory = registry.get(&cfg.agent)?;
+    let entry = registry
+        .get(&cfg.agent)
+        .map_err(|_| EvalError::UnknownAgent {
+            name: cfg.agent.clone(),
+            known: registry.names(),
+        })?;
     let towns: BTreeSet<&str> = suite.routes.iter().map(|r| r.town.as_str()).collect();
     let roads: BTreeMap<&str, Arc<Roads>> = towns
         .into_iter()
@@ -228,6 +158,6 @@ pub fn evaluate(
                 seed: spec.seed,
                 what: format!("the suite has no map of {}", spec.route.town),
             })?;
-        drive(spec, roads, scenario, factory)
+        drive(spec, roads, scenario, entry)
     })
 }

@@ -15,9 +15,9 @@
 //! * **Merge** ([`merge_dir`]): per agent × traffic × protocol × suite, mean DS / RC / IS,
 //!   infractions per km, blocked rate, written to `results.md`, `results.csv`, `results.json`.
 //!
-//! * **Agents** come from an [`AgentRegistry`] of named factories that the caller fills (the
-//!   CLI adds the planners), so this crate does not depend on them; [`evaluate`] drives each task
-//!   with the simulator's episode loop.
+//! * **Agents** come from a [`tarmac_drive::Registry`] that the caller fills (the CLI adds the
+//!   planners and the learned agents), so this crate does not depend on them; [`evaluate`] drives
+//!   each task with the simulator's episode loop.
 //!
 //! Scoring itself (the penalty factors, completion, deviation, blocking, timeout) is the
 //! simulator's [`tarmac_sim::scoring`]; this crate runs episodes and bookkeeps.
@@ -30,7 +30,7 @@ mod result;
 mod runner;
 mod suite;
 
-pub use episode::{AgentContext, AgentFactory, AgentRegistry, drive, evaluate};
+pub use episode::{drive, evaluate};
 pub use error::EvalError;
 pub use merge::{
     Aggregate, MergeReport, RESULTS_CSV, RESULTS_JSON, RESULTS_MD, aggregate, csv, load_results,

@@ -8,9 +8,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::SystemTime;
 
+use tarmac_drive::Registry;
 use tarmac_eval::{
-    AgentRegistry, Assets, EvalError, MergeReport, Protocol, RouteResult, RunConfig, SeedRange,
-    Shard, Suite, SuiteSpec, evaluate, load_results, merge_dir, tasks,
+    Assets, EvalError, MergeReport, Protocol, RouteResult, RunConfig, SeedRange, Shard, Suite,
+    SuiteSpec, evaluate, load_results, merge_dir, tasks,
 };
 use tarmac_sim::expert::Expert;
 use tarmac_sim::scenario::{Scenario, TrafficLevel};
@@ -47,11 +48,11 @@ fn config(out: &Path, shard: Shard, jobs: usize) -> RunConfig {
 }
 
 /// The expert, counting how many agents (= episodes) were built.
-fn counting_registry() -> (AgentRegistry, Arc<AtomicUsize>) {
+fn counting_registry() -> (Registry, Arc<AtomicUsize>) {
     let count = Arc::new(AtomicUsize::new(0));
     let c = Arc::clone(&count);
-    let mut r = AgentRegistry::new();
-    r.register("expert", move |_| {
+    let mut r = Registry::new();
+    r.register_privileged("expert", "the expert, counted", move |_| {
         c.fetch_add(1, Ordering::SeqCst);
         Ok(Box::new(Expert::new()))
     });
@@ -227,8 +228,10 @@ fn the_halt_protocol_stops_at_the_first_collision_and_is_kept_apart() {
         &assets(),
     )
     .unwrap();
-    let mut registry = AgentRegistry::new();
-    registry.register("no-brakes", |_| Ok(Box::new(NoBrakes(Expert::new()))));
+    let mut registry = Registry::new();
+    registry.register_privileged("no-brakes", "the expert without brakes", |_| {
+        Ok(Box::new(NoBrakes(Expert::new())))
+    });
     let out = scratch("halt");
     let mut cfg = config(&out, Shard::default(), 1);
     cfg.agent = "no-brakes".into();

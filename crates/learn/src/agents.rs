@@ -12,7 +12,7 @@
 
 use std::path::PathBuf;
 
-use tarmac_sim::agent::Agent;
+use tarmac_drive::{Driver, Registry};
 
 use crate::error::{LearnError, Result};
 use crate::policy::agent::{PolicyAgent, PolicyPrior};
@@ -66,19 +66,57 @@ fn policy_dir(name: &str) -> PathBuf {
 }
 
 fn mpc_agent(seed: u64, path: &std::path::Path) -> Result<tarmac_agents::PlannerAgent> {
-    tarmac_agents::make_planner_agent("mpc", &tarmac_agents::AgentContext { seed })
-        .expect("mpc is a planner agent")
-        .map_err(|e| LearnError::Model {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })
+    tarmac_agents::planner_agent(tarmac_agents::MPC, seed).map_err(|e| LearnError::Model {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
 }
 
-/// A fresh learned agent `name` for one episode seeded with `seed`; `None` for a name not in
+/// One line per learned agent, for `tarmac agents`.
+const DESCRIPTIONS: [(&str, &str); 6] = [
+    (
+        "mpc-world",
+        "gradient MPC planning against the shipped world model's predicted vehicles",
+    ),
+    (
+        "policy",
+        "the shipped policy network trained through the cost and on the expert (cost + BC)",
+    ),
+    (
+        "policy-5hz",
+        "`policy` with its world features recomputed every fourth control step",
+    ),
+    (
+        "policy-cost",
+        "the shipped policy trained through the cost alone",
+    ),
+    (
+        "policy-bc",
+        "the shipped policy trained on the expert alone (BC)",
+    ),
+    (
+        "policy+mpc",
+        "gradient MPC starting from the policy's unrolled sequence where it costs less",
+    ),
+];
+
+/// Adds every learned agent of [`LEARNED_AGENTS`] to `registry` (non-privileged drivers).
+pub fn register(registry: &mut Registry) {
+    for (name, description) in DESCRIPTIONS {
+        registry.register(name, description, move |ctx| {
+            match make_learned_driver(name, ctx.seed) {
+                Some(built) => built.map_err(|e| e.to_string()),
+                None => Err(format!("'{name}' is not a learned agent")),
+            }
+        });
+    }
+}
+
+/// A fresh learned driver `name` for one episode seeded with `seed`; `None` for a name not in
 /// [`LEARNED_AGENTS`].
-pub fn make_learned_agent(name: &str, seed: u64) -> Option<Result<Box<dyn Agent>>> {
+pub fn make_learned_driver(name: &str, seed: u64) -> Option<Result<Box<dyn Driver>>> {
     let name: &'static str = LEARNED_AGENTS.iter().find(|&&n| n == name)?;
-    let build = || -> Result<Box<dyn Agent>> {
+    let build = || -> Result<Box<dyn Driver>> {
         match name {
             "mpc-world" => {
                 let dir = std::env::var_os("TARMAC_WORLD_MODEL").map_or_else(
@@ -110,16 +148,21 @@ pub fn make_learned_agent(name: &str, seed: u64) -> Option<Result<Box<dyn Agent>
 
 #[cfg(test)]
 mod tests {
-    /// Every learned agent builds from the shipped models under its own name; an unknown name is
-    /// not a learned agent.
+    use tarmac_drive::Registry;
+
+    /// Every learned agent builds from the shipped models under its own name, is registered with
+    /// a description and is not privileged; an unknown name is not a learned agent.
     #[test]
     fn shipped_learned_agents_build() {
+        let mut registry = Registry::new();
+        super::register(&mut registry);
+        assert_eq!(registry.names().len(), super::LEARNED_AGENTS.len());
         for &name in super::LEARNED_AGENTS {
-            let agent = super::make_learned_agent(name, 0)
-                .expect("a learned agent")
-                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            let entry = registry.get(name).expect("registered");
+            assert!(!entry.privileged() && !entry.description().is_empty());
+            let agent = entry.build(0).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(agent.name(), name);
         }
-        assert!(super::make_learned_agent("mpc", 0).is_none());
+        assert!(super::make_learned_driver("mpc", 0).is_none());
     }
 }

@@ -19,7 +19,8 @@ use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use tarmac_agents::picture::{DriveRecording, RecordingPlan};
-use tarmac_agents::{AgentConfig, PlannerAgent, PlannerKind};
+use tarmac_agents::{AgentConfig, MPC, PlannerAgent};
+use tarmac_drive::Perceiving;
 use tarmac_sim::agent::Agent;
 use tarmac_sim::episode::{EpisodeOptions, EpisodeSummary, run_episode};
 use tarmac_sim::expert::Expert;
@@ -71,8 +72,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
     // The MPC drive, recorded.
     let gif_path = out.join("drive.gif");
     let timelapse_path = out.join("timelapse.png");
-    let mut mpc = PlannerAgent::new(AgentConfig::new(PlannerKind::Mpc)?)?;
-    let rec = DriveRecording::attach(&mut mpc, Some(&gif_path), RecordingPlan::default())?;
+    let mut mpc = Perceiving::new(PlannerAgent::new(AgentConfig::new(MPC)?)?)?;
+    let rec = DriveRecording::attach(mpc.driver_mut(), Some(&gif_path), RecordingPlan::default())?;
     let mpc_bar = bar(timeout, "mpc");
     let mut world = World::new(
         Arc::clone(&roads),
@@ -85,7 +86,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     })
     .context("the demo world has no ego route")?;
     mpc_bar.finish_and_clear();
-    mpc.clear_recorder();
+    mpc.driver_mut().clear_recorder();
     let rec = Rc::try_unwrap(rec)
         .map_err(|_| anyhow::anyhow!("the recorder is still in use"))?
         .into_inner();
@@ -110,7 +111,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let md = summary_markdown(
         &route.length_m,
         &[&mpc_summary, &expert_summary],
-        &mpc,
+        mpc.driver(),
         wall,
     );
     let summary_md = out.join("summary.md");

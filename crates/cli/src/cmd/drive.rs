@@ -15,7 +15,6 @@ use tarmac_map::RoadNetwork;
 use tarmac_route::RoutePlanner;
 use tarmac_sim::agent::Agent;
 use tarmac_sim::episode::{EpisodeOptions, EpisodeSummary, run_episode};
-use tarmac_sim::expert::Expert;
 use tarmac_sim::roads::Roads;
 use tarmac_sim::scenario::{Scenario, TrafficLevel};
 use tarmac_sim::world::World;
@@ -59,25 +58,10 @@ pub struct DriveArgs {
     pub json: bool,
 }
 
-/// Builds the agent named `name`: the simulator's `expert` or a planner agent of
-/// `tarmac-agents` (`mpc`, `gradcem`, `mppi`) or a learned agent of `tarmac-learn` (`mpc-world`,
-/// `policy`, `policy-5hz`, `policy-cost`, `policy-bc`, `policy+mpc`),
+/// Builds the agent named `name` from the driver registry ([`crate::cmd::agents::registry`]),
 /// seeded with the episode's seed.
 pub fn make_agent(name: &str, seed: u64) -> Result<Box<dyn Agent>> {
-    if name == "expert" {
-        return Ok(Box::new(Expert::new()));
-    }
-    if let Some(built) = tarmac_learn::agents::make_learned_agent(name, seed) {
-        return Ok(built?);
-    }
-    match tarmac_agents::make_agent(name, &tarmac_agents::AgentContext { seed }) {
-        Some(built) => Ok(built?),
-        None => bail!(
-            "unknown agent '{name}' (available: expert, {}, {})",
-            tarmac_agents::agent_names().join(", "),
-            tarmac_learn::agents::LEARNED_AGENTS.join(", ")
-        ),
-    }
+    Ok(crate::cmd::agents::registry().build(name, seed)?)
 }
 
 /// Loads a town and prepares everything a world needs.
@@ -157,18 +141,16 @@ pub fn run(args: DriveArgs) -> Result<()> {
         run_episode(&mut world, agent.as_mut(), options, |_, _| {})
             .context("the world has no ego route")?
     } else {
-        let built = tarmac_agents::make_planner_agent(
-            &args.agent,
-            &tarmac_agents::AgentContext { seed: args.seed },
-        );
-        let Some(built) = built else {
+        let Some(spec) = tarmac_agents::planner(&args.agent) else {
+            let names: Vec<&str> = tarmac_agents::PLANNERS.iter().map(|p| p.name).collect();
             bail!(
                 "--gif and --timelapse need a planner agent ({}), not '{}'",
-                tarmac_agents::agent_names().join(", "),
+                names.join(", "),
                 args.agent
             );
         };
-        let mut planner_agent = built?;
+        let mut planner_agent =
+            tarmac_drive::Perceiving::new(tarmac_agents::planner_agent(spec, args.seed)?)?;
         for path in [&args.gif, &args.timelapse].into_iter().flatten() {
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir)
@@ -176,13 +158,13 @@ pub fn run(args: DriveArgs) -> Result<()> {
             }
         }
         let recording = DriveRecording::attach(
-            &mut planner_agent,
+            planner_agent.driver_mut(),
             args.gif.as_deref(),
             RecordingPlan::default(),
         )?;
         let summary = run_episode(&mut world, &mut planner_agent, options, |_, _| {})
             .context("the world has no ego route")?;
-        planner_agent.clear_recorder();
+        planner_agent.driver_mut().clear_recorder();
         let recording = Rc::try_unwrap(recording)
             .map_err(|_| anyhow::anyhow!("the drive recorder is still in use"))?
             .into_inner();

@@ -8,8 +8,8 @@ use std::time::Instant;
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use tarmac_eval::{
-    AgentRegistry, Assets, Protocol, RESULTS_CSV, RESULTS_JSON, RESULTS_MD, RUNS_DIR, RunConfig,
-    SeedRange, Shard, Suite, SuiteSpec, check_output_dir, evaluate, markdown, merge_dir,
+    Assets, Protocol, RESULTS_CSV, RESULTS_JSON, RESULTS_MD, RUNS_DIR, RunConfig, SeedRange, Shard,
+    Suite, SuiteSpec, check_output_dir, evaluate, markdown, merge_dir,
 };
 use tarmac_sim::scenario::{Scenario, TrafficLevel};
 
@@ -75,33 +75,6 @@ struct MergeArgs {
     json: bool,
 }
 
-/// The agents `--agent` knows: the simulator's expert, the planner agents of `tarmac-agents` and
-/// the learned agents of `tarmac-learn`.
-fn registry() -> AgentRegistry {
-    let mut registry = AgentRegistry::with_expert();
-    for &name in tarmac_agents::agent_names() {
-        registry.register(name, move |ctx| {
-            let agent_ctx = tarmac_agents::AgentContext {
-                seed: ctx.episode_seed,
-            };
-            match tarmac_agents::make_agent(name, &agent_ctx) {
-                Some(built) => built.map_err(|e| e.to_string()),
-                None => Err(format!("unknown agent '{name}'")),
-            }
-        });
-    }
-    for &name in tarmac_learn::agents::LEARNED_AGENTS {
-        registry.register(
-            name,
-            move |ctx| match tarmac_learn::agents::make_learned_agent(name, ctx.episode_seed) {
-                Some(built) => built.map_err(|e| e.to_string()),
-                None => Err(format!("unknown agent '{name}'")),
-            },
-        );
-    }
-    registry
-}
-
 /// Runs `tarmac eval`.
 pub fn run(args: EvalArgs) -> Result<()> {
     match args.command {
@@ -114,7 +87,7 @@ fn run_suite(a: RunArgs) -> Result<()> {
     let (Some(agent), Some(routes), Some(out)) = (a.agent, a.routes, a.out) else {
         anyhow::bail!("tarmac eval needs --agent, --routes and --out (see --help)");
     };
-    let registry = registry();
+    let registry = crate::cmd::agents::registry();
     registry.get(&agent)?;
     let seeds: SeedRange = a.seeds.parse()?;
     let shard = Shard::resolve(a.shard.as_deref(), |k| std::env::var(k).ok())?;

@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod agents;
 pub mod bench;
 pub mod bench_bev;
 pub mod bench_cost;

@@ -2,14 +2,16 @@
 //! gradient MPC (the multi-step refinement the thesis proposes as future work, as TD-MPC uses its
 //! policy: `policy+mpc`).
 //!
-//! Every control step the world model's view of the drive ([`FrameHistory`]) takes a frame, the
-//! past encoder turns the last `N` (ego-motion compensated) into the world features, the radar is
-//! read, the route target and desired speed come from the planner agents' rule
-//! ([`tarmac_agents::route_target`]), and the situation from their weight rule on a 12-channel
-//! frame at the world model's resolution (as in the training samples). The policy's action then passes the same safety layers as
-//! the planner agents' plans ([`tarmac_agents::governed_control`]: throttle cut above the desired
-//! speed, steer limited to the lateral-acceleration bound), so that policy and MPC are compared
-//! on what they decide, not on their guards.
+//! The policy is a [`Driver`]: it sees only the percept. Every control step the world model's
+//! view of the drive ([`FrameHistory`]) takes the world model's channels of the percept's
+//! 12-channel frame at the world model's resolution, the past encoder turns the last `N`
+//! (ego-motion compensated) into the world features, the radar is read, the route target and
+//! desired speed come from the drive rules ([`tarmac_drive::DriveRules`]), and the situation from
+//! the route's weight rule on that frame (as in the training samples). The policy's action then
+//! passes the same safety layers as the planner agents' plans
+//! ([`tarmac_drive::DriveRules::governed_control`]: throttle cut above the desired speed, steer
+//! limited to the lateral-acceleration bound), so that policy and MPC are compared on what they
+//! decide, not on their guards.
 //!
 //! As a prior ([`PolicyPrior`]) the policy is unrolled over the planner's horizon through the
 //! ego model, exactly as in training, and the planner starts from that sequence when it costs
@@ -18,16 +20,11 @@
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
-use tarmac_agents::view::SimView;
-use tarmac_agents::{
-    ActionPrior, AgentConfig, AgentError, PlannerKind, RouteSituationalWeights, governed_control,
-    route_target, target_in_ego_frame,
-};
+use tarmac_agents::{ActionPrior, AgentConfig, AgentError};
 use tarmac_bev::{BevConfig, Channel};
 use tarmac_cost::{Target, WeightContext, ego::KinematicBicycle};
+use tarmac_drive::{DriveRules, Driver, Percept, PerceptConfig, RouteSituationalWeights};
 use tarmac_sim::Control;
-use tarmac_sim::agent::{Agent, Observation};
-use tarmac_sim::world::World as SimWorld;
 
 use crate::error::{LearnError, Result};
 use crate::model::BurnBicycle;
@@ -51,7 +48,6 @@ pub struct PolicyDriver {
     /// A full 12-channel frame at the world model's resolution, for the situation rule; the
     /// world model's channels are taken from it.
     full: BevConfig,
-    full_view: Option<SimView>,
     /// Index in the full frame of each of the world model's channels.
     model_channels: Vec<usize>,
     /// Recompute the world features every this many control steps (1: every step).
@@ -106,7 +102,6 @@ impl PolicyDriver {
         let ego_model = crate::shipped_ego_model()?;
         let full = BevConfig::new(s, s, wfile.model.meters_per_pixel, Channel::ALL.to_vec())
             .map_err(|e| bad(e.to_string()))?;
-        let agent = AgentConfig::new(PlannerKind::Mpc).map_err(|e| bad(e.to_string()))?;
         Ok(Self {
             net,
             world,
@@ -115,13 +110,12 @@ impl PolicyDriver {
             ego_model,
             grid,
             full,
-            full_view: None,
             model_channels,
             refresh: 1,
             steps: 0,
             features: None,
             rule: RouteSituationalWeights {
-                sets: agent.weights,
+                sets: AgentConfig::default_weights(),
             },
             device,
         })
@@ -136,36 +130,26 @@ impl PolicyDriver {
         self
     }
 
-    /// Observes `world` and returns the fixed part of the policy's input for this step, or
-    /// `None` without an ego.
+    /// Takes this step's frame from `percept` and returns the fixed part of the policy's input,
+    /// or `None` when the percept lacks the policy's frame (its driver did not ask for it).
     fn observe(
         &mut self,
-        world: &SimWorld,
+        percept: &Percept<'_>,
         target: &Target,
         v_des: f64,
     ) -> std::result::Result<Option<PolicyObservation>, AgentError> {
-        let Some(ego) = world.ego_state() else {
-            return Ok(None);
-        };
-        if !self
-            .full_view
-            .as_ref()
-            .is_some_and(|v| v.is_for(world.roads()))
-        {
-            self.full_view = Some(SimView::new(world.roads(), self.full.clone())?);
+        if percept.new_map {
             self.history.clear();
         }
-        let Some(view) = self.full_view.as_mut() else {
+        let Some(frame) = percept.frame(&self.full) else {
             return Ok(None);
         };
-        if !view.render(world, None)? {
-            return Ok(None);
-        }
-        let frame = view.dense()?;
+        let frame = frame.dense()?;
+        let ego = percept.ego;
         self.history
             .push_from([ego.x, ego.y, ego.yaw], &frame, &self.model_channels);
         let situation = self.rule.classify(&WeightContext {
-            state: &[0.0, 0.0, 0.0, ego.v.max(0.0)],
+            state: &percept.ego_frame_state(),
             frame: &frame,
             target,
         });
@@ -180,9 +164,7 @@ impl PolicyDriver {
                 f
             }
         };
-        let mut radar = [0.0f64; 8];
-        world.radar(&world.scenario().radar, &mut radar);
-        let radar: Vec<f32> = radar.iter().map(|&r| radar_proximity(r)).collect();
+        let radar: Vec<f32> = percept.radar.iter().map(|&r| radar_proximity(r)).collect();
         let n = radar.len();
         let row = |v: Vec<f32>, w: usize| {
             Tensor::<2>::from_data(TensorData::new(v, [1, w]), &self.device)
@@ -231,7 +213,7 @@ impl PolicyDriver {
 pub struct PolicyAgent {
     name: &'static str,
     driver: PolicyDriver,
-    cfg: AgentConfig,
+    rules: DriveRules,
     failures: u64,
     last_error: Option<String>,
 }
@@ -251,14 +233,10 @@ impl PolicyAgent {
     /// ([`PolicyDriver::with_refresh`]).
     pub fn load(name: &'static str, dir: &Path, refresh: usize) -> Result<Self> {
         let driver = PolicyDriver::load(dir)?.with_refresh(refresh);
-        let cfg = AgentConfig::new(PlannerKind::Mpc).map_err(|e| LearnError::Model {
-            path: dir.join("policy.json"),
-            message: e.to_string(),
-        })?;
         Ok(Self {
             name,
             driver,
-            cfg,
+            rules: DriveRules::default(),
             failures: 0,
             last_error: None,
         })
@@ -269,28 +247,40 @@ impl PolicyAgent {
         (self.failures, self.last_error.as_deref())
     }
 
-    fn step(&mut self, obs: &Observation<'_>) -> std::result::Result<Control, AgentError> {
-        let Some((tw, v_des)) = route_target(&self.cfg, obs) else {
+    fn step(&mut self, percept: &Percept<'_>) -> std::result::Result<Control, AgentError> {
+        let Some(route) = percept.route else {
             return Ok(Control::BRAKE);
         };
-        let target = target_in_ego_frame(&obs.ego, tw);
-        let Some(pobs) = self.driver.observe(obs.world, &target, v_des)? else {
+        let v_des = route.desired_speed;
+        let Some(pobs) = self.driver.observe(percept, &route.target, v_des)? else {
             return Ok(Control::BRAKE);
         };
-        let action = self.driver.actions(&pobs, obs.ego.v, 1)?[0];
-        Ok(governed_control(&self.cfg, action, obs.ego.v, v_des))
+        let v = percept.ego.v;
+        let action = self.driver.actions(&pobs, v, 1)?[0];
+        Ok(self
+            .rules
+            .governed_control(&self.driver.ego_model, action, v, v_des))
     }
 }
 
-impl Agent for PolicyAgent {
+impl Driver for PolicyAgent {
     fn name(&self) -> &str {
         self.name
     }
 
+    /// The 12-channel frame at the world model's size and resolution, the default rules.
+    fn perception(&self) -> PerceptConfig {
+        PerceptConfig {
+            frames: vec![self.driver.full.clone()],
+            rules: self.rules.clone(),
+            script: Default::default(),
+        }
+    }
+
     /// The policy's action through the safety layers; on an error (which valid worlds do not
     /// produce) it brakes and counts the failure, never panics.
-    fn act(&mut self, obs: &Observation<'_>) -> Control {
-        match self.step(obs) {
+    fn drive(&mut self, percept: &Percept<'_>) -> Control {
+        match self.step(percept) {
             Ok(c) => c,
             Err(e) => {
                 self.failures += 1;
@@ -317,16 +307,20 @@ impl PolicyPrior {
 }
 
 impl ActionPrior for PolicyPrior {
+    fn frame(&self) -> Option<BevConfig> {
+        Some(self.driver.full.clone())
+    }
+
     fn propose(
         &mut self,
-        world: &SimWorld,
+        percept: &Percept<'_>,
         state: &tarmac_cost::State,
         target: &Target,
         desired_speed: f64,
         horizon: usize,
         out: &mut Vec<[f64; 2]>,
     ) -> std::result::Result<bool, AgentError> {
-        let Some(pobs) = self.driver.observe(world, target, desired_speed)? else {
+        let Some(pobs) = self.driver.observe(percept, target, desired_speed)? else {
             return Ok(false);
         };
         out.clear();
@@ -341,7 +335,10 @@ mod tests {
     use crate::policy::train::PolicyLoss;
     use crate::policy::train::tests::trained;
     use std::sync::Arc;
+    use tarmac_drive::{Perceiver, Perceiving};
+    use tarmac_sim::agent::{Agent, Observation};
     use tarmac_sim::scenario::Scenario;
+    use tarmac_sim::world::World as SimWorld;
 
     /// A (briefly trained) policy drives a Town01 route without failing a step, its controls
     /// finite; as a prior it proposes a full horizon of actions in [−1, 1]; a policy whose world
@@ -360,8 +357,13 @@ mod tests {
             Some(route),
         )
         .unwrap();
-        let mut agent = PolicyAgent::load("policy", &dir, 2).unwrap();
+        let mut agent = Perceiving::new(PolicyAgent::load("policy", &dir, 2).unwrap()).unwrap();
         let mut prior = PolicyPrior::load(&dir).unwrap();
+        let mut perceiver = Perceiver::new(PerceptConfig {
+            frames: vec![prior.frame().expect("the policy's frame")],
+            ..PerceptConfig::default()
+        })
+        .unwrap();
         assert_eq!(agent.name(), "policy");
         for _ in 0..6 {
             let obs = Observation::of(&world).unwrap();
@@ -379,9 +381,10 @@ mod tests {
                 yaw: Some(0.0),
             };
             let state = [0.0, 0.0, 0.0, obs.ego.v];
+            let percept = perceiver.perceive(&obs).unwrap().expect("an ego");
             assert!(
                 prior
-                    .propose(&world, &state, &target, 7.0, 10, &mut seq)
+                    .propose(&percept, &state, &target, 7.0, 10, &mut seq)
                     .unwrap()
             );
             assert_eq!(seq.len(), 10);
@@ -389,6 +392,7 @@ mod tests {
             world.step(control);
         }
         assert_eq!(agent.failures(), (0, None));
+        assert_eq!(agent.driver().failures(), (0, None));
 
         // Retrain the world model's weights under the policy: refused, naming policy.json.
         crate::policy::train::tests::tiny_world_model_seeded(&root.join("world"), 77);

@@ -9,7 +9,7 @@
 //!   like the planners' world predictor), the world the cost is evaluated against;
 //! - the cost's weighted map of everything else, from frame `t`'s 12 channels: `Σ_k W_k·M_k` over
 //!   the classes other than vehicles, with the planner agents' situational weight set for the
-//!   frame (`tarmac_agents::RouteSituationalWeights`, classified on the frame and the recorded
+//!   frame (`tarmac_drive::RouteSituationalWeights`, classified on the frame and the recorded
 //!   target), and the set's vehicle, target and jerk weights;
 //! - ego speed, the recorded route target in the ego frame with its desired speed, the radar
 //!   proximities, and the expert's actions `a_t … a_{t+T−1}` (the BC term of eq. 5.16).
@@ -28,9 +28,10 @@ use burn::tensor::{Device, Tensor, TensorData};
 use ndarray::{Array1, Array2, Array3};
 use ndarray_npy::{NpzReader, NpzWriter};
 use serde::{Deserialize, Serialize};
-use tarmac_agents::{AgentConfig, PlannerKind, RouteSituationalWeights};
+use tarmac_agents::AgentConfig;
 use tarmac_bev::{BevConfig, Channel};
 use tarmac_cost::{BevView, Situation, Target, WeightContext, wrap_angle};
+use tarmac_drive::RouteSituationalWeights;
 
 use crate::atomic::write_atomic;
 use crate::data::Split;
@@ -512,12 +513,8 @@ fn build(
             path: dir.join("world.json"),
             message: "the world model does not predict the vehicles channel".into(),
         })?;
-    let agent = AgentConfig::new(PlannerKind::Mpc).map_err(|e| LearnError::Model {
-        path: "assets/models/ego/ego.json".into(),
-        message: e.to_string(),
-    })?;
     let rule = RouteSituationalWeights {
-        sets: agent.weights.clone(),
+        sets: AgentConfig::default_weights(),
     };
     let area = (res / BevConfig::default().meters_per_pixel).powi(2);
     let frames = sample_frames(ds, split, n, config);

@@ -31,9 +31,8 @@ use ndarray::Array2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use tarmac_agents::view::SimView;
-use tarmac_agents::{AgentConfig, PlannerKind, route_target};
 use tarmac_bev::BevConfig;
+use tarmac_drive::{DriveRules, SimView};
 use tarmac_route::{Route, RoutePlanner};
 use tarmac_sim::agent::{Agent, Observation};
 use tarmac_sim::expert::{EXPERT_SPEED, Expert};
@@ -304,9 +303,8 @@ fn drive(town: &TownMap, config: &WorldCollectConfig, seed: u64) -> Result<Drive
     let mut view =
         SimView::new(&town.roads, bev).map_err(|e| truth_err(&town.name, e.to_string()))?;
     let mut expert = Expert::new();
-    // The planner agents' target rule, recorded for the policy network (issue #9).
-    let agent_cfg =
-        AgentConfig::new(PlannerKind::Mpc).map_err(|e| truth_err(&town.name, e.to_string()))?;
+    // The drivers' target rule, recorded for the policy network (issue #9).
+    let rules = DriveRules::default();
     let mut dense = vec![0u8; c * h * w];
     let mut rec = Drive {
         town: town.name.clone(),
@@ -326,7 +324,7 @@ fn drive(town: &TownMap, config: &WorldCollectConfig, seed: u64) -> Result<Drive
         let Some(obs) = Observation::of(&world) else {
             break;
         };
-        let Some((target, v_des)) = route_target(&agent_cfg, &obs) else {
+        let Some((target, v_des)) = rules.target_of(&obs) else {
             break;
         };
         if !view

@@ -1,17 +1,15 @@
-//! The world model's view of a running simulation: every control step it renders the model's own
-//! low-resolution frame of the simulator world and keeps the last `N` with the ego poses they were
-//! seen from, so that the model's context (re-projected into the current ego frame for an
+//! The world model's view of a running drive: every control step it takes the model's own
+//! low-resolution frame from the driver's percept and keeps the last `N` with the ego poses they
+//! were seen from, so that the model's context (re-projected into the current ego frame for an
 //! ego-motion-compensated model) can be built at any step. The world predictor of the planners
 //! ([`super::predict`]) and the policy network's world features ([`crate::policy`]) both read it.
 
 use std::collections::VecDeque;
 
 use burn::tensor::{Device, Tensor, TensorData};
-use tarmac_agents::AgentError;
-use tarmac_agents::view::SimView;
 use tarmac_bev::BevConfig;
 use tarmac_cost::BevView;
-use tarmac_sim::world::World as SimWorld;
+use tarmac_drive::{DriveError, Percept};
 
 use crate::world::data::reproject;
 
@@ -20,7 +18,6 @@ pub struct FrameHistory {
     config: BevConfig,
     context: usize,
     compensate: bool,
-    view: Option<SimView>,
     /// The frames `[C, S, S]` (0/1) with the ego pose `(x, y, yaw)` each was rendered from,
     /// oldest first.
     frames: VecDeque<([f64; 3], Vec<f32>)>,
@@ -44,40 +41,40 @@ impl FrameHistory {
             config,
             context: context.max(1),
             compensate,
-            view: None,
             frames: VecDeque::new(),
             scratch: Vec::new(),
         }
     }
 
-    /// Renders the model's view of `world` and appends it (dropping the oldest beyond `N`); a
-    /// new map clears the history. `false` without an ego.
-    pub fn observe(&mut self, world: &SimWorld) -> Result<bool, AgentError> {
-        let Some(ego) = world.ego_state() else {
-            return Ok(false);
-        };
-        if !self.view.as_ref().is_some_and(|v| v.is_for(world.roads())) {
-            self.view = Some(SimView::new(world.roads(), self.config.clone())?);
+    /// The frame configuration the history reads from the percept (the model's size, resolution
+    /// and channels).
+    pub fn config(&self) -> &BevConfig {
+        &self.config
+    }
+
+    /// Appends the percept's frame of this history's configuration (dropping the oldest beyond
+    /// `N`); the first percept of a new town clears the history. `false` when the percept has no
+    /// such frame (the driver did not ask for it).
+    pub fn observe(&mut self, percept: &Percept<'_>) -> Result<bool, DriveError> {
+        if percept.new_map {
             self.frames.clear();
         }
-        let Some(view) = self.view.as_mut() else {
+        let Some(frame) = percept.frame(&self.config) else {
             return Ok(false);
         };
-        if !view.render(world, None)? {
-            return Ok(false);
-        }
-        let dense = view.dense()?;
+        let dense = frame.dense()?;
         let frame: Vec<f32> = dense.data().iter().map(|&b| f32::from(b != 0)).collect();
         if self.frames.len() == self.context {
             self.frames.pop_front();
         }
+        let ego = percept.ego;
         self.frames.push_back(([ego.x, ego.y, ego.yaw], frame));
         Ok(true)
     }
 
-    /// Appends a frame rendered elsewhere (dropping the oldest beyond `N`): channels
+    /// Appends a frame of another configuration (dropping the oldest beyond `N`): channels
     /// `channels` of `frame` (which must have this history's size and resolution), in model
-    /// order, seen from `pose`. Saves a second render when the caller draws a frame with more
+    /// order, seen from `pose`. Saves a second render when the caller reads a frame with more
     /// channels anyway.
     pub fn push_from(&mut self, pose: [f64; 3], frame: &BevView<'_>, channels: &[usize]) {
         let plane = frame.height() * frame.width();

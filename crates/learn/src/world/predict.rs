@@ -1,5 +1,5 @@
 //! The trained world model as the planners' world predictor (SPEC §5): every control step it
-//! renders its own low-resolution view of the simulator world, keeps the last `N` frames with the
+//! takes its own low-resolution frame from the planner's percept, keeps the last `N` frames with the
 //! ego poses they were seen from, re-projects them into the current ego frame (the model must be
 //! an ego-motion-compensated one, so its predictions are in the frame the cost places the
 //! predicted ego poses in), rolls the model out over the planner's horizon drawing `z` from the
@@ -22,7 +22,7 @@ use burn::tensor::Device;
 use tarmac_agents::{AgentError, WorldPredictor};
 use tarmac_bev::{BevConfig, Channel};
 use tarmac_cost::BevView;
-use tarmac_sim::world::World as SimWorld;
+use tarmac_drive::Percept;
 
 use crate::error::{LearnError, Result};
 use crate::world::data::reproject;
@@ -126,14 +126,18 @@ impl WorldModelPredictor {
 }
 
 impl WorldPredictor for WorldModelPredictor {
+    fn frame(&self) -> Option<BevConfig> {
+        Some(self.history.config().clone())
+    }
+
     fn predict(
         &mut self,
-        world: &SimWorld,
+        percept: &Percept<'_>,
         current: &BevView<'_>,
         horizon: usize,
         out: &mut Vec<u8>,
     ) -> std::result::Result<bool, AgentError> {
-        if !self.history.observe(world)? {
+        if !self.history.observe(percept)? {
             return Ok(false);
         }
         let s = self.file.model.size;
@@ -210,8 +214,10 @@ mod tests {
     use crate::world::model::WorldModelConfig;
     use crate::world::train::{WORLD_MODEL_FORMAT, WorldTrainConfig};
     use std::sync::Arc;
-    use tarmac_agents::view::SimView;
+    use tarmac_drive::{Perceiver, PerceptConfig};
+    use tarmac_sim::agent::{Agent, Observation};
     use tarmac_sim::scenario::Scenario;
+    use tarmac_sim::world::World as SimWorld;
 
     /// Writes an untrained model of `config` as a model directory.
     fn model_dir(tag: &str, compensate: bool) -> std::path::PathBuf {
@@ -267,13 +273,16 @@ mod tests {
         .unwrap();
         let dir = model_dir("ok", true);
         let mut predictor = WorldModelPredictor::load(&dir, 0).unwrap().with_refresh(2);
-        let mut view = SimView::new(&town.roads, BevConfig::default()).unwrap();
+        let mut config = PerceptConfig::default();
+        config.request(predictor.frame().expect("the model's frame"));
+        let mut perceiver = Perceiver::new(config).unwrap();
         let mut out = Vec::new();
         let mut expert = tarmac_sim::expert::Expert::new();
         for _ in 0..5 {
-            assert!(view.render(&world, None).unwrap());
-            let current = view.dense().unwrap();
-            assert!(predictor.predict(&world, &current, 10, &mut out).unwrap());
+            let obs = Observation::of(&world).unwrap();
+            let percept = perceiver.perceive(&obs).unwrap().expect("an ego");
+            let current = percept.main().dense().unwrap();
+            assert!(predictor.predict(&percept, &current, 10, &mut out).unwrap());
             let n = current.data().len();
             assert_eq!(out.len(), 10 * n);
             let plane = current.height() * current.width();
@@ -289,10 +298,7 @@ mod tests {
                 }
                 assert!(f.iter().all(|&b| b <= 1));
             }
-            let control = {
-                use tarmac_sim::agent::{Agent, Observation};
-                expert.act(&Observation::of(&world).unwrap())
-            };
+            let control = expert.act(&obs);
             world.step(control);
         }
         let plain = model_dir("plain", false);

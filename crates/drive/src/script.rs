@@ -14,16 +14,16 @@ use tarmac_bev::{Pedestrian, VehicleBox};
 use tarmac_route::Route;
 use tarmac_sim::collision::{Disc, Obb};
 
-use crate::error::AgentError;
+use crate::error::DriveError;
 
 /// A polyline with arc lengths, `(x, y, yaw, dist)` per point.
 #[derive(Debug, Clone, PartialEq)]
 struct Path(Arc<Vec<[f64; 4]>>);
 
 impl Path {
-    fn of(route: &Route) -> Result<Path, AgentError> {
+    fn of(route: &Route) -> Result<Path, DriveError> {
         if route.points.len() < 2 {
-            return Err(AgentError::Script(
+            return Err(DriveError::Script(
                 "the route has fewer than 2 points".into(),
             ));
         }
@@ -115,7 +115,7 @@ impl ScriptedActors {
         lateral: f64,
         length: f64,
         width: f64,
-    ) -> Result<&mut Self, AgentError> {
+    ) -> Result<&mut Self, DriveError> {
         let [x, y, yaw] = Path::of(route)?.pose(s);
         let (sn, cs) = yaw.sin_cos();
         self.actors.push(Actor::Static(Obb::new(
@@ -137,7 +137,7 @@ impl ScriptedActors {
         speed: f64,
         length: f64,
         width: f64,
-    ) -> Result<&mut Self, AgentError> {
+    ) -> Result<&mut Self, DriveError> {
         self.actors.push(Actor::Vehicle {
             path: Path::of(route)?,
             s0,
@@ -157,9 +157,9 @@ impl ScriptedActors {
         half_span: f64,
         t0: f64,
         speed: f64,
-    ) -> Result<&mut Self, AgentError> {
+    ) -> Result<&mut Self, DriveError> {
         if !(speed > 0.0 && speed.is_finite()) {
-            return Err(AgentError::Script(format!(
+            return Err(DriveError::Script(format!(
                 "pedestrian speed {speed} must be positive"
             )));
         }

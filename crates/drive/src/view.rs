@@ -22,7 +22,7 @@ use tarmac_sim::lights::LightState as SimLight;
 use tarmac_sim::roads::Roads;
 use tarmac_sim::world::World;
 
-use crate::error::AgentError;
+use crate::error::DriveError;
 use crate::script::ScriptedActors;
 
 /// Layers already built: the road view they belong to, the resolution, the layers.
@@ -49,7 +49,7 @@ pub fn sim_light_specs(roads: &Roads) -> Vec<LightSpec> {
 
 /// The static BEV layers of `roads` at `res` m/px with the simulator's lights, built once per
 /// road view and resolution and shared afterwards (thread-safe).
-pub fn layers_for(roads: &Arc<Roads>, res: f64) -> Result<Arc<MapLayers>, AgentError> {
+pub fn layers_for(roads: &Arc<Roads>, res: f64) -> Result<Arc<MapLayers>, DriveError> {
     let key = res.to_bits();
     {
         let mut cache = LAYERS.lock().unwrap_or_else(|p| p.into_inner());
@@ -96,7 +96,7 @@ pub struct SimView {
 
 impl SimView {
     /// A view of worlds on `roads` with frames of `config`.
-    pub fn new(roads: &Arc<Roads>, config: BevConfig) -> Result<SimView, AgentError> {
+    pub fn new(roads: &Arc<Roads>, config: BevConfig) -> Result<SimView, DriveError> {
         let layers = layers_for(roads, config.meters_per_pixel)?;
         let light_slot = roads
             .lights
@@ -136,7 +136,7 @@ impl SimView {
     }
 
     /// The last rendered frame as the cost's dense view.
-    pub fn dense(&self) -> Result<BevView<'_>, AgentError> {
+    pub fn dense(&self) -> Result<BevView<'_>, DriveError> {
         let c = self.renderer.config();
         Ok(BevView::new(
             &self.dense,
@@ -184,7 +184,7 @@ impl SimView {
         &mut self,
         world: &World,
         script: Option<&ScriptedActors>,
-    ) -> Result<bool, AgentError> {
+    ) -> Result<bool, DriveError> {
         let Some(ego) = world.ego_state() else {
             return Ok(false);
         };
@@ -248,7 +248,7 @@ impl SimView {
         &mut self,
         world: &World,
         script: Option<&ScriptedActors>,
-    ) -> Result<bool, AgentError> {
+    ) -> Result<bool, DriveError> {
         if !self.render_frame(world, script)? {
             return Ok(false);
         }

@@ -12,7 +12,8 @@
 //! `turn_bearing`) is the cost crate's [`tarmac_cost::SituationRule`], with its parameters.
 
 use tarmac_cost::{
-    CostWeights, Situation, SituationalWeights, WeightContext, WeightFunction, channel, wrap_angle,
+    CostWeights, Situation, SituationRule, SituationalWeights, WeightContext, WeightFunction,
+    channel, wrap_angle,
 };
 
 /// Situational weights keyed on the route's own stop line (module docs).
@@ -23,47 +24,52 @@ pub struct RouteSituationalWeights {
 }
 
 impl RouteSituationalWeights {
-    /// Classifies a context (module docs). Frames without channels 1 or 9 never stop.
+    /// Classifies a context with the sets' rule ([`route_situation`]).
     pub fn classify(&self, ctx: &WeightContext<'_>) -> Situation {
-        let rule = &self.sets.rule;
-        let f = ctx.frame;
-        if f.channels() > channel::RED_YELLOW_LIGHTS {
-            let v = ctx.state[3].max(0.0);
-            let reach = rule.own_footprint + rule.stop_lookahead + v * v / (2.0 * rule.stop_decel);
-            let res = f.meters_per_pixel();
-            let (h, w) = (f.height(), f.width());
-            let red = f.channel(channel::RED_YELLOW_LIGHTS);
-            let route = f.channel(channel::ROUTE_LANES);
-            let half = (rule.corridor_half_width / res).ceil() as usize;
-            let (j0, j1) = ((w / 2).saturating_sub(half), (w / 2 + half).min(w));
-            let rows = ((reach / res).ceil() as usize).min(h);
-            let (mut ahead, mut under) = (false, false);
-            for i in h - rows..h {
-                let fwd = (h as f64 - 0.5 - i as f64) * res;
-                for j in j0..j1 {
-                    let left = (w as f64 / 2.0 - 0.5 - j as f64) * res;
-                    let k = i * w + j;
-                    if left.abs() > rule.corridor_half_width || red[k] == 0 || route[k] == 0 {
-                        continue;
-                    }
-                    if fwd <= rule.own_footprint {
-                        under = true;
-                    } else if fwd <= reach {
-                        ahead = true;
-                    }
+        route_situation(&self.sets.rule, ctx)
+    }
+}
+
+/// The situation of a context under `rule` (module docs). Frames without channels 1 or 9 never
+/// stop.
+pub fn route_situation(rule: &SituationRule, ctx: &WeightContext<'_>) -> Situation {
+    let f = ctx.frame;
+    if f.channels() > channel::RED_YELLOW_LIGHTS {
+        let v = ctx.state[3].max(0.0);
+        let reach = rule.own_footprint + rule.stop_lookahead + v * v / (2.0 * rule.stop_decel);
+        let res = f.meters_per_pixel();
+        let (h, w) = (f.height(), f.width());
+        let red = f.channel(channel::RED_YELLOW_LIGHTS);
+        let route = f.channel(channel::ROUTE_LANES);
+        let half = (rule.corridor_half_width / res).ceil() as usize;
+        let (j0, j1) = ((w / 2).saturating_sub(half), (w / 2 + half).min(w));
+        let rows = ((reach / res).ceil() as usize).min(h);
+        let (mut ahead, mut under) = (false, false);
+        for i in h - rows..h {
+            let fwd = (h as f64 - 0.5 - i as f64) * res;
+            for j in j0..j1 {
+                let left = (w as f64 / 2.0 - 0.5 - j as f64) * res;
+                let k = i * w + j;
+                if left.abs() > rule.corridor_half_width || red[k] == 0 || route[k] == 0 {
+                    continue;
+                }
+                if fwd <= rule.own_footprint {
+                    under = true;
+                } else if fwd <= reach {
+                    ahead = true;
                 }
             }
-            if ahead && !under {
-                return Situation::StopAtRed;
-            }
         }
-        let t = ctx.target;
-        let bearing = wrap_angle((t.y - ctx.state[1]).atan2(t.x - ctx.state[0]) - ctx.state[2]);
-        if bearing.abs() > rule.turn_bearing {
-            Situation::Turn
-        } else {
-            Situation::Drive
+        if ahead && !under {
+            return Situation::StopAtRed;
         }
+    }
+    let t = ctx.target;
+    let bearing = wrap_angle((t.y - ctx.state[1]).atan2(t.x - ctx.state[0]) - ctx.state[2]);
+    if bearing.abs() > rule.turn_bearing {
+        Situation::Turn
+    } else {
+        Situation::Drive
     }
 }
 

@@ -1,0 +1,292 @@
+//! What a non-privileged driver gets at one step, and the perceiver that produces it.
+//!
+//! A [`Percept`] is everything a driver without access to the simulator's world may use: the BEV
+//! frames it asked for (each at its own size, resolution and channel subset, all rendered from the
+//! same world state), the ego's state, the route target in the ego frame with the desired speed
+//! and the situation the weight rule reads from the frame, the radar, the state of the next
+//! light on the route, and the time. The [`Perceiver`] renders it once per step from the world
+//! through [`SimView`]s (one per requested frame configuration, built once per town), so that a
+//! planner, its world predictor and its action prior all read the same frames.
+
+use std::sync::Arc;
+
+use tarmac_bev::{BevConfig, BevFrame, Channel};
+use tarmac_cost::{BevView, Situation, Target, WeightContext};
+use tarmac_sim::agent::{Observation, RadarReadings, RouteTarget};
+use tarmac_sim::lights::LightState;
+use tarmac_sim::roads::Roads;
+use tarmac_sim::world::{EgoState, World};
+
+use crate::error::DriveError;
+use crate::rules::{DriveRules, target_in_ego_frame};
+use crate::script::ScriptedActors;
+use crate::situation::route_situation;
+use crate::view::SimView;
+
+/// How far ahead along the route the next light is looked for, m.
+pub const LIGHT_RANGE: f64 = 50.0;
+
+/// What a driver asks its perceiver for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PerceptConfig {
+    /// The BEV frames to render each step, the main frame first (the one the route situation is
+    /// read from). Equal configurations are rendered once.
+    pub frames: Vec<BevConfig>,
+    /// The target, speed and situation rules.
+    pub rules: DriveRules,
+    /// Scripted actors drawn into every frame (the scenario tests' actors, see
+    /// [`crate::script`]; empty: none).
+    pub script: ScriptedActors,
+}
+
+impl Default for PerceptConfig {
+    /// SPEC §1's 12 × 192 × 192 frame at 0.2 m/px and the default rules.
+    fn default() -> Self {
+        PerceptConfig {
+            frames: vec![BevConfig::default()],
+            rules: DriveRules::default(),
+            script: ScriptedActors::default(),
+        }
+    }
+}
+
+impl PerceptConfig {
+    /// Adds `frame` to the frames rendered each step unless an equal one is there already.
+    pub fn request(&mut self, frame: BevConfig) {
+        if !self.frames.contains(&frame) {
+            self.frames.push(frame);
+        }
+    }
+}
+
+/// The route part of a percept.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoutePercept {
+    /// The target in the world frame, `(x, y, yaw)`.
+    pub target_world: [f64; 3],
+    /// The target in the ego frame.
+    pub target: Target,
+    /// The desired speed of this step, m/s ([`DriveRules::desired_speed`]).
+    pub desired_speed: f64,
+    /// The situation the route's weight rule reads from the main frame
+    /// ([`crate::situation::route_situation`]).
+    pub situation: Situation,
+    /// The route's next sparse target (thesis §3.1), `None` past the last one.
+    pub sparse: Option<RouteTarget>,
+    /// Distance driven along the route, m.
+    pub progress_m: f64,
+}
+
+/// The next traffic light on the route ahead.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LightAhead {
+    /// Its state now.
+    pub state: LightState,
+    /// Distance along the route to the junction it governs, whole metres below.
+    pub distance_m: u32,
+}
+
+/// One rendered frame of a percept.
+#[derive(Debug, Clone, Copy)]
+pub struct PerceivedFrame<'a> {
+    view: &'a SimView,
+}
+
+impl<'a> PerceivedFrame<'a> {
+    /// The frame's configuration.
+    pub fn config(&self) -> &'a BevConfig {
+        self.view.config()
+    }
+
+    /// The frame as the cost reads it: dense 0/1 bytes, `C × H × W`, with other lanes cleared
+    /// under route lanes ([`SimView::render`]).
+    pub fn dense(&self) -> Result<BevView<'a>, DriveError> {
+        self.view.dense()
+    }
+
+    /// The frame as rendered, bit-packed (for pictures).
+    pub fn packed(&self) -> &'a BevFrame {
+        self.view.frame()
+    }
+}
+
+/// Everything a non-privileged driver gets at one step (module docs).
+#[derive(Debug, Clone, Copy)]
+pub struct Percept<'a> {
+    /// Simulation time, s.
+    pub t: f64,
+    /// The ego's pose and speed in the world frame.
+    pub ego: EgoState,
+    /// Radar readings (m, 0 = nothing), see [`tarmac_sim::radar`].
+    pub radar: RadarReadings,
+    /// The route target, desired speed and situation; `None` without a route (or without a
+    /// target under [`crate::TargetMode::Sparse`]).
+    pub route: Option<RoutePercept>,
+    /// The next light on the route within [`LIGHT_RANGE`], if any.
+    pub light: Option<LightAhead>,
+    /// Whether the frames are the first of a new town (drivers that keep state across steps,
+    /// such as frame histories and warm starts, start afresh).
+    pub new_map: bool,
+    views: &'a [SimView],
+}
+
+impl<'a> Percept<'a> {
+    /// The main frame (the first of [`PerceptConfig::frames`]).
+    pub fn main(&self) -> PerceivedFrame<'a> {
+        PerceivedFrame {
+            view: &self.views[0],
+        }
+    }
+
+    /// The frame rendered with `config`, if it was requested.
+    pub fn frame(&self, config: &BevConfig) -> Option<PerceivedFrame<'a>> {
+        self.views
+            .iter()
+            .find(|v| v.config() == config)
+            .map(|view| PerceivedFrame { view })
+    }
+
+    /// The planners' start state in the ego frame, `(0, 0, 0, v)` (speed clamped at 0).
+    pub fn ego_frame_state(&self) -> [f64; 4] {
+        [0.0, 0.0, 0.0, self.ego.v.max(0.0)]
+    }
+}
+
+/// Produces a [`Percept`] from the world each step (module docs).
+#[derive(Debug)]
+pub struct Perceiver {
+    config: PerceptConfig,
+    views: Vec<SimView>,
+}
+
+impl Perceiver {
+    /// A perceiver rendering `config`'s frames (which must be valid BEV configurations) with its
+    /// rules.
+    pub fn new(mut config: PerceptConfig) -> Result<Perceiver, DriveError> {
+        if config.frames.is_empty() {
+            config.frames.push(BevConfig::default());
+        }
+        for f in &config.frames {
+            f.validate()?;
+        }
+        config.rules.validate()?;
+        Ok(Perceiver {
+            config,
+            views: Vec::new(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PerceptConfig {
+        &self.config
+    }
+
+    fn views_for(&mut self, roads: &Arc<Roads>) -> Result<bool, DriveError> {
+        if self.views.first().is_some_and(|v| v.is_for(roads)) {
+            return Ok(false);
+        }
+        self.views = self
+            .config
+            .frames
+            .iter()
+            .map(|c| SimView::new(roads, c.clone()))
+            .collect::<Result<_, _>>()?;
+        Ok(true)
+    }
+
+    /// The percept of `obs`'s world now; `None` in a world without ego.
+    pub fn perceive<'s>(
+        &'s mut self,
+        obs: &Observation<'_>,
+    ) -> Result<Option<Percept<'s>>, DriveError> {
+        let world = obs.world;
+        let new_map = self.views_for(world.roads())?;
+        let script = Some(&self.config.script).filter(|s| !s.is_empty());
+        for view in &mut self.views {
+            if !view.render(world, script)? {
+                return Ok(None);
+            }
+        }
+        let route = self.route_percept(obs)?;
+        Ok(Some(Percept {
+            t: obs.t,
+            ego: obs.ego,
+            radar: obs.radar,
+            route,
+            light: light_ahead(world),
+            new_map,
+            views: &self.views,
+        }))
+    }
+
+    fn route_percept(&self, obs: &Observation<'_>) -> Result<Option<RoutePercept>, DriveError> {
+        let world = obs.world;
+        let Some(route) = world.route() else {
+            return Ok(None);
+        };
+        let progress_m = world.monitor().map_or(0.0, |m| m.progress().1);
+        let rules = &self.config.rules;
+        let Some((target_world, desired_speed)) =
+            rules.route_target(route, progress_m, obs.ego.v, obs.target)
+        else {
+            return Ok(None);
+        };
+        let target = target_in_ego_frame(&obs.ego, target_world);
+        let main = &self.views[0];
+        let frame = main.dense()?;
+        let state = [0.0, 0.0, 0.0, obs.ego.v.max(0.0)];
+        let situation = if main.config().channels == Channel::ALL {
+            route_situation(
+                &rules.situation,
+                &WeightContext {
+                    state: &state,
+                    frame: &frame,
+                    target: &target,
+                },
+            )
+        } else {
+            // The rule reads channels by the cost's layout; without it only the bearing counts.
+            let empty = tarmac_cost::Bev::zeros(1, 1, 1, frame.meters_per_pixel())?;
+            route_situation(
+                &rules.situation,
+                &WeightContext {
+                    state: &state,
+                    frame: &empty.view(),
+                    target: &target,
+                },
+            )
+        };
+        Ok(Some(RoutePercept {
+            target_world,
+            target,
+            desired_speed,
+            situation,
+            sparse: obs.target,
+            progress_m,
+        }))
+    }
+}
+
+/// The next light on `world`'s route ahead of the ego's progress, within [`LIGHT_RANGE`].
+fn light_ahead(world: &World) -> Option<LightAhead> {
+    let route = world.route()?;
+    let progress = world.monitor().map_or(0, |m| m.progress().0);
+    let start = route.points.get(progress)?.dist;
+    let roads = world.roads();
+    for p in &route.points[progress..] {
+        let d = p.dist - start;
+        if d > LIGHT_RANGE {
+            return None;
+        }
+        let Some(lane) = roads.index_of(p.lane) else {
+            continue;
+        };
+        if let Some(state) = world.lane_light(lane) {
+            return Some(LightAhead {
+                state,
+                distance_m: d.max(0.0) as u32,
+            });
+        }
+    }
+    None
+}

@@ -1,0 +1,264 @@
+//! The drive rules every non-privileged driver shares: where to aim on the route, how fast to
+//! go, and the safety layers between a driver's action and the car.
+//!
+//! # Frames and signs
+//! Drivers work in the BEV's ego frame: the ego's reference point (the box centre, which is also
+//! the simulator's centre of gravity) at the origin, x forward, y left, so the state is
+//! `(0, 0, 0, v)` and a world target `(x*, y*, ψ*)` becomes `R(−ψ)·(x* − x, y* − y)` with heading
+//! `wrap(ψ* − ψ)`. A model action `(acc, steer)` maps to the simulator's control by SPEC §1
+//! ([`Control::from_action`]: `acc > 0` throttle, `acc < 0` brake); both the cost crate's ego
+//! model and the simulator take `steer > 0` as a left (counter-clockwise) turn.
+//!
+//! # Targets
+//! - [`TargetMode::Sparse`] (the thesis): the route's next sparse target (§3.1), with its heading.
+//! - [`TargetMode::Lookahead`] (default): the dense route's point `max(min_lookahead,
+//!   lookahead_time · v_des)` metres ahead of the ego's progress, with its heading.
+//!
+//! The cost's target pull has the same magnitude at any distance (SPEC §4), so with a far sparse
+//! target nothing in the cost limits speed or holds the ego on the lane line; a near look-ahead
+//! point steers like pure pursuit and keeps the ego on its lane, which is why it is the default.
+//!
+//! # Safety layers
+//! - **Speed governor**: above the desired speed `v_des = min(cruise_speed, √(lateral_accel /
+//!   κ))` (κ the route's largest curvature within the braking distance ahead) the throttle is cut
+//!   (braking stays).
+//! - **Steer limit**: the executed steer is clamped to the kinematic lateral acceleration
+//!   [`DriveRules::max_lateral_accel`]; full lock at town speeds saturates the simulated car's
+//!   front tyres and it ploughs straight on.
+
+use tarmac_cost::{KinematicBicycle, SituationRule, Target, wrap_angle};
+use tarmac_route::Route;
+use tarmac_sim::Control;
+use tarmac_sim::agent::{Observation, RouteTarget};
+use tarmac_sim::world::EgoState;
+
+use crate::error::DriveError;
+
+/// How the target on the route is chosen (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TargetMode {
+    /// The route's next sparse target (thesis §3.1).
+    Sparse,
+    /// A point on the dense route a speed-dependent distance ahead.
+    Lookahead,
+}
+
+/// The drive rules (module docs). Defaults: see each field.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveRules {
+    /// How the target is chosen (default [`TargetMode::Lookahead`]).
+    pub target: TargetMode,
+    /// Desired speed on straight roads, m/s (7.0, a little under the NPCs' town speed).
+    pub cruise_speed: f64,
+    /// Lateral acceleration allowed in bends, m/s² (2.0, the NPCs' comfort value).
+    pub lateral_accel: f64,
+    /// Lateral acceleration the steering is limited to, m/s² (4.0: the simulator's front tyres
+    /// saturate well above it, and a plan that asks for more makes the car plough straight on).
+    pub max_lateral_accel: f64,
+    /// Look-ahead time of [`TargetMode::Lookahead`], s (0.8).
+    pub lookahead_time: f64,
+    /// Smallest look-ahead distance, m (6.0: from a standstill a nearer point at a junction's turn
+    /// lies inside the ego's turning circle and cannot be reached).
+    pub min_lookahead: f64,
+    /// The situation rule's parameters (stop corridor, look-ahead, turn bearing): the cost
+    /// crate's defaults.
+    pub situation: SituationRule,
+}
+
+impl Default for DriveRules {
+    fn default() -> Self {
+        DriveRules {
+            target: TargetMode::Lookahead,
+            cruise_speed: 7.0,
+            lateral_accel: 2.0,
+            max_lateral_accel: 4.0,
+            lookahead_time: 0.8,
+            min_lookahead: 6.0,
+            situation: SituationRule::default(),
+        }
+    }
+}
+
+impl DriveRules {
+    /// Checks that every speed, acceleration and distance is a positive number.
+    pub fn validate(&self) -> Result<(), DriveError> {
+        let positive = |field: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(DriveError::Rule {
+                    field,
+                    reason: format!("{v} must be a positive number"),
+                })
+            }
+        };
+        positive("cruise_speed", self.cruise_speed)?;
+        positive("lateral_accel", self.lateral_accel)?;
+        positive("max_lateral_accel", self.max_lateral_accel)?;
+        positive("lookahead_time", self.lookahead_time)?;
+        positive("min_lookahead", self.min_lookahead)
+    }
+
+    /// The desired speed at route distance `dist` for the ego now at speed `v` (module docs).
+    pub fn desired_speed(&self, route: &Route, dist: f64, v: f64) -> f64 {
+        let pts = &route.points;
+        let reach = 10.0 + v * v / (2.0 * 3.0);
+        let start = pts.partition_point(|p| p.dist < dist);
+        let mut kappa: f64 = 0.0;
+        let mut k = start;
+        while k + 4 < pts.len() && pts[k].dist < dist + reach {
+            let ds = pts[k + 4].dist - pts[k].dist;
+            if ds > 1.0 {
+                kappa = kappa.max(wrap_angle(pts[k + 4].yaw - pts[k].yaw).abs() / ds);
+            }
+            k += 1;
+        }
+        let cap = if kappa > 1e-6 {
+            (self.lateral_accel / kappa).sqrt()
+        } else {
+            f64::INFINITY
+        };
+        self.cruise_speed.min(cap).max(1.5)
+    }
+
+    /// The world-frame target `(x, y, yaw)` and the desired speed of this step for the ego at
+    /// speed `v` whose progress along `route` is `dist` metres; `sparse` is the route's next sparse
+    /// target (`None` at its end, where [`TargetMode::Sparse`] has no target).
+    pub fn route_target(
+        &self,
+        route: &Route,
+        dist: f64,
+        v: f64,
+        sparse: Option<RouteTarget>,
+    ) -> Option<([f64; 3], f64)> {
+        let v_des = self.desired_speed(route, dist, v);
+        let target = match self.target {
+            TargetMode::Sparse => {
+                let t = sparse?;
+                [t.x, t.y, t.yaw]
+            }
+            TargetMode::Lookahead => {
+                let ahead = (self.lookahead_time * v_des).max(self.min_lookahead);
+                let pts = &route.points;
+                // Progress is the last passed waypoint; measure the look-ahead from the ego's own
+                // projection, which is within a waypoint spacing of it.
+                let s = dist + ahead;
+                let k = pts.partition_point(|p| p.dist < s).min(pts.len() - 1);
+                let p = &pts[k];
+                [p.x, p.y, p.yaw]
+            }
+        };
+        Some((target, v_des))
+    }
+
+    /// [`DriveRules::route_target`] for the ego of `obs` on its world's route, at the route
+    /// monitor's progress; `None` without a route. For privileged tools that read the world
+    /// anyway (data collection); drivers get the same from the percept.
+    pub fn target_of(&self, obs: &Observation<'_>) -> Option<([f64; 3], f64)> {
+        let world = obs.world;
+        let route = world.route()?;
+        let dist = world.monitor().map_or(0.0, |m| m.progress().1);
+        self.route_target(route, dist, obs.ego.v, obs.target)
+    }
+
+    /// The steer magnitude whose kinematic lateral acceleration `v²·tan(δ)/L` under `model` is
+    /// [`DriveRules::max_lateral_accel`] at speed `v` (full lock at low speed).
+    pub fn steer_limit(&self, model: &KinematicBicycle, v: f64) -> f64 {
+        if v < 0.5 {
+            return 1.0;
+        }
+        let delta = (model.wheelbase * self.max_lateral_accel / (v * v)).atan();
+        (delta / model.steer_gain).clamp(0.05, 1.0)
+    }
+
+    /// The safety layers (module docs) applied to a model action `(acc, steer)` at speed `v` with
+    /// desired speed `v_des`: the throttle is cut above `v_des` (braking stays), the steer is
+    /// clamped to [`DriveRules::steer_limit`], and the result maps to the simulator's control.
+    pub fn governed_control(
+        &self,
+        model: &KinematicBicycle,
+        action: [f64; 2],
+        v: f64,
+        v_des: f64,
+    ) -> Control {
+        let [mut acc, steer] = action;
+        if v > v_des {
+            acc = acc.min(0.0);
+        }
+        let limit = self.steer_limit(model, v);
+        Control::from_action(acc, steer.clamp(-limit, limit))
+    }
+}
+
+/// A world-frame target `(x, y, yaw)` in the ego frame of `ego` (module docs, "Frames and signs"):
+/// `R(−ψ)·(x − x_ego, y − y_ego)` with heading `wrap(yaw − ψ)`.
+pub fn target_in_ego_frame(ego: &EgoState, world_target: [f64; 3]) -> Target {
+    let (sn, cs) = ego.yaw.sin_cos();
+    let (dx, dy) = (world_target[0] - ego.x, world_target[1] - ego.y);
+    Target {
+        x: cs * dx + sn * dy,
+        y: -sn * dx + cs * dy,
+        yaw: Some(wrap_angle(world_target[2] - ego.yaw)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A target ahead and to the left of a rotated ego lands at positive x and y in its frame.
+    #[test]
+    fn target_in_ego_frame_rotates_and_wraps() {
+        let ego = EgoState {
+            x: 10.0,
+            y: 5.0,
+            yaw: std::f64::consts::FRAC_PI_2,
+            v: 3.0,
+        };
+        // 4 m along the ego's heading (+y in the world) and 1 m to its left (−x in the world).
+        let t = target_in_ego_frame(&ego, [9.0, 9.0, -3.0]);
+        assert!(
+            (t.x - 4.0).abs() < 1e-12 && (t.y - 1.0).abs() < 1e-12,
+            "{t:?}"
+        );
+        let yaw = t.yaw.expect("heading");
+        assert!((yaw - wrap_angle(-3.0 - std::f64::consts::FRAC_PI_2)).abs() < 1e-12);
+        assert!((-std::f64::consts::PI..=std::f64::consts::PI).contains(&yaw));
+    }
+
+    /// The governor cuts throttle above v_des but keeps brake, and the steer is clamped.
+    #[test]
+    fn governed_control_applies_both_layers() {
+        let rules = DriveRules::default();
+        let model = KinematicBicycle::default();
+        let fast = rules.governed_control(&model, [0.8, 1.0], 8.0, 7.0);
+        assert_eq!(fast.throttle, 0.0);
+        let limit = rules.steer_limit(&model, 8.0);
+        assert!(limit < 1.0);
+        assert!((fast.steer - limit).abs() < 1e-12, "{fast:?}");
+        assert_eq!(
+            rules.governed_control(&model, [-0.5, 0.0], 8.0, 7.0),
+            Control::from_action(-0.5, 0.0)
+        );
+        assert_eq!(
+            rules.governed_control(&model, [0.8, -1.0], 3.0, 7.0),
+            Control::from_action(0.8, -rules.steer_limit(&model, 3.0))
+        );
+        assert_eq!(rules.steer_limit(&model, 0.2), 1.0);
+    }
+
+    #[test]
+    fn rules_refuse_non_positive_values() {
+        assert!(DriveRules::default().validate().is_ok());
+        let bad = DriveRules {
+            cruise_speed: f64::NAN,
+            ..DriveRules::default()
+        };
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("cruise_speed")
+        );
+    }
+}
