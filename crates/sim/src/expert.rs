@@ -264,7 +264,7 @@ impl Agent for Expert {
                     pt.x + pt.yaw.cos() * half_len,
                     pt.y + pt.yaw.sin() * half_len,
                 ];
-                if crate::world::segments_cross(prev, cur, sl.left, sl.right) {
+                if crate::mechanics::ego::segments_cross(prev, cur, sl.left, sl.right) {
                     return Some(d.max(0.0));
                 }
                 prev = cur;

@@ -14,6 +14,7 @@ pub mod episode;
 pub mod expert;
 pub mod hash;
 pub mod lights;
+mod mechanics;
 pub mod radar;
 pub mod roads;
 pub mod scenario;

@@ -6,14 +6,14 @@ use std::sync::Arc;
 
 use tarmac_route::Route;
 
-use super::{
-    EGO_ID, EgoState, PED_RADIUS, PedMode, PedestrianView, TrafficStats, VehicleView, World,
-    ego_obb,
-};
+use super::{EGO_ID, EgoState, PedestrianView, TrafficStats, VehicleView, World};
 use crate::collision::{Disc, Obb};
 use crate::dynamics::{Vehicle, VehicleState};
 use crate::hash::Fnv1a;
 use crate::lights::LightState;
+use crate::mechanics::PED_RADIUS;
+use crate::mechanics::ego::ego_obb;
+use crate::mechanics::walking::PedMode;
 use crate::radar::RadarConfig;
 use crate::roads::{LaneIx, Roads};
 use crate::scenario::Scenario;
@@ -80,40 +80,45 @@ impl World {
 
     /// Every infraction so far.
     pub fn infractions(&self) -> &[Infraction] {
-        &self.infractions
+        &self.recorder.infractions
     }
 
     /// Traffic counters.
     pub fn stats(&self) -> TrafficStats {
-        self.stats
+        self.recorder.stats
     }
 
     /// Contacts begun between actors other than the ego, `(t, id_a, id_b)` with `id_a < id_b`
     /// (the first [`CONTACT_LOG_LEN`](crate::world::CONTACT_LOG_LEN)), for checking the traffic's own safety.
     pub fn npc_contacts(&self) -> &[(f64, u32, u32)] {
-        &self.contact_log
+        &self.recorder.contact_log
     }
 
     /// NPC vehicles (active ones).
     pub fn vehicles(&self) -> impl Iterator<Item = VehicleView> + '_ {
-        self.npcs.iter().filter(|n| n.active).map(|n| VehicleView {
-            id: n.id,
-            obb: Obb::new(n.x, n.y, n.yaw, n.length, n.width),
-            speed: n.v,
-        })
+        self.driving
+            .npcs
+            .iter()
+            .filter(|n| n.active)
+            .map(|n| VehicleView {
+                id: n.id,
+                obb: Obb::new(n.x, n.y, n.yaw, n.length, n.width),
+                speed: n.v,
+            })
     }
 
     /// Static obstacles (parked cars), with their actor ids.
     pub fn static_obstacles(&self) -> impl Iterator<Item = (u32, Obb)> + '_ {
-        self.parked
+        self.contacts
+            .parked
             .iter()
             .enumerate()
-            .map(|(k, o)| (self.parked_first_id + k as u32, *o))
+            .map(|(k, o)| (self.contacts.parked_first_id + k as u32, *o))
     }
 
     /// Pedestrians.
     pub fn pedestrians(&self) -> impl Iterator<Item = PedestrianView> + '_ {
-        self.peds.iter().map(|p| PedestrianView {
+        self.walking.peds.iter().map(|p| PedestrianView {
             id: p.id,
             disc: Disc {
                 x: p.x,
@@ -132,7 +137,7 @@ impl World {
 
     /// The state of light `i` (index into `roads().lights`).
     pub fn light_state(&self, i: usize) -> LightState {
-        self.light_states[i]
+        self.signals.states()[i]
     }
 
     /// Every light with its current state.
@@ -140,7 +145,7 @@ impl World {
         self.roads
             .lights
             .iter()
-            .zip(self.light_states.iter().copied())
+            .zip(self.signals.states().iter().copied())
     }
 
     /// The state of every map traffic-light signal, by the map's signal id (what the BEV scene
@@ -154,7 +159,7 @@ impl World {
     pub fn lane_light(&self, lane: LaneIx) -> Option<LightState> {
         self.roads.lanes[lane as usize]
             .light
-            .map(|l| self.light_states[l as usize])
+            .map(|l| self.signals.states()[l as usize])
     }
 
     /// Whether the world currently lets the ego into junction lane `lane` (a driving-lane
@@ -171,7 +176,11 @@ impl World {
         if let Some(ego) = self.ego_box() {
             config.read(
                 &ego,
-                self.bodies.iter().filter(|b| b.0 != EGO_ID).map(|b| &b.2),
+                self.contacts
+                    .bodies()
+                    .iter()
+                    .filter(|b| b.0 != EGO_ID)
+                    .map(|b| &b.2),
                 out,
             );
         }
@@ -181,7 +190,7 @@ impl World {
     pub fn score(&self) -> Option<RouteScore> {
         let ego = self.ego.as_ref()?;
         let monitor = ego.monitor.as_ref()?;
-        let mut infractions = self.infractions.clone();
+        let mut infractions = self.recorder.infractions.clone();
         let s = &ego.vehicle.state;
         if let Some(e) = monitor.outside_lanes_event(self.t, s.x, s.y) {
             infractions.push(e);
@@ -214,18 +223,18 @@ impl World {
                 h.f64(v);
             }
         }
-        for n in &self.npcs {
+        for n in &self.driving.npcs {
             h.u64(u64::from(n.id) | (u64::from(n.path[0]) << 32));
             for v in [n.s, n.v, n.x, n.y, n.yaw, n.lat] {
                 h.f64(v);
             }
         }
-        for p in &self.peds {
+        for p in &self.walking.peds {
             for v in [p.x, p.y, p.s] {
                 h.f64(v);
             }
         }
-        for l in &self.light_states {
+        for l in self.signals.states() {
             h.u64(*l as u64);
         }
         h.finish()
