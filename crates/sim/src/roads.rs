@@ -229,389 +229,40 @@ fn speed_cap(points: &[PathPoint]) -> f64 {
 }
 
 impl Roads {
-    /// Builds the view of `net`.
+    /// Builds the view of `net`, step by step: driving lanes and their links, junction
+    /// conflicts, lights (inferred, or the map's signals), stop signs, shared lights, sidewalks,
+    /// parking spots and the bounds.
     pub fn new(net: Arc<RoadNetwork>) -> Roads {
         net.prepare_queries();
-        let mut lane_index = vec![None; net.num_lanes()];
-        let mut lanes = Vec::new();
-        for id in net.driving_lanes() {
-            let points = path_points(&net, id);
-            if points.len() < 2 {
-                continue;
-            }
-            lane_index[id.index()] = Some(lanes.len() as LaneIx);
-            let info = net.lane(id);
-            lanes.push(Lane {
-                id,
-                length: points[points.len() - 1].dist,
-                speed_cap: speed_cap(&points),
-                points,
-                successors: Vec::new(),
-                predecessors: Vec::new(),
-                junction: info.junction,
-                light: None,
-                stop_sign: None,
-                conflicts: Vec::new(),
-                change_targets: [None, None],
-                road: info.lane_ref.road,
-                forward: info.forward,
-            });
-        }
-        for lane in &mut lanes {
-            let id = lane.id;
-            let succ: Vec<LaneIx> = net
-                .successors(id)
-                .iter()
-                .filter_map(|s| lane_index[s.index()])
-                .collect();
-            let pred: Vec<LaneIx> = net
-                .predecessors(id)
-                .iter()
-                .filter_map(|s| lane_index[s.index()])
-                .collect();
-            let mut targets = [None, None];
-            for (k, side) in [tarmac_map::Side::Left, tarmac_map::Side::Right]
-                .into_iter()
-                .enumerate()
-            {
-                if let Some(nb) = net.neighbor(id, side) {
-                    let info = net.lane(id);
-                    let mid = 0.5 * (info.s_start + info.s_end);
-                    if net.lane(nb.lane).kind == LaneType::Driving && nb.change_allowed_at(mid) {
-                        targets[k] = lane_index[nb.lane.index()];
-                    }
-                }
-            }
-            lane.successors = succ;
-            lane.predecessors = pred;
-            lane.change_targets = if lane.junction.is_some() {
-                [None, None]
-            } else {
-                targets
-            };
-        }
-
-        // Junction conflicts.
-        let mut by_junction: Vec<Vec<LaneIx>> = vec![Vec::new(); net.junctions().len()];
-        for (ix, lane) in lanes.iter().enumerate() {
-            if let Some(j) = lane.junction
-                && j < by_junction.len()
-            {
-                by_junction[j].push(ix as LaneIx);
-            }
-        }
-        for members in &by_junction {
-            for (i, &a) in members.iter().enumerate() {
-                for &b in &members[i + 1..] {
-                    if min_distance(&lanes[a as usize].points, &lanes[b as usize].points)
-                        < CONFLICT_DISTANCE
-                    {
-                        lanes[a as usize].conflicts.push(b);
-                        lanes[b as usize].conflicts.push(a);
-                    }
-                }
-            }
-        }
-        for lane in &mut lanes {
-            lane.conflicts.sort_unstable();
-        }
-
-        // Lights: one controller per junction with ≥ 3 incoming roads, one group per road.
-        let mut lights = Vec::new();
-        let mut controllers = Vec::new();
-        let mut stop_signs = Vec::new();
+        let (mut lanes, lane_index) = driving_lanes(&net);
+        link_lanes(&net, &lane_index, &mut lanes);
+        let by_junction = junction_members(&net, &lanes);
+        add_conflicts(&by_junction, &mut lanes);
         let map_has_signals = net.signals().iter().any(|sig| !sig.stops.is_empty());
-        for (j, members) in by_junction.iter().enumerate() {
-            if map_has_signals {
-                break;
-            }
-            let mut incoming: Vec<usize> = Vec::new();
-            for &m in members {
-                for &p in &lanes[m as usize].predecessors {
-                    let pl = &lanes[p as usize];
-                    if pl.junction.is_none() && !incoming.contains(&pl.road) {
-                        incoming.push(pl.road);
-                    }
-                }
-            }
-            incoming.sort_unstable();
-            if incoming.len() < 3 {
-                continue;
-            }
-            let controller = controllers.len() as u32;
-            let mut group_lights = Vec::new();
-            for (g, &road) in incoming.iter().enumerate() {
-                let light_ix = lights.len() as u32;
-                let mut stop_lines = Vec::new();
-                for &m in members {
-                    let from_road = lanes[m as usize].predecessors.iter().any(|&p| {
-                        lanes[p as usize].road == road && lanes[p as usize].junction.is_none()
-                    });
-                    if !from_road {
-                        continue;
-                    }
-                    let p0 = lanes[m as usize].points[0];
-                    let (s, c) = p0.yaw.sin_cos();
-                    let hw = 0.5 * p0.width;
-                    stop_lines.push(StopLine {
-                        lane: m,
-                        left: [p0.x - s * hw, p0.y + c * hw],
-                        right: [p0.x + s * hw, p0.y - c * hw],
-                        yaw: p0.yaw,
-                    });
-                    lanes[m as usize].light = Some(light_ix);
-                }
-                lights.push(Light {
-                    id: format!("{}/{}", net.junctions()[j].id, net.roads()[road].id),
-                    controller,
-                    group: g as u32,
-                    stop_lines,
-                    signal_ids: Vec::new(),
-                });
-                group_lights.push(light_ix);
-            }
-            controllers.push(ControllerInfo {
-                junction: j,
-                lights: group_lights,
-            });
-        }
-
-        // The map's traffic-light signals show the state of the light that governs their lanes;
-        // signals on lanes no inferred light governs (junctions with fewer than three incoming
-        // roads) get a controller of their own per junction, one group per signal.
-        let stop_line_of = |lane: &Lane, q: LaneIx| {
-            let p0 = lane.points[0];
-            let (sn, cs) = p0.yaw.sin_cos();
-            let hw = 0.5 * p0.width;
-            StopLine {
-                lane: q,
-                left: [p0.x - sn * hw, p0.y + cs * hw],
-                right: [p0.x + sn * hw, p0.y - cs * hw],
-                yaw: p0.yaw,
-            }
+        let (mut lights, mut controllers) = if map_has_signals {
+            (Vec::new(), Vec::new())
+        } else {
+            infer_lights(&net, &by_junction, &mut lanes)
         };
-        let mut orphans: Vec<(Option<usize>, Option<usize>, usize)> = Vec::new();
-        for (si, sig) in net.signals().iter().enumerate() {
-            let governed: Vec<LaneIx> = sig
-                .stops
-                .iter()
-                .filter_map(|st| lane_index[st.lane.index()])
-                .collect();
-            match sig.kind {
-                SignalKind::TrafficLight => {
-                    match governed.iter().find_map(|&q| lanes[q as usize].light) {
-                        Some(l) => lights[l as usize].signal_ids.push(sig.id.clone()),
-                        None if !governed.is_empty() => {
-                            orphans.push((sig.junction, sig.controller, si))
-                        }
-                        None => {}
-                    }
-                }
-                SignalKind::Stop => {
-                    let k = stop_signs.len() as u32;
-                    let mut lines = Vec::new();
-                    for &q in &governed {
-                        if lanes[q as usize].light.is_none() {
-                            lanes[q as usize].stop_sign = Some(k);
-                            lines.push(stop_line_of(&lanes[q as usize], q));
-                        }
-                    }
-                    if !lines.is_empty() {
-                        stop_signs.push(StopSign {
-                            id: sig.id.clone(),
-                            stop_lines: lines,
-                        });
-                    }
-                }
-                SignalKind::Yield => {}
-            }
-        }
-        orphans.sort();
-        let mut k = 0;
-        while k < orphans.len() {
-            let junction = orphans[k].0;
-            let controller = controllers.len() as u32;
-            let mut group_lights: Vec<u32> = Vec::new();
-            while k < orphans.len() && orphans[k].0 == junction {
-                // Signals of one OpenDRIVE controller switch together: one group.
-                let group_controller = orphans[k].1;
-                let light_ix = lights.len() as u32;
-                let mut stop_lines = Vec::new();
-                let mut ids = Vec::new();
-                while k < orphans.len()
-                    && orphans[k].0 == junction
-                    && orphans[k].1 == group_controller
-                {
-                    let sig = &net.signals()[orphans[k].2];
-                    for st in &sig.stops {
-                        if let Some(q) = lane_index[st.lane.index()]
-                            && lanes[q as usize].light.is_none()
-                        {
-                            lanes[q as usize].light = Some(light_ix);
-                            stop_lines.push(stop_line_of(&lanes[q as usize], q));
-                        }
-                    }
-                    ids.push(sig.id.clone());
-                    k += 1;
-                    if group_controller.is_none() {
-                        break;
-                    }
-                }
-                if !stop_lines.is_empty() {
-                    lights.push(Light {
-                        id: format!("signal/{}", ids.join("+")),
-                        controller,
-                        group: group_lights.len() as u32,
-                        stop_lines,
-                        signal_ids: ids,
-                    });
-                    group_lights.push(light_ix);
-                }
-            }
-            if !group_lights.is_empty() {
-                controllers.push(ControllerInfo {
-                    junction: junction.unwrap_or(usize::MAX),
-                    lights: group_lights,
-                });
-            }
-        }
-
-        // Junction lanes leaving an incoming lane whose other junction lanes have a light share
-        // it (Town03 puts some right-turn lanes in a separate, controller-less junction whose
-        // entry coincides with the lit one's stop line).
-        for p in 0..lanes.len() {
-            if lanes[p].junction.is_some() {
-                continue;
-            }
-            let succ = lanes[p].successors.clone();
-            let Some(light) = succ.iter().find_map(|&q| lanes[q as usize].light) else {
-                continue;
-            };
-            for &q in &succ {
-                let lane = &mut lanes[q as usize];
-                if lane.junction.is_some() && lane.light.is_none() {
-                    lane.light = Some(light);
-                    let p0 = lane.points[0];
-                    let (sn, cs) = p0.yaw.sin_cos();
-                    let hw = 0.5 * p0.width;
-                    lights[light as usize].stop_lines.push(StopLine {
-                        lane: q,
-                        left: [p0.x - sn * hw, p0.y + cs * hw],
-                        right: [p0.x + sn * hw, p0.y - cs * hw],
-                        yaw: p0.yaw,
-                    });
-                }
-            }
-        }
-
-        // Sidewalks.
-        let mut side_index = vec![None; net.num_lanes()];
-        let mut sidewalks = Vec::new();
-        for id in net.lane_ids() {
-            if net.lane(id).kind != LaneType::Sidewalk {
-                continue;
-            }
-            let points = path_points(&net, id);
-            if points.len() < 2 {
-                continue;
-            }
-            side_index[id.index()] = Some(sidewalks.len() as u32);
-            let on_road = points
-                .iter()
-                .map(|q| {
-                    net.lanes_at(q.x, q.y)
-                        .iter()
-                        .any(|&l| net.lane(l).kind == LaneType::Driving)
-                })
-                .collect();
-            sidewalks.push(Sidewalk {
-                id,
-                on_road,
-                length: points[points.len() - 1].dist,
-                points,
-                next: Vec::new(),
-                prev: Vec::new(),
-                opposite: None,
-            });
-        }
-        for walk in &mut sidewalks {
-            let id = walk.id;
-            walk.next = net
-                .successors(id)
-                .iter()
-                .filter_map(|s| side_index[s.index()])
-                .collect();
-            walk.prev = net
-                .predecessors(id)
-                .iter()
-                .filter_map(|s| side_index[s.index()])
-                .collect();
-            let r = net.lane(id).lane_ref;
-            // The outermost sidewalk on the other side of the same section.
-            let opposite = (1..=20).rev().find_map(|n| {
-                let lane = if r.lane > 0 { -n } else { n };
-                let other = net.lane_id(tarmac_map::LaneRef { lane, ..r })?;
-                side_index[other.index()]
-            });
-            walk.opposite = opposite;
-        }
-
-        let mut parking_spots = Vec::new();
-        for id in net.lane_ids() {
-            let kind = &net.lane(id).kind;
-            if !matches!(kind, LaneType::Parking | LaneType::Shoulder) {
-                continue;
-            }
-            let min_width = if *kind == LaneType::Parking { 2.0 } else { 2.2 };
-            let pts = net.centerline(id);
-            let mut next = 4.0;
-            for c in pts {
-                if c.dist >= next && c.dist + 4.0 <= pts[pts.len() - 1].dist {
-                    // The car's box (4.5 × 1.9 m) must not reach onto any driving lane.
-                    let car = crate::collision::Obb::new(c.x, c.y, c.yaw, 4.5, 1.9);
-                    let mut probes = car.corners().to_vec();
-                    probes.push([c.x, c.y]);
-                    let on_driving = probes.iter().any(|q| {
-                        net.lanes_at(q[0], q[1])
-                            .iter()
-                            .any(|&l| net.lane(l).kind == LaneType::Driving)
-                    });
-                    if c.width >= min_width && !on_driving {
-                        parking_spots.push([c.x, c.y, c.yaw]);
-                    }
-                    next = c.dist + 7.0;
-                }
-            }
-        }
+        let (stop_signs, orphans) = map_signals(&net, &lane_index, &mut lanes, &mut lights);
+        orphan_lights(
+            &net,
+            &lane_index,
+            &orphans,
+            &mut lanes,
+            &mut lights,
+            &mut controllers,
+        );
+        share_lights(&mut lanes, &mut lights);
+        let sidewalks = sidewalks(&net);
+        let parking_spots = parking_spots(&net);
         let lane_km = lanes
             .iter()
             .filter(|l| l.junction.is_none())
             .map(|l| l.length)
             .sum::<f64>()
             / 1000.0;
-        let mut bounds = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
-        for p in lanes
-            .iter()
-            .flat_map(|l| l.points.iter())
-            .chain(sidewalks.iter().flat_map(|s| s.points.iter()))
-        {
-            bounds = [
-                bounds[0].min(p.x),
-                bounds[1].min(p.y),
-                bounds[2].max(p.x),
-                bounds[3].max(p.y),
-            ];
-        }
-        if lanes.is_empty() {
-            bounds = [0.0, 0.0, 1.0, 1.0];
-        }
-        let margin = 50.0;
-        let bounds = [
-            bounds[0] - margin,
-            bounds[1] - margin,
-            bounds[2] + margin,
-            bounds[3] + margin,
-        ];
+        let bounds = bounds(&lanes, &sidewalks);
         Roads {
             net,
             lanes,
@@ -636,6 +287,427 @@ impl Roads {
     pub fn pose_at(&self, lane: LaneIx, s: f64, cursor: &mut u32) -> (f64, f64, f64) {
         pose_on(&self.lanes[lane as usize].points, s, cursor)
     }
+}
+
+/// The driving lanes with at least two centreline points (no links yet), and the map lane id →
+/// driving lane index table.
+fn driving_lanes(net: &RoadNetwork) -> (Vec<Lane>, Vec<Option<LaneIx>>) {
+    let mut lane_index = vec![None; net.num_lanes()];
+    let mut lanes = Vec::new();
+    for id in net.driving_lanes() {
+        let points = path_points(net, id);
+        if points.len() < 2 {
+            continue;
+        }
+        lane_index[id.index()] = Some(lanes.len() as LaneIx);
+        let info = net.lane(id);
+        lanes.push(Lane {
+            id,
+            length: points[points.len() - 1].dist,
+            speed_cap: speed_cap(&points),
+            points,
+            successors: Vec::new(),
+            predecessors: Vec::new(),
+            junction: info.junction,
+            light: None,
+            stop_sign: None,
+            conflicts: Vec::new(),
+            change_targets: [None, None],
+            road: info.lane_ref.road,
+            forward: info.forward,
+        });
+    }
+    (lanes, lane_index)
+}
+
+/// Successors, predecessors and lane-change targets (none inside junctions) of every lane.
+fn link_lanes(net: &RoadNetwork, lane_index: &[Option<LaneIx>], lanes: &mut [Lane]) {
+    for lane in lanes {
+        let id = lane.id;
+        let succ: Vec<LaneIx> = net
+            .successors(id)
+            .iter()
+            .filter_map(|s| lane_index[s.index()])
+            .collect();
+        let pred: Vec<LaneIx> = net
+            .predecessors(id)
+            .iter()
+            .filter_map(|s| lane_index[s.index()])
+            .collect();
+        let mut targets = [None, None];
+        for (k, side) in [tarmac_map::Side::Left, tarmac_map::Side::Right]
+            .into_iter()
+            .enumerate()
+        {
+            if let Some(nb) = net.neighbor(id, side) {
+                let info = net.lane(id);
+                let mid = 0.5 * (info.s_start + info.s_end);
+                if net.lane(nb.lane).kind == LaneType::Driving && nb.change_allowed_at(mid) {
+                    targets[k] = lane_index[nb.lane.index()];
+                }
+            }
+        }
+        lane.successors = succ;
+        lane.predecessors = pred;
+        lane.change_targets = if lane.junction.is_some() {
+            [None, None]
+        } else {
+            targets
+        };
+    }
+}
+
+/// The lanes of each of the map's junctions.
+fn junction_members(net: &RoadNetwork, lanes: &[Lane]) -> Vec<Vec<LaneIx>> {
+    let mut by_junction: Vec<Vec<LaneIx>> = vec![Vec::new(); net.junctions().len()];
+    for (ix, lane) in lanes.iter().enumerate() {
+        if let Some(j) = lane.junction
+            && j < by_junction.len()
+        {
+            by_junction[j].push(ix as LaneIx);
+        }
+    }
+    by_junction
+}
+
+/// Junction conflicts: lanes of one junction whose centrelines come within
+/// [`CONFLICT_DISTANCE`] (sorted lists, symmetric).
+fn add_conflicts(by_junction: &[Vec<LaneIx>], lanes: &mut [Lane]) {
+    for members in by_junction {
+        for (i, &a) in members.iter().enumerate() {
+            for &b in &members[i + 1..] {
+                if min_distance(&lanes[a as usize].points, &lanes[b as usize].points)
+                    < CONFLICT_DISTANCE
+                {
+                    lanes[a as usize].conflicts.push(b);
+                    lanes[b as usize].conflicts.push(a);
+                }
+            }
+        }
+    }
+    for lane in lanes {
+        lane.conflicts.sort_unstable();
+    }
+}
+
+/// The stop line across the start of `lane` (index `q`).
+fn stop_line_of(lane: &Lane, q: LaneIx) -> StopLine {
+    let p0 = lane.points[0];
+    let (sn, cs) = p0.yaw.sin_cos();
+    let hw = 0.5 * p0.width;
+    StopLine {
+        lane: q,
+        left: [p0.x - sn * hw, p0.y + cs * hw],
+        right: [p0.x + sn * hw, p0.y - cs * hw],
+        yaw: p0.yaw,
+    }
+}
+
+/// Lights for a map without signals: one controller per junction with ≥ 3 incoming roads, one
+/// group per road.
+fn infer_lights(
+    net: &RoadNetwork,
+    by_junction: &[Vec<LaneIx>],
+    lanes: &mut [Lane],
+) -> (Vec<Light>, Vec<ControllerInfo>) {
+    let mut lights = Vec::new();
+    let mut controllers = Vec::new();
+    for (j, members) in by_junction.iter().enumerate() {
+        let mut incoming: Vec<usize> = Vec::new();
+        for &m in members {
+            for &p in &lanes[m as usize].predecessors {
+                let pl = &lanes[p as usize];
+                if pl.junction.is_none() && !incoming.contains(&pl.road) {
+                    incoming.push(pl.road);
+                }
+            }
+        }
+        incoming.sort_unstable();
+        if incoming.len() < 3 {
+            continue;
+        }
+        let controller = controllers.len() as u32;
+        let mut group_lights = Vec::new();
+        for (g, &road) in incoming.iter().enumerate() {
+            let light_ix = lights.len() as u32;
+            let mut stop_lines = Vec::new();
+            for &m in members {
+                let from_road = lanes[m as usize].predecessors.iter().any(|&p| {
+                    lanes[p as usize].road == road && lanes[p as usize].junction.is_none()
+                });
+                if !from_road {
+                    continue;
+                }
+                stop_lines.push(stop_line_of(&lanes[m as usize], m));
+                lanes[m as usize].light = Some(light_ix);
+            }
+            lights.push(Light {
+                id: format!("{}/{}", net.junctions()[j].id, net.roads()[road].id),
+                controller,
+                group: g as u32,
+                stop_lines,
+                signal_ids: Vec::new(),
+            });
+            group_lights.push(light_ix);
+        }
+        controllers.push(ControllerInfo {
+            junction: j,
+            lights: group_lights,
+        });
+    }
+    (lights, controllers)
+}
+
+/// A traffic-light signal no light governs the lanes of: `(junction, OpenDRIVE controller,
+/// signal index)`.
+type Orphan = (Option<usize>, Option<usize>, usize);
+
+/// The map's signals: a traffic light shows the state of the light that governs its lanes (those
+/// on lanes no light governs come back as orphans, sorted); stop signs become
+/// [`StopSign`]s on the lanes without a light.
+fn map_signals(
+    net: &RoadNetwork,
+    lane_index: &[Option<LaneIx>],
+    lanes: &mut [Lane],
+    lights: &mut [Light],
+) -> (Vec<StopSign>, Vec<Orphan>) {
+    let mut stop_signs = Vec::new();
+    let mut orphans: Vec<Orphan> = Vec::new();
+    for (si, sig) in net.signals().iter().enumerate() {
+        let governed: Vec<LaneIx> = sig
+            .stops
+            .iter()
+            .filter_map(|st| lane_index[st.lane.index()])
+            .collect();
+        match sig.kind {
+            SignalKind::TrafficLight => {
+                match governed.iter().find_map(|&q| lanes[q as usize].light) {
+                    Some(l) => lights[l as usize].signal_ids.push(sig.id.clone()),
+                    None if !governed.is_empty() => {
+                        orphans.push((sig.junction, sig.controller, si))
+                    }
+                    None => {}
+                }
+            }
+            SignalKind::Stop => {
+                let k = stop_signs.len() as u32;
+                let mut lines = Vec::new();
+                for &q in &governed {
+                    if lanes[q as usize].light.is_none() {
+                        lanes[q as usize].stop_sign = Some(k);
+                        lines.push(stop_line_of(&lanes[q as usize], q));
+                    }
+                }
+                if !lines.is_empty() {
+                    stop_signs.push(StopSign {
+                        id: sig.id.clone(),
+                        stop_lines: lines,
+                    });
+                }
+            }
+            SignalKind::Yield => {}
+        }
+    }
+    orphans.sort();
+    (stop_signs, orphans)
+}
+
+/// Lights for the orphan signals (junctions with fewer than three incoming roads): a controller
+/// of their own per junction, one group per OpenDRIVE controller (signals switched together) or
+/// per signal without one.
+fn orphan_lights(
+    net: &RoadNetwork,
+    lane_index: &[Option<LaneIx>],
+    orphans: &[Orphan],
+    lanes: &mut [Lane],
+    lights: &mut Vec<Light>,
+    controllers: &mut Vec<ControllerInfo>,
+) {
+    let mut k = 0;
+    while k < orphans.len() {
+        let junction = orphans[k].0;
+        let controller = controllers.len() as u32;
+        let mut group_lights: Vec<u32> = Vec::new();
+        while k < orphans.len() && orphans[k].0 == junction {
+            // Signals of one OpenDRIVE controller switch together: one group.
+            let group_controller = orphans[k].1;
+            let light_ix = lights.len() as u32;
+            let mut stop_lines = Vec::new();
+            let mut ids = Vec::new();
+            while k < orphans.len() && orphans[k].0 == junction && orphans[k].1 == group_controller
+            {
+                let sig = &net.signals()[orphans[k].2];
+                for st in &sig.stops {
+                    if let Some(q) = lane_index[st.lane.index()]
+                        && lanes[q as usize].light.is_none()
+                    {
+                        lanes[q as usize].light = Some(light_ix);
+                        stop_lines.push(stop_line_of(&lanes[q as usize], q));
+                    }
+                }
+                ids.push(sig.id.clone());
+                k += 1;
+                if group_controller.is_none() {
+                    break;
+                }
+            }
+            if !stop_lines.is_empty() {
+                lights.push(Light {
+                    id: format!("signal/{}", ids.join("+")),
+                    controller,
+                    group: group_lights.len() as u32,
+                    stop_lines,
+                    signal_ids: ids,
+                });
+                group_lights.push(light_ix);
+            }
+        }
+        if !group_lights.is_empty() {
+            controllers.push(ControllerInfo {
+                junction: junction.unwrap_or(usize::MAX),
+                lights: group_lights,
+            });
+        }
+    }
+}
+
+/// Junction lanes leaving an incoming lane whose other junction lanes have a light share it
+/// (Town03 puts some right-turn lanes in a separate, controller-less junction whose entry
+/// coincides with the lit one's stop line).
+fn share_lights(lanes: &mut [Lane], lights: &mut [Light]) {
+    for p in 0..lanes.len() {
+        if lanes[p].junction.is_some() {
+            continue;
+        }
+        let succ = lanes[p].successors.clone();
+        let Some(light) = succ.iter().find_map(|&q| lanes[q as usize].light) else {
+            continue;
+        };
+        for &q in &succ {
+            let lane = &mut lanes[q as usize];
+            if lane.junction.is_some() && lane.light.is_none() {
+                lane.light = Some(light);
+                lights[light as usize]
+                    .stop_lines
+                    .push(stop_line_of(lane, q));
+            }
+        }
+    }
+}
+
+/// The sidewalk lanes, linked to their continuations and to the sidewalk opposite.
+fn sidewalks(net: &RoadNetwork) -> Vec<Sidewalk> {
+    let mut side_index = vec![None; net.num_lanes()];
+    let mut sidewalks = Vec::new();
+    for id in net.lane_ids() {
+        if net.lane(id).kind != LaneType::Sidewalk {
+            continue;
+        }
+        let points = path_points(net, id);
+        if points.len() < 2 {
+            continue;
+        }
+        side_index[id.index()] = Some(sidewalks.len() as u32);
+        let on_road = points
+            .iter()
+            .map(|q| {
+                net.lanes_at(q.x, q.y)
+                    .iter()
+                    .any(|&l| net.lane(l).kind == LaneType::Driving)
+            })
+            .collect();
+        sidewalks.push(Sidewalk {
+            id,
+            on_road,
+            length: points[points.len() - 1].dist,
+            points,
+            next: Vec::new(),
+            prev: Vec::new(),
+            opposite: None,
+        });
+    }
+    for walk in &mut sidewalks {
+        let id = walk.id;
+        walk.next = net
+            .successors(id)
+            .iter()
+            .filter_map(|s| side_index[s.index()])
+            .collect();
+        walk.prev = net
+            .predecessors(id)
+            .iter()
+            .filter_map(|s| side_index[s.index()])
+            .collect();
+        let r = net.lane(id).lane_ref;
+        // The outermost sidewalk on the other side of the same section.
+        let opposite = (1..=20).rev().find_map(|n| {
+            let lane = if r.lane > 0 { -n } else { n };
+            let other = net.lane_id(tarmac_map::LaneRef { lane, ..r })?;
+            side_index[other.index()]
+        });
+        walk.opposite = opposite;
+    }
+    sidewalks
+}
+
+/// Every 7 m along parking lanes (≥ 2 m wide) and shoulders (≥ 2.2 m wide), where a
+/// 4.5 × 1.9 m car reaches onto no driving lane.
+fn parking_spots(net: &RoadNetwork) -> Vec<[f64; 3]> {
+    let mut parking_spots = Vec::new();
+    for id in net.lane_ids() {
+        let kind = &net.lane(id).kind;
+        if !matches!(kind, LaneType::Parking | LaneType::Shoulder) {
+            continue;
+        }
+        let min_width = if *kind == LaneType::Parking { 2.0 } else { 2.2 };
+        let pts = net.centerline(id);
+        let mut next = 4.0;
+        for c in pts {
+            if c.dist >= next && c.dist + 4.0 <= pts[pts.len() - 1].dist {
+                // The car's box (4.5 × 1.9 m) must not reach onto any driving lane.
+                let car = crate::collision::Obb::new(c.x, c.y, c.yaw, 4.5, 1.9);
+                let mut probes = car.corners().to_vec();
+                probes.push([c.x, c.y]);
+                let on_driving = probes.iter().any(|q| {
+                    net.lanes_at(q[0], q[1])
+                        .iter()
+                        .any(|&l| net.lane(l).kind == LaneType::Driving)
+                });
+                if c.width >= min_width && !on_driving {
+                    parking_spots.push([c.x, c.y, c.yaw]);
+                }
+                next = c.dist + 7.0;
+            }
+        }
+    }
+    parking_spots
+}
+
+/// World bounds of all lanes and sidewalks with a 50 m margin.
+fn bounds(lanes: &[Lane], sidewalks: &[Sidewalk]) -> [f64; 4] {
+    let mut bounds = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
+    for p in lanes
+        .iter()
+        .flat_map(|l| l.points.iter())
+        .chain(sidewalks.iter().flat_map(|s| s.points.iter()))
+    {
+        bounds = [
+            bounds[0].min(p.x),
+            bounds[1].min(p.y),
+            bounds[2].max(p.x),
+            bounds[3].max(p.y),
+        ];
+    }
+    if lanes.is_empty() {
+        bounds = [0.0, 0.0, 1.0, 1.0];
+    }
+    let margin = 50.0;
+    [
+        bounds[0] - margin,
+        bounds[1] - margin,
+        bounds[2] + margin,
+        bounds[3] + margin,
+    ]
 }
 
 /// Pose `(x, y, yaw)` at distance `s` along a centreline, `cursor` being a segment hint.
