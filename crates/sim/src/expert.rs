@@ -20,12 +20,16 @@
 
 use std::sync::Arc;
 
-use tarmac_route::Route;
+use tarmac_route::{Route, RoutePoint};
 
 use crate::agent::{Agent, Observation};
 use crate::collision::Disc;
 use crate::control::Control;
-use crate::dynamics::GRAVITY;
+use crate::dynamics::{GRAVITY, VehicleParams};
+use crate::lights::LightState;
+use crate::mechanics::ego::segments_cross;
+use crate::roads::StopLine;
+use crate::world::{EgoState, VehicleView, World};
 
 /// Cruising speed on straight road (m/s).
 pub const EXPERT_SPEED: f64 = 8.0;
@@ -111,221 +115,305 @@ impl Agent for Expert {
         };
         self.progress = loc.index;
         let here = loc.dist;
-
-        // Lateral: pure pursuit from the rear axle.
-        let look = (3.0 + 0.35 * v).clamp(4.0, 10.0);
-        let mut k = loc.index;
-        while k + 1 < pts.len() && pts[k].dist < here + look {
-            k += 1;
-        }
+        let steer = pursuit_steer(pts, loc.index, here, &ego, p);
+        let v_allowed = self.speed_limit(pts, loc.index, here, v);
+        let half_len = 0.5 * p.length;
         let (sy, cy) = ego.yaw.sin_cos();
-        let rear = [ego.x - cy * p.lr, ego.y - sy * p.lr];
-        let (dx, dy) = (pts[k].x - rear[0], pts[k].y - rear[1]);
-        let (fx, fy) = (dx * cy + dy * sy, -dx * sy + dy * cy);
-        let ld = fx.hypot(fy).max(1.0);
-        let alpha = fy.atan2(fx);
-        let delta = (2.0 * p.wheelbase() * alpha.sin() / ld).atan();
-        let steer = (delta / p.max_steer).clamp(-1.0, 1.0);
+        let ahead = Ahead {
+            pts: &pts[loc.index..],
+            here,
+            ego,
+            front: [ego.x + cy * half_len, ego.y + sy * half_len],
+            half_len,
+            half_wid: 0.5 * p.width,
+        };
+        let mut lead = Lead {
+            gap: f64::INFINITY,
+            v: 0.0,
+        };
+        vehicles_ahead(world, &ahead, &mut lead);
+        pedestrians_ahead(world, &ahead, &mut lead);
+        junction_ahead(world, &ahead, &mut lead);
+        self.stop_lines_ahead(world, &ahead, &mut lead);
+        let a = idm(v, v_allowed, lead.gap, lead.v).clamp(-8.0, ACCEL);
+        let remaining = pts.last().map_or(0.0, |l| l.dist) - here;
+        pedals(p, v, a, steer, remaining)
+    }
+}
 
-        // Speed limit from the curvature ahead.
+/// The nearest obstacle found so far along the route: the gap to it (m) and its speed along the
+/// route (m/s).
+struct Lead {
+    gap: f64,
+    v: f64,
+}
+
+/// The ego and the route ahead of it, as the obstacle checks see them.
+struct Ahead<'a> {
+    /// The route from the ego's place on it on.
+    pts: &'a [RoutePoint],
+    /// The ego's distance along the route (m).
+    here: f64,
+    ego: EgoState,
+    /// The middle of the ego's front.
+    front: [f64; 2],
+    half_len: f64,
+    half_wid: f64,
+}
+
+impl Ahead<'_> {
+    /// How far ahead vehicles and pedestrians are looked for (m).
+    fn look(&self) -> f64 {
+        (3.0 * self.ego.v + 15.0).max(20.0)
+    }
+}
+
+/// Lateral control: pure pursuit from the rear axle, as a steering command.
+fn pursuit_steer(
+    pts: &[RoutePoint],
+    index: usize,
+    here: f64,
+    ego: &EgoState,
+    p: &VehicleParams,
+) -> f64 {
+    let v = ego.v;
+    let look = (3.0 + 0.35 * v).clamp(4.0, 10.0);
+    let mut k = index;
+    while k + 1 < pts.len() && pts[k].dist < here + look {
+        k += 1;
+    }
+    let (sy, cy) = ego.yaw.sin_cos();
+    let rear = [ego.x - cy * p.lr, ego.y - sy * p.lr];
+    let (dx, dy) = (pts[k].x - rear[0], pts[k].y - rear[1]);
+    let (fx, fy) = (dx * cy + dy * sy, -dx * sy + dy * cy);
+    let ld = fx.hypot(fy).max(1.0);
+    let alpha = fy.atan2(fx);
+    let delta = (2.0 * p.wheelbase() * alpha.sin() / ld).atan();
+    (delta / p.max_steer).clamp(-1.0, 1.0)
+}
+
+/// The nearest vehicle (NPC or parked car) whose box comes within the ego's half width + 0.5 m
+/// of the route ahead, its speed projected on the route.
+fn vehicles_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
+    let ego = &ahead.ego;
+    let look_obs = ahead.look();
+    let parked = world.static_obstacles().map(|(id, obb)| VehicleView {
+        id,
+        obb,
+        speed: 0.0,
+    });
+    for veh in world.vehicles().chain(parked) {
+        let o = &veh.obb;
+        if (o.x - ego.x).hypot(o.y - ego.y) > look_obs + ahead.half_len + o.bounding_radius() {
+            continue;
+        }
+        for pt in ahead.pts {
+            let d = pt.dist - ahead.here;
+            if d > look_obs {
+                break;
+            }
+            let disc = Disc {
+                x: pt.x,
+                y: pt.y,
+                radius: ahead.half_wid + 0.5,
+            };
+            if o.overlaps_disc(&disc) {
+                let g = d - ahead.half_len;
+                if g < lead.gap {
+                    lead.gap = g;
+                    lead.v = (veh.speed * (o.yaw - pt.yaw).cos()).max(0.0);
+                }
+                break;
+            }
+        }
+    }
+}
+
+/// The nearest pedestrian within the ego's half width + 0.7 m of the route ahead, now or (on
+/// the road) where it walks to by the time the ego arrives (at most 4 s ahead).
+fn pedestrians_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
+    let ego = &ahead.ego;
+    let v = ego.v;
+    let look_obs = ahead.look();
+    for ped in world.pedestrians() {
+        let c = &ped.disc;
+        if (c.x - ego.x).hypot(c.y - ego.y) > look_obs + ahead.half_len {
+            continue;
+        }
+        for pt in ahead.pts {
+            let d = pt.dist - ahead.here;
+            if d > look_obs {
+                break;
+            }
+            let t_reach = (d / v.max(2.0)).min(4.0);
+            let (vy_p, vx_p) = ped.yaw.sin_cos();
+            let (px, py) = if ped.on_road {
+                (
+                    c.x + vx_p * ped.speed * t_reach,
+                    c.y + vy_p * ped.speed * t_reach,
+                )
+            } else {
+                (c.x, c.y)
+            };
+            let reach = ahead.half_wid + c.radius + 0.7;
+            if (pt.x - c.x).hypot(pt.y - c.y) < reach || (pt.x - px).hypot(pt.y - py) < reach {
+                let g = d - ahead.half_len - c.radius;
+                if g < lead.gap {
+                    lead.gap = g;
+                    lead.v = 0.0;
+                }
+                break;
+            }
+        }
+    }
+}
+
+/// The stop line of the next junction within 50 m (unless the ego is in one already) while its
+/// light is red, or yellow and stoppable at 3.5 m/s², or while the junction manager has not let
+/// the ego in.
+fn junction_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
+    let v = ahead.ego.v;
+    let roads = world.roads();
+    let current_in_junction = ahead
+        .pts
+        .first()
+        .and_then(|pt| roads.index_of(pt.lane))
+        .is_some_and(|l| roads.lanes[l as usize].junction.is_some());
+    if current_in_junction {
+        return;
+    }
+    for pt in ahead.pts {
+        let d = pt.dist - ahead.here;
+        if d > 50.0 {
+            break;
+        }
+        let Some(lane) = roads.index_of(pt.lane) else {
+            continue;
+        };
+        if roads.lanes[lane as usize].junction.is_none() {
+            continue;
+        }
+        let stop_gap = d - ahead.half_len;
+        let light_stop = match world.lane_light(lane) {
+            Some(LightState::Red) => true,
+            Some(LightState::Yellow) => stop_gap > v * v / (2.0 * 3.5),
+            _ => false,
+        };
+        let wait = light_stop || !world.ego_may_enter(lane);
+        if wait && stop_gap > -1.0 && stop_gap < lead.gap {
+            lead.gap = stop_gap.max(0.0);
+            lead.v = 0.0;
+        }
+        break;
+    }
+}
+
+/// Where the route ahead (within 50 m) makes the ego's front cross stop line `sl` in its
+/// direction of travel, as a distance along the route.
+fn crossing(ahead: &Ahead<'_>, sl: &StopLine) -> Option<f64> {
+    let ego = &ahead.ego;
+    let mid = [
+        0.5 * (sl.left[0] + sl.right[0]),
+        0.5 * (sl.left[1] + sl.right[1]),
+    ];
+    if (mid[0] - ego.x).hypot(mid[1] - ego.y) > 50.0 || (sl.yaw - ego.yaw).cos() < 0.0 {
+        return None;
+    }
+    let mut prev = ahead.front;
+    for pt in ahead.pts {
+        let d = pt.dist - ahead.here;
+        if d > 50.0 {
+            return None;
+        }
+        let cur = [
+            pt.x + pt.yaw.cos() * ahead.half_len,
+            pt.y + pt.yaw.sin() * ahead.half_len,
+        ];
+        if segments_cross(prev, cur, sl.left, sl.right) {
+            return Some(d.max(0.0));
+        }
+        prev = cur;
+    }
+    None
+}
+
+impl Expert {
+    /// The speed limit: [`EXPERT_SPEED`], capped by the route's curvature ahead and reached
+    /// with at most [`BRAKE_PLAN`] of braking.
+    fn speed_limit(&self, pts: &[RoutePoint], index: usize, here: f64, v: f64) -> f64 {
         let mut v_allowed = EXPERT_SPEED;
         let horizon = v * v / (2.0 * BRAKE_PLAN) + 10.0;
-        for (pt, &cap) in pts.iter().zip(&self.speed_cap).skip(loc.index) {
+        for (pt, &cap) in pts.iter().zip(&self.speed_cap).skip(index) {
             let d = pt.dist - here;
             if d > horizon {
                 break;
             }
             v_allowed = v_allowed.min((cap * cap + 2.0 * BRAKE_PLAN * d.max(0.0)).sqrt());
         }
+        v_allowed
+    }
 
-        // Obstacles along the route ahead.
-        let half_len = 0.5 * p.length;
-        let half_wid = 0.5 * p.width;
-        let look_obs = (3.0 * v + 15.0).max(20.0);
-        let mut gap = f64::INFINITY;
-        let mut v_lead = 0.0;
-        let parked = world
-            .static_obstacles()
-            .map(|(id, obb)| crate::world::VehicleView {
-                id,
-                obb,
-                speed: 0.0,
-            });
-        for veh in world.vehicles().chain(parked) {
-            let o = &veh.obb;
-            if (o.x - ego.x).hypot(o.y - ego.y) > look_obs + half_len + o.bounding_radius() {
-                continue;
-            }
-            for pt in &pts[loc.index..] {
-                let d = pt.dist - here;
-                if d > look_obs {
-                    break;
-                }
-                let disc = Disc {
-                    x: pt.x,
-                    y: pt.y,
-                    radius: half_wid + 0.5,
-                };
-                if o.overlaps_disc(&disc) {
-                    let g = d - half_len;
-                    if g < gap {
-                        gap = g;
-                        v_lead = (veh.speed * (o.yaw - pt.yaw).cos()).max(0.0);
-                    }
-                    break;
-                }
-            }
-        }
-        for ped in world.pedestrians() {
-            let c = &ped.disc;
-            if (c.x - ego.x).hypot(c.y - ego.y) > look_obs + half_len {
-                continue;
-            }
-            for pt in &pts[loc.index..] {
-                let d = pt.dist - here;
-                if d > look_obs {
-                    break;
-                }
-                // Where a pedestrian on the road will be when the ego gets there (at most 4 s
-                // ahead), as well as where it is now.
-                let t_reach = (d / v.max(2.0)).min(4.0);
-                let (vy_p, vx_p) = ped.yaw.sin_cos();
-                let (px, py) = if ped.on_road {
-                    (
-                        c.x + vx_p * ped.speed * t_reach,
-                        c.y + vy_p * ped.speed * t_reach,
-                    )
-                } else {
-                    (c.x, c.y)
-                };
-                let reach = half_wid + c.radius + 0.7;
-                if (pt.x - c.x).hypot(pt.y - c.y) < reach || (pt.x - px).hypot(pt.y - py) < reach {
-                    let g = d - half_len - c.radius;
-                    if g < gap {
-                        gap = g;
-                        v_lead = 0.0;
-                    }
-                    break;
-                }
-            }
-        }
-        // Next junction: lights and the junction manager.
-        let roads = world.roads();
-        let current_in_junction = pts
-            .get(loc.index)
-            .and_then(|pt| roads.index_of(pt.lane))
-            .is_some_and(|l| roads.lanes[l as usize].junction.is_some());
-        if !current_in_junction {
-            for pt in &pts[loc.index..] {
-                let d = pt.dist - here;
-                if d > 50.0 {
-                    break;
-                }
-                let Some(lane) = roads.index_of(pt.lane) else {
-                    continue;
-                };
-                if roads.lanes[lane as usize].junction.is_none() {
-                    continue;
-                }
-                let stop_gap = d - half_len;
-                let light_stop = match world.lane_light(lane) {
-                    Some(crate::lights::LightState::Red) => true,
-                    Some(crate::lights::LightState::Yellow) => stop_gap > v * v / (2.0 * 3.5),
-                    _ => false,
-                };
-                let wait = light_stop || !world.ego_may_enter(lane);
-                if wait && stop_gap > -1.0 && stop_gap < gap {
-                    gap = stop_gap.max(0.0);
-                    v_lead = 0.0;
-                }
-                break;
-            }
-        }
-
-        // Any red or yellow light's stop line, or stop sign's line, that the route crosses ahead
-        // (also those of overlapping lanes that are not the route's own: the infraction checks
-        // count them too). A stop sign is passed after standing still within 4 m of its line.
-        let front = [ego.x + cy * half_len, ego.y + sy * half_len];
-        let crossing = |sl: &crate::roads::StopLine| -> Option<f64> {
-            let mid = [
-                0.5 * (sl.left[0] + sl.right[0]),
-                0.5 * (sl.left[1] + sl.right[1]),
-            ];
-            if (mid[0] - ego.x).hypot(mid[1] - ego.y) > 50.0 || (sl.yaw - ego.yaw).cos() < 0.0 {
-                return None;
-            }
-            let mut prev = front;
-            for pt in &pts[loc.index..] {
-                let d = pt.dist - here;
-                if d > 50.0 {
-                    return None;
-                }
-                let cur = [
-                    pt.x + pt.yaw.cos() * half_len,
-                    pt.y + pt.yaw.sin() * half_len,
-                ];
-                if crate::mechanics::ego::segments_cross(prev, cur, sl.left, sl.right) {
-                    return Some(d.max(0.0));
-                }
-                prev = cur;
-            }
-            None
-        };
+    /// Any red or yellow light's stop line, or stop sign's line, that the route crosses ahead
+    /// (also those of overlapping lanes that are not the route's own: the infraction checks
+    /// count them too). A stop sign is passed after standing still within 4 m of its line.
+    fn stop_lines_ahead(&mut self, world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
+        let v = ahead.ego.v;
         for (light, state) in world.lights() {
             if !state.is_stop() {
                 continue;
             }
             for sl in &light.stop_lines {
-                if let Some(d) = crossing(sl) {
-                    let stop = state == crate::lights::LightState::Red || d > v * v / (2.0 * 3.5);
-                    if stop && d < gap {
-                        gap = d;
-                        v_lead = 0.0;
+                if let Some(d) = crossing(ahead, sl) {
+                    let stop = state == LightState::Red || d > v * v / (2.0 * 3.5);
+                    if stop && d < lead.gap {
+                        lead.gap = d;
+                        lead.v = 0.0;
                     }
                 }
             }
         }
-        for (k, sign) in roads.stop_signs.iter().enumerate() {
+        for (k, sign) in world.roads().stop_signs.iter().enumerate() {
             let k = k as u32;
             for sl in &sign.stop_lines {
-                if let Some(d) = crossing(sl) {
+                if let Some(d) = crossing(ahead, sl) {
                     if v < 0.1 && d < 4.0 {
                         self.sign_done = Some(k);
                     }
-                    if self.sign_done != Some(k) && d < gap {
-                        gap = d;
-                        v_lead = 0.0;
+                    if self.sign_done != Some(k) && d < lead.gap {
+                        lead.gap = d;
+                        lead.v = 0.0;
                     }
                 }
             }
         }
+    }
+}
 
-        let a = idm(v, v_allowed, gap, v_lead).clamp(-8.0, ACCEL);
-        // Pedals through the vehicle's force map.
-        let resist =
-            p.rolling_resistance * p.mass * GRAVITY + 0.5 * p.air_density * p.drag_area * v * v;
-        let force = p.mass * a + if v > 0.05 { resist } else { 0.0 };
-        let remaining = pts.last().map_or(0.0, |l| l.dist) - here;
-        if (v < 0.05 && a < 0.05) || remaining < 0.5 {
-            return Control {
-                throttle: 0.0,
-                brake: 1.0,
-                steer,
-            };
+/// The acceleration `a` at speed `v` as pedals, through the vehicle's force map; full brake
+/// when standing with nothing to do or at the route's end (`remaining` m to go).
+fn pedals(p: &VehicleParams, v: f64, a: f64, steer: f64, remaining: f64) -> Control {
+    let resist =
+        p.rolling_resistance * p.mass * GRAVITY + 0.5 * p.air_density * p.drag_area * v * v;
+    let force = p.mass * a + if v > 0.05 { resist } else { 0.0 };
+    if (v < 0.05 && a < 0.05) || remaining < 0.5 {
+        return Control {
+            throttle: 0.0,
+            brake: 1.0,
+            steer,
+        };
+    }
+    if force >= 0.0 {
+        let drive_max = p.max_drive_force.min(p.max_power / v.max(1.0));
+        Control {
+            throttle: (force / drive_max).clamp(0.0, 1.0),
+            brake: 0.0,
+            steer,
         }
-        if force >= 0.0 {
-            let drive_max = p.max_drive_force.min(p.max_power / v.max(1.0));
-            Control {
-                throttle: (force / drive_max).clamp(0.0, 1.0),
-                brake: 0.0,
-                steer,
-            }
-        } else {
-            Control {
-                throttle: 0.0,
-                brake: (-force / p.max_brake_force).clamp(0.0, 1.0),
-                steer,
-            }
+    } else {
+        Control {
+            throttle: 0.0,
+            brake: (-force / p.max_brake_force).clamp(0.0, 1.0),
+            steer,
         }
     }
 }
