@@ -15,7 +15,7 @@
 //!
 //! **Junction conflicts.** Two lanes of the same junction conflict when their centrelines come
 //! closer than [`CONFLICT_DISTANCE`] anywhere (crossing, merging or diverging paths). Vehicles
-//! reserve their junction lanes before entering (see `traffic`), which is what keeps NPCs from
+//! reserve their junction lanes before entering (see [`crate::world`]), which keeps NPCs from
 //! colliding inside junctions.
 
 use std::sync::Arc;

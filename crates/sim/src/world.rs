@@ -1,6 +1,12 @@
 //! The simulated world: the ego on its dynamic model, NPC vehicles on a rule-based autopilot,
 //! pedestrians, traffic lights, collisions and infractions, stepped at [`crate::DT`].
 //!
+//! Each subsystem keeps its own state in the crate's `mechanics` modules (lights, lane
+//! occupancy, junction manager, NPC driving, walking, the ego, contacts); [`World::step`] runs
+//! them as a fixed sequence of stages that borrow only what they read or update, and their
+//! events reach the world's recorder through one handler trait. The read-only queries live in
+//! `world/queries.rs`.
+//!
 //! # NPC vehicles
 //! NPCs use a **path-constrained kinematic model**: each drives along the centrelines of a
 //! planned sequence of lanes (its current lane and the next few, chosen at random among the
