@@ -293,14 +293,7 @@ pub(crate) mod tests {
             route_completion: s.route_completion,
             infraction_penalty: s.infraction_penalty,
             driving_score: s.driving_score,
-            collided: infractions.iter().any(|i| {
-                matches!(
-                    i.kind,
-                    InfractionKind::CollisionsLayout
-                        | InfractionKind::CollisionsPedestrian
-                        | InfractionKind::CollisionsVehicle
-                )
-            }),
+            collided: infractions.iter().any(|i| i.kind.is_collision()),
             blocked: end == EndReason::Blocked,
             infractions,
             distance_m: rc / 100.0 * length,
@@ -362,6 +355,109 @@ pub(crate) mod tests {
         assert_eq!(v["end"], "timed_out");
         let back: RouteResult = serde_json::from_value(v).unwrap();
         assert_eq!(back, r);
+    }
+
+    /// A result file as written when `infractions_per_km` was a struct with one field per kind.
+    const EARLIER_RESULT: &str = r#"{
+  "route_completion": 40.0,
+  "infraction_penalty": 0.45,
+  "driving_score": 18.0,
+  "infractions": [
+    {
+      "kind": "collisions_pedestrian",
+      "t": 1.0,
+      "x": 0.0,
+      "y": 0.0
+    },
+    {
+      "kind": "vehicle_blocked",
+      "t": 1.0,
+      "x": 0.0,
+      "y": 0.0
+    },
+    {
+      "kind": "outside_route_lanes",
+      "t": 1.0,
+      "x": 0.0,
+      "y": 0.0,
+      "percentage": 10.0
+    }
+  ],
+  "collided": true,
+  "blocked": true,
+  "distance_m": 200.0,
+  "steps": 100,
+  "end": "blocked",
+  "route_length_m": 500.0,
+  "sim_time_s": 5.0,
+  "infractions_per_km": {
+    "collisions_pedestrian": 5.0,
+    "collisions_vehicle": 0.0,
+    "collisions_layout": 0.0,
+    "red_light": 0.0,
+    "stop_infraction": 0.0,
+    "outside_route_lanes": 5.0,
+    "route_dev": 0.0,
+    "route_timeout": 0.0,
+    "vehicle_blocked": 5.0
+  },
+  "control_warnings": 0,
+  "state_hash": "0000000000000001",
+  "compute_ms_mean": 0.5,
+  "compute_ms_max": 2.0,
+  "wall_s": 0.1,
+  "agent": "mpc",
+  "traffic": "regular",
+  "protocol": "leaderboard",
+  "suite": "hand",
+  "route_id": "0",
+  "town": "Town01",
+  "seed": 1,
+  "episode_seed": 3281037029436261577,
+  "tarmac_version": "test"
+}
+"#;
+
+    #[test]
+    fn result_files_of_earlier_versions_are_read_and_written_alike() {
+        let r = result(
+            "mpc",
+            "0",
+            1,
+            40.0,
+            [
+                InfractionKind::CollisionsPedestrian,
+                InfractionKind::VehicleBlocked,
+            ]
+            .map(|k| Infraction::new(k, 1.0, 0.0, 0.0))
+            .into_iter()
+            .chain([Infraction {
+                percentage: Some(10.0),
+                ..Infraction::new(InfractionKind::OutsideRouteLanes, 1.0, 0.0, 0.0)
+            }])
+            .collect(),
+            500.0,
+            EndReason::Blocked,
+        );
+        let dir = std::env::temp_dir().join(format!("tarmac-eval-earlier-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let path = result_path(
+            &dir,
+            &r.agent,
+            r.traffic,
+            r.protocol,
+            &r.suite,
+            &r.route_id,
+            1,
+        );
+        fs::create_dir_all(path.parent().unwrap()).unwrap();
+        fs::write(&path, EARLIER_RESULT).unwrap();
+        let read = RouteResult::read(&path).unwrap();
+        assert_eq!(read, r);
+        assert_eq!(read.infractions_per_km[InfractionKind::VehicleBlocked], 5.0);
+        write_json_atomic(&path, &read).unwrap();
+        assert_eq!(fs::read_to_string(&path).unwrap(), EARLIER_RESULT);
+        fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

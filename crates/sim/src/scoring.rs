@@ -22,6 +22,11 @@
 //! The thesis's own protocol — halt at the first collision — is a flag of the caller (see
 //! [`RouteMonitor`]'s users), not a different score.
 
+use std::fmt;
+use std::ops::Index;
+
+use serde::de::{self, Deserializer, MapAccess, Visitor};
+use serde::ser::{SerializeMap, Serializer};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -56,9 +61,9 @@ const COMPLETION_WINDOW: usize = 2;
 /// Waypoints ahead searched for the route distance (Leaderboard 1.0 `InRouteTest`).
 const DEVIATION_WINDOW: usize = 3;
 
-/// The kinds of infraction, named by Leaderboard 1.0's record keys.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+/// The kinds of infraction, named by Leaderboard 1.0's record keys. What each kind means for the
+/// score and the tables is its row of [`InfractionKind::TABLE`]; serialised as its key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum InfractionKind {
     /// Collision with a pedestrian.
     CollisionsPedestrian,
@@ -80,31 +85,166 @@ pub enum InfractionKind {
     VehicleBlocked,
 }
 
+/// One row of [`InfractionKind::TABLE`]: everything scoring, result files and result tables know
+/// of a kind, so that adding a kind is one row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KindSpec {
+    /// The kind this row describes.
+    pub kind: InfractionKind,
+    /// Leaderboard 1.0's record key: the serialised kind, the key in `infractions_per_km` and the
+    /// stem of the `KEY_per_km` columns of `eval merge`.
+    pub key: &'static str,
+    /// The penalty factor of each event, if fixed (outside-route-lanes depends on its percentage;
+    /// the route-ending kinds have none).
+    pub penalty: Option<f64>,
+    /// Whether an event of this kind ends the route.
+    pub ends_route: bool,
+    /// Whether it is a collision (the `collisions` group of the per-km tables, and `collided`).
+    pub collision: bool,
+    /// Heading of its per-km column in short summary tables (`eval merge`'s Markdown), or `None`
+    /// to leave it to the full tables (CSV, JSON).
+    pub heading: Option<&'static str>,
+}
+
 impl InfractionKind {
+    /// Number of kinds.
+    pub const COUNT: usize = 9;
+
+    /// Every kind with its key, penalty and role, in Leaderboard 1.0's order (the declaration
+    /// order of the enum, which a compile-time check holds it to).
+    pub const TABLE: [KindSpec; InfractionKind::COUNT] = {
+        use InfractionKind::*;
+        [
+            KindSpec {
+                kind: CollisionsPedestrian,
+                key: "collisions_pedestrian",
+                penalty: Some(PENALTY_COLLISION_PEDESTRIAN),
+                ends_route: false,
+                collision: true,
+                heading: None,
+            },
+            KindSpec {
+                kind: CollisionsVehicle,
+                key: "collisions_vehicle",
+                penalty: Some(PENALTY_COLLISION_VEHICLE),
+                ends_route: false,
+                collision: true,
+                heading: None,
+            },
+            KindSpec {
+                kind: CollisionsLayout,
+                key: "collisions_layout",
+                penalty: Some(PENALTY_COLLISION_STATIC),
+                ends_route: false,
+                collision: true,
+                heading: None,
+            },
+            KindSpec {
+                kind: RedLight,
+                key: "red_light",
+                penalty: Some(PENALTY_TRAFFIC_LIGHT),
+                ends_route: false,
+                collision: false,
+                heading: Some("red lights/km"),
+            },
+            KindSpec {
+                kind: StopInfraction,
+                key: "stop_infraction",
+                penalty: Some(PENALTY_STOP),
+                ends_route: false,
+                collision: false,
+                heading: None,
+            },
+            KindSpec {
+                kind: OutsideRouteLanes,
+                key: "outside_route_lanes",
+                penalty: None,
+                ends_route: false,
+                collision: false,
+                heading: Some("off-route/km"),
+            },
+            KindSpec {
+                kind: RouteDev,
+                key: "route_dev",
+                penalty: None,
+                ends_route: true,
+                collision: false,
+                heading: None,
+            },
+            KindSpec {
+                kind: RouteTimeout,
+                key: "route_timeout",
+                penalty: None,
+                ends_route: true,
+                collision: false,
+                heading: None,
+            },
+            KindSpec {
+                kind: VehicleBlocked,
+                key: "vehicle_blocked",
+                penalty: None,
+                ends_route: true,
+                collision: false,
+                heading: None,
+            },
+        ]
+    };
+
     /// Every kind, in Leaderboard 1.0's order.
-    pub const ALL: [InfractionKind; 9] = [
-        InfractionKind::CollisionsPedestrian,
-        InfractionKind::CollisionsVehicle,
-        InfractionKind::CollisionsLayout,
-        InfractionKind::RedLight,
-        InfractionKind::StopInfraction,
-        InfractionKind::OutsideRouteLanes,
-        InfractionKind::RouteDev,
-        InfractionKind::RouteTimeout,
-        InfractionKind::VehicleBlocked,
-    ];
+    pub const ALL: [InfractionKind; InfractionKind::COUNT] = {
+        let mut all = [InfractionKind::CollisionsPedestrian; InfractionKind::COUNT];
+        let mut i = 0;
+        while i < InfractionKind::COUNT {
+            assert!(
+                InfractionKind::TABLE[i].kind as usize == i,
+                "TABLE must list the kinds in declaration order"
+            );
+            all[i] = InfractionKind::TABLE[i].kind;
+            i += 1;
+        }
+        all
+    };
+
+    /// Every kind's key, in the order of [`InfractionKind::ALL`].
+    pub const KEYS: [&'static str; InfractionKind::COUNT] = {
+        let mut keys = [""; InfractionKind::COUNT];
+        let mut i = 0;
+        while i < InfractionKind::COUNT {
+            keys[i] = InfractionKind::TABLE[i].key;
+            i += 1;
+        }
+        keys
+    };
+
+    /// This kind's row of [`InfractionKind::TABLE`].
+    pub const fn spec(self) -> &'static KindSpec {
+        &InfractionKind::TABLE[self as usize]
+    }
+
+    /// Leaderboard 1.0's record key of this kind (e.g. `collisions_vehicle`).
+    pub const fn key(self) -> &'static str {
+        self.spec().key
+    }
+
+    /// The kind whose key is `key`.
+    pub fn from_key(key: &str) -> Option<InfractionKind> {
+        InfractionKind::ALL.into_iter().find(|k| k.key() == key)
+    }
 
     /// The fixed penalty factor of this kind, if it has one (outside-route-lanes depends on its
     /// percentage; the route-ending kinds have none).
-    pub fn penalty(self) -> Option<f64> {
-        match self {
-            InfractionKind::CollisionsPedestrian => Some(PENALTY_COLLISION_PEDESTRIAN),
-            InfractionKind::CollisionsVehicle => Some(PENALTY_COLLISION_VEHICLE),
-            InfractionKind::CollisionsLayout => Some(PENALTY_COLLISION_STATIC),
-            InfractionKind::RedLight => Some(PENALTY_TRAFFIC_LIGHT),
-            InfractionKind::StopInfraction => Some(PENALTY_STOP),
-            _ => None,
-        }
+    pub const fn penalty(self) -> Option<f64> {
+        self.spec().penalty
+    }
+
+    /// Whether an event of this kind ends the route.
+    pub const fn ends_route(self) -> bool {
+        self.spec().ends_route
+    }
+
+    /// Whether this kind is a collision.
+    pub const fn is_collision(self) -> bool {
+        self.spec().collision
     }
 
     /// The collision kind for hitting an object of `kind`.
@@ -114,6 +254,29 @@ impl InfractionKind {
             ObjectKind::Vehicle => InfractionKind::CollisionsVehicle,
             ObjectKind::Static => InfractionKind::CollisionsLayout,
         }
+    }
+}
+
+impl Serialize for InfractionKind {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.key())
+    }
+}
+
+impl<'de> Deserialize<'de> for InfractionKind {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<InfractionKind, D::Error> {
+        struct Key;
+        impl Visitor<'_> for Key {
+            type Value = InfractionKind;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a Leaderboard 1.0 infraction key")
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<InfractionKind, E> {
+                InfractionKind::from_key(v)
+                    .ok_or_else(|| E::unknown_variant(v, &InfractionKind::KEYS))
+            }
+        }
+        deserializer.deserialize_str(Key)
     }
 }
 
@@ -167,42 +330,90 @@ impl Infraction {
     }
 }
 
-/// Infractions per completed kilometre, by Leaderboard 1.0 key.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct InfractionsPerKm {
-    /// Pedestrian collisions per km.
-    pub collisions_pedestrian: f64,
-    /// Vehicle collisions per km.
-    pub collisions_vehicle: f64,
-    /// Static-object collisions per km.
-    pub collisions_layout: f64,
-    /// Red lights run per km.
-    pub red_light: f64,
-    /// Stop signs run per km.
-    pub stop_infraction: f64,
-    /// Outside-route-lanes events per km.
-    pub outside_route_lanes: f64,
-    /// Route deviations per km.
-    pub route_dev: f64,
-    /// Timeouts per km.
-    pub route_timeout: f64,
-    /// Blocked ends per km.
-    pub vehicle_blocked: f64,
+/// The kilometres a route counts as completed, the denominator of its per-km figures:
+/// `max(RC/100 · length_km, 0.001)`, as Leaderboard 1.0's `compute_global_statistics`.
+pub fn km_completed(route_completion: f64, route_length_m: f64) -> f64 {
+    (route_completion / 100.0 * route_length_m / 1000.0).max(0.001)
 }
 
+/// Events of any of `kinds` per `km`: the one per-km count, which a route's score (over its
+/// [`km_completed`]) and `eval merge` (over the runs' summed km) both use.
+pub fn per_km<'a>(
+    infractions: impl IntoIterator<Item = &'a Infraction>,
+    kinds: &[InfractionKind],
+    km: f64,
+) -> f64 {
+    infractions
+        .into_iter()
+        .filter(|i| kinds.contains(&i.kind))
+        .count() as f64
+        / km
+}
+
+/// Infractions per completed kilometre, one figure per kind. Serialised as an object keyed by
+/// the kinds' Leaderboard 1.0 keys in [`InfractionKind::TABLE`]'s order.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct InfractionsPerKm([f64; InfractionKind::COUNT]);
+
 impl InfractionsPerKm {
-    fn slot(&mut self, kind: InfractionKind) -> &mut f64 {
-        match kind {
-            InfractionKind::CollisionsPedestrian => &mut self.collisions_pedestrian,
-            InfractionKind::CollisionsVehicle => &mut self.collisions_vehicle,
-            InfractionKind::CollisionsLayout => &mut self.collisions_layout,
-            InfractionKind::RedLight => &mut self.red_light,
-            InfractionKind::StopInfraction => &mut self.stop_infraction,
-            InfractionKind::OutsideRouteLanes => &mut self.outside_route_lanes,
-            InfractionKind::RouteDev => &mut self.route_dev,
-            InfractionKind::RouteTimeout => &mut self.route_timeout,
-            InfractionKind::VehicleBlocked => &mut self.vehicle_blocked,
+    /// The events of each kind among `infractions`, per `km` (see [`per_km`]).
+    pub fn count<'a>(
+        infractions: impl IntoIterator<Item = &'a Infraction> + Clone,
+        km: f64,
+    ) -> InfractionsPerKm {
+        InfractionsPerKm(InfractionKind::ALL.map(|k| per_km(infractions.clone(), &[k], km)))
+    }
+
+    /// Every kind with its figure, in [`InfractionKind::TABLE`]'s order.
+    pub fn iter(&self) -> impl Iterator<Item = (InfractionKind, f64)> + '_ {
+        InfractionKind::ALL.into_iter().zip(self.0)
+    }
+}
+
+impl Index<InfractionKind> for InfractionsPerKm {
+    type Output = f64;
+    fn index(&self, kind: InfractionKind) -> &f64 {
+        &self.0[kind as usize]
+    }
+}
+
+impl Serialize for InfractionsPerKm {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let mut map = serializer.serialize_map(Some(InfractionKind::COUNT))?;
+        for (kind, v) in self.iter() {
+            map.serialize_entry(kind.key(), &v)?;
         }
+        map.end()
+    }
+}
+
+/// Reads the object [`Serialize`] writes. Keys that are no kind are skipped, as the named fields
+/// of earlier versions did; a kind left out is 0 (a file written before that kind existed).
+impl<'de> Deserialize<'de> for InfractionsPerKm {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<InfractionsPerKm, D::Error> {
+        struct PerKm;
+        impl<'de> Visitor<'de> for PerKm {
+            type Value = InfractionsPerKm;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("an object of infractions per km keyed by Leaderboard 1.0 kind")
+            }
+            fn visit_map<A: MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> Result<InfractionsPerKm, A::Error> {
+                let mut per_km = InfractionsPerKm::default();
+                while let Some(key) = map.next_key::<String>()? {
+                    match InfractionKind::from_key(&key) {
+                        Some(kind) => per_km.0[kind as usize] = map.next_value()?,
+                        None => {
+                            map.next_value::<de::IgnoredAny>()?;
+                        }
+                    }
+                }
+                Ok(per_km)
+            }
+        }
+        deserializer.deserialize_map(PerKm)
     }
 }
 
@@ -230,16 +441,14 @@ pub fn score_route(
 ) -> RouteScore {
     let route_completion = if target_reached { 100.0 } else { completion };
     let infraction_penalty = infractions.iter().map(Infraction::factor).product::<f64>();
-    let km = (route_completion / 100.0 * route_length_m / 1000.0).max(0.001);
-    let mut per_km = InfractionsPerKm::default();
-    for inf in infractions {
-        *per_km.slot(inf.kind) += 1.0 / km;
-    }
     RouteScore {
         route_completion,
         infraction_penalty,
         driving_score: (route_completion * infraction_penalty).max(0.0),
-        infractions_per_km: per_km,
+        infractions_per_km: InfractionsPerKm::count(
+            infractions,
+            km_completed(route_completion, route_length_m),
+        ),
     }
 }
 
@@ -449,9 +658,12 @@ mod tests {
         assert!((s.infraction_penalty - 0.42).abs() < 1e-12);
         assert!((s.driving_score - 33.6).abs() < 1e-9);
         // 0.8 km completed: one of each per 0.8 km.
-        assert!((s.infractions_per_km.collisions_vehicle - 1.25).abs() < 1e-12);
-        assert!((s.infractions_per_km.red_light - 1.25).abs() < 1e-12);
-        assert_eq!(s.infractions_per_km.collisions_pedestrian, 0.0);
+        assert!((s.infractions_per_km[InfractionKind::CollisionsVehicle] - 1.25).abs() < 1e-12);
+        assert!((s.infractions_per_km[InfractionKind::RedLight] - 1.25).abs() < 1e-12);
+        assert_eq!(
+            s.infractions_per_km[InfractionKind::CollisionsPedestrian],
+            0.0
+        );
     }
 
     #[test]
@@ -472,7 +684,7 @@ mod tests {
         let expected = 0.5 * 0.65 * 0.8 * 0.8 * 0.9;
         assert!((s.infraction_penalty - expected).abs() < 1e-12);
         assert!((s.driving_score - 50.0 * expected).abs() < 1e-9);
-        assert!((s.infractions_per_km.stop_infraction - 2.0).abs() < 1e-12);
+        assert!((s.infractions_per_km[InfractionKind::StopInfraction] - 2.0).abs() < 1e-12);
     }
 
     #[test]
@@ -486,7 +698,86 @@ mod tests {
             500.0,
         );
         assert_eq!(s.driving_score, 0.0);
-        assert!((s.infractions_per_km.collisions_vehicle - 1000.0).abs() < 1e-9);
+        assert!((s.infractions_per_km[InfractionKind::CollisionsVehicle] - 1000.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_kind_table_is_consistent() {
+        for (i, spec) in InfractionKind::TABLE.iter().enumerate() {
+            assert_eq!(spec.kind as usize, i);
+            assert_eq!(InfractionKind::from_key(spec.key), Some(spec.kind));
+            assert_eq!(serde_json::to_value(spec.kind).unwrap(), spec.key);
+            // Only the route-ending kinds and the percentage event carry no fixed factor.
+            assert_eq!(
+                spec.penalty.is_none(),
+                spec.ends_route || spec.kind == InfractionKind::OutsideRouteLanes,
+                "{}",
+                spec.key
+            );
+        }
+        let collisions: Vec<_> = [
+            ObjectKind::Pedestrian,
+            ObjectKind::Vehicle,
+            ObjectKind::Static,
+        ]
+        .map(InfractionKind::collision_with)
+        .into();
+        let flagged: Vec<_> = InfractionKind::ALL
+            .into_iter()
+            .filter(|k| k.is_collision())
+            .collect();
+        assert_eq!(collisions, flagged);
+        assert_eq!(InfractionKind::from_key("collisions"), None);
+        assert!(serde_json::from_str::<InfractionKind>("\"collision\"").is_err());
+    }
+
+    #[test]
+    fn per_kind_figures_add_up_to_the_event_counts() {
+        use InfractionKind::*;
+        let kinds = [
+            CollisionsVehicle,
+            CollisionsVehicle,
+            CollisionsVehicle,
+            RedLight,
+            StopInfraction,
+            StopInfraction,
+            RouteTimeout,
+        ];
+        let events: Vec<_> = kinds.into_iter().map(event).collect();
+        for (rc, length) in [(80.0, 1000.0), (37.3, 2719.0), (0.0, 500.0), (100.0, 0.5)] {
+            let km = km_completed(rc, length);
+            assert!(km >= 0.001);
+            let s = score_route(rc, false, &events, length);
+            for (kind, v) in s.infractions_per_km.iter() {
+                let n = kinds.iter().filter(|&&k| k == kind).count();
+                // Each figure is the count over the km, rounded once.
+                assert_eq!(v, n as f64 / km, "{kind:?}");
+                assert_eq!(v, per_km(&events, &[kind], km));
+            }
+            let total: f64 = s.infractions_per_km.iter().map(|(_, v)| v).sum();
+            assert!((total * km - kinds.len() as f64).abs() < 1e-9, "{total}");
+            assert_eq!(
+                per_km(&events, &InfractionKind::ALL, km),
+                kinds.len() as f64 / km
+            );
+        }
+    }
+
+    #[test]
+    fn per_km_figures_read_and_write_the_named_fields_of_earlier_versions() {
+        // `infractions_per_km` as written when it was a struct with one field per kind.
+        let old = r#"{"collisions_pedestrian":0.0,"collisions_vehicle":1.25,"collisions_layout":0.0,"red_light":2.5,"stop_infraction":0.0,"outside_route_lanes":0.0,"route_dev":0.0,"route_timeout":1.25,"vehicle_blocked":0.0}"#;
+        let v: InfractionsPerKm = serde_json::from_str(old).unwrap();
+        assert_eq!(v[InfractionKind::CollisionsVehicle], 1.25);
+        assert_eq!(v[InfractionKind::RedLight], 2.5);
+        assert_eq!(v[InfractionKind::RouteTimeout], 1.25);
+        assert_eq!(serde_json::to_string(&v).unwrap(), old);
+        // Keys that are no kind are skipped; a kind left out is 0.
+        let v: InfractionsPerKm =
+            serde_json::from_str(r#"{"red_light": 3.0, "wrong_way": 1.0}"#).unwrap();
+        assert_eq!(v[InfractionKind::RedLight], 3.0);
+        assert_eq!(v.iter().map(|(_, x)| x).sum::<f64>(), 3.0);
+        assert!(serde_json::from_str::<InfractionsPerKm>(r#"{"red_light": "x"}"#).is_err());
     }
 
     fn straight(length: f64) -> RouteMonitor {
