@@ -4,7 +4,9 @@
 //!
 //! * DS, RC and IS are means over the runs (route × seed).
 //! * Infractions per km are the total count of a kind over all runs divided by the total km
-//!   completed, each run counting `max(RC/100 · length, 1 m)`.
+//!   completed, each run counting `max(RC/100 · length, 1 m)` ([`scoring::per_km`] over the sum
+//!   of [`scoring::km_completed`], the same count a route's own score uses).
+//! * The per-kind columns and fields (`KEY_per_km`) come from [`InfractionKind::TABLE`].
 //! * Rates (`blocked_rate`, `collision_rate`, `completion_rate`) are fractions of runs, 0–1.
 //!
 //! JSON keys of `agents`: the agent's name, then `@TRAFFIC` when the directory holds more than
@@ -18,7 +20,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use tarmac_sim::scenario::TrafficLevel;
-use tarmac_sim::scoring::InfractionKind;
+use tarmac_sim::scoring::{self, InfractionKind, InfractionsPerKm};
 
 use crate::error::EvalError;
 use crate::result::{EndReason, Protocol, RUNS_DIR, RouteResult, traffic_name, write_atomic};
@@ -59,26 +61,11 @@ pub struct Aggregate {
     pub km_completed: f64,
     /// Km driven over all runs (odometer).
     pub km_driven: f64,
-    /// All collisions (pedestrian + vehicle + static) per km.
+    /// All collisions (every collision kind of [`InfractionKind::TABLE`]) per km.
     pub collisions_per_km: f64,
-    /// Pedestrian collisions per km.
-    pub collisions_pedestrian_per_km: f64,
-    /// Vehicle collisions per km.
-    pub collisions_vehicle_per_km: f64,
-    /// Static-object collisions per km.
-    pub collisions_layout_per_km: f64,
-    /// Red lights run per km.
-    pub red_light_per_km: f64,
-    /// Stop signs run per km.
-    pub stop_infraction_per_km: f64,
-    /// Outside-route-lanes (off-road / off-route) events per km.
-    pub outside_route_lanes_per_km: f64,
-    /// Route deviations per km.
-    pub route_dev_per_km: f64,
-    /// Timeouts per km.
-    pub route_timeout_per_km: f64,
-    /// Blocked ends per km.
-    pub vehicle_blocked_per_km: f64,
+    /// Each kind's events per km, serialised as one `KEY_per_km` field per kind.
+    #[serde(flatten, with = "per_km_fields")]
+    pub infractions_per_km: InfractionsPerKm,
     /// Mean percentage of the route length driven outside the route lanes.
     pub outside_route_lanes_percent: f64,
     /// Fraction of runs that ended blocked.
@@ -91,6 +78,33 @@ pub struct Aggregate {
     pub compute_ms_mean: f64,
     /// Largest control compute time of any step, ms (wall clock).
     pub compute_ms_max: f64,
+}
+
+/// [`Aggregate::infractions_per_km`] as flat `KEY_per_km` fields, the same names as its CSV
+/// columns.
+mod per_km_fields {
+    use serde::de::{self, Deserialize, Deserializer};
+    use serde::ser::{SerializeMap, Serializer};
+    use serde_json::{Map, Value};
+    use tarmac_sim::scoring::{InfractionKind, InfractionsPerKm};
+
+    /// Writes one `KEY_per_km` field per kind, in [`InfractionKind::TABLE`]'s order.
+    pub fn serialize<S: Serializer>(v: &InfractionsPerKm, s: S) -> Result<S::Ok, S::Error> {
+        let mut map = s.serialize_map(Some(InfractionKind::COUNT))?;
+        for (kind, x) in v.iter() {
+            map.serialize_entry(&super::per_km_column(kind), &x)?;
+        }
+        map.end()
+    }
+
+    /// The fields left over by [`super::Aggregate`]'s own, read as [`InfractionsPerKm`]'s keys.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<InfractionsPerKm, D::Error> {
+        let stems: Map<String, Value> = Map::<String, Value>::deserialize(d)?
+            .into_iter()
+            .filter_map(|(k, v)| Some((k.strip_suffix("_per_km")?.to_string(), v)))
+            .collect();
+        serde_json::from_value(Value::Object(stems)).map_err(de::Error::custom)
+    }
 }
 
 /// What `eval merge` produces.
@@ -202,16 +216,13 @@ fn aggregate_group(k: &GroupKey, runs: &[&RouteResult]) -> Aggregate {
     let var = mean(&|r| (r.driving_score - ds).powi(2));
     let km_completed: f64 = runs
         .iter()
-        .map(|r| (r.route_completion / 100.0 * r.route_length_m / 1000.0).max(0.001))
+        .map(|r| scoring::km_completed(r.route_completion, r.route_length_m))
         .sum();
-    let count = |kinds: &[InfractionKind]| {
-        runs.iter()
-            .flat_map(|r| &r.infractions)
-            .filter(|i| kinds.contains(&i.kind))
-            .count() as f64
-            / km_completed
-    };
-    use InfractionKind::*;
+    let events = || runs.iter().flat_map(|r| &r.infractions);
+    let collision_kinds: Vec<InfractionKind> = InfractionKind::ALL
+        .into_iter()
+        .filter(|k| k.is_collision())
+        .collect();
     let rate = |f: &dyn Fn(&RouteResult) -> bool| runs.iter().filter(|r| f(r)).count() as f64 / n;
     Aggregate {
         agent: k.0.clone(),
@@ -231,20 +242,12 @@ fn aggregate_group(k: &GroupKey, runs: &[&RouteResult]) -> Aggregate {
         infraction_penalty: mean(&|r| r.infraction_penalty),
         km_completed,
         km_driven: runs.iter().map(|r| r.distance_m).sum::<f64>() / 1000.0,
-        collisions_per_km: count(&[CollisionsPedestrian, CollisionsVehicle, CollisionsLayout]),
-        collisions_pedestrian_per_km: count(&[CollisionsPedestrian]),
-        collisions_vehicle_per_km: count(&[CollisionsVehicle]),
-        collisions_layout_per_km: count(&[CollisionsLayout]),
-        red_light_per_km: count(&[RedLight]),
-        stop_infraction_per_km: count(&[StopInfraction]),
-        outside_route_lanes_per_km: count(&[OutsideRouteLanes]),
-        route_dev_per_km: count(&[RouteDev]),
-        route_timeout_per_km: count(&[RouteTimeout]),
-        vehicle_blocked_per_km: count(&[VehicleBlocked]),
+        collisions_per_km: scoring::per_km(events(), &collision_kinds, km_completed),
+        infractions_per_km: InfractionsPerKm::count(events(), km_completed),
         outside_route_lanes_percent: mean(&|r| {
             r.infractions
                 .iter()
-                .filter(|i| i.kind == OutsideRouteLanes)
+                .filter(|i| i.kind == InfractionKind::OutsideRouteLanes)
                 .filter_map(|i| i.percentage)
                 .sum()
         }),
@@ -256,15 +259,25 @@ fn aggregate_group(k: &GroupKey, runs: &[&RouteResult]) -> Aggregate {
     }
 }
 
-/// The Markdown table (one row per group).
+/// The Markdown table (one row per group): the scores, collisions per km, and per km each kind
+/// that [`InfractionKind::TABLE`] gives a heading.
 pub fn markdown(report: &MergeReport) -> String {
+    let kinds: Vec<(InfractionKind, &str)> = InfractionKind::ALL
+        .into_iter()
+        .filter_map(|k| Some((k, k.spec().heading?)))
+        .collect();
     let mut s = String::from(
-        "| agent | traffic | protocol | suite | runs | DS | RC | IS | collisions/km | red lights/km | off-route/km | blocked | ms/step |\n\
-         |---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| agent | traffic | protocol | suite | runs | DS | RC | IS | collisions/km |",
     );
+    for (_, heading) in &kinds {
+        s.push_str(&format!(" {heading} |"));
+    }
+    s.push_str(" blocked | ms/step |\n|---|---|---|---|---:|---:|---:|---:|---:|");
+    s.push_str(&"---:|".repeat(kinds.len()));
+    s.push_str("---:|---:|\n");
     for a in report.agents.values() {
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.1} ± {:.1} | {:.1} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0} % | {:.2} |\n",
+            "| {} | {} | {} | {} | {} | {:.1} ± {:.1} | {:.1} | {:.3} | {:.3} |",
             a.agent,
             traffic_name(a.traffic),
             protocol_name(a.protocol),
@@ -275,10 +288,14 @@ pub fn markdown(report: &MergeReport) -> String {
             a.route_completion,
             a.infraction_penalty,
             a.collisions_per_km,
-            a.red_light_per_km,
-            a.outside_route_lanes_per_km,
+        ));
+        for (kind, _) in &kinds {
+            s.push_str(&format!(" {:.3} |", a.infractions_per_km[*kind]));
+        }
+        s.push_str(&format!(
+            " {:.0} % | {:.2} |\n",
             100.0 * a.blocked_rate,
-            a.compute_ms_mean,
+            a.compute_ms_mean
         ));
     }
     s
@@ -291,66 +308,99 @@ fn protocol_name(p: Protocol) -> &'static str {
     }
 }
 
-/// The CSV table: a header and one row per group, every field of [`Aggregate`] plus the key.
+/// The CSV columns before the per-kind ones.
+const CSV_HEAD: [&str; 15] = [
+    "key",
+    "agent",
+    "traffic",
+    "protocol",
+    "suite",
+    "routes",
+    "distinct_routes",
+    "seeds",
+    "driving_score",
+    "driving_score_std",
+    "route_completion",
+    "infraction_penalty",
+    "km_completed",
+    "km_driven",
+    "collisions_per_km",
+];
+/// The CSV columns after the per-kind ones.
+const CSV_TAIL: [&str; 6] = [
+    "outside_route_lanes_percent",
+    "blocked_rate",
+    "collision_rate",
+    "completion_rate",
+    "compute_ms_mean",
+    "compute_ms_max",
+];
+
+/// The name of a kind's per-km column (CSV) and field (JSON): `KEY_per_km`.
+fn per_km_column(kind: InfractionKind) -> String {
+    format!("{}_per_km", kind.key())
+}
+
+/// The CSV header: the key, every field of [`Aggregate`] in order, one `KEY_per_km` column per
+/// kind of [`InfractionKind::TABLE`].
+fn csv_header() -> Vec<String> {
+    CSV_HEAD
+        .into_iter()
+        .map(String::from)
+        .chain(InfractionKind::ALL.map(per_km_column))
+        .chain(CSV_TAIL.into_iter().map(String::from))
+        .collect()
+}
+
+/// One CSV row, in the order of [`csv_header`]; numbers with six decimals.
+fn csv_record(key: &str, a: &Aggregate) -> Vec<String> {
+    let num = |v: f64| format!("{v:.6}");
+    let head = [
+        key.to_string(),
+        a.agent.clone(),
+        traffic_name(a.traffic).into(),
+        protocol_name(a.protocol).into(),
+        a.suite.clone(),
+        a.routes.to_string(),
+        a.distinct_routes.to_string(),
+        a.seeds.to_string(),
+    ];
+    let head_nums = [
+        a.driving_score,
+        a.driving_score_std,
+        a.route_completion,
+        a.infraction_penalty,
+        a.km_completed,
+        a.km_driven,
+        a.collisions_per_km,
+    ];
+    let tail = [
+        a.outside_route_lanes_percent,
+        a.blocked_rate,
+        a.collision_rate,
+        a.completion_rate,
+        a.compute_ms_mean,
+        a.compute_ms_max,
+    ];
+    head.into_iter()
+        .chain(head_nums.map(num))
+        .chain(a.infractions_per_km.iter().map(|(_, v)| num(v)))
+        .chain(tail.map(num))
+        .collect()
+}
+
+/// The CSV table: a header (the key, then every field of [`Aggregate`] in order, one `KEY_per_km`
+/// column per kind of [`InfractionKind::TABLE`]) and one row per group.
 pub fn csv(report: &MergeReport) -> String {
-    let mut s = String::from(
-        "key,agent,traffic,protocol,suite,routes,distinct_routes,seeds,driving_score,driving_score_std,\
-         route_completion,infraction_penalty,km_completed,km_driven,collisions_per_km,\
-         collisions_pedestrian_per_km,collisions_vehicle_per_km,collisions_layout_per_km,\
-         red_light_per_km,stop_infraction_per_km,outside_route_lanes_per_km,route_dev_per_km,\
-         route_timeout_per_km,vehicle_blocked_per_km,outside_route_lanes_percent,blocked_rate,\
-         collision_rate,completion_rate,compute_ms_mean,compute_ms_max\n",
-    );
-    let quote = |f: &str| {
-        if f.contains([',', '"', '\n']) {
-            format!("\"{}\"", f.replace('"', "\"\""))
-        } else {
-            f.to_string()
-        }
-    };
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    // Writing into a Vec cannot fail, nor can rows of the header's length.
+    w.write_record(csv_header()).expect("CSV into memory");
     for (key, a) in &report.agents {
-        let text = [
-            quote(key),
-            quote(&a.agent),
-            traffic_name(a.traffic).into(),
-            protocol_name(a.protocol).into(),
-            quote(&a.suite),
-            a.routes.to_string(),
-            a.distinct_routes.to_string(),
-            a.seeds.to_string(),
-        ];
-        let nums = [
-            a.driving_score,
-            a.driving_score_std,
-            a.route_completion,
-            a.infraction_penalty,
-            a.km_completed,
-            a.km_driven,
-            a.collisions_per_km,
-            a.collisions_pedestrian_per_km,
-            a.collisions_vehicle_per_km,
-            a.collisions_layout_per_km,
-            a.red_light_per_km,
-            a.stop_infraction_per_km,
-            a.outside_route_lanes_per_km,
-            a.route_dev_per_km,
-            a.route_timeout_per_km,
-            a.vehicle_blocked_per_km,
-            a.outside_route_lanes_percent,
-            a.blocked_rate,
-            a.collision_rate,
-            a.completion_rate,
-            a.compute_ms_mean,
-            a.compute_ms_max,
-        ];
-        let row: Vec<String> = text
-            .into_iter()
-            .chain(nums.iter().map(|v| format!("{v:.6}")))
-            .collect();
-        s.push_str(&row.join(","));
-        s.push('\n');
+        w.write_record(csv_record(key, a)).expect("CSV into memory");
     }
-    s
+    String::from_utf8(w.into_inner().expect("CSV into memory")).expect("CSV of UTF-8 fields")
 }
 
 /// Reads `dir`'s results, aggregates them, and writes `results.md`, `results.csv` and
@@ -445,9 +495,10 @@ mod tests {
         // km completed: 0.8 + 0.5 + 0.2 = 1.5.
         assert!((m.km_completed - 1.5).abs() < 1e-12);
         assert!((m.collisions_per_km - 2.0 / 1.5).abs() < 1e-12);
-        assert!((m.collisions_vehicle_per_km - 1.0 / 1.5).abs() < 1e-12);
-        assert!((m.red_light_per_km - 1.0 / 1.5).abs() < 1e-12);
-        assert!((m.outside_route_lanes_per_km - 1.0 / 1.5).abs() < 1e-12);
+        let per_km = &m.infractions_per_km;
+        assert!((per_km[InfractionKind::CollisionsVehicle] - 1.0 / 1.5).abs() < 1e-12);
+        assert!((per_km[InfractionKind::RedLight] - 1.0 / 1.5).abs() < 1e-12);
+        assert!((per_km[InfractionKind::OutsideRouteLanes] - 1.0 / 1.5).abs() < 1e-12);
         assert!((m.outside_route_lanes_percent - 10.0 / 3.0).abs() < 1e-12);
         assert!((m.blocked_rate - 1.0 / 3.0).abs() < 1e-12);
         assert!((m.collision_rate - 2.0 / 3.0).abs() < 1e-12);
@@ -474,6 +525,134 @@ mod tests {
         );
         let header: Vec<_> = csv.lines().next().unwrap().split(',').collect();
         assert_eq!(header.len(), csv.lines().nth(1).unwrap().split(',').count());
+    }
+
+    /// `results.csv`, `results.md` and `results.json` of [`runs`] as written when each kind was a
+    /// named field of [`Aggregate`] and the CSV was written by hand.
+    const EARLIER_CSV: &str = "key,agent,traffic,protocol,suite,routes,distinct_routes,seeds,driving_score,driving_score_std,route_completion,infraction_penalty,km_completed,km_driven,collisions_per_km,collisions_pedestrian_per_km,collisions_vehicle_per_km,collisions_layout_per_km,red_light_per_km,stop_infraction_per_km,outside_route_lanes_per_km,route_dev_per_km,route_timeout_per_km,vehicle_blocked_per_km,outside_route_lanes_percent,blocked_rate,collision_rate,completion_rate,compute_ms_mean,compute_ms_max\n\
+expert,expert,regular,leaderboard,hand,1,1,1,100.000000,0.000000,100.000000,1.000000,1.000000,1.000000,0.000000,0.000000,0.000000,0.000000,0.000000,0.000000,0.000000,0.000000,0.000000,0.000000,-0.000000,0.000000,0.000000,1.000000,0.500000,2.000000\n\
+mpc,mpc,regular,leaderboard,hand,3,2,2,50.533333,35.553278,73.333333,0.623333,1.500000,1.500000,1.333333,0.666667,0.666667,0.000000,0.666667,0.000000,0.666667,0.000000,0.000000,0.666667,3.333333,0.333333,0.666667,0.333333,0.500000,2.000000\n\
+";
+    const EARLIER_MD: &str = "| agent | traffic | protocol | suite | runs | DS | RC | IS | collisions/km | red lights/km | off-route/km | blocked | ms/step |\n\
+|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n\
+| expert | regular | leaderboard | hand | 1 | 100.0 ± 0.0 | 100.0 | 1.000 | 0.000 | 0.000 | 0.000 | 0 % | 0.50 |\n\
+| mpc | regular | leaderboard | hand | 3 | 50.5 ± 35.6 | 73.3 | 0.623 | 1.333 | 0.667 | 0.667 | 33 % | 0.50 |\n\
+";
+    const EARLIER_JSON: &str = r#"{
+  "agents": {
+    "expert": {
+      "agent": "expert",
+      "traffic": "regular",
+      "protocol": "leaderboard",
+      "suite": "hand",
+      "routes": 1,
+      "distinct_routes": 1,
+      "seeds": 1,
+      "driving_score": 100.0,
+      "driving_score_std": 0.0,
+      "route_completion": 100.0,
+      "infraction_penalty": 1.0,
+      "km_completed": 1.0,
+      "km_driven": 1.0,
+      "collisions_per_km": 0.0,
+      "collisions_pedestrian_per_km": 0.0,
+      "collisions_vehicle_per_km": 0.0,
+      "collisions_layout_per_km": 0.0,
+      "red_light_per_km": 0.0,
+      "stop_infraction_per_km": 0.0,
+      "outside_route_lanes_per_km": 0.0,
+      "route_dev_per_km": 0.0,
+      "route_timeout_per_km": 0.0,
+      "vehicle_blocked_per_km": 0.0,
+      "outside_route_lanes_percent": -0.0,
+      "blocked_rate": 0.0,
+      "collision_rate": 0.0,
+      "completion_rate": 1.0,
+      "compute_ms_mean": 0.5,
+      "compute_ms_max": 2.0
+    },
+    "mpc": {
+      "agent": "mpc",
+      "traffic": "regular",
+      "protocol": "leaderboard",
+      "suite": "hand",
+      "routes": 3,
+      "distinct_routes": 2,
+      "seeds": 2,
+      "driving_score": 50.53333333333333,
+      "driving_score_std": 35.553277704813034,
+      "route_completion": 73.33333333333333,
+      "infraction_penalty": 0.6233333333333334,
+      "km_completed": 1.5,
+      "km_driven": 1.5,
+      "collisions_per_km": 1.3333333333333333,
+      "collisions_pedestrian_per_km": 0.6666666666666666,
+      "collisions_vehicle_per_km": 0.6666666666666666,
+      "collisions_layout_per_km": 0.0,
+      "red_light_per_km": 0.6666666666666666,
+      "stop_infraction_per_km": 0.0,
+      "outside_route_lanes_per_km": 0.6666666666666666,
+      "route_dev_per_km": 0.0,
+      "route_timeout_per_km": 0.0,
+      "vehicle_blocked_per_km": 0.6666666666666666,
+      "outside_route_lanes_percent": 3.3333333333333335,
+      "blocked_rate": 0.3333333333333333,
+      "collision_rate": 0.6666666666666666,
+      "completion_rate": 0.3333333333333333,
+      "compute_ms_mean": 0.5,
+      "compute_ms_max": 2.0
+    }
+  },
+  "files": 4
+}"#;
+
+    #[test]
+    fn the_tables_are_those_of_earlier_versions_and_read_back() {
+        let report = aggregate(&runs());
+        assert_eq!(csv(&report), EARLIER_CSV);
+        assert_eq!(markdown(&report), EARLIER_MD);
+        assert_eq!(serde_json::to_string_pretty(&report).unwrap(), EARLIER_JSON);
+        let back: MergeReport = serde_json::from_str(EARLIER_JSON).unwrap();
+        assert_eq!(back, report);
+    }
+
+    #[test]
+    fn the_csv_header_comes_from_the_kind_table_and_parses_back() {
+        let header = csv_header();
+        for kind in InfractionKind::ALL {
+            let column = format!("{}_per_km", kind.key());
+            assert_eq!(
+                header.iter().filter(|h| **h == column).count(),
+                1,
+                "{column}"
+            );
+        }
+        assert_eq!(
+            header.len(),
+            CSV_HEAD.len() + InfractionKind::COUNT + CSV_TAIL.len()
+        );
+        let mut r = runs();
+        r[3].agent = "expert, \"tuned\"".into();
+        let report = aggregate(&r);
+        let text = csv(&report);
+        let mut reader = ::csv::Reader::from_reader(text.as_bytes());
+        assert_eq!(reader.headers().unwrap().iter().collect::<Vec<_>>(), header);
+        let rows: Vec<::csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+        assert_eq!(rows.len(), report.agents.len());
+        for (row, (key, a)) in rows.iter().zip(&report.agents) {
+            assert_eq!((&row[0], &row[1]), (key.as_str(), a.agent.as_str()));
+            for kind in InfractionKind::ALL {
+                let column = header
+                    .iter()
+                    .position(|h| *h == format!("{}_per_km", kind.key()));
+                let v: f64 = row[column.unwrap()].parse().unwrap();
+                assert!(
+                    (v - a.infractions_per_km[kind]).abs() < 1e-6,
+                    "{key} {kind:?}"
+                );
+            }
+        }
+        assert_eq!(&rows[0][1], "expert, \"tuned\"");
     }
 
     #[test]
