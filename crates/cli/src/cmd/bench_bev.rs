@@ -7,22 +7,25 @@
 //! `value` is frames per second of wall time; `cpu_frames_per_s` divides by the CPU time the
 //! thread really ran (Linux), the fairer one-core figure on a busy machine.
 //!
-//! Allocations are counted by the binary's global allocator, `tarmac_bev::bench::CountingAllocator`:
-//! the system allocator plus one thread-local increment per call (no shared counter, so no
-//! contention in multi-threaded commands).
+//! With the `alloc-count` feature (`cargo build --release -p tarmac --features alloc-count`) the
+//! binary's global allocator is `tarmac_bev::bench::CountingAllocator` (the system allocator plus
+//! one thread-local increment per call) and the result carries `allocations_per_frame`; without
+//! it every other command runs on the plain system allocator and the field is absent. The bev
+//! crate's `tests/alloc.rs` checks the zero-allocation property in CI either way.
 
 use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Result;
-use tarmac_bev::bench::{CountingAllocator, FrameBench, thread_allocations};
+use tarmac_bev::bench::{FrameBench, thread_allocations};
 use tarmac_bev::{BevConfig, MapLayers};
 use tarmac_map::RoadNetwork;
 
 use crate::town::resolve_town;
 
+#[cfg(feature = "alloc-count")]
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+static GLOBAL: tarmac_bev::bench::CountingAllocator = tarmac_bev::bench::CountingAllocator;
 
 /// Runs the BEV benchmarks; one JSON object per result.
 pub fn run() -> Result<Vec<serde_json::Value>> {
@@ -50,19 +53,23 @@ pub fn run() -> Result<Vec<serde_json::Value>> {
         }
         let mut bench = FrameBench::new(&net, layers, config.clone(), 40, 10)?;
         let r = bench.run(2.0, &thread_allocations)?;
-        out.push(serde_json::json!({
+        let mut result = serde_json::json!({
             "bench": name,
             "value": r.frames_per_second(),
             "unit": "frames/s",
             "channels": config.num_channels(),
             "size": config.height,
             "threads": 1,
-            "allocations_per_frame": r.allocations as f64 / r.frames.max(1) as f64,
             "cpu_frames_per_s": r.frames_per_cpu_second(),
             "vehicles_in_view": r.vehicles_in_view,
             "frames": r.frames,
             "town": "Town03",
-        }));
+        });
+        if cfg!(feature = "alloc-count") {
+            result["allocations_per_frame"] =
+                (r.allocations as f64 / r.frames.max(1) as f64).into();
+        }
+        out.push(result);
     }
     Ok(out)
 }
