@@ -27,6 +27,8 @@ pub mod collect;
 pub mod data;
 pub mod error;
 pub mod eval;
+#[cfg(test)]
+mod fingerprint;
 pub mod limits;
 pub mod model;
 pub mod plot;

@@ -851,7 +851,8 @@ mod tests {
     }
 
     /// Training stopped after 2 epochs and resumed to 4 gives the same parameters and losses as 4
-    /// epochs in one go (Adam's moments and the shuffles are restored exactly).
+    /// epochs in one go (Adam's moments and the shuffles are restored exactly), bit for bit in
+    /// every output file, for the bicycle and for the residual model.
     #[test]
     fn resume_continues_without_loss() {
         let dir = tmpdir("resume");
@@ -875,6 +876,19 @@ mod tests {
                 assert!((p - q).abs() < 1e-6, "{a:?} vs {b:?}");
             }
         }
+        crate::fingerprint::assert_same_run("ego", &dir.join("a"), &dir.join("b"));
+        let residual = TrainConfig {
+            residual: true,
+            ..config.clone()
+        };
+        train(&data, &dir.join("ra"), &residual, false, &mut |_| {}).unwrap();
+        let first = TrainConfig {
+            epochs: 2,
+            ..residual.clone()
+        };
+        train(&data, &dir.join("rb"), &first, false, &mut |_| {}).unwrap();
+        train(&data, &dir.join("rb"), &residual, true, &mut |_| {}).unwrap();
+        crate::fingerprint::assert_same_run("ego-residual", &dir.join("ra"), &dir.join("rb"));
         // A corrupted checkpoint is refused with its file named.
         let optim = std::fs::read_dir(dir.join("b/checkpoint"))
             .unwrap()

@@ -974,6 +974,7 @@ pub(crate) mod tests {
         let err = run(20, false).unwrap_err().to_string();
         assert!(err.contains("--resume"), "{err}");
         let resumed = run(40, true).unwrap();
+        crate::fingerprint::assert_same_run("policy", &root.join("policy"), &out);
         // The logs agree (the action spread up to the summation order of its f64 reduction).
         assert_eq!(resumed.history.len(), straight.history.len());
         for (r, s) in resumed.history.iter().zip(&straight.history) {

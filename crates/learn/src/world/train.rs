@@ -1099,6 +1099,7 @@ mod tests {
             .to_string();
         assert!(err.contains("different configuration"), "{err}");
         train_world(&ds, &dir, &half, &config, true, &device, &mut |_| {}).unwrap();
+        crate::fingerprint::assert_same_run("world", &whole, &half);
         // Same losses logged, and the same weights: the same prediction, bit for bit
         // (safetensors bytes themselves are not compared: the header's order varies).
         let state =
