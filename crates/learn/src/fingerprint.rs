@@ -5,7 +5,9 @@
 //! Safetensors files are fingerprinted by their tensors (names sorted, dtype, shape, data) and
 //! metadata, because the order of their JSON header varies between equal writes; JSON files by
 //! their parsed value without the wall-time figures and without the checksums of safetensors
-//! bytes (for the same reason). Optimiser state (`.bpk`) and figures (`.png`) are left out.
+//! bytes (for the same reason), and with the run's directory in paths replaced by `<run>` and
+//! the directory holding it (and its data) by `<dir>`.
+//! Optimiser state (`.bpk`) and figures (`.png`) are left out.
 
 use std::path::Path;
 
@@ -20,6 +22,7 @@ const VARYING: &[&str] = &[
     "optim_fnv1a",
     "best_fnv1a",
     "weights_fnv1a",
+    "world_model_fnv1a",
 ];
 
 /// The fingerprint of every safetensors and JSON file under `dir`: `(relative path, hash)`,
@@ -46,7 +49,7 @@ fn walk(root: &Path, dir: &Path, out: &mut Vec<(String, String)>) {
         let bytes = std::fs::read(&path).unwrap();
         let hash = match path.extension().and_then(|e| e.to_str()) {
             Some("safetensors") => tensors_hash(&bytes),
-            Some("json") => json_hash(&bytes),
+            Some("json") => json_hash(&bytes, root),
             _ => continue,
         };
         out.push((rel, hash));
@@ -69,19 +72,26 @@ fn tensors_hash(bytes: &[u8]) -> String {
     fnv1a(&canon)
 }
 
-fn json_hash(bytes: &[u8]) -> String {
+fn json_hash(bytes: &[u8], root: &Path) -> String {
     let mut value: serde_json::Value = serde_json::from_slice(bytes).unwrap();
-    strip(&mut value);
+    let run = root.to_string_lossy();
+    let dir = root.parent().unwrap().to_string_lossy();
+    strip(&mut value, &[(&run, "<run>"), (&dir, "<dir>")]);
     fnv1a(value.to_string().as_bytes())
 }
 
-fn strip(value: &mut serde_json::Value) {
+fn strip(value: &mut serde_json::Value, paths: &[(&str, &str); 2]) {
     match value {
         serde_json::Value::Object(map) => {
             map.retain(|k, _| !VARYING.contains(&k.as_str()));
-            map.values_mut().for_each(strip);
+            map.values_mut().for_each(|v| strip(v, paths));
         }
-        serde_json::Value::Array(items) => items.iter_mut().for_each(strip),
+        serde_json::Value::Array(items) => items.iter_mut().for_each(|v| strip(v, paths)),
+        serde_json::Value::String(text) => {
+            for (path, name) in paths {
+                *text = text.replace(path, name);
+            }
+        }
         _ => {}
     }
 }
