@@ -29,6 +29,7 @@ pub mod error;
 pub mod eval;
 #[cfg(test)]
 mod fingerprint;
+pub mod learner;
 pub mod limits;
 pub mod model;
 pub mod plot;

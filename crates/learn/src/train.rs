@@ -21,11 +21,10 @@
 //!   model so far, with their checksums. `--resume` continues from it and reproduces the
 //!   uninterrupted run exactly, because each epoch's shuffle is seeded by `(seed, epoch)` alone.
 
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
@@ -34,8 +33,12 @@ use serde::{Deserialize, Serialize};
 use tarmac_cost::ego::KinematicBicycle;
 
 use crate::atomic::{read_json, write_atomic, write_json_atomic};
+use crate::checkpoint::{
+    Best, CheckpointFiles, Checkpointer, RunConfig, RunState, Stamp, StateFile,
+};
 use crate::data::{Dataset, Split, Window, windows};
 use crate::error::{LearnError, Result};
+use crate::learner::{self, Finished, Schedule, Trainer};
 use crate::model::{BurnBicycle, BurnEgo};
 use crate::residual::{BurnResidualBicycle, MlpWeights, ResidualBicycle};
 
@@ -149,7 +152,7 @@ pub struct TrainReport {
     pub windows_per_s: f64,
 }
 
-/// The checkpoint's `state.json`.
+/// The checkpoint's `state.json` (the ego trainer's epoch-stamped layout).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct CheckpointState {
     config: TrainConfig,
@@ -164,6 +167,81 @@ struct CheckpointState {
     history: Vec<EpochLog>,
 }
 
+impl RunConfig for TrainConfig {
+    const LENGTH: &'static str = "epochs";
+    fn length(&self) -> usize {
+        self.epochs
+    }
+    fn with_length(&self, n: usize) -> Self {
+        Self {
+            epochs: n,
+            ..self.clone()
+        }
+    }
+}
+
+impl StateFile for CheckpointState {
+    type Config = TrainConfig;
+    type Log = EpochLog;
+    /// The epoch's loss sum, zero at every checkpoint (one per epoch), so not stored.
+    type Pending = f64;
+    const STAMP: Stamp = Stamp::Epoch;
+
+    fn pack(state: RunState<TrainConfig, EpochLog, f64>, files: CheckpointFiles) -> Self {
+        Self {
+            config: state.config,
+            epochs_done: state.done,
+            model_file: files.model_file,
+            model_fnv1a: files.model_fnv1a,
+            optim_file: files.optim_file,
+            optim_fnv1a: files.optim_fnv1a,
+            best_epoch: files.best_step,
+            best_file: files.best_file,
+            best_fnv1a: files.best_fnv1a,
+            history: state.history,
+        }
+    }
+
+    fn unpack(
+        self,
+        path: &Path,
+    ) -> Result<(RunState<TrainConfig, EpochLog, f64>, CheckpointFiles)> {
+        if self.history.len() != self.epochs_done {
+            return Err(model_error(
+                path,
+                format!(
+                    "the checkpoint has {} epochs but {} logged",
+                    self.epochs_done,
+                    self.history.len()
+                ),
+            ));
+        }
+        // Not stored: the best epoch's logged loss (the selection compares with the log).
+        let best_val = self
+            .best_epoch
+            .checked_sub(1)
+            .and_then(|i| self.history.get(i))
+            .map_or(f64::NAN, |h| h.val_loss);
+        let files = CheckpointFiles {
+            model_file: self.model_file,
+            model_fnv1a: self.model_fnv1a,
+            optim_file: self.optim_file,
+            optim_fnv1a: self.optim_fnv1a,
+            best_step: self.best_epoch,
+            best_val,
+            best_file: self.best_file,
+            best_fnv1a: self.best_fnv1a,
+        };
+        let state = RunState {
+            config: self.config,
+            done: self.epochs_done,
+            history: self.history,
+            pending: 0.0,
+        };
+        Ok((state, files))
+    }
+}
+
 /// 64-bit FNV-1a, hex: detects a truncated or corrupted checkpoint file before burn decodes it.
 pub(crate) fn fnv1a(bytes: &[u8]) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -174,9 +252,12 @@ pub(crate) fn fnv1a(bytes: &[u8]) -> String {
     format!("{h:016x}")
 }
 
-/// Serialises a model's parameters as safetensors bytes.
+/// The safetensors format tag of ego models.
+pub const EGO_FORMAT: &str = "tarmac.ego.v1";
+
+/// Serialises a model's parameters as safetensors bytes (format tag [`EGO_FORMAT`]).
 pub fn model_to_safetensors<M: Module>(model: &M) -> Result<Vec<u8>> {
-    model_to_safetensors_tagged(model, "tarmac.ego.v1")
+    model_to_safetensors_tagged(model, EGO_FORMAT)
 }
 
 /// Serialises a model's parameters as safetensors bytes with `format` in the file's metadata.
@@ -450,128 +531,140 @@ fn mean_loss<M: BurnEgo>(model: &M, ws: &[Window], dt: f64, device: &Device) -> 
     total / ws.len() as f64
 }
 
-/// A fitting run in progress.
-struct Run<M: Fittable> {
-    config: TrainConfig,
+/// The ego model's part of a training run ([`Trainer`]): windows of `horizon` transitions,
+/// shuffled per epoch by `(seed, epoch)`, one Adam step per batch, validation every epoch.
+struct EgoTrainer<'a, M: Fittable> {
+    config: &'a TrainConfig,
+    data: &'a Dataset,
+    out: &'a Path,
     device: Device,
-    model: M,
-    optim: ModuleOptimizer,
-    history: Vec<EpochLog>,
-    /// The best model so far: epoch and safetensors bytes.
-    best: Option<(usize, Vec<u8>)>,
+    dt: f64,
+    train_w: Vec<Window>,
+    val_w: Vec<Window>,
+    /// Batches per epoch.
+    batches: usize,
+    /// The window order of the epoch in progress: epoch and shuffled indices.
+    order: Option<(usize, Vec<usize>)>,
+    /// Training windows of this process's steps.
+    windows_done: usize,
+    model: PhantomData<M>,
 }
 
-impl<M: Fittable> Run<M> {
-    fn fresh(config: &TrainConfig, device: &Device) -> Self {
-        let device = device.clone();
-        Self {
-            config: config.clone(),
-            model: M::initial(config, &device),
-            optim: AdamConfig::new().init(),
-            device,
-            history: Vec::new(),
-            best: None,
+impl<M: Fittable> Trainer for EgoTrainer<'_, M> {
+    type Model = M;
+    type State = CheckpointState;
+    type Config = TrainConfig;
+    type Log = EpochLog;
+    type Pending = f64;
+    type Progress = Progress;
+    type Report = TrainReport;
+    const FORMAT: &'static str = EGO_FORMAT;
+
+    fn config(&self) -> &TrainConfig {
+        self.config
+    }
+
+    fn schedule(&self) -> Schedule {
+        Schedule {
+            steps: self.config.epochs * self.batches,
+            val_every: self.batches,
+            unit: self.batches,
+            learning_rate: self.config.learning_rate,
         }
     }
 
-    fn resume(dir: &Path, config: &TrainConfig, device: &Device) -> Result<Self> {
-        let state_path = dir.join("state.json");
-        let state: CheckpointState = read_json(&state_path)?;
-        // The epoch count may grow (continuing a finished run); everything else must match.
-        let same = TrainConfig {
-            epochs: config.epochs,
-            ..state.config.clone()
-        };
-        if same != *config {
-            return Err(model_error(
-                &state_path,
-                "the checkpoint was trained with a different configuration; \
-                 pass the same --config (or none) to resume"
-                    .into(),
-            ));
-        }
-        if state.epochs_done > config.epochs || state.history.len() != state.epochs_done {
-            return Err(model_error(
-                &state_path,
-                format!(
-                    "the checkpoint has {} epochs ({} logged), the run asks for {}",
-                    state.epochs_done,
-                    state.history.len(),
-                    config.epochs
-                ),
-            ));
-        }
-        let read_checked = |file: &str, want: &str| -> Result<Vec<u8>> {
-            let path = dir.join(file);
-            let bytes = tarmac_fs::read_limited(&path, tarmac_fs::MAX_INPUT_BYTES)
-                .map_err(|e| LearnError::io(&path, e))?;
-            if fnv1a(&bytes) != want {
-                return Err(model_error(
-                    &path,
-                    "checksum mismatch (truncated or corrupted checkpoint)".into(),
-                ));
-            }
-            Ok(bytes)
-        };
-        let mut run = Self::fresh(config, device);
-        let model_bytes = read_checked(&state.model_file, &state.model_fnv1a)?;
-        load_safetensors_into(&mut run.model, model_bytes, &dir.join(&state.model_file))?;
-        let optim_bytes = read_checked(&state.optim_file, &state.optim_fnv1a)?;
-        run.optim = AdamConfig::new()
-            .init()
-            .from_bytes(burn::tensor::Bytes::from_bytes_vec(optim_bytes))
-            .map_err(|e| model_error(&dir.join(&state.optim_file), e.to_string()))?;
-        let best_bytes = read_checked(&state.best_file, &state.best_fnv1a)?;
-        run.best = Some((state.best_epoch, best_bytes));
-        run.history = state.history;
-        Ok(run)
+    fn model(&self, _fresh: bool) -> Result<M> {
+        Ok(M::initial(self.config, &self.device))
     }
 
-    fn checkpoint(&self, dir: &Path) -> Result<()> {
-        let e = self.history.len();
-        let Some((best_epoch, best_bytes)) = &self.best else {
-            return Ok(());
+    fn loss(&mut self, model: &M, step: usize, pending: &mut f64) -> Result<(Tensor<1>, f64)> {
+        let (epoch, batch) = (step / self.batches + 1, step % self.batches);
+        if self.order.as_ref().is_none_or(|(e, _)| *e != epoch) {
+            let mut order: Vec<usize> = (0..self.train_w.len()).collect();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+                self.config.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch as u64,
+            );
+            order.shuffle(&mut rng);
+            self.order = Some((epoch, order));
+        }
+        let (_, order) = self.order.as_ref().expect("set above");
+        let idx = order
+            .chunks(self.config.batch_size)
+            .nth(batch)
+            .expect("a batch of the epoch");
+        let loss = batch_tensors(&self.train_w, idx, &self.device).loss(model, self.dt);
+        let value = f64::from(loss.clone().into_scalar::<f32>());
+        *pending += value * idx.len() as f64;
+        self.windows_done += idx.len();
+        Ok((loss, value))
+    }
+
+    fn progress(&self, done: usize, loss: f64) -> Progress {
+        Progress {
+            epoch: (done - 1) / self.batches + 1,
+            epochs: self.config.epochs,
+            batch: (done - 1) % self.batches + 1,
+            batches: self.batches,
+            loss,
+        }
+    }
+
+    fn validate(
+        &mut self,
+        model: &M,
+        epoch: usize,
+        step: usize,
+        pending: f64,
+    ) -> Result<(EpochLog, f64)> {
+        model
+            .check(self.dt)
+            .map_err(|message| LearnError::Diverged { step, message })?;
+        // On the training device; the graph this builds is dropped unused.
+        let val_loss = mean_loss(model, &self.val_w, self.dt, &self.device);
+        let log = EpochLog {
+            epoch,
+            train_loss: pending / self.train_w.len() as f64,
+            val_loss,
+            params: model.bicycle().to_plain(self.dt),
         };
-        let model_file = format!("model-e{e:04}.safetensors");
-        let optim_file = format!("optim-e{e:04}.bpk");
-        let best_file = format!("best-e{best_epoch:04}.safetensors");
-        let model_bytes = model_to_safetensors(&self.model)?;
-        let optim_bytes: Vec<u8> = self
-            .optim
-            .into_bytes()
-            .map_err(|err| model_error(&dir.join(&optim_file), err.to_string()))?
-            .to_vec();
-        write_atomic(&dir.join(&model_file), &model_bytes)?;
-        write_atomic(&dir.join(&optim_file), &optim_bytes)?;
-        write_atomic(&dir.join(&best_file), best_bytes)?;
-        let state = CheckpointState {
+        Ok((log, val_loss))
+    }
+
+    /// Lower than every validation loss logged so far (every epoch, without validation windows).
+    fn improves(&self, val: f64, _best: &Best, history: &[EpochLog]) -> bool {
+        match history.iter().map(|h| h.val_loss).reduce(f64::min) {
+            None => true,
+            Some(lowest) => self.val_w.is_empty() || val < lowest,
+        }
+    }
+
+    fn report(self, finished: Finished<EpochLog>) -> Result<TrainReport> {
+        let Some(best_run) = finished.best else {
+            return Err(LearnError::Dataset {
+                path: self.data.dir.clone(),
+                message: "no epoch was trained".into(),
+            });
+        };
+        let mut best = M::initial(self.config, &Device::flex());
+        let state_path = self.out.join("checkpoint").join("state.json");
+        load_safetensors_into(&mut best, best_run.bytes, &state_path)?;
+        let model_file = best.save(self.out, self.dt)?;
+        let elapsed = finished.loop_secs;
+        Ok(TrainReport {
             config: self.config.clone(),
-            epochs_done: e,
-            model_fnv1a: fnv1a(&model_bytes),
-            model_file: model_file.clone(),
-            optim_fnv1a: fnv1a(&optim_bytes),
-            optim_file: optim_file.clone(),
-            best_epoch: *best_epoch,
-            best_fnv1a: fnv1a(best_bytes),
-            best_file: best_file.clone(),
-            history: self.history.clone(),
-        };
-        write_json_atomic(&dir.join("state.json"), &state)?;
-        // Files that state.json no longer names are superseded.
-        let keep = [model_file, optim_file, best_file, "state.json".to_string()];
-        if let Ok(entries) = std::fs::read_dir(dir) {
-            for entry in entries.flatten() {
-                let name = entry.file_name().to_string_lossy().into_owned();
-                let ours = name.starts_with("model-e")
-                    || name.starts_with("optim-e")
-                    || name.starts_with("best-e");
-                if ours && !keep.contains(&name) {
-                    // Best effort: a stale checkpoint file is harmless.
-                    let _ = std::fs::remove_file(entry.path());
-                }
-            }
-        }
-        Ok(())
+            data: self.data.dir.clone(),
+            train_windows: self.train_w.len(),
+            val_windows: self.val_w.len(),
+            history: finished.history,
+            best: best.bicycle().to_plain(self.dt),
+            best_epoch: best_run.stamp,
+            model_file,
+            windows_per_s: if elapsed > 0.0 {
+                self.windows_done as f64 / elapsed
+            } else {
+                0.0
+            },
+        })
     }
 }
 
@@ -625,7 +718,6 @@ fn fit<M: Fittable>(
         path: PathBuf::from("<config>"),
         message,
     })?;
-    let dt = data.manifest.dt;
     let train_w = windows(&data.split(Split::Train), config.horizon);
     let val_w = windows(&data.split(Split::Val), config.horizon);
     if train_w.is_empty() {
@@ -637,105 +729,21 @@ fn fit<M: Fittable>(
             ),
         });
     }
-    let ckpt = out.join("checkpoint");
-    if !resume && ckpt.join("state.json").exists() {
-        return Err(LearnError::WouldOverwrite {
-            path: ckpt.join("state.json"),
-            message: "a training run is already checkpointed here; pass --resume to continue it \
-                      or choose another output directory"
-                .into(),
-        });
-    }
-    let mut run = if resume {
-        Run::<M>::resume(&ckpt, config, device)?
-    } else {
-        Run::<M>::fresh(config, device)
+    let ckpt = Checkpointer::open(out, resume)?;
+    let trainer = EgoTrainer::<M> {
+        config,
+        data,
+        out,
+        device: device.clone(),
+        dt: data.manifest.dt,
+        batches: train_w.len().div_ceil(config.batch_size),
+        train_w,
+        val_w,
+        order: None,
+        windows_done: 0,
+        model: PhantomData,
     };
-    let batches = train_w.len().div_ceil(config.batch_size);
-    let started = Instant::now();
-    let mut windows_done = 0usize;
-    for epoch in run.history.len() + 1..=config.epochs {
-        let mut order: Vec<usize> = (0..train_w.len()).collect();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
-            config.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch as u64,
-        );
-        order.shuffle(&mut rng);
-        let mut epoch_loss = 0.0;
-        for (bi, idx) in order.chunks(config.batch_size).enumerate() {
-            let loss = batch_tensors(&train_w, idx, &run.device).loss(&run.model, dt);
-            let value = f64::from(loss.clone().into_scalar::<f32>());
-            let step = (epoch - 1) * batches + bi;
-            if !value.is_finite() {
-                return Err(LearnError::Diverged {
-                    step,
-                    message: format!("loss is {value}"),
-                });
-            }
-            let grads = GradientsParams::from_grads(loss.backward(), &run.model);
-            run.model = run.optim.step(config.learning_rate, run.model, grads);
-            epoch_loss += value * idx.len() as f64;
-            windows_done += idx.len();
-            progress(Progress {
-                epoch,
-                epochs: config.epochs,
-                batch: bi + 1,
-                batches,
-                loss: value,
-            });
-        }
-        run.model
-            .check(dt)
-            .map_err(|message| LearnError::Diverged {
-                step: epoch * batches,
-                message,
-            })?;
-        // On the training device; the graph this builds is dropped unused.
-        let val_loss = mean_loss(&run.model, &val_w, dt, &run.device);
-        let improved = match (
-            &run.best,
-            run.history.iter().map(|h| h.val_loss).reduce(f64::min),
-        ) {
-            (None, _) | (_, None) => true,
-            (Some(_), Some(best)) => val_w.is_empty() || val_loss < best,
-        };
-        run.history.push(EpochLog {
-            epoch,
-            train_loss: epoch_loss / train_w.len() as f64,
-            val_loss,
-            params: run.model.bicycle().to_plain(dt),
-        });
-        if improved {
-            run.best = Some((epoch, model_to_safetensors(&run.model)?));
-        }
-        run.checkpoint(&ckpt)?;
-    }
-    let elapsed = started.elapsed().as_secs_f64();
-    let Some((best_epoch, best_bytes)) = run.best.take() else {
-        return Err(LearnError::Dataset {
-            path: data.dir.clone(),
-            message: "no epoch was trained".into(),
-        });
-    };
-    let mut best = M::initial(config, &Device::flex());
-    load_safetensors_into(&mut best, best_bytes, &ckpt.join("state.json"))?;
-    let model_file = best.save(out, dt)?;
-    let report = TrainReport {
-        config: config.clone(),
-        data: data.dir.clone(),
-        train_windows: train_w.len(),
-        val_windows: val_w.len(),
-        history: run.history,
-        best: best.bicycle().to_plain(dt),
-        best_epoch,
-        model_file,
-        windows_per_s: if elapsed > 0.0 {
-            windows_done as f64 / elapsed
-        } else {
-            0.0
-        },
-    };
-    write_json_atomic(&out.join("training.json"), &report)?;
-    Ok(report)
+    learner::fit(trainer, out, &ckpt, progress)
 }
 
 #[cfg(test)]

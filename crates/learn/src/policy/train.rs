@@ -21,23 +21,21 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
-use tarmac_cost::CostParams;
+use tarmac_cost::{CostParams, KinematicBicycle};
 
 use crate::atomic::{read_json, read_toml_config, write_atomic, write_json_atomic};
-use crate::checkpoint::{
-    CheckpointFiles, already_checkpointed, check_resume, read_checkpoint, write_checkpoint,
-};
+use crate::checkpoint::{Best, Checkpointer, RunConfig, StepState};
 use crate::data::Split;
 use crate::error::{LearnError, Result};
+use crate::learner::{self, Finished, Schedule, Trainer};
 use crate::model::BurnBicycle;
 use crate::policy::net::{Observation, PolicyNet, PolicyNetConfig, policy_input};
 use crate::policy::samples::{PolicySamples, SampleBatch, SampleConfig, load_or_build};
 use crate::tensor_cost::{heatmap_dot, pixel_offsets};
-use crate::train::{fnv1a, load_safetensors_into, model_to_safetensors_tagged};
+use crate::train::{fnv1a, load_safetensors_into};
 use crate::world::train::WorldModelFile;
 
 /// Format tag of `policy.json` and of the policy's safetensors.
@@ -318,17 +316,6 @@ pub enum PolicyProgress {
     Step(usize, usize, f64),
 }
 
-/// `checkpoint/state.json`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct State {
-    config: PolicyTrainConfig,
-    step: usize,
-    history: Vec<PolicyLog>,
-    #[serde(flatten)]
-    files: CheckpointFiles,
-    pending: [f64; 2],
-}
-
 /// The unrolled terms of a batch.
 pub struct Unrolled {
     /// `[B]` the cost `C` of each sample.
@@ -498,6 +485,159 @@ fn rng_for(seed: u64, step: usize) -> rand_chacha::ChaCha8Rng {
     rand_chacha::ChaCha8Rng::seed_from_u64(z.rotate_left(17) ^ 0x5bd1_e995)
 }
 
+impl RunConfig for PolicyTrainConfig {
+    const LENGTH: &'static str = "steps";
+    fn length(&self) -> usize {
+        self.steps
+    }
+    fn with_length(&self, n: usize) -> Self {
+        Self {
+            steps: n,
+            ..self.clone()
+        }
+    }
+}
+
+/// `checkpoint/state.json`: the loss sums since the last log are the training loss's and the
+/// steps'.
+type State = StepState<PolicyTrainConfig, PolicyLog, [f64; 2]>;
+
+/// The policy's part of a training run ([`Trainer`]).
+struct PolicyTrainer<'a> {
+    out: &'a Path,
+    config: &'a PolicyTrainConfig,
+    device: &'a Device,
+    world: WorldModelFile,
+    train_s: PolicySamples,
+    val_s: PolicySamples,
+    /// The validation samples used.
+    val_idx: Vec<usize>,
+    net_cfg: PolicyNetConfig,
+    /// The frozen ego model, plain and on the training device.
+    ego_model: KinematicBicycle,
+    ego: BurnBicycle,
+    params: CostParams,
+    /// The pixel offsets of the cost ([`pixel_offsets`]) on the training device.
+    offsets: (Tensor<2>, Tensor<2>),
+    /// Standard deviation of the expert's first action over the validation samples.
+    expert_std: [f64; 2],
+    /// When the run began (sample building included).
+    t0: Instant,
+}
+
+impl Trainer for PolicyTrainer<'_> {
+    type Model = PolicyNet;
+    type State = State;
+    type Config = PolicyTrainConfig;
+    type Log = PolicyLog;
+    type Pending = [f64; 2];
+    type Progress = PolicyProgress;
+    type Report = PolicyTrainReport;
+    const FORMAT: &'static str = POLICY_FORMAT;
+
+    fn config(&self) -> &PolicyTrainConfig {
+        self.config
+    }
+
+    fn schedule(&self) -> Schedule {
+        Schedule {
+            steps: self.config.steps,
+            val_every: self.config.val_every,
+            unit: 1,
+            learning_rate: self.config.learning_rate,
+        }
+    }
+
+    fn model(&self, _fresh: bool) -> Result<PolicyNet> {
+        PolicyNet::new(&self.net_cfg, self.device, self.config.seed)
+    }
+
+    fn loss(
+        &mut self,
+        net: &PolicyNet,
+        step: usize,
+        pending: &mut [f64; 2],
+    ) -> Result<(Tensor<1>, f64)> {
+        let mut rng = rng_for(self.config.seed, step);
+        let idx: Vec<usize> = (0..self.config.batch_size)
+            .map(|_| rng.random_range(0..self.train_s.len()))
+            .collect();
+        let batch = self.train_s.batch(&idx, self.device);
+        let (fwd, left) = &self.offsets;
+        let u = unroll(
+            net,
+            &self.ego,
+            self.ego_model.dt,
+            &self.params,
+            [fwd, left],
+            &batch,
+        );
+        let loss = loss_of(&u, self.config);
+        let value = f64::from(loss.clone().into_scalar::<f32>());
+        pending[0] += value;
+        pending[1] += 1.0;
+        Ok((loss, value))
+    }
+
+    fn progress(&self, done: usize, loss: f64) -> PolicyProgress {
+        PolicyProgress::Step(done, self.config.steps, loss)
+    }
+
+    fn validate(
+        &mut self,
+        net: &PolicyNet,
+        _stamp: usize,
+        step: usize,
+        pending: [f64; 2],
+    ) -> Result<(PolicyLog, f64)> {
+        let inference = net.valid();
+        let inf_device = crate::inference_device();
+        let ego_inf = BurnBicycle::new(&self.ego_model, &inf_device);
+        let mut log = validate(
+            &inference,
+            &ego_inf,
+            self.ego_model.dt,
+            &self.params,
+            &self.val_s,
+            &self.val_idx,
+            self.config,
+            &inf_device,
+        );
+        log.step = step;
+        log.train = pending[0] / pending[1].max(1.0);
+        let val = log.val_loss;
+        Ok((log, val))
+    }
+
+    fn on_checkpoint(&self, best: &Best, history: &[PolicyLog]) -> Result<()> {
+        write_policy_dir(
+            self.out,
+            &self.net_cfg,
+            self.config,
+            &self.world,
+            &best.bytes,
+        )?;
+        plot_history(self.out, history)
+    }
+
+    fn report(self, finished: Finished<PolicyLog>) -> Result<PolicyTrainReport> {
+        let done = finished.steps_run * self.config.batch_size;
+        Ok(PolicyTrainReport {
+            config: self.config.clone(),
+            samples: [self.train_s.len(), self.val_s.len()],
+            expert_action_std: self.expert_std,
+            history: finished.history,
+            best_step: finished.best.map_or(0, |b| b.stamp),
+            samples_per_s: if finished.step_secs > 0.0 {
+                done as f64 / finished.step_secs
+            } else {
+                0.0
+            },
+            seconds: self.t0.elapsed().as_secs_f64(),
+        })
+    }
+}
+
 /// Trains a policy on the world dataset in `data_dir` (`ds`) into `out`: `policy.json` +
 /// `policy.safetensors` (the best validation loss), `loss.png`, `training.json`, and
 /// `checkpoint/` (resumable with `resume`; only `steps` may change).
@@ -529,28 +669,20 @@ pub fn train_policy(
         });
     }
     let world: WorldModelFile = read_json(&world_dir.join("world.json"))?;
-    let ckpt = out.join("checkpoint");
-    let state_path = ckpt.join("state.json");
-    if !resume && state_path.exists() {
-        return Err(already_checkpointed(&state_path));
-    }
+    let ckpt = Checkpointer::open(out, resume)?;
     let mut report_samples = |d: usize, t: usize| progress(PolicyProgress::Samples(d, t));
-    let train_s = load_or_build(
-        ds,
-        data_dir,
-        &world_dir,
-        Split::Train,
-        &config.samples,
-        &mut report_samples,
-    )?;
-    let val_s = load_or_build(
-        ds,
-        data_dir,
-        &world_dir,
-        Split::Val,
-        &config.samples,
-        &mut report_samples,
-    )?;
+    let mut samples = |split| {
+        load_or_build(
+            ds,
+            data_dir,
+            &world_dir,
+            split,
+            &config.samples,
+            &mut report_samples,
+        )
+    };
+    let train_s = samples(Split::Train)?;
+    let val_s = samples(Split::Val)?;
     if train_s.is_empty() || val_s.is_empty() {
         return Err(LearnError::Config {
             path: data_dir.to_path_buf(),
@@ -564,49 +696,7 @@ pub fn train_policy(
             ),
         });
     }
-    let net_cfg = PolicyNetConfig {
-        features: train_s.features_dim,
-        hidden: config.hidden,
-        layers: config.layers,
-    };
     let ego_model = crate::shipped_ego_model()?;
-    let dt = ego_model.dt;
-    let ego = BurnBicycle::new(&ego_model, device);
-    let params = CostParams::default();
-    let (fwd, left) = pixel_offsets(
-        train_s.size[0],
-        train_s.size[1],
-        train_s.meters_per_pixel,
-        device,
-    );
-    std::fs::create_dir_all(&ckpt).map_err(|e| LearnError::io(&ckpt, e))?;
-
-    let mut net = PolicyNet::new(&net_cfg, device, config.seed)?;
-    let mut optim: ModuleOptimizer = AdamConfig::new().init();
-    let mut step = 0usize;
-    let mut history = Vec::new();
-    let mut best: Option<(usize, f64, Vec<u8>)> = None;
-    let mut pending = [0.0f64; 2];
-    if resume {
-        let state: State = read_json(&state_path)?;
-        let same = PolicyTrainConfig {
-            steps: config.steps,
-            ..state.config.clone()
-        };
-        check_resume(&state_path, &same, config, state.step, config.steps)?;
-        let restored = read_checkpoint(&ckpt, &state.files)?;
-        load_safetensors_into(
-            &mut net,
-            restored.model,
-            &ckpt.join(&state.files.model_file),
-        )?;
-        optim = restored.optim;
-        best = Some((state.files.best_step, state.files.best_val, restored.best));
-        step = state.step;
-        history = state.history;
-        pending = state.pending;
-    }
-
     let val_idx = spread(val_s.len(), config.val_samples);
     let expert_std = {
         let t = val_s.horizon;
@@ -618,97 +708,32 @@ pub fn train_policy(
         };
         [std_of(&first(0)), std_of(&first(1))]
     };
-    let first_step = step;
-    let mut step_secs = 0.0;
-    while step < config.steps {
-        let t_step = Instant::now();
-        let mut rng = rng_for(config.seed, step);
-        let idx: Vec<usize> = (0..config.batch_size)
-            .map(|_| rng.random_range(0..train_s.len()))
-            .collect();
-        let batch = train_s.batch(&idx, device);
-        let u = unroll(&net, &ego, dt, &params, [&fwd, &left], &batch);
-        let loss = loss_of(&u, config);
-        let value = f64::from(loss.clone().into_scalar::<f32>());
-        if !value.is_finite() {
-            return Err(model_error(
-                out,
-                format!("the training loss became {value} at step {step}"),
-            ));
-        }
-        let grads = GradientsParams::from_grads(loss.backward(), &net);
-        net = optim.step(config.learning_rate, net, grads);
-        step_secs += t_step.elapsed().as_secs_f64();
-        step += 1;
-        pending[0] += value;
-        pending[1] += 1.0;
-        progress(PolicyProgress::Step(step, config.steps, value));
-        if step.is_multiple_of(config.val_every) || step == config.steps {
-            let inference = net.valid();
-            let inf_device = crate::inference_device();
-            let ego_inf = BurnBicycle::new(&ego_model, &inf_device);
-            let mut log = validate(
-                &inference,
-                &ego_inf,
-                dt,
-                &params,
-                &val_s,
-                &val_idx,
-                config,
-                &inf_device,
-            );
-            log.step = step;
-            log.train = pending[0] / pending[1].max(1.0);
-            pending = [0.0; 2];
-            let better = best
-                .as_ref()
-                .is_none_or(|(_, b, _)| log.val_loss < *b || b.is_nan());
-            if better {
-                best = Some((
-                    step,
-                    log.val_loss,
-                    model_to_safetensors_tagged(&net, POLICY_FORMAT)?,
-                ));
-            }
-            history.push(log);
-            let (best_step, best_val, best_bytes) = best.as_ref().expect("set above");
-            let mbytes = model_to_safetensors_tagged(&net, POLICY_FORMAT)?;
-            let files = write_checkpoint(
-                &ckpt,
-                step,
-                &mbytes,
-                &optim,
-                (*best_step, *best_val, best_bytes),
-            )?;
-            let state = State {
-                config: config.clone(),
-                step,
-                history: history.clone(),
-                pending,
-                files,
-            };
-            write_json_atomic(&state_path, &state)?;
-            write_policy_dir(out, &net_cfg, config, &world, best_bytes)?;
-            plot_history(out, &history)?;
-        }
-    }
-    let done = (step - first_step) * config.batch_size;
-    let best_step = best.as_ref().map_or(0, |(s, ..)| *s);
-    let report = PolicyTrainReport {
-        config: config.clone(),
-        samples: [train_s.len(), val_s.len()],
-        expert_action_std: expert_std,
-        history,
-        best_step,
-        samples_per_s: if step_secs > 0.0 {
-            done as f64 / step_secs
-        } else {
-            0.0
+    let trainer = PolicyTrainer {
+        out,
+        config,
+        device,
+        world,
+        net_cfg: PolicyNetConfig {
+            features: train_s.features_dim,
+            hidden: config.hidden,
+            layers: config.layers,
         },
-        seconds: t0.elapsed().as_secs_f64(),
+        ego: BurnBicycle::new(&ego_model, device),
+        ego_model,
+        params: CostParams::default(),
+        offsets: pixel_offsets(
+            train_s.size[0],
+            train_s.size[1],
+            train_s.meters_per_pixel,
+            device,
+        ),
+        expert_std,
+        val_idx,
+        train_s,
+        val_s,
+        t0,
     };
-    write_json_atomic(&out.join("training.json"), &report)?;
-    Ok(report)
+    learner::fit(trainer, out, &ckpt, progress)
 }
 
 /// Writes a policy directory (`policy.json` naming `policy.safetensors` = `best`) into `out`.
@@ -751,6 +776,7 @@ fn plot_history(out: &Path, history: &[PolicyLog]) -> Result<()> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::train::model_to_safetensors_tagged;
     use crate::world::data::{FrameSpec, WindowSpec, WorldDataset, WorldEpisode, pack_dense};
     use crate::world::model::{WorldModel, WorldModelConfig};
     use crate::world::train::{Case, WORLD_MODEL_FORMAT, WorldTrainConfig, write_model_dir};

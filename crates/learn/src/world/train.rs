@@ -20,20 +20,17 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::DT;
 use crate::atomic::{read_json, write_atomic, write_json_atomic};
-use crate::checkpoint::{
-    CheckpointFiles, already_checkpointed, check_resume, read_checkpoint, write_checkpoint,
-};
+use crate::checkpoint::{Best, Checkpointer, RunConfig, StepState};
 use crate::data::Split;
 use crate::error::{LearnError, Result};
+use crate::learner::{self, Finished, Schedule, Trainer};
 use crate::train::{fnv1a, load_safetensors_into, model_to_safetensors_tagged};
 use crate::world::data::{
     WindowSpec, WorldDataset, WorldWindow, coverage_channels, fill_window, world_windows,
@@ -362,18 +359,6 @@ pub struct WorldProgress {
     pub loss: f64,
 }
 
-/// `checkpoint/state.json`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct State {
-    config: WorldTrainConfig,
-    step: usize,
-    history: Vec<LossLog>,
-    #[serde(flatten)]
-    files: CheckpointFiles,
-    /// Loss sums since the last log (so a resumed run logs the same numbers).
-    pending: [f64; 3],
-}
-
 /// A seeded generator for draw `k` of step `step`.
 fn rng_for(seed: u64, step: usize, k: u64) -> rand_chacha::ChaCha8Rng {
     let mut z = seed ^ (step as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ k.rotate_left(32);
@@ -614,6 +599,143 @@ fn model_error(path: &Path, message: impl Into<String>) -> LearnError {
     }
 }
 
+impl RunConfig for WorldTrainConfig {
+    const LENGTH: &'static str = "steps";
+    fn length(&self) -> usize {
+        self.steps
+    }
+    fn with_length(&self, n: usize) -> Self {
+        Self {
+            steps: n,
+            ..self.clone()
+        }
+    }
+}
+
+/// `checkpoint/state.json`: the loss sums since the last log are those of the training loss, its
+/// KL part and the steps.
+type State = StepState<WorldTrainConfig, LossLog, [f64; 3]>;
+
+/// The world model's part of a training run ([`Trainer`]).
+struct WorldTrainer<'a> {
+    ds: &'a WorldDataset,
+    out: &'a Path,
+    config: &'a WorldTrainConfig,
+    device: &'a Device,
+    spec: WindowSpec,
+    mcfg: WorldModelConfig,
+    weights: LossWeights,
+    train_w: Vec<WorldWindow>,
+    val_w: Vec<WorldWindow>,
+    /// Share of turning windows in the training split.
+    turning: f64,
+}
+
+impl Trainer for WorldTrainer<'_> {
+    type Model = WorldModel;
+    type State = State;
+    type Config = WorldTrainConfig;
+    type Log = LossLog;
+    type Pending = [f64; 3];
+    type Progress = WorldProgress;
+    type Report = WorldTrainReport;
+    const FORMAT: &'static str = WORLD_MODEL_FORMAT;
+
+    fn config(&self) -> &WorldTrainConfig {
+        self.config
+    }
+
+    fn schedule(&self) -> Schedule {
+        Schedule {
+            steps: self.config.steps,
+            val_every: self.config.val_every,
+            unit: 1,
+            learning_rate: self.config.learning_rate,
+        }
+    }
+
+    fn model(&self, fresh: bool) -> Result<WorldModel> {
+        let mut model = WorldModel::new(&self.mcfg, self.device, self.config.seed)?;
+        if let (true, Some(dir)) = (fresh, &self.config.init) {
+            init_from(&mut model, &self.mcfg, dir, self.device)?;
+        }
+        Ok(model)
+    }
+
+    fn loss(
+        &mut self,
+        model: &WorldModel,
+        step: usize,
+        pending: &mut [f64; 3],
+    ) -> Result<(Tensor<1>, f64)> {
+        let mut rng = rng_for(self.config.seed, step, 0);
+        let picks: Vec<&WorldWindow> = (0..self.config.batch_size)
+            .map(|_| &self.train_w[rng.random_range(0..self.train_w.len())])
+            .collect();
+        let frames = batch_frames(self.ds, &picks, &self.spec, self.device);
+        let (loss, kl) = unrolled_loss(model, &frames, self.spec.context, &self.weights, &mut rng);
+        let value = f64::from(loss.clone().into_scalar::<f32>());
+        pending[0] += value;
+        pending[1] += kl;
+        pending[2] += 1.0;
+        Ok((loss, value))
+    }
+
+    fn progress(&self, done: usize, loss: f64) -> WorldProgress {
+        WorldProgress {
+            step: done,
+            steps: self.config.steps,
+            loss,
+        }
+    }
+
+    fn validate(
+        &mut self,
+        model: &WorldModel,
+        _stamp: usize,
+        step: usize,
+        pending: [f64; 3],
+    ) -> Result<(LossLog, f64)> {
+        let val = validation_loss(
+            model,
+            self.ds,
+            &self.val_w,
+            &self.spec,
+            self.config,
+            self.device,
+        );
+        let log = LossLog {
+            step,
+            train: pending[0] / pending[2],
+            train_kl: pending[1] / pending[2],
+            val,
+        };
+        Ok((log, val))
+    }
+
+    fn on_checkpoint(&self, best: &Best, history: &[LossLog]) -> Result<()> {
+        write_model_dir(self.out, &self.mcfg, self.config, &self.spec, &best.bytes)?;
+        plot_history(self.out, history)
+    }
+
+    fn report(self, finished: Finished<LossLog>) -> Result<WorldTrainReport> {
+        let done = finished.steps_run * self.config.batch_size;
+        Ok(WorldTrainReport {
+            config: self.config.clone(),
+            windows: [self.train_w.len(), self.val_w.len()],
+            train_turning_share: self.turning,
+            history: finished.history,
+            best_step: finished.best.map_or(0, |b| b.stamp),
+            windows_per_s: if finished.step_secs > 0.0 {
+                done as f64 / finished.step_secs
+            } else {
+                0.0
+            },
+            seconds: finished.loop_secs,
+        })
+    }
+}
+
 /// Trains a world model on `ds` (loaded from `data_dir`) into `out` on `device` (an autodiff
 /// device, see [`crate::training_device`]). With `resume`, continues `out/checkpoint`, which must
 /// have been written with the same configuration (a larger `steps` extends the run).
@@ -643,131 +765,20 @@ pub fn train_world(
             ),
         });
     }
-    let turning = train_w.iter().filter(|w| w.turning).count() as f64 / train_w.len() as f64;
-    let mcfg = model_config(config, ds);
-    let ckpt = out.join("checkpoint");
-    std::fs::create_dir_all(&ckpt).map_err(|e| LearnError::io(&ckpt, e))?;
-    let state_path = ckpt.join("state.json");
-
-    let mut model = WorldModel::new(&mcfg, device, config.seed)?;
-    let mut optim: ModuleOptimizer = AdamConfig::new().init();
-    let mut step = 0usize;
-    let mut history = Vec::new();
-    let mut best: Option<(usize, f64, Vec<u8>)> = None;
-    let mut pending = [0.0f64; 3];
-    if resume {
-        let state: State = read_json(&state_path)?;
-        let same = WorldTrainConfig {
-            steps: config.steps,
-            ..state.config.clone()
-        };
-        check_resume(&state_path, &same, config, state.step, config.steps)?;
-        let restored = read_checkpoint(&ckpt, &state.files)?;
-        load_safetensors_into(
-            &mut model,
-            restored.model,
-            &ckpt.join(&state.files.model_file),
-        )?;
-        optim = restored.optim;
-        best = Some((state.files.best_step, state.files.best_val, restored.best));
-        step = state.step;
-        history = state.history;
-        pending = state.pending;
-    } else if state_path.exists() {
-        return Err(already_checkpointed(&state_path));
-    } else if let Some(dir) = &config.init {
-        init_from(&mut model, &mcfg, dir, device)?;
-    }
-
-    let weights = loss_weights(config);
-    let t0 = Instant::now();
-    let first_step = step;
-    let mut step_secs = 0.0;
-    while step < config.steps {
-        let t_step = Instant::now();
-        let mut rng = rng_for(config.seed, step, 0);
-        let picks: Vec<&WorldWindow> = (0..config.batch_size)
-            .map(|_| &train_w[rng.random_range(0..train_w.len())])
-            .collect();
-        let frames = batch_frames(ds, &picks, &spec, device);
-        let (loss, kl) = unrolled_loss(&model, &frames, spec.context, &weights, &mut rng);
-        let value = f64::from(loss.clone().into_scalar::<f32>());
-        if !value.is_finite() {
-            return Err(model_error(
-                out,
-                format!("the training loss became {value} at step {step}"),
-            ));
-        }
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
-        model = optim.step(config.learning_rate, model, grads);
-        step_secs += t_step.elapsed().as_secs_f64();
-        step += 1;
-        pending[0] += value;
-        pending[1] += kl;
-        pending[2] += 1.0;
-        progress(WorldProgress {
-            step,
-            steps: config.steps,
-            loss: value,
-        });
-        if step.is_multiple_of(config.val_every) || step == config.steps {
-            let val = validation_loss(&model, ds, &val_w, &spec, config, device);
-            history.push(LossLog {
-                step,
-                train: pending[0] / pending[2],
-                train_kl: pending[1] / pending[2],
-                val,
-            });
-            pending = [0.0; 3];
-            let better = best.as_ref().is_none_or(|(_, b, _)| val < *b || b.is_nan());
-            if better {
-                best = Some((
-                    step,
-                    val,
-                    model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT)?,
-                ));
-            }
-            let (best_step, best_val, best_bytes) = best.as_ref().expect("set above");
-            let mbytes = model_to_safetensors_tagged(&model, WORLD_MODEL_FORMAT)?;
-            let files = write_checkpoint(
-                &ckpt,
-                step,
-                &mbytes,
-                &optim,
-                (*best_step, *best_val, best_bytes),
-            )?;
-            let state = State {
-                config: config.clone(),
-                step,
-                history: history.clone(),
-                pending,
-                files,
-            };
-            write_json_atomic(&state_path, &state)?;
-            write_model_dir(out, &mcfg, config, &spec, best_bytes)?;
-            plot_history(out, &history)?;
-        }
-    }
-    let seconds = t0.elapsed().as_secs_f64();
-    let done = (step - first_step) * config.batch_size;
-    let (best_step, ..) = best
-        .as_ref()
-        .map_or((0, 0.0, &Vec::new()), |(s, v, b)| (*s, *v, b));
-    let report = WorldTrainReport {
-        config: config.clone(),
-        windows: [train_w.len(), val_w.len()],
-        train_turning_share: turning,
-        history,
-        best_step,
-        windows_per_s: if step_secs > 0.0 {
-            done as f64 / step_secs
-        } else {
-            0.0
-        },
-        seconds,
+    let ckpt = Checkpointer::open(out, resume)?;
+    let trainer = WorldTrainer {
+        ds,
+        out,
+        config,
+        device,
+        turning: train_w.iter().filter(|w| w.turning).count() as f64 / train_w.len() as f64,
+        mcfg: model_config(config, ds),
+        weights: loss_weights(config),
+        spec,
+        train_w,
+        val_w,
     };
-    write_json_atomic(&out.join("training.json"), &report)?;
-    Ok(report)
+    learner::fit(trainer, out, &ckpt, progress)
 }
 
 /// Writes a model directory (`world.json` naming `world.safetensors` = `best`) into `out`.
@@ -811,6 +822,7 @@ fn plot_history(out: &Path, history: &[LossLog]) -> Result<()> {
 mod tests {
     use super::*;
     use crate::world::eval::rollout;
+    use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 
     /// A road band with a 3×3 vehicle moving one pixel right per frame, starting at column `x0`.
     fn scene(x0: usize, frames: usize, s: usize) -> Vec<Vec<f32>> {
@@ -1000,28 +1012,12 @@ mod tests {
         std::fs::remove_dir_all(&dir).ok();
     }
 
-    /// A bad configuration is refused with the file's name; a run resumes only with its own
-    /// configuration, and an interrupted run resumed gives the same model as an uninterrupted one.
-    #[test]
-    fn configs_are_checked_and_resume_is_exact() {
+    /// An `s × s` dataset with every channel of the simple case: a band of road and one moving
+    /// vehicle, two training and one validation episode.
+    fn moving_vehicle_dataset(s: usize) -> WorldDataset {
         use crate::world::data::{FrameSpec, WorldEpisode};
-        let dir = tmpdir("resume");
-        let toml_path = dir.join("bad.toml");
-        std::fs::write(&toml_path, "context = 0\n").unwrap();
-        let err = WorldTrainConfig::from_toml_file(&toml_path)
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("bad.toml") && err.contains("context"), "{err}");
-        std::fs::write(&toml_path, "contxt = 3\n").unwrap();
-        let err = WorldTrainConfig::from_toml_file(&toml_path)
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("bad.toml") && err.contains("contxt"), "{err}");
-
-        // A 16 × 16 dataset with every channel of the simple case: a band of road and one
-        // moving vehicle, two training and one validation episode.
         let names = Case::Simple.channels();
-        let (s, n) = (16usize, 12usize);
+        let n = 12usize;
         let episode = |x0: usize| {
             let mut packed = Vec::new();
             for t in 0..n {
@@ -1055,7 +1051,7 @@ mod tests {
             channels: names.clone(),
             rate_hz: 20.0,
         };
-        let ds = WorldDataset::in_memory(
+        WorldDataset::in_memory(
             frame,
             vec![
                 (episode(0), Split::Train),
@@ -1063,7 +1059,28 @@ mod tests {
                 (episode(6), Split::Val),
             ],
         )
-        .unwrap();
+        .unwrap()
+    }
+
+    /// A bad configuration is refused with the file's name; a run resumes only with its own
+    /// configuration, and an interrupted run resumed gives the same model as an uninterrupted one.
+    #[test]
+    fn configs_are_checked_and_resume_is_exact() {
+        let dir = tmpdir("resume");
+        let toml_path = dir.join("bad.toml");
+        std::fs::write(&toml_path, "context = 0\n").unwrap();
+        let err = WorldTrainConfig::from_toml_file(&toml_path)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("bad.toml") && err.contains("context"), "{err}");
+        std::fs::write(&toml_path, "contxt = 3\n").unwrap();
+        let err = WorldTrainConfig::from_toml_file(&toml_path)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("bad.toml") && err.contains("contxt"), "{err}");
+
+        let s = 16;
+        let ds = moving_vehicle_dataset(s);
         let config = WorldTrainConfig {
             context: 2,
             horizon: 2,
