@@ -1,0 +1,16 @@
+//! Geometry defined once for the whole workspace: angle wrapping ([`wrap_angle`]), 2-D poses and
+//! the ego ↔ world transform ([`Pose2`]), the BEV pixel ↔ ego-frame transform of SPEC §1
+//! ([`pixel_center`], [`ego_to_pixel`]) and the table of BEV semantic channels ([`Channel`]).
+//!
+//! Every crate that needs one of these uses it from here, so the conventions (and the last bits
+//! of the floating-point results) cannot drift apart between copies.
+
+mod angle;
+pub mod channel;
+mod pixel;
+mod pose;
+
+pub use angle::wrap_angle;
+pub use channel::{CHANNEL_TABLE_VERSION, Channel};
+pub use pixel::{ego_to_pixel, pixel_center};
+pub use pose::Pose2;
