@@ -9,87 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{BevError, Result};
 
-/// One semantic class of the BEV (SPEC §1). The discriminant is the channel index of the full
-/// 12-channel frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Channel {
-    /// 0: drivable surface (driving lanes and junction areas).
-    Road = 0,
-    /// 1: lanes of the planned route the ego may drive in (same direction, incl. lane-change targets).
-    RouteLanes = 1,
-    /// 2: driving lanes the ego must not be in (opposite direction, off-route).
-    OtherLanes = 2,
-    /// 3: lane area from a red or yellow light's stop line into the junction.
-    RedYellowLanes = 3,
-    /// 4: the same for green lights.
-    GreenLanes = 4,
-    /// 5: painted lines (solid, and broken as dashes).
-    LaneMarkings = 5,
-    /// 6: other vehicles' oriented boxes.
-    Vehicles = 6,
-    /// 7: the ego's own box.
-    Agent = 7,
-    /// 8: a light's stop-line shape while green.
-    GreenLights = 8,
-    /// 9: the same while red or yellow.
-    RedYellowLights = 9,
-    /// 10: pedestrians (discs).
-    Pedestrians = 10,
-    /// 11: everything that is not road: exactly the complement of [`Channel::Road`].
-    Offroad = 11,
-}
-
-impl Channel {
-    /// All twelve classes in SPEC order (the default frame layout).
-    pub const ALL: [Channel; 12] = [
-        Channel::Road,
-        Channel::RouteLanes,
-        Channel::OtherLanes,
-        Channel::RedYellowLanes,
-        Channel::GreenLanes,
-        Channel::LaneMarkings,
-        Channel::Vehicles,
-        Channel::Agent,
-        Channel::GreenLights,
-        Channel::RedYellowLights,
-        Channel::Pedestrians,
-        Channel::Offroad,
-    ];
-
-    /// The index of this class in the full 12-channel frame.
-    pub fn index(self) -> usize {
-        self as usize
-    }
-
-    /// The class with full-frame index `index`, if any.
-    pub fn from_index(index: usize) -> Option<Channel> {
-        Channel::ALL.get(index).copied()
-    }
-
-    /// The snake_case name used in JSON and on the command line (`road`, `route_lanes`, ...).
-    pub fn name(self) -> &'static str {
-        match self {
-            Channel::Road => "road",
-            Channel::RouteLanes => "route_lanes",
-            Channel::OtherLanes => "other_lanes",
-            Channel::RedYellowLanes => "red_yellow_lanes",
-            Channel::GreenLanes => "green_lanes",
-            Channel::LaneMarkings => "lane_markings",
-            Channel::Vehicles => "vehicles",
-            Channel::Agent => "agent",
-            Channel::GreenLights => "green_lights",
-            Channel::RedYellowLights => "red_yellow_lights",
-            Channel::Pedestrians => "pedestrians",
-            Channel::Offroad => "offroad",
-        }
-    }
-
-    /// The class named `name` (as [`Channel::name`] spells it), if any.
-    pub fn from_name(name: &str) -> Option<Channel> {
-        Channel::ALL.into_iter().find(|c| c.name() == name)
-    }
-}
+/// One semantic class of the BEV: the workspace's one channel table, defined in `tarmac-geom`.
+pub use tarmac_geom::Channel;
 
 /// The SPEC §1 frame height and width (pixels).
 pub const DEFAULT_SIZE: usize = 192;
@@ -203,7 +124,7 @@ impl BevConfig {
         if self.channels.is_empty() {
             return Err(BevError::Config("no channels selected".into()));
         }
-        let mut seen = [false; 12];
+        let mut seen = [false; Channel::COUNT];
         for c in &self.channels {
             if std::mem::replace(&mut seen[c.index()], true) {
                 return Err(BevError::Config(format!(
@@ -225,9 +146,9 @@ impl BevConfig {
         self.channels.iter().position(|&c| c == channel)
     }
 
-    /// For each of the 12 classes (by [`Channel::index`]), its frame channel if configured.
-    pub fn slots(&self) -> [Option<usize>; 12] {
-        let mut s = [None; 12];
+    /// For each class (by [`Channel::index`]), its frame channel if configured.
+    pub fn slots(&self) -> [Option<usize>; Channel::COUNT] {
+        let mut s = [None; Channel::COUNT];
         for (k, c) in self.channels.iter().enumerate() {
             s[c.index()] = Some(k);
         }

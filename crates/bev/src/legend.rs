@@ -37,7 +37,7 @@ pub fn color(channel: Channel) -> [u8; 3] {
 }
 
 /// The order in which classes are painted, bottom to top (see the module docs).
-pub const PAINT_ORDER: [Channel; 12] = [
+pub const PAINT_ORDER: [Channel; Channel::COUNT] = [
     Channel::Offroad,
     Channel::Road,
     Channel::RouteLanes,

@@ -3,49 +3,9 @@
 //! This crate does not depend on the BEV renderer; any `&[u8]` laid out channel-major (`[c][i][j]`)
 //! with a resolution in metres per pixel is a frame. Any non-zero byte counts as 1.
 
-/// Channel indices of the 12-channel BEV (SPEC §1, the thesis code's order).
+/// Channel indices of the BEV (SPEC §1): the workspace's one channel table, from `tarmac-geom`.
 pub mod channel {
-    /// Drivable surface.
-    pub const ROAD: usize = 0;
-    /// Lanes of the planned route.
-    pub const ROUTE_LANES: usize = 1;
-    /// Driving lanes the ego must not be in.
-    pub const OTHER_LANES: usize = 2;
-    /// Lane area controlled by a red or yellow light.
-    pub const RED_YELLOW_LANES: usize = 3;
-    /// Lane area controlled by a green light.
-    pub const GREEN_LANES: usize = 4;
-    /// Painted lane markings.
-    pub const LANE_MARKINGS: usize = 5;
-    /// Other vehicles' boxes.
-    pub const VEHICLES: usize = 6;
-    /// The ego's own box.
-    pub const AGENT: usize = 7;
-    /// Green light trigger shapes.
-    pub const GREEN_LIGHTS: usize = 8;
-    /// Red/yellow light trigger shapes.
-    pub const RED_YELLOW_LIGHTS: usize = 9;
-    /// Pedestrians.
-    pub const PEDESTRIANS: usize = 10;
-    /// Everything that is not road.
-    pub const OFFROAD: usize = 11;
-    /// Number of channels.
-    pub const COUNT: usize = 12;
-    /// Channel names in index order, as used in JSON outputs.
-    pub const NAMES: [&str; COUNT] = [
-        "road",
-        "route_lanes",
-        "other_lanes",
-        "red_yellow_lanes",
-        "green_lanes",
-        "lane_markings",
-        "vehicles",
-        "agent",
-        "green_lights",
-        "red_yellow_lights",
-        "pedestrians",
-        "offroad",
-    ];
+    pub use tarmac_geom::channel::*;
 }
 
 /// Errors describing a malformed BEV frame.
