@@ -157,21 +157,13 @@ impl BevConfig {
 
     /// Ego-frame coordinates `(fwd, left)` in metres of the centre of pixel `(i, j)` (SPEC §1).
     pub fn pixel_center(&self, i: usize, j: usize) -> (f64, f64) {
-        let res = self.meters_per_pixel;
-        (
-            (self.height as f64 - 0.5 - i as f64) * res,
-            (self.width as f64 / 2.0 - 0.5 - j as f64) * res,
-        )
+        tarmac_geom::pixel_center(self.height, self.width, self.meters_per_pixel, i, j)
     }
 
     /// Continuous pixel coordinates `(u, v)` of the ego-frame point `(fwd, left)`: `u` grows to the
     /// right (columns), `v` downwards (rows), and the centre of pixel `(i, j)` is `(j + 0.5, i + 0.5)`.
     pub fn ego_to_pixel(&self, fwd: f64, left: f64) -> (f64, f64) {
-        let res = self.meters_per_pixel;
-        (
-            self.width as f64 / 2.0 - left / res,
-            self.height as f64 - fwd / res,
-        )
+        tarmac_geom::ego_to_pixel(self.height, self.width, self.meters_per_pixel, fwd, left)
     }
 
     /// Metres covered ahead of the ego reference point (`H·res`).

@@ -125,14 +125,7 @@ impl<'a> BevView<'a> {
     }
 }
 
-/// Centre of pixel `(i, j)` of an `H × W` raster at `res` m/px: `fwd = (H − 0.5 − i)·res`,
-/// `left = (W/2 − 0.5 − j)·res` (SPEC §1).
-pub fn pixel_center(height: usize, width: usize, res: f64, i: usize, j: usize) -> (f64, f64) {
-    (
-        (height as f64 - 0.5 - i as f64) * res,
-        (width as f64 / 2.0 - 0.5 - j as f64) * res,
-    )
-}
+pub use tarmac_geom::pixel_center;
 
 /// An owned BEV frame (for frames loaded from files or built by tests and tools).
 #[derive(Debug, Clone, PartialEq)]
