@@ -10,7 +10,7 @@ use anyhow::Result;
 use serde_json::{Value, json};
 use std::sync::Arc;
 
-use tarmac_agents::view::SimView;
+use tarmac_drive::SimView;
 use tarmac_bev::BevConfig;
 use tarmac_sim::Control;
 use tarmac_sim::scenario::{Scenario, TrafficLevel};
