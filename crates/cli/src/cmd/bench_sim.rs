@@ -10,8 +10,8 @@ use anyhow::Result;
 use serde_json::{Value, json};
 use std::sync::Arc;
 
-use tarmac_drive::SimView;
 use tarmac_bev::BevConfig;
+use tarmac_drive::SimView;
 use tarmac_sim::Control;
 use tarmac_sim::scenario::{Scenario, TrafficLevel};
 use tarmac_sim::world::World;

@@ -21,7 +21,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use tarmac_agents::picture::{DriveRecording, RecordingPlan};
 use tarmac_agents::{AgentConfig, MPC, PlannerAgent};
 use tarmac_drive::{Driver, Perceiving};
-use tarmac_sim::agent::Agent;
 use tarmac_sim::episode::{EpisodeOptions, EpisodeSummary, run_episode};
 use tarmac_sim::expert::Expert;
 use tarmac_sim::scenario::{Scenario, TrafficLevel};
