@@ -101,7 +101,7 @@ impl Registry {
         let mut r = Registry::new();
         r.register_privileged(
             "expert",
-            "the simulator's rule-based expert (privileged: reads the world's actors, lights and reservations)",
+            "the simulator's rule-based expert: reads the world's actors, lights and junction reservations",
             |_| Ok(Box::new(Expert::new())),
         );
         r
