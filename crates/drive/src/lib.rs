@@ -30,5 +30,5 @@ pub use percept::{
 pub use registry::{DriverContext, Entry, Registry};
 pub use rules::{DriveRules, TargetMode, target_in_ego_frame};
 pub use script::ScriptedActors;
-pub use situation::{RouteSituationalWeights, route_situation};
+pub use situation::{RouteSituationalWeights, bearing_situation, route_situation};
 pub use view::SimView;

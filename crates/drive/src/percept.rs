@@ -20,7 +20,7 @@ use tarmac_sim::world::{EgoState, World};
 use crate::error::DriveError;
 use crate::rules::{DriveRules, target_in_ego_frame};
 use crate::script::ScriptedActors;
-use crate::situation::route_situation;
+use crate::situation::{bearing_situation, route_situation};
 use crate::view::SimView;
 
 /// How far ahead along the route the next light is looked for, m.
@@ -235,6 +235,8 @@ impl Perceiver {
         let main = &self.views[0];
         let frame = main.dense()?;
         let state = [0.0, 0.0, 0.0, obs.ego.v.max(0.0)];
+        // The stop-line rule reads channels by the cost's layout; without it only the bearing
+        // counts.
         let situation = if main.config().channels == Channel::ALL {
             route_situation(
                 &rules.situation,
@@ -245,16 +247,7 @@ impl Perceiver {
                 },
             )
         } else {
-            // The rule reads channels by the cost's layout; without it only the bearing counts.
-            let empty = tarmac_cost::Bev::zeros(1, 1, 1, frame.meters_per_pixel())?;
-            route_situation(
-                &rules.situation,
-                &WeightContext {
-                    state: &state,
-                    frame: &empty.view(),
-                    target: &target,
-                },
-            )
+            bearing_situation(&rules.situation, &state, &target)
         };
         Ok(Some(RoutePercept {
             target_world,

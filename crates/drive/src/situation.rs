@@ -12,8 +12,8 @@
 //! `turn_bearing`) is the cost crate's [`tarmac_cost::SituationRule`], with its parameters.
 
 use tarmac_cost::{
-    CostWeights, Situation, SituationRule, SituationalWeights, WeightContext, WeightFunction,
-    channel, wrap_angle,
+    CostWeights, Situation, SituationRule, SituationalWeights, State, Target, WeightContext,
+    WeightFunction, channel, wrap_angle,
 };
 
 /// Situational weights keyed on the route's own stop line (module docs).
@@ -64,8 +64,13 @@ pub fn route_situation(rule: &SituationRule, ctx: &WeightContext<'_>) -> Situati
             return Situation::StopAtRed;
         }
     }
-    let t = ctx.target;
-    let bearing = wrap_angle((t.y - ctx.state[1]).atan2(t.x - ctx.state[0]) - ctx.state[2]);
+    bearing_situation(rule, ctx.state, ctx.target)
+}
+
+/// The situation from the target's bearing alone (turn beyond `rule.turn_bearing`, else drive):
+/// [`route_situation`] without a frame to read a stop line from.
+pub fn bearing_situation(rule: &SituationRule, state: &State, target: &Target) -> Situation {
+    let bearing = wrap_angle((target.y - state[1]).atan2(target.x - state[0]) - state[2]);
     if bearing.abs() > rule.turn_bearing {
         Situation::Turn
     } else {

@@ -63,12 +63,11 @@ impl FrameHistory {
             return Ok(false);
         };
         let dense = frame.dense()?;
-        let frame: Vec<f32> = dense.data().iter().map(|&b| f32::from(b != 0)).collect();
-        if self.frames.len() == self.context {
-            self.frames.pop_front();
-        }
         let ego = percept.ego;
-        self.frames.push_back(([ego.x, ego.y, ego.yaw], frame));
+        self.push(
+            [ego.x, ego.y, ego.yaw],
+            dense.data().iter().map(|&b| f32::from(b != 0)).collect(),
+        );
         Ok(true)
     }
 
@@ -82,10 +81,15 @@ impl FrameHistory {
         for &c in channels {
             data.extend(frame.channel(c).iter().map(|&b| f32::from(b != 0)));
         }
+        self.push(pose, data);
+    }
+
+    /// Appends `frame` seen from `pose`, dropping the oldest beyond `N`.
+    fn push(&mut self, pose: [f64; 3], frame: Vec<f32>) {
         if self.frames.len() == self.context {
             self.frames.pop_front();
         }
-        self.frames.push_back((pose, data));
+        self.frames.push_back((pose, frame));
     }
 
     /// Forgets every frame (a new drive or map).
