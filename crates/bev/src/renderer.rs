@@ -18,6 +18,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use tarmac_geom::wrap_angle;
 use tarmac_map::{LaneId, LaneType, RoadNetwork, Side};
 
 use crate::config::{BevConfig, Channel};
@@ -436,14 +437,4 @@ fn nearest_heading(net: &RoadNetwork, lane: LaneId, p: Pt) -> Option<f64> {
             da.total_cmp(&db)
         })
         .map(|c| c.yaw)
-}
-
-/// `a` wrapped into `(-π, π]`.
-fn wrap_angle(a: f64) -> f64 {
-    let t = a.rem_euclid(std::f64::consts::TAU);
-    if t > std::f64::consts::PI {
-        t - std::f64::consts::TAU
-    } else {
-        t
-    }
 }

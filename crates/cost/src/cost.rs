@@ -144,16 +144,7 @@ pub enum CostError {
     Kernel(#[from] KernelError),
 }
 
-/// Wraps an angle to `(−π, π]`.
-pub fn wrap_angle(a: f64) -> f64 {
-    let tau = std::f64::consts::TAU;
-    let w = a - tau * (a / tau).round();
-    if w <= -std::f64::consts::PI {
-        w + tau
-    } else {
-        w
-    }
-}
+pub use tarmac_geom::wrap_angle;
 
 fn sign(a: f64) -> f64 {
     if a > 0.0 {

@@ -47,8 +47,7 @@ impl Path {
         } else {
             0.0
         };
-        let dyaw = (b[2] - a[2] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-            - std::f64::consts::PI;
+        let dyaw = tarmac_route::wrap_angle(b[2] - a[2]);
         [
             a[0] + u * (b[0] - a[0]),
             a[1] + u * (b[1] - a[1]),

@@ -5,6 +5,8 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::sync::OnceLock;
 
+use tarmac_geom::wrap_angle;
+
 use crate::error::MapError;
 use crate::features::{self, CrosswalkArea, MarkLine, SignalInfo, SignalKind};
 use crate::geometry::{Pose2, RefPoint, lane_inner_outer, ref_point, section_borders};
@@ -680,9 +682,9 @@ pub(crate) fn mark_spans(
         .collect()
 }
 
-fn wrap_angle(a: f64) -> f64 {
-    let two_pi = std::f64::consts::TAU;
-    let r = (a + std::f64::consts::PI).rem_euclid(two_pi) - std::f64::consts::PI;
+/// [`wrap_angle`], except that a non-finite heading becomes 0 (sampled yaws must stay finite).
+fn wrap_yaw(a: f64) -> f64 {
+    let r = wrap_angle(a);
     if r.is_finite() { r } else { 0.0 }
 }
 
@@ -799,11 +801,11 @@ fn sample_section(road: &Road, ri: usize, k: usize, n: usize) -> Vec<LaneData> {
         if !d.info.forward {
             d.center.reverse();
             for p in &mut d.center {
-                p.yaw = wrap_angle(p.yaw + std::f64::consts::PI);
+                p.yaw = wrap_yaw(p.yaw + std::f64::consts::PI);
             }
         } else {
             for p in &mut d.center {
-                p.yaw = wrap_angle(p.yaw);
+                p.yaw = wrap_yaw(p.yaw);
             }
         }
         let mut dist = 0.0;

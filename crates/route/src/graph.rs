@@ -316,15 +316,7 @@ pub(crate) fn interpolate(c: &[CenterPoint], d: f64) -> CenterPoint {
     }
 }
 
-/// Wraps an angle to `(-π, π]`.
-pub fn wrap_angle(a: f64) -> f64 {
-    let two_pi = std::f64::consts::TAU;
-    let mut r = a.rem_euclid(two_pi);
-    if r > std::f64::consts::PI {
-        r -= two_pi;
-    }
-    r
-}
+pub use tarmac_geom::wrap_angle;
 
 /// Interpolates from angle `a` to `b` along the shorter arc.
 pub(crate) fn lerp_angle(a: f64, b: f64, u: f64) -> f64 {

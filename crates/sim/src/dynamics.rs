@@ -31,6 +31,7 @@
 //! lateral dynamics stable down to the blend speed.
 
 use serde::{Deserialize, Serialize};
+use tarmac_geom::wrap_angle;
 
 use crate::control::{Control, ControlWarning};
 
@@ -215,16 +216,6 @@ fn smoothstep(t: f64) -> f64 {
 fn actuate(value: f64, command: f64, tau: f64, rate: f64, h: f64) -> f64 {
     let wanted = (command - value) / tau.max(h);
     value + wanted.clamp(-rate, rate) * h
-}
-
-fn wrap_angle(a: f64) -> f64 {
-    let mut a = a % std::f64::consts::TAU;
-    if a > std::f64::consts::PI {
-        a -= std::f64::consts::TAU;
-    } else if a <= -std::f64::consts::PI {
-        a += std::f64::consts::TAU;
-    }
-    a
 }
 
 impl Vehicle {

@@ -20,6 +20,7 @@
 
 use std::sync::Arc;
 
+use tarmac_geom::wrap_angle;
 use tarmac_route::{Route, RoutePoint};
 
 use crate::agent::{Agent, Observation};
@@ -67,7 +68,7 @@ impl Expert {
             let (a, b) = (i.saturating_sub(2), (i + 2).min(pts.len() - 1));
             let ds = pts[b].dist - pts[a].dist;
             if ds > 0.5 {
-                let dyaw = wrap(pts[b].yaw - pts[a].yaw).abs();
+                let dyaw = wrap_angle(pts[b].yaw - pts[a].yaw).abs();
                 let kappa = dyaw / ds;
                 if kappa > 1e-6 {
                     *c = c.min((LATERAL_ACCEL / kappa).sqrt());
@@ -78,10 +79,6 @@ impl Expert {
         self.route = Some(Arc::clone(route));
         self.progress = 0;
     }
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
 fn idm(v: f64, v0: f64, gap: f64, v_lead: f64) -> f64 {

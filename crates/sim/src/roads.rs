@@ -20,6 +20,7 @@
 
 use std::sync::Arc;
 
+use tarmac_geom::wrap_angle;
 use tarmac_map::{LaneId, LaneType, RoadNetwork, SignalKind};
 
 /// Centrelines of two junction lanes closer than this (m) conflict: a vehicle width (2.1 m) plus
@@ -216,8 +217,7 @@ fn speed_cap(points: &[PathPoint]) -> f64 {
         let ds = w[4].dist - w[0].dist;
         if ds > 0.5 {
             let mut dyaw = w[4].yaw - w[0].yaw;
-            dyaw = (dyaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                - std::f64::consts::PI;
+            dyaw = wrap_angle(dyaw);
             kappa = kappa.max(dyaw.abs() / ds);
         }
     }
@@ -729,7 +729,7 @@ pub fn pose_on(points: &[PathPoint], s: f64, cursor: &mut u32) -> (f64, f64, f64
         0.0
     };
     let mut dyaw = b.yaw - a.yaw;
-    dyaw = (dyaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    dyaw = wrap_angle(dyaw);
     (
         a.x + u * (b.x - a.x),
         a.y + u * (b.y - a.y),

@@ -33,6 +33,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tarmac_bev::BevConfig;
 use tarmac_drive::{DriveRules, SimView};
+use tarmac_geom::wrap_angle;
 use tarmac_route::{Route, RoutePlanner};
 use tarmac_sim::agent::{Agent, Observation};
 use tarmac_sim::expert::{EXPERT_SPEED, Expert};
@@ -147,7 +148,7 @@ pub fn route_turning_per_km(route: &Route, reach_m: f64) -> f64 {
         if pair[1].dist > reach_m {
             break;
         }
-        turn += wrap(pair[1].yaw - pair[0].yaw).abs();
+        turn += wrap_angle(pair[1].yaw - pair[0].yaw).abs();
         last = pair[1].dist;
     }
     if last > 0.0 {
@@ -155,10 +156,6 @@ pub fn route_turning_per_km(route: &Route, reach_m: f64) -> f64 {
     } else {
         0.0
     }
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
 /// Turning flags from the yaws of a drive: `|yaw rate| ≥ TURN_YAW_RATE`, the yaw rate a central
@@ -171,7 +168,9 @@ pub fn turning_flags(yaws: &[f64], dt: f64) -> Vec<bool> {
                 t.saturating_sub(YAW_RATE_HALF_SPAN),
                 (t + YAW_RATE_HALF_SPAN).min(n.saturating_sub(1)),
             );
-            hi > lo && (wrap(yaws[hi] - yaws[lo]) / ((hi - lo) as f64 * dt)).abs() >= TURN_YAW_RATE
+            hi > lo
+                && (wrap_angle(yaws[hi] - yaws[lo]) / ((hi - lo) as f64 * dt)).abs()
+                    >= TURN_YAW_RATE
         })
         .collect()
 }
@@ -576,7 +575,7 @@ mod tests {
         // Straight for 20 frames, then 0.5 rad/s for 20 frames, then straight again.
         let mut yaws = vec![3.0; 20];
         for k in 1..=20 {
-            yaws.push(wrap(3.0 + 0.5 * DT * k as f64));
+            yaws.push(wrap_angle(3.0 + 0.5 * DT * k as f64));
         }
         yaws.extend(std::iter::repeat_n(*yaws.last().unwrap(), 20));
         let f = turning_flags(&yaws, DT);

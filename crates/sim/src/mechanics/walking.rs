@@ -4,6 +4,7 @@
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use tarmac_geom::wrap_angle;
 
 use super::driving::Npc;
 use super::ego::ego_obb;
@@ -61,10 +62,6 @@ pub(crate) struct Traffic<'a> {
 pub(crate) struct Walking {
     /// The pedestrians, by index.
     pub peds: Vec<Ped>,
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
 impl Walking {
@@ -286,7 +283,7 @@ fn place_ped_on_walk(roads: &Roads, p: &mut Ped) {
     p.yaw = if p.dir > 0.0 {
         yaw
     } else {
-        wrap(yaw + std::f64::consts::PI)
+        wrap_angle(yaw + std::f64::consts::PI)
     };
 }
 
