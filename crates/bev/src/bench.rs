@@ -263,11 +263,6 @@ impl FrameBench {
             cpu_seconds,
         })
     }
-
-    /// The last rendered frame.
-    pub fn last_frame(&self) -> &BevFrame {
-        &self.frame
-    }
 }
 
 /// Nanoseconds the calling thread has run on a CPU (first field of

@@ -118,12 +118,6 @@ impl Affine {
         }
     }
 
-    /// Ego frame `(fwd, left)` → BEV pixel space (the [`Affine::ego_bev`] map of an ego at the
-    /// origin heading along +x).
-    pub fn ego_frame(height: usize, width: usize, res: f64) -> Affine {
-        Affine::ego_bev(0.0, 0.0, 0.0, height, width, res)
-    }
-
     /// World → the pixel space of an axis-aligned grid whose corner `(x0, y0)` is pixel-space
     /// `(0, 0)`: column = ⌊(x − x0)/res⌋, row = ⌊(y − y0)/res⌋ (rows grow with +y).
     pub fn world_grid(x0: f64, y0: f64, res: f64) -> Affine {

@@ -26,7 +26,8 @@
 //!   [`DriveRules::max_lateral_accel`]; full lock at town speeds saturates the simulated car's
 //!   front tyres and it ploughs straight on.
 
-use tarmac_cost::{KinematicBicycle, SituationRule, Target, wrap_angle};
+use tarmac_cost::{KinematicBicycle, SituationRule, Target};
+use tarmac_geom::{Pose2, wrap_angle};
 use tarmac_route::Route;
 use tarmac_sim::Control;
 use tarmac_sim::agent::{Observation, RouteTarget};
@@ -193,12 +194,12 @@ impl DriveRules {
 /// A world-frame target `(x, y, yaw)` in the ego frame of `ego` (module docs, "Frames and signs"):
 /// `R(−ψ)·(x − x_ego, y − y_ego)` with heading `wrap(yaw − ψ)`.
 pub fn target_in_ego_frame(ego: &EgoState, world_target: [f64; 3]) -> Target {
-    let (sn, cs) = ego.yaw.sin_cos();
-    let (dx, dy) = (world_target[0] - ego.x, world_target[1] - ego.y);
+    let pose = Pose2::new(ego.x, ego.y, ego.yaw);
+    let [x, y] = pose.to_local([world_target[0], world_target[1]]);
     Target {
-        x: cs * dx + sn * dy,
-        y: -sn * dx + cs * dy,
-        yaw: Some(wrap_angle(world_target[2] - ego.yaw)),
+        x,
+        y,
+        yaw: Some(pose.relative_yaw(world_target[2])),
     }
 }
 

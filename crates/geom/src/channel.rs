@@ -89,11 +89,6 @@ impl Channel {
         self as usize
     }
 
-    /// The class with full-frame index `index`, if any.
-    pub fn from_index(index: usize) -> Option<Channel> {
-        Channel::ALL.get(index).copied()
-    }
-
     /// The class named `name` (as [`Channel::name`] spells it), if any.
     pub fn from_name(name: &str) -> Option<Channel> {
         Channel::ALL.into_iter().find(|c| c.name() == name)
@@ -108,14 +103,12 @@ mod tests {
     fn table_is_consistent() {
         for (k, ch) in Channel::ALL.iter().enumerate() {
             assert_eq!(ch.index(), k);
-            assert_eq!(Channel::from_index(k), Some(*ch));
             assert_eq!(Channel::from_name(ch.name()), Some(*ch));
             assert_eq!(NAMES[k], ch.name());
             let json = serde_json::to_string(ch).unwrap();
             assert_eq!(json, format!("\"{}\"", ch.name()));
             assert_eq!(serde_json::from_str::<Channel>(&json).unwrap(), *ch);
         }
-        assert_eq!(Channel::from_index(COUNT), None);
         assert_eq!(Channel::from_name("no_such_channel"), None);
         assert_eq!((ROAD, OFFROAD), (0, 11));
     }

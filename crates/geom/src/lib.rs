@@ -13,4 +13,4 @@ mod pose;
 pub use angle::wrap_angle;
 pub use channel::{CHANNEL_TABLE_VERSION, Channel};
 pub use pixel::{ego_to_pixel, pixel_center};
-pub use pose::Pose2;
+pub use pose::{Frame2, Pose2};

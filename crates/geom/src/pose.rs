@@ -22,20 +22,54 @@ impl Pose2 {
 
     /// World point `p` in this pose's frame, `R(−ψ)·(p − o)`: `[forward, left]`.
     pub fn to_local(&self, p: [f64; 2]) -> [f64; 2] {
-        let (s, c) = self.yaw.sin_cos();
-        let (dx, dy) = (p[0] - self.x, p[1] - self.y);
-        [c * dx + s * dy, -s * dx + c * dy]
+        self.frame().to_local(p)
     }
 
     /// Local point `q = [forward, left]` of this pose's frame in the world, `o + R(ψ)·q`.
     pub fn to_world(&self, q: [f64; 2]) -> [f64; 2] {
-        let (s, c) = self.yaw.sin_cos();
-        [self.x + c * q[0] - s * q[1], self.y + s * q[0] + c * q[1]]
+        self.frame().to_world(q)
+    }
+
+    /// The same transform with the heading's sine and cosine computed once, for loops that map
+    /// many points through one pose (a raster's pixels).
+    pub fn frame(&self) -> Frame2 {
+        let (sin, cos) = self.yaw.sin_cos();
+        Frame2 {
+            x: self.x,
+            y: self.y,
+            sin,
+            cos,
+        }
     }
 
     /// World heading `yaw` relative to this pose's, wrapped into (−π, π].
     pub fn relative_yaw(&self, yaw: f64) -> f64 {
         wrap_angle(yaw - self.yaw)
+    }
+}
+
+/// A [`Pose2`] with its heading's sine and cosine precomputed: the world ↔ local transform
+/// itself. Built by [`Pose2::frame`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Frame2 {
+    x: f64,
+    y: f64,
+    sin: f64,
+    cos: f64,
+}
+
+impl Frame2 {
+    /// World point `p` in this frame, `R(−ψ)·(p − o)`: `[forward, left]`.
+    pub fn to_local(&self, p: [f64; 2]) -> [f64; 2] {
+        let (s, c) = (self.sin, self.cos);
+        let (dx, dy) = (p[0] - self.x, p[1] - self.y);
+        [c * dx + s * dy, -s * dx + c * dy]
+    }
+
+    /// Local point `q = [forward, left]` of this frame in the world, `o + R(ψ)·q`.
+    pub fn to_world(&self, q: [f64; 2]) -> [f64; 2] {
+        let (s, c) = (self.sin, self.cos);
+        [self.x + c * q[0] - s * q[1], self.y + s * q[0] + c * q[1]]
     }
 }
 

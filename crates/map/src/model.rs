@@ -510,13 +510,6 @@ impl Road {
         let s1 = self.sections.get(k + 1).map_or(self.length, |n| n.s);
         (s0, s1.max(s0))
     }
-
-    /// Index of the lane section that holds `s` (the last one starting at or before it).
-    pub fn section_at(&self, s: f64) -> usize {
-        self.sections
-            .partition_point(|sec| sec.s <= s)
-            .saturating_sub(1)
-    }
 }
 
 /// A `<connection>` of a junction.

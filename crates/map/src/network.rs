@@ -218,12 +218,6 @@ impl RoadNetwork {
         RoadNetwork::build(odr, name)
     }
 
-    /// Loads from XML text; `name` is the file name used in error messages.
-    pub fn from_xodr_str(text: &str, name: &str) -> Result<RoadNetwork, MapError> {
-        let odr = parse::parse_str(text, name)?;
-        RoadNetwork::build(odr, name)
-    }
-
     /// Derives lanes, samples and the lane graph from a parsed (hence validated) file.
     fn build(odr: OpenDrive, name: &str) -> Result<RoadNetwork, MapError> {
         let mut budget = MAX_LANE_SAMPLES;

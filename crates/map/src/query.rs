@@ -387,20 +387,6 @@ impl RoadNetwork {
             inside,
         }
     }
-
-    /// Lanes whose cells intersect the axis-aligned box `[min, max]` (coarse: by cell bounding
-    /// boxes), without duplicates. Useful to cull map layers around a vehicle.
-    pub fn lanes_in_box(&self, min: [f64; 2], max: [f64; 2]) -> Vec<LaneId> {
-        let mut out: Vec<LaneId> = self
-            .index()
-            .cells
-            .locate_in_envelope_intersecting(&AABB::from_corners(min, max))
-            .map(|c| LaneId(c.lane))
-            .collect();
-        out.sort();
-        out.dedup();
-        out
-    }
 }
 
 #[cfg(test)]

@@ -325,17 +325,6 @@ pub fn routes_to_xml(routes: &[RouteSpec]) -> String {
     s
 }
 
-/// Writes routes to a Leaderboard 1.0 route file, atomically (temporary file, then rename).
-pub fn write_routes(path: impl AsRef<Path>, routes: &[RouteSpec]) -> Result<(), RouteError> {
-    let path = path.as_ref();
-    let file = path.display().to_string();
-    let io = |source| RouteError::Io {
-        file: file.clone(),
-        cause: source,
-    };
-    tarmac_fs::write_atomic(path, routes_to_xml(routes).as_bytes()).map_err(io)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

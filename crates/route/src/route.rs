@@ -42,18 +42,6 @@ pub enum Command {
 }
 
 impl Command {
-    /// CARLA's `RoadOption` integer value (LEFT = 1 … CHANGELANERIGHT = 6), what models take as input.
-    pub fn carla_value(self) -> i32 {
-        match self {
-            Command::Left => 1,
-            Command::Right => 2,
-            Command::Straight => 3,
-            Command::LaneFollow => 4,
-            Command::ChangeLaneLeft => 5,
-            Command::ChangeLaneRight => 6,
-        }
-    }
-
     /// CARLA's `RoadOption` name (`LEFT`, `LANEFOLLOW`, ...), used in JSON output.
     pub fn carla_name(self) -> &'static str {
         match self {

@@ -281,12 +281,6 @@ impl Roads {
     pub fn index_of(&self, id: LaneId) -> Option<LaneIx> {
         self.lane_index.get(id.index()).copied().flatten()
     }
-
-    /// Pose `(x, y, yaw)` at distance `s` along lane `lane`, with `cursor` a hint (the segment
-    /// index used last time) that makes sequential lookups O(1).
-    pub fn pose_at(&self, lane: LaneIx, s: f64, cursor: &mut u32) -> (f64, f64, f64) {
-        pose_on(&self.lanes[lane as usize].points, s, cursor)
-    }
 }
 
 /// The driving lanes with at least two centreline points (no links yet), and the map lane id →

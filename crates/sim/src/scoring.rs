@@ -583,11 +583,6 @@ impl RouteMonitor {
         (self.index, self.accum[self.index])
     }
 
-    /// Distance driven outside the route lanes so far, m.
-    pub fn outside_distance(&self) -> f64 {
-        self.outside_m
-    }
-
     /// Feeds one step: time `t` (s), the ego's position and speed, and the distance (m) it drove
     /// in this step while outside the route lanes (0 when inside). Returns how the route ended,
     /// if it did; checks run in the order completion, deviation, blocked, timeout.

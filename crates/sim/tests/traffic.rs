@@ -143,8 +143,7 @@ impl Agent for Blind {
             .find(|p| p.dist > loc.dist + 6.0)
             .unwrap_or(route.points.last().unwrap());
         let heading = (target.y - obs.ego.y).atan2(target.x - obs.ego.x);
-        let err = (heading - obs.ego.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-            - std::f64::consts::PI;
+        let err = tarmac_geom::wrap_angle(heading - obs.ego.yaw);
         Control {
             throttle: if obs.ego.v < 7.0 { 0.6 } else { 0.0 },
             brake: 0.0,

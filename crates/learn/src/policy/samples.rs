@@ -30,8 +30,9 @@ use ndarray_npy::{NpzReader, NpzWriter};
 use serde::{Deserialize, Serialize};
 use tarmac_agents::AgentConfig;
 use tarmac_bev::{BevConfig, Channel};
-use tarmac_cost::{BevView, Situation, Target, WeightContext, wrap_angle};
-use tarmac_drive::RouteSituationalWeights;
+use tarmac_cost::{BevView, Situation, WeightContext};
+use tarmac_drive::{RouteSituationalWeights, target_in_ego_frame};
+use tarmac_sim::world::EgoState;
 
 use crate::atomic::write_atomic;
 use crate::data::Split;
@@ -576,12 +577,8 @@ fn build(
             let [x, y, yaw, v] = [0, 1, 2, 3].map(|j| ep.ego[[t, j]]);
             let tw = ep.target.as_ref().expect("checked by check_inputs");
             let [tx, ty, tyaw, v_des] = [0, 1, 2, 3].map(|j| tw[[t, j]]);
-            let (sn, cs) = yaw.sin_cos();
-            let target = Target {
-                x: cs * (tx - x) + sn * (ty - y),
-                y: -sn * (tx - x) + cs * (ty - y),
-                yaw: Some(wrap_angle(tyaw - yaw)),
-            };
+            let ego = EgoState { x, y, yaw, v };
+            let target = target_in_ego_frame(&ego, [tx, ty, tyaw]);
             let state = [0.0, 0.0, 0.0, v.max(0.0)];
             let view = BevView::new(&dense, Channel::ALL.len(), s, s, res).map_err(|e| {
                 LearnError::Config {

@@ -37,6 +37,7 @@ use std::path::{Path, PathBuf};
 use ndarray::{Array, Array1, Array2, Array3, Dimension, Ix1, Ix2, Ix3, OwnedRepr};
 use ndarray_npy::{NpzReader, NpzWriter, ReadableElement};
 use serde::{Deserialize, Serialize};
+use tarmac_geom::{Pose2, ego_to_pixel, pixel_center};
 
 use crate::atomic::{read_json, write_atomic, write_json_atomic};
 use crate::data::{MANIFEST_FILE, Split};
@@ -805,21 +806,16 @@ pub fn reproject(
         "reproject: src and out must both be C*H*W long"
     );
     let c = src.len() / hw;
-    let (sd, cd) = dst_pose[2].sin_cos();
-    let (ss, cs) = src_pose[2].sin_cos();
+    let dst = Pose2::new(dst_pose[0], dst_pose[1], dst_pose[2]).frame();
+    let src_frame = Pose2::new(src_pose[0], src_pose[1], src_pose[2]).frame();
     for i in 0..h {
         for j in 0..w {
-            // Destination pixel centre in the destination ego frame, then in the world.
-            let fwd = (h as f64 - 0.5 - i as f64) * res;
-            let left = (w as f64 / 2.0 - 0.5 - j as f64) * res;
-            let x = dst_pose[0] + fwd * cd - left * sd;
-            let y = dst_pose[1] + fwd * sd + left * cd;
-            // The same world point in the source ego frame, then in source pixels.
-            let (dx, dy) = (x - src_pose[0], y - src_pose[1]);
-            let fwd_s = dx * cs + dy * ss;
-            let left_s = -dx * ss + dy * cs;
-            let u = w as f64 / 2.0 - left_s / res;
-            let v = h as f64 - fwd_s / res;
+            // Destination pixel centre in the destination ego frame, then in the world; the same
+            // world point in the source ego frame, then in source pixels.
+            let (fwd, left) = pixel_center(h, w, res, i, j);
+            let world = dst.to_world([fwd, left]);
+            let [fwd_s, left_s] = src_frame.to_local(world);
+            let (u, v) = ego_to_pixel(h, w, res, fwd_s, left_s);
             let inside = u >= 0.0 && v >= 0.0 && u < w as f64 && v < h as f64;
             let p = i * w + j;
             if inside {

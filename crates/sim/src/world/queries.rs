@@ -135,24 +135,12 @@ impl World {
         })
     }
 
-    /// The state of light `i` (index into `roads().lights`).
-    pub fn light_state(&self, i: usize) -> LightState {
-        self.signals.states()[i]
-    }
-
     /// Every light with its current state.
     pub fn lights(&self) -> impl Iterator<Item = (&crate::roads::Light, LightState)> + '_ {
         self.roads
             .lights
             .iter()
             .zip(self.signals.states().iter().copied())
-    }
-
-    /// The state of every map traffic-light signal, by the map's signal id (what the BEV scene
-    /// format keys lights by). Empty for maps without signals (Town03, Town05).
-    pub fn signal_states(&self) -> impl Iterator<Item = (&str, LightState)> + '_ {
-        self.lights()
-            .flat_map(|(l, st)| l.signal_ids.iter().map(move |id| (id.as_str(), st)))
     }
 
     /// The light governing entry into junction lane `lane`, if any.
