@@ -94,6 +94,23 @@ pub enum LearnError {
         /// What is inconsistent.
         message: String,
     },
+    /// A dataset or model file whose channel lists were written under another version of the BEV
+    /// channel table ([`tarmac_geom::CHANNEL_TABLE_VERSION`]): its channel names or order may mean
+    /// something else now.
+    #[error(
+        "{path}: written with BEV channel table version {found}, this build has version {expected} \
+         (channels were added, removed, renamed or reordered since); {remedy}"
+    )]
+    ChannelTable {
+        /// The manifest or model JSON file.
+        path: PathBuf,
+        /// The version the file records.
+        found: u32,
+        /// This build's version.
+        expected: u32,
+        /// What to do about it (re-collect the dataset, retrain the model).
+        remedy: &'static str,
+    },
     /// A model or checkpoint file that burn's store cannot read, or whose contents do not match.
     #[error("{path}: cannot load model: {message}")]
     Model {

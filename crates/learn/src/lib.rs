@@ -22,6 +22,7 @@
 
 pub mod agents;
 pub mod atomic;
+mod channels;
 pub mod checkpoint;
 pub mod collect;
 pub mod data;

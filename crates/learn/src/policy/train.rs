@@ -186,6 +186,10 @@ pub fn resolve_world_model(name: &str) -> PathBuf {
 pub struct PolicyFile {
     /// Format tag ([`POLICY_FORMAT`]).
     pub format: String,
+    /// The BEV channel-table version of the frames it reads ([`tarmac_geom::CHANNEL_TABLE_VERSION`];
+    /// 1 when the file predates the field).
+    #[serde(default = "crate::channels::unrecorded_channel_table")]
+    pub channel_table: u32,
     /// The architecture.
     pub net: PolicyNetConfig,
     /// The world model whose features it reads (as configured) and that model's weights'
@@ -220,6 +224,11 @@ impl PolicyFile {
                 format!("format `{}`, expected `{POLICY_FORMAT}`", file.format),
             ));
         }
+        crate::channels::check_channel_table(
+            &path,
+            file.channel_table,
+            "retrain the policy with this build",
+        )?;
         let weights = dir.join(&file.weights);
         let bytes = tarmac_fs::read_limited(&weights, tarmac_fs::MAX_INPUT_BYTES)
             .map_err(|e| LearnError::io(&weights, e))?;
@@ -748,6 +757,7 @@ pub(crate) fn write_policy_dir(
     write_atomic(&out.join(&weights), best)?;
     let file = PolicyFile {
         format: POLICY_FORMAT.into(),
+        channel_table: crate::channels::current_channel_table(),
         net: net.clone(),
         world_model: config.world_model.clone(),
         world_model_fnv1a: world.weights_fnv1a.clone(),

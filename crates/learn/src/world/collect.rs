@@ -490,6 +490,7 @@ pub fn collect_world(
     let turning_steps: usize = records.iter().map(|r| r.turning_steps).sum();
     let manifest = WorldManifest {
         format: WORLD_FORMAT.into(),
+        channel_table: crate::channels::current_channel_table(),
         seed: config.seed,
         towns: towns.iter().map(|t| t.name.clone()).collect(),
         traffic: serde_json::to_value(config.traffic)

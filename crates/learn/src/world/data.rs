@@ -127,6 +127,10 @@ pub struct WorldEpisodeEntry {
 pub struct WorldManifest {
     /// Always [`WORLD_FORMAT`].
     pub format: String,
+    /// The BEV channel-table version its channel names follow ([`tarmac_geom::CHANNEL_TABLE_VERSION`];
+    /// 1 when the file predates the field).
+    #[serde(default = "crate::channels::unrecorded_channel_table")]
+    pub channel_table: u32,
     /// Collection seed; with the settings it reproduces the whole set.
     pub seed: u64,
     /// Towns driven, in the round-robin order of the drives.
@@ -172,6 +176,11 @@ impl WorldManifest {
                 m.format
             )));
         }
+        crate::channels::check_channel_table(
+            &path,
+            m.channel_table,
+            "re-collect the dataset with this build",
+        )?;
         let f = &m.frame;
         if f.height == 0 || f.width == 0 || f.channels.is_empty() {
             return Err(bad(format!(
@@ -632,6 +641,7 @@ impl WorldDataset {
         Ok(Self {
             manifest: WorldManifest {
                 format: WORLD_FORMAT.into(),
+                channel_table: crate::channels::current_channel_table(),
                 seed: 0,
                 towns: Vec::new(),
                 traffic: String::new(),
@@ -994,6 +1004,30 @@ mod tests {
         assert!(
             err.contains("manifest.json") && err.contains("line"),
             "{err}"
+        );
+
+        // Another channel table is refused by name; a manifest from before the field reads as 1.
+        let current = format!("\"channel_table\": {}", tarmac_geom::CHANNEL_TABLE_VERSION);
+        assert!(text.contains(&current), "{text}");
+        let other = tarmac_geom::CHANNEL_TABLE_VERSION + 1;
+        std::fs::write(
+            &mpath,
+            text.replace(&current, &format!("\"channel_table\": {other}")),
+        )
+        .unwrap();
+        let err = WorldDataset::load(&dir).unwrap_err().to_string();
+        assert!(
+            err.contains("manifest.json")
+                && err.contains(&format!("channel table version {other}"))
+                && err.contains("re-collect"),
+            "{err}"
+        );
+        std::fs::write(&mpath, text.replace(&format!("{current},"), "")).unwrap();
+        assert_eq!(
+            WorldDataset::load(&dir)
+                .map(|d| d.manifest.channel_table)
+                .ok(),
+            (tarmac_geom::CHANNEL_TABLE_VERSION == 1).then_some(1)
         );
         std::fs::remove_dir_all(&dir).unwrap();
     }

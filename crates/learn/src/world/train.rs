@@ -267,6 +267,10 @@ pub fn channel_indices(ds: &WorldDataset, names: &[String], dir: &Path) -> Resul
 pub struct WorldModelFile {
     /// Format tag ([`WORLD_MODEL_FORMAT`]).
     pub format: String,
+    /// The BEV channel-table version of `model.channels` ([`tarmac_geom::CHANNEL_TABLE_VERSION`];
+    /// 1 when the file predates the field).
+    #[serde(default = "crate::channels::unrecorded_channel_table")]
+    pub channel_table: u32,
     /// The architecture.
     pub model: WorldModelConfig,
     /// Frames between samples at 20 Hz (1 or 4).
@@ -293,6 +297,11 @@ impl WorldModelFile {
                 message: format!("format `{}`, expected `{WORLD_MODEL_FORMAT}`", file.format),
             });
         }
+        crate::channels::check_channel_table(
+            &path,
+            file.channel_table,
+            "retrain the world model with this build",
+        )?;
         let weights = dir.join(&file.weights);
         let bytes = tarmac_fs::read_limited(&weights, tarmac_fs::MAX_INPUT_BYTES)
             .map_err(|e| LearnError::io(&weights, e))?;
@@ -793,6 +802,7 @@ pub(crate) fn write_model_dir(
     write_atomic(&out.join(&weights), best)?;
     let file = WorldModelFile {
         format: WORLD_MODEL_FORMAT.into(),
+        channel_table: crate::channels::current_channel_table(),
         model: mcfg.clone(),
         stride: spec.stride,
         compensate: spec.compensate,
