@@ -72,8 +72,9 @@ impl std::fmt::Debug for PlannerSpec {
 pub struct AgentConfig {
     /// The planner.
     pub planner: PlannerSpec,
-    /// Target, desired speed and safety layers (default: [`DriveRules::default`]); the situation
-    /// is read with [`AgentConfig::weights`]' rule.
+    /// Target, desired speed, safety layers and the situation rule (default:
+    /// [`DriveRules::default`]). `rules.situation` is the one rule the agent uses: for the
+    /// percept's situation and for the planner's choice of weight set.
     pub rules: DriveRules,
     /// Seed of the sampling planners.
     pub seed: u64,
@@ -83,7 +84,8 @@ pub struct AgentConfig {
     pub ego_model: KinematicBicycle,
     /// The weights: the thesis code's situational drive / stop / turn sets (default: the cost
     /// crate's [`SituationalWeights`] with [`AgentConfig::lane_keeping`] applied), chosen each step
-    /// by [`RouteSituationalWeights`]' rule.
+    /// by [`RouteSituationalWeights`] under `rules.situation` (the sets' own `rule` is replaced by
+    /// it).
     pub weights: SituationalWeights,
     /// Heatmap and discount (default: the thesis code's).
     pub cost: CostParams,
@@ -287,7 +289,10 @@ impl PlannerAgent {
             model: cfg.ego_model,
             cost: cfg.cost,
             weights: Box::new(RouteSituationalWeights {
-                sets: cfg.weights.clone(),
+                sets: SituationalWeights {
+                    rule: cfg.rules.situation,
+                    ..cfg.weights.clone()
+                },
             }),
             seed: cfg.seed,
         })?;
@@ -444,15 +449,11 @@ impl Driver for PlannerAgent {
         self.name.unwrap_or(self.cfg.planner.name)
     }
 
-    /// The agent's frame first, then the predictor's and the prior's; the situation read with the
-    /// weight sets' rule.
+    /// The agent's frame first, then the predictor's and the prior's.
     fn perception(&self) -> PerceptConfig {
         let mut p = PerceptConfig {
             frames: vec![self.cfg.bev.clone()],
-            rules: DriveRules {
-                situation: self.cfg.weights.rule,
-                ..self.cfg.rules.clone()
-            },
+            rules: self.cfg.rules.clone(),
             script: self.cfg.script.clone(),
         };
         let extra = [
