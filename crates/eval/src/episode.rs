@@ -134,12 +134,7 @@ pub fn evaluate(
     registry: &Registry,
     scenario: &Scenario,
 ) -> Result<RunSummary, EvalError> {
-    let entry = registry
-        .get(&cfg.agent)
-        .map_err(|_| EvalError::UnknownAgent {
-            name: cfg.agent.clone(),
-            known: registry.names(),
-        })?;
+    let entry = registry.get(&cfg.agent)?;
     let towns: BTreeSet<&str> = suite.routes.iter().map(|r| r.town.as_str()).collect();
     let roads: BTreeMap<&str, Arc<Roads>> = towns
         .into_iter()

@@ -5,19 +5,16 @@
 
 use std::path::PathBuf;
 
+use tarmac_drive::DriveError;
 use thiserror::Error;
 
 /// Everything that can go wrong while resolving a suite, running routes or merging results.
 #[derive(Debug, Error)]
 pub enum EvalError {
-    /// `--agent` names no agent of the registry.
-    #[error("unknown agent '{name}' (known agents: {})", known.join(", "))]
-    UnknownAgent {
-        /// The name asked for.
-        name: String,
-        /// The registered names, sorted.
-        known: Vec<String>,
-    },
+    /// `--agent` names no agent of the registry ([`DriveError::UnknownDriver`], which lists the
+    /// registered names), or the registry's error as it is.
+    #[error(transparent)]
+    Driver(#[from] DriveError),
     /// A suite argument is neither a known suite nor a readable route file.
     #[error(
         "'{arg}' is neither a suite (lb1-devtest, lb1-training, random-<TOWN>-<N>) nor a readable route file{hint}"

@@ -228,7 +228,7 @@ where
             write_json_atomic(&t.path, &result)?;
             bar.set_message(format!("{} seed {}", suite.route_key(t.route), t.seed));
             bar.inc(1);
-            Ok(())
+            Ok::<(), EvalError>(())
         })
     })?;
     bar.finish_and_clear();

@@ -329,8 +329,11 @@ fn bad_input_gives_clear_errors_and_leaves_results_untouched() {
     cfg.agent = "mcp".into();
     cfg.shard = Shard::default();
     let e = evaluate(&suite, &cfg, &registry, &scenario).unwrap_err();
-    assert!(matches!(e, EvalError::UnknownAgent { .. }));
-    assert_eq!(e.to_string(), "unknown agent 'mcp' (known agents: expert)");
+    assert!(matches!(
+        e,
+        EvalError::Driver(tarmac_drive::DriveError::UnknownDriver { .. })
+    ));
+    assert_eq!(e.to_string(), "unknown agent 'mcp' (available: expert)");
     cfg.agent = "expert".into();
 
     // A route file with a waypoint off the map: file, line and waypoint are named.
