@@ -186,8 +186,8 @@ pub fn resolve_world_model(name: &str) -> PathBuf {
 pub struct PolicyFile {
     /// Format tag ([`POLICY_FORMAT`]).
     pub format: String,
-    /// The BEV channel-table version of the frames it reads ([`tarmac_geom::CHANNEL_TABLE_VERSION`];
-    /// 1 when the file predates the field).
+    /// The BEV channel-table version of the frames it reads
+    /// ([`tarmac_geom::CHANNEL_TABLE_VERSION`]; 1 when the file predates the field).
     #[serde(default = "crate::channels::unrecorded_channel_table")]
     pub channel_table: u32,
     /// The architecture.

@@ -127,8 +127,8 @@ pub struct WorldEpisodeEntry {
 pub struct WorldManifest {
     /// Always [`WORLD_FORMAT`].
     pub format: String,
-    /// The BEV channel-table version its channel names follow ([`tarmac_geom::CHANNEL_TABLE_VERSION`];
-    /// 1 when the file predates the field).
+    /// The BEV channel-table version its channel names follow
+    /// ([`tarmac_geom::CHANNEL_TABLE_VERSION`]; 1 when the file predates the field).
     #[serde(default = "crate::channels::unrecorded_channel_table")]
     pub channel_table: u32,
     /// Collection seed; with the settings it reproduces the whole set.
