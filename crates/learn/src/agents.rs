@@ -100,6 +100,16 @@ const DESCRIPTIONS: [(&str, &str); 6] = [
     ),
 ];
 
+/// The whole driver registry: the simulator's expert, the planner agents of `tarmac_agents` and
+/// the learned agents, each crate filling it through its `register` function. The CLI and the
+/// Python package read this one.
+pub fn registry() -> Registry {
+    let mut registry = Registry::with_expert();
+    tarmac_agents::register(&mut registry);
+    register(&mut registry);
+    registry
+}
+
 /// Adds every learned agent of [`LEARNED_AGENTS`] to `registry` (non-privileged drivers).
 pub fn register(registry: &mut Registry) {
     for (name, description) in DESCRIPTIONS {

@@ -13,13 +13,9 @@ pub struct AgentsArgs {
     pub json: bool,
 }
 
-/// The one registry of the binary: the simulator's expert, the planner agents and the learned
-/// agents, each crate filling it through its `register` function.
+/// The one registry of the binary ([`tarmac_learn::agents::registry`]).
 pub fn registry() -> Registry {
-    let mut registry = Registry::with_expert();
-    tarmac_agents::register(&mut registry);
-    tarmac_learn::agents::register(&mut registry);
-    registry
+    tarmac_learn::agents::registry()
 }
 
 /// Runs `tarmac agents`.
