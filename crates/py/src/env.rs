@@ -23,6 +23,7 @@ use tarmac_sim::Control;
 use tarmac_sim::agent::Observation;
 use tarmac_sim::roads::Roads;
 use tarmac_sim::scenario::{Scenario, TrafficLevel};
+use tarmac_sim::scoring::RouteScore;
 use tarmac_sim::world::World;
 
 use crate::tarmac_err;
@@ -149,10 +150,12 @@ impl Env {
         Ok(d)
     }
 
-    /// The step info: time, steps, the scores so far and the step's infractions.
+    /// The step info: time, steps, the scores so far (`score`, computed once by the caller) and
+    /// the step's infractions.
     fn info<'py>(
         &self,
         py: Python<'py>,
+        score: Option<&RouteScore>,
         events: &[tarmac_sim::scoring::Infraction],
     ) -> PyResult<Bound<'py, PyDict>> {
         let episode = self.running()?;
@@ -163,7 +166,7 @@ impl Env {
         d.set_item("route", self.suite.route_key(episode.route))?;
         d.set_item("seed", episode.seed)?;
         d.set_item("episode_seed", episode.episode_seed)?;
-        if let Some(score) = world.score() {
+        if let Some(score) = score {
             d.set_item("route_completion", score.route_completion)?;
             d.set_item("infraction_penalty", score.infraction_penalty)?;
             d.set_item("driving_score", score.driving_score)?;
@@ -183,12 +186,9 @@ impl Env {
         let monitor = world
             .monitor()
             .ok_or_else(|| tarmac_err("the world has no route"))?;
-        let mut infractions = world.infractions().to_vec();
-        if let Some(ego) = world.ego_state()
-            && let Some(e) = monitor.outside_lanes_event(world.time(), ego.x, ego.y)
-        {
-            infractions.push(e);
-        }
+        let infractions = world
+            .scored_infractions()
+            .ok_or_else(|| tarmac_err("the world has no route"))?;
         let route = &self.suite.routes[episode.route];
         Ok(serde_json::json!({
             "route_completion": score.route_completion,
@@ -400,7 +400,8 @@ impl Env {
             done: false,
         });
         let obs = self.observe(py)?;
-        let info = self.info(py, &[])?;
+        let score = self.running()?.world.score();
+        let info = self.info(py, score.as_ref(), &[])?;
         Ok((obs, info))
     }
 
@@ -452,7 +453,7 @@ impl Env {
         };
         let done = episode.done;
         let obs = self.observe(py)?;
-        let info = self.info(py, &result.events)?;
+        let info = self.info(py, Some(&score), &result.events)?;
         if done {
             let summary = self.summary(result.route_end.map(EndReason::from))?;
             info.set_item("episode", json_to_py(py, &summary)?)?;

@@ -108,12 +108,7 @@ pub fn run_episode(
     }
     let score = world.score()?;
     let monitor = world.monitor()?;
-    let mut infractions = world.infractions().to_vec();
-    if let Some(ego) = world.ego_state()
-        && let Some(e) = monitor.outside_lanes_event(world.time(), ego.x, ego.y)
-    {
-        infractions.push(e);
-    }
+    let infractions = world.scored_infractions()?;
     let steps = world.steps();
     Some(EpisodeSummary {
         agent: agent.name().to_string(),

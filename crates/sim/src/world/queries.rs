@@ -174,8 +174,9 @@ impl World {
         }
     }
 
-    /// Scores the route so far (Leaderboard 1.0), including the outside-route-lanes summary.
-    pub fn score(&self) -> Option<RouteScore> {
+    /// Every infraction so far plus the outside-route-lanes summary of now: what the route is
+    /// scored on, and what a result file lists.
+    pub fn scored_infractions(&self) -> Option<Vec<Infraction>> {
         let ego = self.ego.as_ref()?;
         let monitor = ego.monitor.as_ref()?;
         let mut infractions = self.recorder.infractions.clone();
@@ -183,6 +184,13 @@ impl World {
         if let Some(e) = monitor.outside_lanes_event(self.t, s.x, s.y) {
             infractions.push(e);
         }
+        Some(infractions)
+    }
+
+    /// Scores the route so far (Leaderboard 1.0), including the outside-route-lanes summary.
+    pub fn score(&self) -> Option<RouteScore> {
+        let monitor = self.ego.as_ref()?.monitor.as_ref()?;
+        let infractions = self.scored_infractions()?;
         Some(score_route(
             monitor.completion(),
             monitor.completed(),
