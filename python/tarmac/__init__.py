@@ -6,8 +6,10 @@ import gymnasium
 from tarmac._native import Agent, TarmacError, agents, version
 from tarmac.costs import cost
 from tarmac.env import DriveEnv
+from tarmac.evaluation import evaluate
+from tarmac.vector import VectorEnv
 
-__all__ = ["Agent", "DriveEnv", "TarmacError", "agents", "cost", "version"]
+__all__ = ["Agent", "DriveEnv", "TarmacError", "agents", "cost", "evaluate", "version", "VectorEnv"]
 __version__ = version()
 
 if "tarmac/Drive-v0" not in gymnasium.registry:

@@ -35,6 +35,25 @@ from gymnasium import spaces
 from tarmac import _native
 
 
+def observation_space(bev_shape: tuple[int, int, int]) -> spaces.Dict:
+    """The observation space of one environment observing a ``(C, H, W)`` BEV."""
+    inf = np.float32(np.inf)
+    return spaces.Dict(
+        {
+            "bev": spaces.Box(0, 1, tuple(bev_shape), np.uint8),
+            "ego": spaces.Box(-inf, inf, (4,), np.float32),
+            "target": spaces.Box(-inf, inf, (4,), np.float32),
+            "radar": spaces.Box(0, inf, (8,), np.float32),
+            "situation": spaces.Discrete(3),
+        }
+    )
+
+
+def action_space() -> spaces.Box:
+    """The action space: ``(acc, steer)`` in [-1, 1]²."""
+    return spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+
 class DriveEnv(gymnasium.Env):
     """The driving environment (module docs)."""
 
@@ -72,18 +91,8 @@ class DriveEnv(gymnasium.Env):
             raise ValueError(f"route {route}: the suite has {n_routes} routes")
         self.route = route
         self.render_mode = render_mode
-        c, h, w = self.native.bev_shape
-        inf = np.float32(np.inf)
-        self.observation_space = spaces.Dict(
-            {
-                "bev": spaces.Box(0, 1, (c, h, w), np.uint8),
-                "ego": spaces.Box(-inf, inf, (4,), np.float32),
-                "target": spaces.Box(-inf, inf, (4,), np.float32),
-                "radar": spaces.Box(0, inf, (8,), np.float32),
-                "situation": spaces.Discrete(3),
-            }
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = observation_space(self.native.bev_shape)
+        self.action_space = action_space()
 
     @staticmethod
     def _obs(raw: dict) -> dict:

@@ -39,13 +39,13 @@ impl Agent {
     /// The action `(acc, steer)` the driver takes at `env`'s current step (acc = throttle −
     /// brake). A privileged driver needs an environment made with `privileged=True`.
     fn act(&mut self, env: &Env) -> PyResult<(f64, f64)> {
-        if self.privileged && !env.privileged {
+        if self.privileged && !env.privileged() {
             return Err(tarmac_err(format!(
                 "agent '{}' reads the simulator's world: make the environment with privileged=True",
                 self.name
             )));
         }
-        let episode = env.running()?;
+        let episode = env.slot.running().map_err(tarmac_err)?;
         let obs = tarmac_sim::agent::Observation::of(&episode.world)
             .ok_or_else(|| tarmac_err("the world has no ego"))?;
         let c = self.inner.act(&obs);

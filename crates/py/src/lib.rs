@@ -12,8 +12,11 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 mod agent;
+mod core;
 mod cost;
 mod env;
+mod evaluate;
+mod vector;
 
 create_exception!(
     _native,
@@ -55,7 +58,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(agents, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
     m.add_function(wrap_pyfunction!(cost::cost, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
     m.add_class::<env::Env>()?;
     m.add_class::<agent::Agent>()?;
+    m.add_class::<vector::VectorEnv>()?;
     Ok(())
 }
