@@ -42,6 +42,21 @@ fn from_dict<T: DeserializeOwned + Default>(
     serde_json::from_str(&text).map_err(|e| PyValueError::new_err(format!("{name}: {e}")))
 }
 
+/// The defaults of `tarmac.cost`'s parameters, in its schema: `weights` (the class weights, one
+/// per channel of the channel table), `target_weights`, `action_weights`, `ego_model` and `cost`
+/// (the heatmap and the discount), as the thesis MPC uses them.
+#[pyfunction]
+pub fn cost_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+    let value = serde_json::json!({
+        "weights": CostWeights::thesis_mpc().class,
+        "target_weights": TargetWeights::default(),
+        "action_weights": ActionWeights::default(),
+        "ego_model": KinematicBicycle::default(),
+        "cost": CostParams::default(),
+    });
+    crate::env::json_to_py(py, &value)
+}
+
 /// The cost of each batch element (module docs). Shapes: `bev` `[B, C, H, W]` (0/1), `state`
 /// `[B, 4]`, `actions` `[B, T, 2]`, `target` `[B, 2]` or `[B, 3]` (a NaN heading drops the
 /// heading term). Returns a dict of arrays: `cost [B]`, `grad [B, T, 2]`, `per_class [B, C]`,
