@@ -132,3 +132,9 @@ def test_truncation_at_max_episode_steps():
     assert flags == [False] * 4 + [True]
     with pytest.raises(tarmac.TarmacError, match="ended"):
         env.step([0.0, 0.0])
+
+
+def test_a_rust_panic_reaches_python_as_a_tarmac_error():
+    with pytest.raises(tarmac.TarmacError, match="internal error.*probe message"):
+        tarmac._native._panic_probe("probe message")
+    assert issubclass(tarmac.TarmacError, Exception)

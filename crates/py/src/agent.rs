@@ -25,30 +25,34 @@ impl Agent {
     #[new]
     #[pyo3(signature = (name, seed = 0))]
     fn new(name: &str, seed: u64) -> PyResult<Agent> {
-        let registry = tarmac_learn::agents::registry();
-        let entry = registry.get(name).map_err(tarmac_err)?;
-        let privileged = entry.privileged();
-        let inner = entry.build(seed).map_err(tarmac_err)?;
-        Ok(Agent {
-            inner,
-            name: name.to_string(),
-            privileged,
+        crate::guard(|| {
+            let registry = tarmac_learn::agents::registry();
+            let entry = registry.get(name).map_err(tarmac_err)?;
+            let privileged = entry.privileged();
+            let inner = entry.build(seed).map_err(tarmac_err)?;
+            Ok(Agent {
+                inner,
+                name: name.to_string(),
+                privileged,
+            })
         })
     }
 
     /// The action `(acc, steer)` the driver takes at `env`'s current step (acc = throttle −
     /// brake). A privileged driver needs an environment made with `privileged=True`.
     fn act(&mut self, env: &Env) -> PyResult<(f64, f64)> {
-        if self.privileged && !env.privileged() {
-            return Err(tarmac_err(format!(
-                "agent '{}' reads the simulator's world: make the environment with privileged=True",
-                self.name
-            )));
-        }
-        let episode = env.slot.running().map_err(tarmac_err)?;
-        let obs = tarmac_sim::agent::Observation::of(&episode.world)
-            .ok_or_else(|| tarmac_err("the world has no ego"))?;
-        let c = self.inner.act(&obs);
-        Ok((c.throttle - c.brake, c.steer))
+        crate::guard(|| {
+            if self.privileged && !env.privileged() {
+                return Err(tarmac_err(format!(
+                    "agent '{}' reads the simulator's world: make the environment with privileged=True",
+                    self.name
+                )));
+            }
+            let episode = env.slot.running().map_err(tarmac_err)?;
+            let obs = tarmac_sim::agent::Observation::of(&episode.world)
+                .ok_or_else(|| tarmac_err("the world has no ego"))?;
+            let c = self.inner.act(&obs);
+            Ok((c.throttle - c.brake, c.steer))
+        })
     }
 }

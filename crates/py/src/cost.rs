@@ -85,137 +85,139 @@ pub fn cost<'py>(
     ego_model: Option<Bound<'py, PyDict>>,
     cost: Option<Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let [b, c, h, w]: [usize; 4] = bev.shape().try_into().expect("4-D");
-    let [sb, sd]: [usize; 2] = state.shape().try_into().expect("2-D");
-    let [ab, t, ad]: [usize; 3] = actions.shape().try_into().expect("3-D");
-    let [tb, td]: [usize; 2] = target.shape().try_into().expect("2-D");
-    if b == 0 || b > MAX_BATCH {
-        return Err(PyValueError::new_err(format!(
-            "batch size {b}: expected 1 to {MAX_BATCH}"
-        )));
-    }
-    if (sb, ab, tb) != (b, b, b) {
-        return Err(PyValueError::new_err(format!(
-            "batch sizes differ: bev {b}, state {sb}, actions {ab}, target {tb}"
-        )));
-    }
-    if sd != 4 || ad != 2 || !(td == 2 || td == 3) {
-        return Err(PyValueError::new_err(format!(
-            "expected state [B, 4], actions [B, T, 2], target [B, 2] or [B, 3]; got state \
+    crate::guard(|| {
+        let [b, c, h, w]: [usize; 4] = bev.shape().try_into().expect("4-D");
+        let [sb, sd]: [usize; 2] = state.shape().try_into().expect("2-D");
+        let [ab, t, ad]: [usize; 3] = actions.shape().try_into().expect("3-D");
+        let [tb, td]: [usize; 2] = target.shape().try_into().expect("2-D");
+        if b == 0 || b > MAX_BATCH {
+            return Err(PyValueError::new_err(format!(
+                "batch size {b}: expected 1 to {MAX_BATCH}"
+            )));
+        }
+        if (sb, ab, tb) != (b, b, b) {
+            return Err(PyValueError::new_err(format!(
+                "batch sizes differ: bev {b}, state {sb}, actions {ab}, target {tb}"
+            )));
+        }
+        if sd != 4 || ad != 2 || !(td == 2 || td == 3) {
+            return Err(PyValueError::new_err(format!(
+                "expected state [B, 4], actions [B, T, 2], target [B, 2] or [B, 3]; got state \
              [{sb}, {sd}], actions [{ab}, {t}, {ad}], target [{tb}, {td}]"
-        )));
-    }
-    if t == 0 || t > MAX_STEPS {
-        return Err(PyValueError::new_err(format!(
-            "actions have {t} steps: expected 1 to {MAX_STEPS}"
-        )));
-    }
-    let not_contiguous = |name: &str| {
-        PyValueError::new_err(format!(
-            "{name} must be C-contiguous (np.ascontiguousarray)"
-        ))
-    };
-    let bev = bev.as_slice().map_err(|_| not_contiguous("bev"))?;
-    let state = state.as_slice().map_err(|_| not_contiguous("state"))?;
-    let actions = actions.as_slice().map_err(|_| not_contiguous("actions"))?;
-    let target = target.as_slice().map_err(|_| not_contiguous("target"))?;
-    if let Some(k) = bev.iter().position(|&v| v > 1) {
-        let (e, rest) = (k / (c * h * w), k % (c * h * w));
-        return Err(PyValueError::new_err(format!(
-            "bev[{e}, {}, {}, {}] is {}: BEV pixels are 0 or 1",
-            rest / (h * w),
-            rest % (h * w) / w,
-            rest % w,
-            bev[k]
-        )));
-    }
-    let weights = CostWeights {
-        class: weights.unwrap_or_else(|| CostWeights::thesis_mpc().class),
-        ..CostWeights::thesis_mpc()
-    };
-    if weights.class.len() != c {
-        return Err(PyValueError::new_err(format!(
-            "{} class weights for a {c}-channel BEV",
-            weights.class.len()
-        )));
-    }
-    let tw: TargetWeights = from_dict(py, "target_weights", target_weights.as_ref())?;
-    let aw: ActionWeights = from_dict(py, "action_weights", action_weights.as_ref())?;
-    let model: KinematicBicycle = from_dict(py, "ego_model", ego_model.as_ref())?;
-    let params: CostParams = from_dict(py, "cost", cost.as_ref())?;
-    let weights = CostWeights {
-        location: tw.location,
-        yaw: tw.yaw,
-        acc_jerk: aw.acc_jerk,
-        steer_jerk: aw.steer_jerk,
-        ..weights
-    };
-    let plane = c * h * w;
-    let outputs: Vec<Result<CostEvalOutput, String>> = py.detach(|| {
-        (0..b)
-            .into_par_iter()
-            .map(|i| {
-                let label = PathBuf::from(format!("tarmac.cost[{i}]"));
-                let frame = Bev::from_vec(
-                    bev[i * plane..(i + 1) * plane].to_vec(),
-                    c,
-                    h,
-                    w,
-                    meters_per_pixel,
-                )
-                .map_err(|e| format!("tarmac.cost[{i}]: bev: {e}"))?;
-                let tgt = &target[i * td..(i + 1) * td];
-                let request = CostEvalRequest {
-                    state: state[i * 4..i * 4 + 4].try_into().expect("4 values"),
-                    actions: actions[i * t * 2..(i + 1) * t * 2]
-                        .chunks_exact(2)
-                        .map(|a| [a[0], a[1]])
-                        .collect(),
-                    target: Target {
-                        x: tgt[0],
-                        y: tgt[1],
-                        yaw: tgt.get(2).copied().filter(|y| !y.is_nan()),
-                    },
-                    ego_model: model,
-                    cost: params,
-                    weights: weights.clone(),
-                    bev: frame,
-                };
-                request.evaluate(&label).map_err(|e| e.to_string())
-            })
-            .collect()
-    });
-    let mut costs = Array1::zeros(b);
-    let mut grads = Array3::zeros((b, t, 2));
-    let mut per_class = Array2::zeros((b, c));
-    let mut trajectory = Array3::zeros((b, t, 4));
-    let (mut map, mut tgt, mut jerk) = (Array1::zeros(b), Array1::zeros(b), Array1::zeros(b));
-    for (i, out) in outputs.into_iter().enumerate() {
-        let out = out.map_err(tarmac_err)?;
-        costs[i] = out.cost;
-        map[i] = out.map;
-        tgt[i] = out.target;
-        jerk[i] = out.jerk;
-        for (k, g) in out.grad.iter().enumerate() {
-            grads[[i, k, 0]] = g[0];
-            grads[[i, k, 1]] = g[1];
+            )));
         }
-        for (k, v) in out.per_class.iter().enumerate() {
-            per_class[[i, k]] = *v;
+        if t == 0 || t > MAX_STEPS {
+            return Err(PyValueError::new_err(format!(
+                "actions have {t} steps: expected 1 to {MAX_STEPS}"
+            )));
         }
-        for (k, s) in out.trajectory.iter().enumerate() {
-            for (j, v) in s.iter().enumerate() {
-                trajectory[[i, k, j]] = *v;
+        let not_contiguous = |name: &str| {
+            PyValueError::new_err(format!(
+                "{name} must be C-contiguous (np.ascontiguousarray)"
+            ))
+        };
+        let bev = bev.as_slice().map_err(|_| not_contiguous("bev"))?;
+        let state = state.as_slice().map_err(|_| not_contiguous("state"))?;
+        let actions = actions.as_slice().map_err(|_| not_contiguous("actions"))?;
+        let target = target.as_slice().map_err(|_| not_contiguous("target"))?;
+        if let Some(k) = bev.iter().position(|&v| v > 1) {
+            let (e, rest) = (k / (c * h * w), k % (c * h * w));
+            return Err(PyValueError::new_err(format!(
+                "bev[{e}, {}, {}, {}] is {}: BEV pixels are 0 or 1",
+                rest / (h * w),
+                rest % (h * w) / w,
+                rest % w,
+                bev[k]
+            )));
+        }
+        let weights = CostWeights {
+            class: weights.unwrap_or_else(|| CostWeights::thesis_mpc().class),
+            ..CostWeights::thesis_mpc()
+        };
+        if weights.class.len() != c {
+            return Err(PyValueError::new_err(format!(
+                "{} class weights for a {c}-channel BEV",
+                weights.class.len()
+            )));
+        }
+        let tw: TargetWeights = from_dict(py, "target_weights", target_weights.as_ref())?;
+        let aw: ActionWeights = from_dict(py, "action_weights", action_weights.as_ref())?;
+        let model: KinematicBicycle = from_dict(py, "ego_model", ego_model.as_ref())?;
+        let params: CostParams = from_dict(py, "cost", cost.as_ref())?;
+        let weights = CostWeights {
+            location: tw.location,
+            yaw: tw.yaw,
+            acc_jerk: aw.acc_jerk,
+            steer_jerk: aw.steer_jerk,
+            ..weights
+        };
+        let plane = c * h * w;
+        let outputs: Vec<Result<CostEvalOutput, String>> = py.detach(|| {
+            (0..b)
+                .into_par_iter()
+                .map(|i| {
+                    let label = PathBuf::from(format!("tarmac.cost[{i}]"));
+                    let frame = Bev::from_vec(
+                        bev[i * plane..(i + 1) * plane].to_vec(),
+                        c,
+                        h,
+                        w,
+                        meters_per_pixel,
+                    )
+                    .map_err(|e| format!("tarmac.cost[{i}]: bev: {e}"))?;
+                    let tgt = &target[i * td..(i + 1) * td];
+                    let request = CostEvalRequest {
+                        state: state[i * 4..i * 4 + 4].try_into().expect("4 values"),
+                        actions: actions[i * t * 2..(i + 1) * t * 2]
+                            .chunks_exact(2)
+                            .map(|a| [a[0], a[1]])
+                            .collect(),
+                        target: Target {
+                            x: tgt[0],
+                            y: tgt[1],
+                            yaw: tgt.get(2).copied().filter(|y| !y.is_nan()),
+                        },
+                        ego_model: model,
+                        cost: params,
+                        weights: weights.clone(),
+                        bev: frame,
+                    };
+                    request.evaluate(&label).map_err(|e| e.to_string())
+                })
+                .collect()
+        });
+        let mut costs = Array1::zeros(b);
+        let mut grads = Array3::zeros((b, t, 2));
+        let mut per_class = Array2::zeros((b, c));
+        let mut trajectory = Array3::zeros((b, t, 4));
+        let (mut map, mut tgt, mut jerk) = (Array1::zeros(b), Array1::zeros(b), Array1::zeros(b));
+        for (i, out) in outputs.into_iter().enumerate() {
+            let out = out.map_err(tarmac_err)?;
+            costs[i] = out.cost;
+            map[i] = out.map;
+            tgt[i] = out.target;
+            jerk[i] = out.jerk;
+            for (k, g) in out.grad.iter().enumerate() {
+                grads[[i, k, 0]] = g[0];
+                grads[[i, k, 1]] = g[1];
+            }
+            for (k, v) in out.per_class.iter().enumerate() {
+                per_class[[i, k]] = *v;
+            }
+            for (k, s) in out.trajectory.iter().enumerate() {
+                for (j, v) in s.iter().enumerate() {
+                    trajectory[[i, k, j]] = *v;
+                }
             }
         }
-    }
-    let d = PyDict::new(py);
-    d.set_item("cost", costs.into_pyarray(py))?;
-    d.set_item("grad", grads.into_pyarray(py))?;
-    d.set_item("per_class", per_class.into_pyarray(py))?;
-    d.set_item("map", map.into_pyarray(py))?;
-    d.set_item("target", tgt.into_pyarray(py))?;
-    d.set_item("jerk", jerk.into_pyarray(py))?;
-    d.set_item("trajectory", trajectory.into_pyarray(py))?;
-    Ok(d)
+        let d = PyDict::new(py);
+        d.set_item("cost", costs.into_pyarray(py))?;
+        d.set_item("grad", grads.into_pyarray(py))?;
+        d.set_item("per_class", per_class.into_pyarray(py))?;
+        d.set_item("map", map.into_pyarray(py))?;
+        d.set_item("target", tgt.into_pyarray(py))?;
+        d.set_item("jerk", jerk.into_pyarray(py))?;
+        d.set_item("trajectory", trajectory.into_pyarray(py))?;
+        Ok(d)
+    })
 }

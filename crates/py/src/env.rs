@@ -259,19 +259,21 @@ impl Env {
         privileged: bool,
         assets: Option<String>,
     ) -> PyResult<Env> {
-        let settings = settings(
-            routes,
-            traffic,
-            size,
-            meters_per_pixel,
-            channels,
-            reward,
-            max_steps,
-            privileged,
-            assets,
-        )?;
-        let slot = Slot::new(&settings).map_err(tarmac_err)?;
-        Ok(Env { settings, slot })
+        crate::guard(|| {
+            let settings = settings(
+                routes,
+                traffic,
+                size,
+                meters_per_pixel,
+                channels,
+                reward,
+                max_steps,
+                privileged,
+                assets,
+            )?;
+            let slot = Slot::new(&settings).map_err(tarmac_err)?;
+            Ok(Env { settings, slot })
+        })
     }
 
     /// Whether privileged agents (the expert) may act in it.
@@ -323,13 +325,15 @@ impl Env {
         seed: u64,
         route: usize,
     ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
-        let route = check_route(&self.settings, route)?;
-        self.slot
-            .reset(&self.settings, seed, route)
-            .map_err(tarmac_err)?;
-        let obs = self.observe(py)?;
-        let info = reset_info(py, &self.settings, &self.slot)?;
-        Ok((obs, info))
+        crate::guard(|| {
+            let route = check_route(&self.settings, route)?;
+            self.slot
+                .reset(&self.settings, seed, route)
+                .map_err(tarmac_err)?;
+            let obs = self.observe(py)?;
+            let info = reset_info(py, &self.settings, &self.slot)?;
+            Ok((obs, info))
+        })
     }
 
     /// Applies `(acc, steer)` (each in [−1, 1]; acc > 0 throttle, < 0 brake) for one 50 ms step;
@@ -343,40 +347,46 @@ impl Env {
         acc: f64,
         steer: f64,
     ) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool, Bound<'py, PyDict>)> {
-        check_action(acc, steer)?;
-        let out = self
-            .slot
-            .step(&self.settings, acc, steer)
-            .map_err(tarmac_err)?;
-        let obs = self.observe(py)?;
-        let info = info_dict(
-            py,
-            &self.settings,
-            &self.slot,
-            Some(&out.score),
-            &out.events,
-        )?;
-        if out.terminated || out.truncated {
-            let summary = self
+        crate::guard(|| {
+            check_action(acc, steer)?;
+            let out = self
                 .slot
-                .summary(&self.settings, out.end)
+                .step(&self.settings, acc, steer)
                 .map_err(tarmac_err)?;
-            info.set_item("episode", json_to_py(py, &summary)?)?;
-        }
-        Ok((obs, out.reward, out.terminated, out.truncated, info))
+            let obs = self.observe(py)?;
+            let info = info_dict(
+                py,
+                &self.settings,
+                &self.slot,
+                Some(&out.score),
+                &out.events,
+            )?;
+            if out.terminated || out.truncated {
+                let summary = self
+                    .slot
+                    .summary(&self.settings, out.end)
+                    .map_err(tarmac_err)?;
+                info.set_item("episode", json_to_py(py, &summary)?)?;
+            }
+            Ok((obs, out.reward, out.terminated, out.truncated, info))
+        })
     }
 
     /// The observed BEV as an RGB picture, `uint8 [H, W, 3]` (the legend of `tarmac bev render`).
     fn render<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
-        let (w, h, rgb) = self.slot.render().map_err(tarmac_err)?;
-        numpy::ndarray::Array3::from_shape_vec((h, w, 3), rgb)
-            .map(|a| a.into_pyarray(py))
-            .map_err(|e| tarmac_err(format!("picture shape: {e}")))
+        crate::guard(|| {
+            let (w, h, rgb) = self.slot.render().map_err(tarmac_err)?;
+            numpy::ndarray::Array3::from_shape_vec((h, w, 3), rgb)
+                .map(|a| a.into_pyarray(py))
+                .map_err(|e| tarmac_err(format!("picture shape: {e}")))
+        })
     }
 
     /// The running episode's world state hash (hex), the `state_hash` of `tarmac eval`.
     fn state_hash(&self) -> PyResult<String> {
-        let episode = self.slot.running().map_err(tarmac_err)?;
-        Ok(format!("{:016x}", episode.world.state_hash()))
+        crate::guard(|| {
+            let episode = self.slot.running().map_err(tarmac_err)?;
+            Ok(format!("{:016x}", episode.world.state_hash()))
+        })
     }
 }

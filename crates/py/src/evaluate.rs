@@ -144,125 +144,128 @@ pub fn evaluate<'py>(
     channels: Option<Vec<String>>,
     assets: Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let traffic = parse_traffic(traffic)?;
-    let seeds: SeedRange = seeds
-        .parse()
-        .map_err(|e: EvalError| PyValueError::new_err(e.to_string()))?;
-    let shard = Shard::resolve(shard.as_deref(), |k| std::env::var(k).ok())
-        .map_err(|e| PyValueError::new_err(e.to_string()))?;
-    let stop = Arc::new(Stop::default());
-    let (registry, agent) = if let Ok(agent) = policy.extract::<String>() {
-        if name.is_some() {
-            return Err(PyValueError::new_err(
-                "name= is for a Python policy; a registry agent keeps its registry name",
-            ));
-        }
-        let registry = tarmac_learn::agents::registry();
-        registry.get(&agent).map_err(tarmac_err)?;
-        (registry, agent)
-    } else if policy.is_callable() {
-        let agent = match name {
-            Some(n) => n,
-            None => policy
-                .getattr("__name__")
-                .and_then(|n| n.extract::<String>())
-                .unwrap_or_else(|_| "python".into()),
-        };
-        if agent.is_empty() {
-            return Err(PyValueError::new_err("name must not be empty"));
-        }
-        let bev = bev_config(size, meters_per_pixel, channels)?;
-        let shape = (bev.num_channels(), bev.height, bev.width);
-        let percept = PerceptConfig {
-            frames: vec![bev],
-            ..PerceptConfig::default()
-        };
-        tarmac_drive::Perceiver::new(percept.clone()).map_err(tarmac_err)?;
-        let callable = Arc::new(policy.clone().unbind());
-        let mut registry = Registry::new();
-        let stop_for_build = Arc::clone(&stop);
-        registry.register(&agent, "a Python policy", move |_| {
-            Ok(Box::new(PyPolicy {
-                policy: Arc::clone(&callable),
-                percept: percept.clone(),
-                shape,
-                stop: Arc::clone(&stop_for_build),
-            }))
-        });
-        (registry, agent)
-    } else {
-        return Err(PyTypeError::new_err(format!(
-            "policy must be a registry agent's name or a callable obs -> (acc, steer), got {}",
-            policy.get_type().name()?
-        )));
-    };
-    let suite = load_suite(routes, assets)?;
-    let cfg = RunConfig {
-        agent: agent.clone(),
-        traffic,
-        protocol: if halt_on_collision {
-            Protocol::HaltOnCollision
+    crate::guard(|| {
+        let traffic = parse_traffic(traffic)?;
+        let seeds: SeedRange = seeds
+            .parse()
+            .map_err(|e: EvalError| PyValueError::new_err(e.to_string()))?;
+        let shard = Shard::resolve(shard.as_deref(), |k| std::env::var(k).ok())
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let stop = Arc::new(Stop::default());
+        let (registry, agent) = if let Ok(agent) = policy.extract::<String>() {
+            if name.is_some() {
+                return Err(PyValueError::new_err(
+                    "name= is for a Python policy; a registry agent keeps its registry name",
+                ));
+            }
+            let registry = tarmac_learn::agents::registry();
+            registry.get(&agent).map_err(tarmac_err)?;
+            (registry, agent)
+        } else if policy.is_callable() {
+            let agent = match name {
+                Some(n) => n,
+                None => policy
+                    .getattr("__name__")
+                    .and_then(|n| n.extract::<String>())
+                    .unwrap_or_else(|_| "python".into()),
+            };
+            if agent.is_empty() {
+                return Err(PyValueError::new_err("name must not be empty"));
+            }
+            let bev = bev_config(size, meters_per_pixel, channels)?;
+            let shape = (bev.num_channels(), bev.height, bev.width);
+            let percept = PerceptConfig {
+                frames: vec![bev],
+                ..PerceptConfig::default()
+            };
+            tarmac_drive::Perceiver::new(percept.clone()).map_err(tarmac_err)?;
+            let callable = Arc::new(policy.clone().unbind());
+            let mut registry = Registry::new();
+            let stop_for_build = Arc::clone(&stop);
+            registry.register(&agent, "a Python policy", move |_| {
+                Ok(Box::new(PyPolicy {
+                    policy: Arc::clone(&callable),
+                    percept: percept.clone(),
+                    shape,
+                    stop: Arc::clone(&stop_for_build),
+                }))
+            });
+            (registry, agent)
         } else {
-            Protocol::Leaderboard
-        },
-        seeds,
-        shard,
-        jobs,
-        out: out.clone(),
-        progress: false,
-    };
-    let entry = registry.get(&agent).map_err(tarmac_err)?;
-    let roads: std::collections::BTreeMap<&str, Arc<Roads>> = suite
-        .maps
-        .iter()
-        .map(|(t, net)| (t.as_str(), Arc::new(Roads::new(Arc::clone(net)))))
-        .collect();
-    let scenario = Scenario::default();
-    let episode = |spec: &tarmac_eval::EpisodeSpec<'_>| {
-        let stopped = || EvalError::Episode {
-            route: format!("{}/{}", spec.suite, spec.route.id),
-            seed: spec.seed,
-            what: "the run was stopped".into(),
+            return Err(PyTypeError::new_err(format!(
+                "policy must be a registry agent's name or a callable obs -> (acc, steer), got {}",
+                policy.get_type().name()?
+            )));
         };
-        if stop.stopped() {
-            return Err(stopped());
-        }
-        let roads = roads
-            .get(spec.route.town.as_str())
-            .ok_or_else(|| EvalError::Episode {
+        let suite = load_suite(routes, assets)?;
+        let cfg = RunConfig {
+            agent: agent.clone(),
+            traffic,
+            protocol: if halt_on_collision {
+                Protocol::HaltOnCollision
+            } else {
+                Protocol::Leaderboard
+            },
+            seeds,
+            shard,
+            jobs,
+            out: out.clone(),
+            progress: false,
+        };
+        let entry = registry.get(&agent).map_err(tarmac_err)?;
+        let roads: std::collections::BTreeMap<&str, Arc<Roads>> = suite
+            .maps
+            .iter()
+            .map(|(t, net)| (t.as_str(), Arc::new(Roads::new(Arc::clone(net)))))
+            .collect();
+        let scenario = Scenario::default();
+        let episode = |spec: &tarmac_eval::EpisodeSpec<'_>| {
+            let stopped = || EvalError::Episode {
                 route: format!("{}/{}", spec.suite, spec.route.id),
                 seed: spec.seed,
-                what: format!("the suite has no map of {}", spec.route.town),
-            })?;
-        let result = drive(spec, roads, &scenario, entry)?;
-        // An episode the stop interrupted is not a result.
-        if stop.stopped() {
-            return Err(stopped());
+                what: "the run was stopped".into(),
+            };
+            if stop.stopped() {
+                return Err(stopped());
+            }
+            let roads = roads
+                .get(spec.route.town.as_str())
+                .ok_or_else(|| EvalError::Episode {
+                    route: format!("{}/{}", spec.suite, spec.route.id),
+                    seed: spec.seed,
+                    what: format!("the suite has no map of {}", spec.route.town),
+                })?;
+            let result = drive(spec, roads, &scenario, entry)?;
+            // An episode the stop interrupted is not a result.
+            if stop.stopped() {
+                return Err(stopped());
+            }
+            Ok(result)
+        };
+        let summary =
+            run_interruptible(py, &stop, || tarmac_eval::run_tasks(&suite, &cfg, episode))?;
+        if let Some(err) = stop.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+            return Err(err);
         }
-        Ok(result)
-    };
-    let summary = run_interruptible(py, &stop, || tarmac_eval::run_tasks(&suite, &cfg, episode))?;
-    if let Some(err) = stop.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
-        return Err(err);
-    }
-    let summary = summary.map_err(tarmac_err)?;
-    let d = PyDict::new(py);
-    d.set_item("agent", &agent)?;
-    d.set_item("suite", &suite.name)?;
-    d.set_item("seeds", seeds.to_string())?;
-    d.set_item("shard", shard.to_string())?;
-    d.set_item("total", summary.total)?;
-    d.set_item("in_shard", summary.in_shard)?;
-    d.set_item("skipped", summary.skipped)?;
-    d.set_item("ran", summary.ran)?;
-    d.set_item("runs", out.join(RUNS_DIR))?;
-    if shard.count == 1 {
-        let report = merge_dir(&out).map_err(tarmac_err)?;
-        let value = serde_json::to_value(&report).map_err(tarmac_err)?;
-        d.set_item("report", json_to_py(py, &value)?)?;
-        d.set_item("tables", out.join(RESULTS_MD))?;
-    }
-    Ok(d)
+        let summary = summary.map_err(tarmac_err)?;
+        let d = PyDict::new(py);
+        d.set_item("agent", &agent)?;
+        d.set_item("suite", &suite.name)?;
+        d.set_item("seeds", seeds.to_string())?;
+        d.set_item("shard", shard.to_string())?;
+        d.set_item("total", summary.total)?;
+        d.set_item("in_shard", summary.in_shard)?;
+        d.set_item("skipped", summary.skipped)?;
+        d.set_item("ran", summary.ran)?;
+        d.set_item("runs", out.join(RUNS_DIR))?;
+        if shard.count == 1 {
+            let report = merge_dir(&out).map_err(tarmac_err)?;
+            let value = serde_json::to_value(&report).map_err(tarmac_err)?;
+            d.set_item("report", json_to_py(py, &value)?)?;
+            d.set_item("tables", out.join(RESULTS_MD))?;
+        }
+        Ok(d)
+    })
 }
 
 /// Runs `run` on its own thread with the GIL released while this thread watches for Ctrl-C

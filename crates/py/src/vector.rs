@@ -143,58 +143,60 @@ impl VectorEnv {
         env_routes: Option<Vec<usize>>,
         assets: Option<String>,
     ) -> PyResult<VectorEnv> {
-        if n == 0 || n > MAX_ENVS {
-            return Err(PyValueError::new_err(format!(
-                "n = {n}: a VectorEnv holds 1 to {MAX_ENVS} environments"
-            )));
-        }
-        let settings = settings(
-            routes,
-            traffic,
-            size,
-            meters_per_pixel,
-            channels,
-            reward,
-            max_steps,
-            false,
-            assets,
-        )?;
-        let count = settings.suite.routes.len();
-        let env_routes = match env_routes {
-            None => (0..n).map(|i| i % count).collect(),
-            Some(r) if r.len() != n => {
+        crate::guard(|| {
+            if n == 0 || n > MAX_ENVS {
                 return Err(PyValueError::new_err(format!(
-                    "env_routes has {} entries for {n} environments",
-                    r.len()
+                    "n = {n}: a VectorEnv holds 1 to {MAX_ENVS} environments"
                 )));
             }
-            Some(r) => r
-                .into_iter()
-                .map(|i| check_route(&settings, i))
-                .collect::<PyResult<_>>()?,
-        };
-        let (c, h, w) = settings.bev_shape();
-        let bytes = (n as u128) * (settings.bev_len() as u128);
-        if bytes > MAX_OBS_BYTES {
-            return Err(PyValueError::new_err(format!(
-                "{n} environments of {c}×{h}×{w} BEVs need {bytes} bytes of observations; at most {} are allowed",
-                MAX_OBS_BYTES
-            )));
-        }
-        let slots = (0..n)
-            .map(|_| Slot::new(&settings))
-            .collect::<Result<_, _>>()
-            .map_err(tarmac_err)?;
-        Ok(VectorEnv {
-            slots,
-            routes: env_routes,
-            ended: vec![false; n],
-            bev: PyArray4::zeros(py, [n, c, h, w], false).unbind(),
-            ego: PyArray2::zeros(py, [n, 4], false).unbind(),
-            target: PyArray2::zeros(py, [n, 4], false).unbind(),
-            radar: PyArray2::zeros(py, [n, 8], false).unbind(),
-            situation: PyArray1::zeros(py, [n], false).unbind(),
-            settings,
+            let settings = settings(
+                routes,
+                traffic,
+                size,
+                meters_per_pixel,
+                channels,
+                reward,
+                max_steps,
+                false,
+                assets,
+            )?;
+            let count = settings.suite.routes.len();
+            let env_routes = match env_routes {
+                None => (0..n).map(|i| i % count).collect(),
+                Some(r) if r.len() != n => {
+                    return Err(PyValueError::new_err(format!(
+                        "env_routes has {} entries for {n} environments",
+                        r.len()
+                    )));
+                }
+                Some(r) => r
+                    .into_iter()
+                    .map(|i| check_route(&settings, i))
+                    .collect::<PyResult<_>>()?,
+            };
+            let (c, h, w) = settings.bev_shape();
+            let bytes = (n as u128) * (settings.bev_len() as u128);
+            if bytes > MAX_OBS_BYTES {
+                return Err(PyValueError::new_err(format!(
+                    "{n} environments of {c}×{h}×{w} BEVs need {bytes} bytes of observations; at most {} are allowed",
+                    MAX_OBS_BYTES
+                )));
+            }
+            let slots = (0..n)
+                .map(|_| Slot::new(&settings))
+                .collect::<Result<_, _>>()
+                .map_err(tarmac_err)?;
+            Ok(VectorEnv {
+                slots,
+                routes: env_routes,
+                ended: vec![false; n],
+                bev: PyArray4::zeros(py, [n, c, h, w], false).unbind(),
+                ego: PyArray2::zeros(py, [n, 4], false).unbind(),
+                target: PyArray2::zeros(py, [n, 4], false).unbind(),
+                radar: PyArray2::zeros(py, [n, 8], false).unbind(),
+                situation: PyArray1::zeros(py, [n], false).unbind(),
+                settings,
+            })
         })
     }
 
@@ -260,31 +262,33 @@ impl VectorEnv {
         seeds: Vec<u64>,
         routes: Option<Vec<usize>>,
     ) -> PyResult<Bound<'py, PyList>> {
-        self.check_seeds(&seeds)?;
-        if let Some(r) = routes {
-            if r.len() != self.slots.len() {
-                return Err(PyValueError::new_err(format!(
-                    "{} routes for {} environments",
-                    r.len(),
-                    self.slots.len()
-                )));
+        crate::guard(|| {
+            self.check_seeds(&seeds)?;
+            if let Some(r) = routes {
+                if r.len() != self.slots.len() {
+                    return Err(PyValueError::new_err(format!(
+                        "{} routes for {} environments",
+                        r.len(),
+                        self.slots.len()
+                    )));
+                }
+                self.routes = r
+                    .into_iter()
+                    .map(|i| check_route(&self.settings, i))
+                    .collect::<PyResult<_>>()?;
             }
-            self.routes = r
-                .into_iter()
-                .map(|i| check_route(&self.settings, i))
-                .collect::<PyResult<_>>()?;
-        }
-        let routes = self.routes.clone();
-        self.run_all(py, |i, s, slot| {
-            slot.reset(s, seeds[i], routes[i])?;
-            Ok(Did::Reset)
-        })?;
-        self.ended.iter_mut().for_each(|e| *e = false);
-        let infos = PyList::empty(py);
-        for slot in &self.slots {
-            infos.append(reset_info(py, &self.settings, slot)?)?;
-        }
-        Ok(infos)
+            let routes = self.routes.clone();
+            self.run_all(py, |i, s, slot| {
+                slot.reset(s, seeds[i], routes[i])?;
+                Ok(Did::Reset)
+            })?;
+            self.ended.iter_mut().for_each(|e| *e = false);
+            let infos = PyList::empty(py);
+            for slot in &self.slots {
+                infos.append(reset_info(py, &self.settings, slot)?)?;
+            }
+            Ok(infos)
+        })
     }
 
     /// Steps every environment with its row of `actions` (`float64 [n, 2]`, `(acc, steer)`);
@@ -303,93 +307,100 @@ impl VectorEnv {
         Bound<'py, PyArray1<bool>>,
         Bound<'py, PyList>,
     )> {
-        let n = self.slots.len();
-        self.check_seeds(&reset_seeds)?;
-        let a = actions.as_array();
-        if a.shape() != [n, 2] {
-            return Err(PyValueError::new_err(format!(
-                "actions must have shape ({n}, 2), got {:?}",
-                a.shape()
-            )));
-        }
-        let a: Vec<[f64; 2]> = a.outer_iter().map(|r| [r[0], r[1]]).collect();
-        if let Some(bad) = a
-            .iter()
-            .position(|r| !(r[0].is_finite() && r[1].is_finite()))
-        {
-            return Err(PyValueError::new_err(format!(
-                "action {bad} ({}, {}) is not finite",
-                a[bad][0], a[bad][1]
-            )));
-        }
-        let ended = self.ended.clone();
-        let routes = self.routes.clone();
-        let dids = self.run_all(py, |i, s, slot| {
-            if ended[i] {
-                slot.reset(s, reset_seeds[i], routes[i])?;
-                return Ok(Did::Reset);
+        crate::guard(|| {
+            let n = self.slots.len();
+            self.check_seeds(&reset_seeds)?;
+            let a = actions.as_array();
+            if a.shape() != [n, 2] {
+                return Err(PyValueError::new_err(format!(
+                    "actions must have shape ({n}, 2), got {:?}",
+                    a.shape()
+                )));
             }
-            let out = slot.step(s, a[i][0], a[i][1])?;
-            let summary = if out.terminated || out.truncated {
-                Some(slot.summary(s, out.end)?)
-            } else {
-                None
-            };
-            Ok(Did::Stepped(out, summary))
-        })?;
-        let mut rewards = vec![0.0; n];
-        let mut terminated = vec![false; n];
-        let mut truncated = vec![false; n];
-        let infos = PyList::empty(py);
-        for (i, did) in dids.iter().enumerate() {
-            let slot = &self.slots[i];
-            match did {
-                Did::Reset => {
-                    self.ended[i] = false;
-                    infos.append(reset_info(py, &self.settings, slot)?)?;
+            let a: Vec<[f64; 2]> = a.outer_iter().map(|r| [r[0], r[1]]).collect();
+            if let Some(bad) = a
+                .iter()
+                .position(|r| !(r[0].is_finite() && r[1].is_finite()))
+            {
+                return Err(PyValueError::new_err(format!(
+                    "action {bad} ({}, {}) is not finite",
+                    a[bad][0], a[bad][1]
+                )));
+            }
+            let ended = self.ended.clone();
+            let routes = self.routes.clone();
+            let dids = self.run_all(py, |i, s, slot| {
+                if ended[i] {
+                    slot.reset(s, reset_seeds[i], routes[i])?;
+                    return Ok(Did::Reset);
                 }
-                Did::Stepped(out, summary) => {
-                    rewards[i] = out.reward;
-                    terminated[i] = out.terminated;
-                    truncated[i] = out.truncated;
-                    self.ended[i] = out.terminated || out.truncated;
-                    let info = info_dict(py, &self.settings, slot, Some(&out.score), &out.events)?;
-                    if let Some(summary) = summary {
-                        info.set_item("episode", json_to_py(py, summary)?)?;
+                let out = slot.step(s, a[i][0], a[i][1])?;
+                let summary = if out.terminated || out.truncated {
+                    Some(slot.summary(s, out.end)?)
+                } else {
+                    None
+                };
+                Ok(Did::Stepped(out, summary))
+            })?;
+            let mut rewards = vec![0.0; n];
+            let mut terminated = vec![false; n];
+            let mut truncated = vec![false; n];
+            let infos = PyList::empty(py);
+            for (i, did) in dids.iter().enumerate() {
+                let slot = &self.slots[i];
+                match did {
+                    Did::Reset => {
+                        self.ended[i] = false;
+                        infos.append(reset_info(py, &self.settings, slot)?)?;
                     }
-                    infos.append(info)?;
+                    Did::Stepped(out, summary) => {
+                        rewards[i] = out.reward;
+                        terminated[i] = out.terminated;
+                        truncated[i] = out.truncated;
+                        self.ended[i] = out.terminated || out.truncated;
+                        let info =
+                            info_dict(py, &self.settings, slot, Some(&out.score), &out.events)?;
+                        if let Some(summary) = summary {
+                            info.set_item("episode", json_to_py(py, summary)?)?;
+                        }
+                        infos.append(info)?;
+                    }
                 }
             }
-        }
-        Ok((
-            rewards.into_pyarray(py),
-            terminated.into_pyarray(py),
-            truncated.into_pyarray(py),
-            infos,
-        ))
+            Ok((
+                rewards.into_pyarray(py),
+                terminated.into_pyarray(py),
+                truncated.into_pyarray(py),
+                infos,
+            ))
+        })
     }
 
     /// Environment `i`'s observed BEV as an RGB picture, `uint8 [H, W, 3]`.
     fn render<'py>(&mut self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray3<u8>>> {
-        let n = self.slots.len();
-        let slot = self
-            .slots
-            .get_mut(i)
-            .ok_or_else(|| PyValueError::new_err(format!("environment {i}: there are {n}")))?;
-        let (w, h, rgb) = slot.render().map_err(tarmac_err)?;
-        Array3::from_shape_vec((h, w, 3), rgb)
-            .map(|a| a.into_pyarray(py))
-            .map_err(|e| tarmac_err(format!("picture shape: {e}")))
+        crate::guard(|| {
+            let n = self.slots.len();
+            let slot = self
+                .slots
+                .get_mut(i)
+                .ok_or_else(|| PyValueError::new_err(format!("environment {i}: there are {n}")))?;
+            let (w, h, rgb) = slot.render().map_err(tarmac_err)?;
+            Array3::from_shape_vec((h, w, 3), rgb)
+                .map(|a| a.into_pyarray(py))
+                .map_err(|e| tarmac_err(format!("picture shape: {e}")))
+        })
     }
 
     /// Environment `i`'s world state hash (hex), the `state_hash` of `tarmac eval`.
     fn state_hash(&self, i: usize) -> PyResult<String> {
-        let n = self.slots.len();
-        let slot = self
-            .slots
-            .get(i)
-            .ok_or_else(|| PyValueError::new_err(format!("environment {i}: there are {n}")))?;
-        let episode = slot.running().map_err(tarmac_err)?;
-        Ok(format!("{:016x}", episode.world.state_hash()))
+        crate::guard(|| {
+            let n = self.slots.len();
+            let slot = self
+                .slots
+                .get(i)
+                .ok_or_else(|| PyValueError::new_err(format!("environment {i}: there are {n}")))?;
+            let episode = slot.running().map_err(tarmac_err)?;
+            Ok(format!("{:016x}", episode.world.state_hash()))
+        })
     }
 }
