@@ -7,6 +7,9 @@ returns its analytic gradient with respect to ``actions`` (the only input the co
 differentiated in; the BEV, the start state and the target are constants). Gradients flow back
 into whatever produced ``actions``.
 
+``EgoTransitions`` and ``WorldFrames`` are ``torch.utils.data.Dataset``s over the datasets of
+``tarmac collect`` (read by ``tarmac.data``).
+
 Requires the ``torch`` extra (``pip install ./python[torch]``). Tensors may live on any device;
 they are moved to the CPU for the cost and the results come back on the device and in the dtype
 of ``actions``.
@@ -55,3 +58,52 @@ class DrivingCost(torch.autograd.Function):
 def driving_cost(actions: torch.Tensor, bev, state, target, **options) -> torch.Tensor:
     """``DrivingCost.apply(actions, bev, state, target, options)``."""
     return DrivingCost.apply(actions, bev, state, target, options)
+
+
+class EgoTransitions(torch.utils.data.Dataset):
+    """The transitions of one split of an ego dataset (``tarmac collect ego``) for training an
+    ego model: item ``i`` is ``(state [4], action [2], next_state [4])``, float32."""
+
+    def __init__(self, path, split: str | None = "train"):
+        from tarmac.data import EgoDataset
+
+        states, actions, following = EgoDataset(path).transitions(split)
+        self.states = torch.from_numpy(states.astype(np.float32))
+        self.actions = torch.from_numpy(actions.astype(np.float32))
+        self.next_states = torch.from_numpy(following.astype(np.float32))
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+    def __getitem__(self, i):
+        return self.states[i], self.actions[i], self.next_states[i]
+
+
+class WorldFrames(torch.utils.data.Dataset):
+    """The frames of one split of a world dataset (``tarmac collect world``), e.g. for behaviour
+    cloning: item ``i`` is a dict of ``bev`` (float32 0/1 ``[C, H, W]``, unpacked on access),
+    ``ego`` ``[4]``, ``action`` ``[2]`` (the expert's), ``target`` ``[4]`` (zeros when the
+    dataset has none) and ``light``, ``turning``."""
+
+    def __init__(self, path, split: str | None = "train"):
+        from tarmac.data import WorldDataset
+
+        self.data = WorldDataset(path)
+        self.index = [(e, t) for e in self.data.split(split)
+                      for t in range(self.data.episodes[e]["shape"][0])]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i):
+        e, t = self.index[i]
+        ep = self.data.episodes[e]
+        target = ep["target"][t] if ep["target"] is not None else np.zeros(4)
+        return {
+            "bev": torch.from_numpy(self.data.frames(e, t, t + 1)[0].astype(np.float32)),
+            "ego": torch.from_numpy(ep["ego"][t].astype(np.float32)),
+            "action": torch.from_numpy(ep["actions"][t].astype(np.float32)),
+            "target": torch.from_numpy(np.asarray(target, dtype=np.float32)),
+            "light": int(ep["light"][t]),
+            "turning": int(ep["turning"][t]),
+        }

@@ -14,6 +14,7 @@ use pyo3::types::PyDict;
 mod agent;
 mod core;
 mod cost;
+mod data;
 mod env;
 mod evaluate;
 mod vector;
@@ -85,6 +86,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_panic_probe, m)?)?;
     m.add_function(wrap_pyfunction!(cost::cost, m)?)?;
     m.add_function(wrap_pyfunction!(cost::cost_defaults, m)?)?;
+    m.add_function(wrap_pyfunction!(data::read_ego_dataset, m)?)?;
+    m.add_function(wrap_pyfunction!(data::read_world_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
     m.add_class::<env::Env>()?;
     m.add_class::<agent::Agent>()?;

@@ -356,6 +356,11 @@ impl WorldEpisode {
         self.turning.iter().filter(|&&t| t).count()
     }
 
+    /// All frames bit-packed, `[N, C, ⌈H·W/8⌉]` (the `.npz`'s `frames` array).
+    pub fn packed_frames(&self) -> &Array3<u8> {
+        &self.frames
+    }
+
     /// The packed bytes of channel `c` of frame `t`.
     pub fn packed_channel(&self, t: usize, c: usize) -> &[u8] {
         let row = self.frames.slice(ndarray::s![t, c, ..]);
