@@ -27,7 +27,7 @@ const MAX_BATCH: usize = 65_536;
 const MAX_STEPS: usize = 1_000;
 
 /// A parameter dict in the `cost eval` JSON schema, as the Rust struct (defaults for `None`).
-fn from_dict<T: DeserializeOwned + Default>(
+pub(crate) fn from_dict<T: DeserializeOwned + Default>(
     py: Python<'_>,
     name: &str,
     dict: Option<&Bound<'_, PyDict>>,

@@ -17,6 +17,7 @@ mod cost;
 mod data;
 mod env;
 mod evaluate;
+mod planner;
 mod vector;
 
 create_exception!(
@@ -92,5 +93,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::Env>()?;
     m.add_class::<agent::Agent>()?;
     m.add_class::<vector::VectorEnv>()?;
+    m.add_class::<planner::Planner>()?;
     Ok(())
 }
