@@ -24,7 +24,8 @@ def _float_array(name: str, value, ndims: tuple[int, ...]) -> np.ndarray:
 
 def cost(bev, state, actions, target, *, meters_per_pixel: float = 0.2, weights=None,
          target_weights: dict | None = None, action_weights: dict | None = None,
-         ego_model: dict | None = None, cost: dict | None = None) -> dict:
+         ego_model: dict | None = None, cost: dict | None = None,
+         breakdown: bool = True, precision: str = "f64") -> dict:
     """The cost of ``actions`` from ``state`` against ``bev`` and ``target``.
 
     Shapes, unbatched or with a leading batch dimension ``B``: ``bev`` ``uint8 [C, H, W]`` (0/1,
@@ -33,8 +34,11 @@ def cost(bev, state, actions, target, *, meters_per_pixel: float = 0.2, weights=
     term). ``weights`` are the class weights, one per channel (default: the thesis MPC's).
 
     Returns a dict of arrays (with the batch dimension if the inputs had one): ``cost``,
-    ``grad`` (``[T, 2]``, the analytic gradient), ``per_class`` (``[C]``), ``map``, ``target``,
-    ``jerk`` and ``trajectory`` (``[T, 4]``, the predicted states).
+    ``grad`` (``[T, 2]``, the analytic gradient), ``trajectory`` (``[T, 4]``, the predicted
+    states) and, with ``breakdown`` (the default; one more pass per class, so training loops
+    turn it off), ``per_class`` (``[C]``), ``map``, ``target`` and ``jerk``. ``precision``
+    ``"f64"`` is the exact engine of ``tarmac cost eval``; ``"f32"`` the planners' fast engine
+    (heatmap powers to about 3e-7 relative; no breakdown).
     """
     bev = np.asarray(bev)
     if bev.dtype not in (np.uint8, np.bool_):
@@ -52,7 +56,8 @@ def cost(bev, state, actions, target, *, meters_per_pixel: float = 0.2, weights=
         weights = [float(w) for w in np.asarray(weights, dtype=np.float64).ravel()]
     out = _native.cost(bev, state, actions, target, meters_per_pixel=float(meters_per_pixel),
                        weights=weights, target_weights=target_weights,
-                       action_weights=action_weights, ego_model=ego_model, cost=cost)
+                       action_weights=action_weights, ego_model=ego_model, cost=cost,
+                       breakdown=bool(breakdown), precision=precision)
     if not batched:
         out = {k: v[0] for k, v in out.items()}
     return out

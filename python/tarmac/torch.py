@@ -2,7 +2,9 @@
 model in PyTorch trains through it (thesis eq. 5.15 / 5.16) without reimplementing it.
 
 ``DrivingCost.apply(actions, bev, state, target, options)`` (or :func:`driving_cost`) is
-``tarmac.cost``: the forward pass evaluates it on Rust threads in ``float64``, the backward pass
+``tarmac.cost``: the forward pass evaluates it on Rust threads, by default in the planners'
+``float32`` engine (``options={"precision": "f64"}`` for the exact one of ``tarmac cost eval``,
+about five times slower on a 12 × 192 × 192 frame), the backward pass
 returns its analytic gradient with respect to ``actions`` (the only input the cost is
 differentiated in; the BEV, the start state and the target are constants). Gradients flow back
 into whatever produced ``actions``.
@@ -43,8 +45,9 @@ class DrivingCost(torch.autograd.Function):
         )
         if bev_np.dtype != np.bool_:
             bev_np = bev_np.astype(np.uint8, copy=False)
+        options = {"breakdown": False, "precision": "f32", **(options or {})}
         out = _cost(bev_np, _numpy(state, np.float64), _numpy(actions, np.float64),
-                    _numpy(target, np.float64), **(options or {}))
+                    _numpy(target, np.float64), **options)
         ctx.save_for_backward(torch.from_numpy(out["grad"]).to(actions.device, actions.dtype))
         return torch.from_numpy(np.asarray(out["cost"])).to(actions.device, actions.dtype)
 

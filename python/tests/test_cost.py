@@ -98,3 +98,20 @@ def test_bad_input_is_refused_clearly():
     wide[:, :, ::2] = bev
     assert tarmac.cost(wide[:, :, ::2], state, actions, target)["cost"] == \
         tarmac.cost(bev, state, actions, target)["cost"]
+
+
+def test_without_breakdown_and_in_float32():
+    bev, state, actions, target = scene(4)
+    full = tarmac.cost(bev, state, actions, target)
+    lean = tarmac.cost(bev, state, actions, target, breakdown=False)
+    assert set(lean) == {"cost", "grad", "trajectory"}
+    assert lean["cost"] == full["cost"]
+    np.testing.assert_array_equal(lean["grad"], full["grad"])
+    fast = tarmac.cost(bev, state, actions, target, breakdown=False, precision="f32")
+    assert fast["cost"] == pytest.approx(full["cost"], rel=1e-5)
+    np.testing.assert_allclose(fast["grad"], full["grad"], rtol=1e-3,
+                               atol=1e-3 * np.abs(full["grad"]).max())
+    with pytest.raises(ValueError, match="breakdown=False"):
+        tarmac.cost(bev, state, actions, target, precision="f32")
+    with pytest.raises(ValueError, match="precision 'f16'"):
+        tarmac.cost(bev, state, actions, target, breakdown=False, precision="f16")

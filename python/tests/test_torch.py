@@ -77,10 +77,16 @@ def test_value_and_gradient_equal_the_pytorch_reference():
         ref = reference_cost(bev, state, a, target, res=0.5)
         ref.backward()
         a2 = torch.tensor(actions, requires_grad=True)
-        got = driving_cost(a2, bev, state, target, meters_per_pixel=0.5)
+        got = driving_cost(a2, bev, state, target, meters_per_pixel=0.5, precision="f64")
         got.backward()
         assert got.item() == pytest.approx(ref.item(), rel=1e-9), case
         torch.testing.assert_close(a2.grad, a.grad, rtol=1e-7, atol=1e-7 * a.grad.abs().max().item())
+        # The default, the planners' float32 engine, to its documented accuracy.
+        a3 = torch.tensor(actions, requires_grad=True)
+        fast = driving_cost(a3, bev, state, target, meters_per_pixel=0.5)
+        fast.backward()
+        assert fast.item() == pytest.approx(ref.item(), rel=1e-5), case
+        torch.testing.assert_close(a3.grad, a.grad, rtol=1e-3, atol=1e-3 * a.grad.abs().max().item())
 
 
 def test_gradient_equals_finite_differences():
@@ -88,7 +94,8 @@ def test_gradient_equals_finite_differences():
     bev, state, actions, target = random_case(rng, 24, 24)
     a = torch.tensor(actions, requires_grad=True)
     assert torch.autograd.gradcheck(
-        lambda a: DrivingCost.apply(a, bev, state, target, {"meters_per_pixel": 0.5}),
+        lambda a: DrivingCost.apply(a, bev, state, target,
+                                    {"meters_per_pixel": 0.5, "precision": "f64"}),
         (a,), eps=1e-6, atol=1e-4, rtol=1e-4)
 
 
@@ -99,7 +106,7 @@ def test_batched_cost_on_tensors_and_float32_policy_outputs():
     state = torch.tensor(np.stack([c[1] for c in cases]))
     actions = torch.tensor(np.stack([c[2] for c in cases]), dtype=torch.float32, requires_grad=True)
     target = torch.tensor(np.stack([c[3] for c in cases]))
-    cost = driving_cost(actions, bev, state, target, meters_per_pixel=0.5)
+    cost = driving_cost(actions, bev, state, target, meters_per_pixel=0.5, precision="f64")
     assert cost.shape == (3,) and cost.dtype == torch.float32
     cost.sum().backward()
     single = tarmac.cost(cases[1][0], cases[1][1], actions.detach()[1].double().numpy(),

@@ -19,6 +19,39 @@ pub struct BevFrame {
     words: Vec<u64>,
 }
 
+/// The eight dense 0/1 bytes of each byte of a packed row (least significant bit first), as a
+/// little-endian `u64`: [`BevFrame::write_dense_u8`]'s lookup table.
+const BYTE_PIXELS: [u64; 256] = {
+    let mut table = [0u64; 256];
+    let mut b = 0;
+    while b < 256 {
+        let mut bit = 0;
+        while bit < 8 {
+            table[b] |= (((b >> bit) & 1) as u64) << (8 * bit);
+            bit += 1;
+        }
+        b += 1;
+    }
+    table
+};
+
+/// [`BYTE_PIXELS`] as `f32` 0.0/1.0 values: [`BevFrame::write_dense_f32`]'s table.
+const BYTE_PIXELS_F32: [[f32; 8]; 256] = {
+    let mut table = [[0.0f32; 8]; 256];
+    let mut b = 0;
+    while b < 256 {
+        let mut bit = 0;
+        while bit < 8 {
+            if (b >> bit) & 1 == 1 {
+                table[b][bit] = 1.0;
+            }
+            bit += 1;
+        }
+        b += 1;
+    }
+    table
+};
+
 impl BevFrame {
     /// An all-zero frame of `channels × height × width`.
     pub fn new(channels: usize, height: usize, width: usize) -> BevFrame {
@@ -139,24 +172,60 @@ impl BevFrame {
     }
 
     /// Writes the frame as dense `f32` 0.0/1.0 values in `[C, H, W]` order into `out`
-    /// (length `C·H·W`), without allocating: the hot path of feeding a network.
+    /// (length `C·H·W`), without allocating: the hot path of feeding a network. Eight pixels per
+    /// table lookup, as [`BevFrame::write_dense_u8`].
     pub fn write_dense_f32(&self, out: &mut [f32]) {
         assert_eq!(out.len(), self.channels * self.height * self.width);
         for (row, dst) in out.chunks_exact_mut(self.width.max(1)).enumerate() {
             let words = &self.words[row * self.words_per_row..(row + 1) * self.words_per_row];
-            for (j, d) in dst.iter_mut().enumerate() {
-                *d = ((words[j / 64] >> (j % 64)) & 1) as f32;
+            let mut full = dst.chunks_exact_mut(64);
+            for (pixels, &word) in (&mut full).zip(words) {
+                for (group, byte) in pixels.chunks_exact_mut(8).zip(word.to_le_bytes()) {
+                    group.copy_from_slice(&BYTE_PIXELS_F32[usize::from(byte)]);
+                }
+            }
+            let tail = full.into_remainder();
+            let done = tail.len() - tail.len() % 8;
+            if let Some(&word) = words.get(self.width / 64) {
+                let bytes = word.to_le_bytes();
+                let mut groups = tail.chunks_exact_mut(8);
+                for (group, &byte) in (&mut groups).zip(&bytes) {
+                    group.copy_from_slice(&BYTE_PIXELS_F32[usize::from(byte)]);
+                }
+                for (j, d) in groups.into_remainder().iter_mut().enumerate() {
+                    let bit = done + j;
+                    *d = ((word >> bit) & 1) as f32;
+                }
             }
         }
     }
 
-    /// Writes the frame as dense `u8` 0/1 values in `[C, H, W]` order into `out` (length `C·H·W`).
+    /// Writes the frame as dense `u8` 0/1 values in `[C, H, W]` order into `out` (length `C·H·W`):
+    /// the observation of every step (the cost, the Python environment). Written by hand, eight
+    /// pixels per table lookup ([`BYTE_PIXELS`]), because the bit-by-bit loop was the step's
+    /// largest cost.
     pub fn write_dense_u8(&self, out: &mut [u8]) {
         assert_eq!(out.len(), self.channels * self.height * self.width);
         for (row, dst) in out.chunks_exact_mut(self.width.max(1)).enumerate() {
             let words = &self.words[row * self.words_per_row..(row + 1) * self.words_per_row];
-            for (j, d) in dst.iter_mut().enumerate() {
-                *d = ((words[j / 64] >> (j % 64)) & 1) as u8;
+            let mut full = dst.chunks_exact_mut(64);
+            for (pixels, &word) in (&mut full).zip(words) {
+                for (group, byte) in pixels.chunks_exact_mut(8).zip(word.to_le_bytes()) {
+                    group.copy_from_slice(&BYTE_PIXELS[usize::from(byte)].to_le_bytes());
+                }
+            }
+            let tail = full.into_remainder();
+            let done = tail.len() - tail.len() % 8;
+            if let Some(&word) = words.get(self.width / 64) {
+                let bytes = word.to_le_bytes();
+                let mut groups = tail.chunks_exact_mut(8);
+                for (group, &byte) in (&mut groups).zip(&bytes) {
+                    group.copy_from_slice(&BYTE_PIXELS[usize::from(byte)].to_le_bytes());
+                }
+                for (j, d) in groups.into_remainder().iter_mut().enumerate() {
+                    let bit = done + j;
+                    *d = ((word >> bit) & 1) as u8;
+                }
             }
         }
     }
@@ -218,6 +287,37 @@ mod tests {
     fn spec_frame_is_55296_bytes() {
         let f = BevFrame::for_config(&BevConfig::default());
         assert_eq!(f.byte_len(), 55_296);
+    }
+
+    /// The table-driven dense unpacking equals `get` pixel by pixel, for widths that are and are
+    /// not multiples of 8 and of 64.
+    #[test]
+    fn dense_bytes_equal_every_pixel() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        for &(c, h, w) in &[(2, 3, 64), (3, 4, 70), (1, 5, 13), (2, 2, 136), (1, 1, 7)] {
+            let mut f = BevFrame::new(c, h, w);
+            for k in 0..c {
+                for i in 0..h {
+                    for j in 0..w {
+                        state ^= state << 13;
+                        state ^= state >> 7;
+                        state ^= state << 17;
+                        f.set(k, i, j, state & 1 == 1);
+                    }
+                }
+            }
+            let d = f.to_dense_u8();
+            for k in 0..c {
+                for i in 0..h {
+                    for j in 0..w {
+                        assert_eq!(d[(k * h + i) * w + j] == 1, f.get(k, i, j), "{c}x{h}x{w}");
+                    }
+                }
+            }
+            assert!(d.iter().all(|&v| v <= 1));
+            let df = f.to_dense_f32();
+            assert!(d.iter().zip(&df).all(|(&a, &b)| f32::from(a) == b));
+        }
     }
 
     #[test]

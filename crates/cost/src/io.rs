@@ -5,6 +5,7 @@
 use crate::bev::{Bev, BevError};
 use crate::cost::{CostBreakdown, CostEngine, CostError, CostParams, Target, World};
 use crate::ego::{Action, KinematicBicycle, State};
+use crate::heatmap::Real;
 use crate::weights::{CostWeights, THESIS_MPC_CLASS_WEIGHTS};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -227,6 +228,18 @@ pub struct CostEvalRequest {
     pub bev: Bev,
 }
 
+/// The cost and gradient of a request ([`CostEvalRequest::cost_and_grad`]) and the engine that
+/// computed them.
+#[derive(Debug)]
+pub struct CostAndGrad<R: Real> {
+    /// The engine, prepared for the request (its trajectory is the rollout of the actions).
+    pub engine: CostEngine<R>,
+    /// C.
+    pub cost: f64,
+    /// `∂C/∂a_t` per step.
+    pub grad: Vec<[f64; 2]>,
+}
+
 /// The `cost eval` answer: SPEC §9's `cost`, `per_class`, `grad`, plus the split by term and step
 /// and the predicted trajectory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -397,13 +410,16 @@ impl CostEvalRequest {
         })
     }
 
-    /// Evaluates the request exactly (`f64` engine).
-    pub fn evaluate(&self, path: &Path) -> Result<CostEvalOutput, CostIoError> {
+    /// The cost and its gradient alone (no breakdown: the hot path of training through the cost)
+    /// in the engine of precision `R` (`f64`: exact, what [`CostEvalRequest::evaluate`] uses;
+    /// `f32`: the planners' fast engine), with the engine that computed them (its
+    /// [`CostEngine::trajectory`] is the rollout); the same checks as `evaluate`.
+    pub fn cost_and_grad<R: Real>(&self, path: &Path) -> Result<CostAndGrad<R>, CostIoError> {
         let err = |err| CostIoError::Cost {
             path: path.to_owned(),
             err,
         };
-        let mut engine = CostEngine::<f64>::new(self.cost).map_err(err)?;
+        let mut engine = CostEngine::<R>::new(self.cost).map_err(err)?;
         let world = World::Repeated(self.bev.view());
         engine
             .prepare(&world, &self.weights, self.target)
@@ -429,7 +445,22 @@ impl CostEvalRequest {
                 ),
             });
         }
+        Ok(CostAndGrad { engine, cost, grad })
+    }
+
+    /// Evaluates the request exactly (`f64` engine).
+    pub fn evaluate(&self, path: &Path) -> Result<CostEvalOutput, CostIoError> {
+        let CostAndGrad {
+            mut engine,
+            cost,
+            grad,
+        } = self.cost_and_grad::<f64>(path)?;
         let trajectory = engine.trajectory().to_vec();
+        let world = World::Repeated(self.bev.view());
+        let err = |err| CostIoError::Cost {
+            path: path.to_owned(),
+            err,
+        };
         let mut breakdown = CostBreakdown::default();
         engine
             .breakdown(

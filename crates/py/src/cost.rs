@@ -59,8 +59,9 @@ pub fn cost_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 
 /// The cost of each batch element (module docs). Shapes: `bev` `[B, C, H, W]` (0/1), `state`
 /// `[B, 4]`, `actions` `[B, T, 2]`, `target` `[B, 2]` or `[B, 3]` (a NaN heading drops the
-/// heading term). Returns a dict of arrays: `cost [B]`, `grad [B, T, 2]`, `per_class [B, C]`,
-/// `map`, `target`, `jerk` `[B]` and `trajectory [B, T, 4]`.
+/// heading term). Returns a dict of arrays: `cost [B]`, `grad [B, T, 2]`, `trajectory
+/// [B, T, 4]` and, with `breakdown` (one more pass per class), `per_class [B, C]`, `map`,
+/// `target` and `jerk` `[B]`.
 #[pyfunction]
 #[pyo3(signature = (
     bev, state, actions, target, *,
@@ -70,6 +71,8 @@ pub fn cost_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
     action_weights = None,
     ego_model = None,
     cost = None,
+    breakdown = true,
+    precision = "f64",
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn cost<'py>(
@@ -84,6 +87,8 @@ pub fn cost<'py>(
     action_weights: Option<Bound<'py, PyDict>>,
     ego_model: Option<Bound<'py, PyDict>>,
     cost: Option<Bound<'py, PyDict>>,
+    breakdown: bool,
+    precision: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     crate::guard(|| {
         let [b, c, h, w]: [usize; 4] = bev.shape().try_into().expect("4-D");
@@ -120,7 +125,25 @@ pub fn cost<'py>(
         let state = state.as_slice().map_err(|_| not_contiguous("state"))?;
         let actions = actions.as_slice().map_err(|_| not_contiguous("actions"))?;
         let target = target.as_slice().map_err(|_| not_contiguous("target"))?;
-        if let Some(k) = bev.iter().position(|&v| v > 1) {
+        let exact = match precision {
+            "f64" => true,
+            "f32" => false,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "precision '{other}': expected f64 (exact, as cost eval) or f32 (the planners' engine)"
+                )));
+            }
+        };
+        if breakdown && !exact {
+            return Err(PyValueError::new_err(
+                "the breakdown is computed in f64 only: pass breakdown=False with precision='f32'",
+            ));
+        }
+        // The maximum of each chunk vectorises; the position is looked up only on failure.
+        let all_binary = bev
+            .chunks(1 << 12)
+            .all(|c| c.iter().fold(0u8, |m, &v| m.max(v)) <= 1);
+        if !all_binary && let Some(k) = bev.iter().position(|&v| v > 1) {
             let (e, rest) = (k / (c * h * w), k % (c * h * w));
             return Err(PyValueError::new_err(format!(
                 "bev[{e}, {}, {}, {}] is {}: BEV pixels are 0 or 1",
@@ -182,7 +205,30 @@ pub fn cost<'py>(
                         weights: weights.clone(),
                         bev: frame,
                     };
-                    request.evaluate(&label).map_err(|e| e.to_string())
+                    if breakdown {
+                        return request.evaluate(&label).map_err(|e| e.to_string());
+                    }
+                    let (cost, grad, trajectory) = if exact {
+                        let r = request
+                            .cost_and_grad::<f64>(&label)
+                            .map_err(|e| e.to_string())?;
+                        (r.cost, r.grad, r.engine.trajectory().to_vec())
+                    } else {
+                        let r = request
+                            .cost_and_grad::<f32>(&label)
+                            .map_err(|e| e.to_string())?;
+                        (r.cost, r.grad, r.engine.trajectory().to_vec())
+                    };
+                    Ok(CostEvalOutput {
+                        cost,
+                        grad,
+                        trajectory,
+                        per_class: Vec::new(),
+                        map: f64::NAN,
+                        target: f64::NAN,
+                        jerk: f64::NAN,
+                        breakdown: Default::default(),
+                    })
                 })
                 .collect()
         });
@@ -213,10 +259,12 @@ pub fn cost<'py>(
         let d = PyDict::new(py);
         d.set_item("cost", costs.into_pyarray(py))?;
         d.set_item("grad", grads.into_pyarray(py))?;
-        d.set_item("per_class", per_class.into_pyarray(py))?;
-        d.set_item("map", map.into_pyarray(py))?;
-        d.set_item("target", tgt.into_pyarray(py))?;
-        d.set_item("jerk", jerk.into_pyarray(py))?;
+        if breakdown {
+            d.set_item("per_class", per_class.into_pyarray(py))?;
+            d.set_item("map", map.into_pyarray(py))?;
+            d.set_item("target", tgt.into_pyarray(py))?;
+            d.set_item("jerk", jerk.into_pyarray(py))?;
+        }
         d.set_item("trajectory", trajectory.into_pyarray(py))?;
         Ok(d)
     })
