@@ -3,6 +3,11 @@ plus behaviour cloning of the expert, then evaluated closed loop with tarmac.eva
 it never saw.
 
     pip install './python[torch]'; python examples/python/train_through_cost.py
+
+It shows the mechanics, not a good driver: a linear-size network on 2,400 expert frames learns
+to start and to follow the lane, but also the expert's many stops (a third of its frames), and on
+the unseen town it slows down and stays stopped (Leaderboard "blocked"): behaviour cloning's
+inertia problem, which more data, a history of frames and the planner as a teacher address.
 """
 
 import argparse
@@ -63,7 +68,7 @@ for it in range(args.iterations):
     state = np.stack([np.zeros_like(speeds[i])] * 3 + [speeds[i]], axis=1)
     cost = driving_cost(actions, bevs[i], state, targets[i]).mean() / 1000.0
     cloning = F.mse_loss(actions[:, 0], expert_actions[i])
-    loss = cost + 10.0 * cloning
+    loss = 0.1 * cost + 100.0 * cloning
     opt.zero_grad(), loss.backward(), opt.step()
     if it % 50 == 0 or it == args.iterations - 1:
         print(f"iteration {it}: cost/1000 {cost.item():.3f}, cloning {cloning.item():.4f}")

@@ -3,11 +3,14 @@
 - ``env.steps_per_s``: one ``DriveEnv`` stepped with random actions, the full 12 × 192 × 192
   BEV delivered to NumPy every step (resets included when an episode ends);
 - ``vector_env.steps_per_s`` at ``n`` = 1, 2 and 8: environment steps per second of a
-  ``VectorEnv`` (``n`` per call), same observation, with Gymnasium's info merging;
+  ``VectorEnv`` (``n`` per call), same observation, with Gymnasium's info merging, the
+  observations copied out (``copy=True``, the default) and, at ``n`` = 8, not (``copy=False``);
 - ``cost.calls_per_s``: ``tarmac.cost`` on one 12 × 192 × 192 frame with T = 10 (the shape of
-  ``tarmac bench cost``), and per batch element at B = 32; with ``--tarmac-bin`` (or
-  ``$TARMAC_BIN``) also the Rust ``cost.eval`` of ``tarmac bench cost --json`` measured in the
-  same run, and the Python-side time per call beyond it.
+  ``tarmac bench cost``), and per batch element at B = 32, exact with the breakdown (the
+  default) and in the fast form ``DrivingCost`` uses (``float32``, no breakdown); with
+  ``--tarmac-bin`` (or ``$TARMAC_BIN``) also the Rust ``cost.eval`` of ``tarmac bench cost
+  --json`` measured in the same run, and the time per fast call beyond it (the frame's
+  preparation, which the Rust bench does once, and the crossing into Python).
 
 Each record names the CPU model. Peers (MetaDrive, highway-env) are timed by
 ``../shared/peers/peer_sim_throughput.py`` in the same sitting; BENCHMARKS.md has the ratios.
@@ -70,8 +73,8 @@ def bench_env(seconds: float) -> dict:
             "bev": [12, 192, 192], "steps": steps}
 
 
-def bench_vector(n: int, seconds: float) -> dict:
-    venv = tarmac.VectorEnv(n, routes=SUITE)
+def bench_vector(n: int, seconds: float, copy: bool = True) -> dict:
+    venv = tarmac.VectorEnv(n, routes=SUITE, copy=copy)
     rng = np.random.default_rng(0)
     venv.reset(seed=0)
 
@@ -84,7 +87,7 @@ def bench_vector(n: int, seconds: float) -> dict:
     steps, elapsed = _timed(run, seconds)
     return {"bench": "vector_env.steps_per_s", "n": n, "value": steps / elapsed,
             "unit": "env steps/s", "bev": [12, 192, 192], "threads": os.cpu_count(),
-            "steps": steps}
+            "copy": copy, "steps": steps}
 
 
 def _synthetic_cost_inputs(b: int | None):
@@ -98,17 +101,19 @@ def _synthetic_cost_inputs(b: int | None):
     return bev, state, actions, target
 
 
-def bench_cost(seconds: float, batch: int | None) -> dict:
+def bench_cost(seconds: float, batch: int | None, fast: bool = False) -> dict:
     bev, state, actions, target = _synthetic_cost_inputs(batch)
+    options = {"breakdown": False, "precision": "f32"} if fast else {}
 
     def run():
-        tarmac.cost(bev, state, actions, target)
+        tarmac.cost(bev, state, actions, target, **options)
         return 1 if batch is None else batch
 
     run()
     calls, elapsed = _timed(run, seconds)
     record = {"bench": "cost.calls_per_s", "value": calls / elapsed, "unit": "evaluations/s",
-              "us_per_evaluation": 1e6 * elapsed / calls, "bev": [12, 192, 192], "T": 10}
+              "us_per_evaluation": 1e6 * elapsed / calls, "bev": [12, 192, 192], "T": 10,
+              "precision": "f32" if fast else "f64", "breakdown": not fast}
     if batch is not None:
         record["batch"] = batch
     return record
@@ -135,21 +140,26 @@ def main(argv=None) -> None:
     cpu = cpu_model()
     records = [bench_env(args.seconds)]
     records += [bench_vector(n, args.seconds) for n in (1, 2, 8)]
-    single = bench_cost(args.seconds, None)
-    records += [single, bench_cost(args.seconds, 32)]
+    records.append(bench_vector(8, args.seconds, copy=False))
+    fast = bench_cost(args.seconds, None, fast=True)
+    records += [bench_cost(args.seconds, None), bench_cost(args.seconds, 32), fast,
+                bench_cost(args.seconds, 32, fast=True)]
     if args.tarmac_bin:
         rust = rust_cost_us(args.tarmac_bin)
         if rust is not None:
+            # The Rust figure evaluates a prepared frame; a Python call also prepares its frame
+            # (the weighted map of its BEV), as every new BEV needs.
             records.append({"bench": "cost.python_overhead_us",
-                            "value": single["us_per_evaluation"] - rust, "unit": "µs/call",
-                            "rust_cost_eval_us": rust})
+                            "value": fast["us_per_evaluation"] - rust, "unit": "µs/call",
+                            "rust_cost_eval_us": rust, "precision": "f32"})
     for r in records:
         r["cpu"] = cpu
         r["tarmac_version"] = tarmac.version()
         if args.json:
             print(json.dumps(r), flush=True)
         else:
-            extra = f" (n = {r['n']})" if "n" in r else f" (B = {r['batch']})" if "batch" in r else ""
+            extra = (f" (n = {r['n']}, copy = {r['copy']})" if "n" in r
+                     else f" ({r['precision']}, B = {r.get('batch', 1)})" if "T" in r else "")
             print(f"{r['bench']}{extra}: {r['value']:.1f} {r['unit']}", flush=True)
 
 

@@ -7,10 +7,13 @@ arrays themselves, which the next ``step`` overwrites).
 
 Autoreset is Gymnasium's default, ``AutoresetMode.NEXT_STEP``: the step after an environment's
 episode ended resets it instead of applying its action, with reward 0, ``terminated`` and
-``truncated`` false and the reset's info. Environment ``i`` is exactly a ``tarmac.DriveEnv``
+``truncated`` false and the reset's info. ``autoreset_mode=AutoresetMode.SAME_STEP`` (what
+Stable-Baselines3 and other Gymnasium 0.x-style learners expect) resets it in the step that
+ended it: the observation is the new episode's first, ``info["final_obs"]`` and
+``info["final_info"]`` hold the ending's. Environment ``i`` is exactly a ``tarmac.DriveEnv``
 reset with ``seed + i`` (or ``seed[i]``) and, after each of its episodes, reset with no seed, as
-Gymnasium's ``SyncVectorEnv`` would drive it: ``VectorEnv(n)`` equals ``n`` single environments,
-step for step.
+Gymnasium's ``SyncVectorEnv`` would drive it in the same mode: ``VectorEnv(n)`` equals ``n``
+single environments, step for step.
 
 Observations, actions and rewards are ``DriveEnv``'s, batched; environment ``i`` drives route
 index ``env_routes[i]`` of the suite (default ``i`` modulo the number of routes).
@@ -63,6 +66,7 @@ class VectorEnv(GymVectorEnv):
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
         copy: bool = True,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         assets: str | None = None,
     ):
         if render_mode not in (None, "rgb_array"):
@@ -76,6 +80,11 @@ class VectorEnv(GymVectorEnv):
             env_routes=None if env_routes is None else [int(r) for r in env_routes],
             assets=assets,
         )
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode {mode}: expected NEXT_STEP or SAME_STEP")
+        self.autoreset_mode = mode
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.num_envs = self.native.num_envs
         self.render_mode = render_mode
         self.copy = copy
@@ -131,7 +140,16 @@ class VectorEnv(GymVectorEnv):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
         seeds = [self._next_seed(i) if self._ended[i] else 0 for i in range(self.num_envs)]
         rewards, terminated, truncated, infos = self.native.step(np.ascontiguousarray(a), seeds)
-        self._ended = terminated | truncated
+        ended = terminated | truncated
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
+            index = [int(i) for i in np.flatnonzero(ended)]
+            final = {k: v[index].copy() for k, v in self._buffers.items()}
+            fresh = self.native.reset_envs(index, [self._next_seed(i) for i in index])
+            for k, (i, reset_info) in enumerate(zip(index, fresh)):
+                final_obs = {key: value[k] for key, value in final.items()}
+                infos[i] = {"final_obs": final_obs, "final_info": infos[i], **reset_info}
+            ended[:] = False
+        self._ended = ended
         return self._observation(), rewards, terminated, truncated, self._infos(infos)
 
     def render(self):

@@ -68,6 +68,33 @@ def test_vector_env_equals_single_envs_step_for_step_across_autoresets():
         assert venv.state_hash(i) == envs[i].state_hash()
 
 
+def test_same_step_autoreset_equals_single_envs_reset_at_once():
+    n, kw = 2, dict(bev_size=32, max_episode_steps=15)
+    venv = tarmac.VectorEnv(n, routes=SUITE, autoreset_mode="SameStep", **kw)
+    envs = [tarmac.DriveEnv(routes=SUITE, route=i, **kw) for i in range(n)]
+    vobs, _ = venv.reset(seed=4)
+    for i, env in enumerate(envs):
+        env.reset(seed=4 + i)
+    rng = np.random.default_rng(9)
+    endings = 0
+    for t in range(40):
+        actions = rng.uniform(-1, 1, (n, 2))
+        vobs, vrew, vterm, vtrunc, vinfo = venv.step(actions)
+        for i, env in enumerate(envs):
+            obs, r, term, trunc, info = env.step(actions[i])
+            assert (vrew[i], vterm[i], vtrunc[i]) == (r, term, trunc), (t, i)
+            if term or trunc:
+                endings += 1
+                assert vinfo["_final_obs"][i]
+                np.testing.assert_array_equal(vinfo["final_obs"][i]["bev"], obs["bev"])
+                assert vinfo["final_info"]["episode"]["state_hash"][i] == info["episode"]["state_hash"]
+                obs, info = env.reset()
+                assert vinfo["steps"][i] == 0
+            for key in obs:
+                np.testing.assert_array_equal(vobs[key][i], obs[key], err_msg=f"{t} {i} {key}")
+    assert endings >= n
+
+
 def test_copy_false_returns_the_buffers_the_next_step_overwrites():
     venv = tarmac.VectorEnv(2, routes=SUITE, bev_size=32, copy=False)
     obs, _ = venv.reset(seed=0)

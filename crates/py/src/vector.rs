@@ -4,7 +4,8 @@
 //!
 //! Autoreset is Gymnasium's next-step mode: the step after an environment's episode ended resets
 //! it (with the seed the caller passes for it) instead of applying its action, and reports reward
-//! 0, not terminated, not truncated and the reset's info.
+//! 0, not terminated, not truncated and the reset's info. [`VectorEnv::reset_envs`] resets chosen
+//! environments at once, for the same-step mode the Python layer offers.
 
 use numpy::IntoPyArray;
 use numpy::ndarray::Array3;
@@ -27,6 +28,8 @@ pub const MAX_OBS_BYTES: u128 = 8 << 30;
 
 /// What one environment did in one vector step.
 enum Did {
+    /// Nothing (not selected): its observation is left as it was.
+    Kept,
     /// Reset (autoreset, or a `reset` call).
     Reset,
     /// Stepped; the episode summary when it ended.
@@ -51,7 +54,8 @@ pub struct VectorEnv {
 
 impl VectorEnv {
     /// Runs `work` on every environment on rayon threads without the GIL, each writing its BEV
-    /// into its slice of the shared array, then stores the vectors.
+    /// into its slice of the shared array, then stores the vectors; an environment for which
+    /// `work` returns [`Did::Kept`] keeps its observation.
     fn run_all<F>(&mut self, py: Python<'_>, work: F) -> PyResult<Vec<Did>>
     where
         F: Fn(usize, &Settings, &mut Slot) -> Result<Did, String> + Send + Sync,
@@ -63,16 +67,24 @@ impl VectorEnv {
         let buf = unsafe { bev.as_slice_mut() }.map_err(tarmac_err)?;
         let settings = &self.settings;
         let slots = &mut self.slots;
-        let results: Vec<Result<(Did, Vectors), String>> = py.detach(|| {
+        let one = |i: usize, slot: &mut Slot, out: &mut [u8]| {
+            let did = work(i, settings, slot)?;
+            if matches!(did, Did::Kept) {
+                return Ok((did, None));
+            }
+            let v = slot.observe(out)?;
+            Ok((did, Some(v)))
+        };
+        let results: Vec<Result<(Did, Option<Vectors>), String>> = py.detach(|| {
+            if slots.len() == 1 {
+                // One world: on this thread, without a hand-off to the pool and back.
+                return vec![one(0, &mut slots[0], buf)];
+            }
             slots
                 .par_iter_mut()
                 .zip(buf.par_chunks_mut(len.max(1)))
                 .enumerate()
-                .map(|(i, (slot, out))| {
-                    let did = work(i, settings, slot)?;
-                    let v = slot.observe(out)?;
-                    Ok((did, v))
-                })
+                .map(|(i, (slot, out))| one(i, slot, out))
                 .collect()
         });
         let mut dids = Vec::with_capacity(results.len());
@@ -91,6 +103,10 @@ impl VectorEnv {
         };
         for (i, res) in results.into_iter().enumerate() {
             let (did, v) = res.map_err(|m| tarmac_err(format!("environment {i}: {m}")))?;
+            let Some(v) = v else {
+                dids.push(did);
+                continue;
+            };
             e[4 * i..4 * i + 4].copy_from_slice(&v.ego);
             t[4 * i..4 * i + 4].copy_from_slice(&v.target);
             r[8 * i..8 * i + 8].copy_from_slice(&v.radar);
@@ -291,6 +307,50 @@ impl VectorEnv {
         })
     }
 
+    /// Resets the environments `indices` (each at most once) with `seeds` (one each) on their
+    /// routes, leaving the others as they are: the same-step autoreset. Returns their reset infos,
+    /// in the order of `indices`.
+    fn reset_envs<'py>(
+        &mut self,
+        py: Python<'py>,
+        indices: Vec<usize>,
+        seeds: Vec<u64>,
+    ) -> PyResult<Bound<'py, PyList>> {
+        crate::guard(|| {
+            let n = self.slots.len();
+            if indices.len() != seeds.len() {
+                return Err(PyValueError::new_err(format!(
+                    "{} seeds for {} environments",
+                    seeds.len(),
+                    indices.len()
+                )));
+            }
+            let mut seed_of = vec![None; n];
+            for (&i, &s) in indices.iter().zip(&seeds) {
+                if i >= n || seed_of[i].is_some() {
+                    return Err(PyValueError::new_err(format!(
+                        "environment index {i}: expected distinct indices below {n}"
+                    )));
+                }
+                seed_of[i] = Some(s);
+            }
+            let routes = self.routes.clone();
+            self.run_all(py, |i, s, slot| match seed_of[i] {
+                Some(seed) => {
+                    slot.reset(s, seed, routes[i])?;
+                    Ok(Did::Reset)
+                }
+                None => Ok(Did::Kept),
+            })?;
+            let infos = PyList::empty(py);
+            for &i in &indices {
+                self.ended[i] = false;
+                infos.append(reset_info(py, &self.settings, &self.slots[i])?)?;
+            }
+            Ok(infos)
+        })
+    }
+
     /// Steps every environment with its row of `actions` (`float64 [n, 2]`, `(acc, steer)`);
     /// an environment whose episode ended on the previous step is reset with its entry of
     /// `reset_seeds` instead. Returns `(rewards, terminated, truncated, infos)`; the observation
@@ -349,7 +409,7 @@ impl VectorEnv {
             for (i, did) in dids.iter().enumerate() {
                 let slot = &self.slots[i];
                 match did {
-                    Did::Reset => {
+                    Did::Reset | Did::Kept => {
                         self.ended[i] = false;
                         infos.append(reset_info(py, &self.settings, slot)?)?;
                     }
