@@ -101,3 +101,31 @@ def test_a_failing_policy_stops_the_run_and_its_exception_is_raised(tmp_path):
         tarmac.evaluate("mcp", SUITE, out=tmp_path / "e")
     with pytest.raises(ValueError, match="empty"):
         tarmac.evaluate("expert", SUITE, range(0), out=tmp_path / "f")
+
+
+def test_ctrl_c_stops_the_run_and_keeps_only_whole_results(tmp_path):
+    import signal
+    import threading
+    import time
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def slow_brake(obs):
+        time.sleep(0.001)  # 3,600 braking steps before "blocked": seconds per episode
+        return -1.0, 0.0
+
+    timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    start = time.monotonic()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            tarmac.evaluate(slow_brake, "random-Town01-2", 0, out=tmp_path, jobs=1,
+                            name="brake", bev_size=16, meters_per_pixel=2.0)
+    finally:
+        timer.cancel()  # never a stray interrupt into the rest of the session
+    assert time.monotonic() - start < 30
+    written = results(tmp_path)
+    assert len(written) < 2, "the interrupt came before both episodes ended"
+    run = tarmac.evaluate(lambda obs: (-1.0, 0.0), "random-Town01-2", 0, out=tmp_path,
+                          name="brake", bev_size=16, meters_per_pixel=2.0)
+    assert (run["ran"], run["skipped"]) == (2 - len(written), len(written))
