@@ -102,9 +102,33 @@ class VectorEnv(GymVectorEnv):
         return dict(self._buffers)
 
     def _infos(self, per_env: list[dict]) -> dict:
+        """Gymnasium's vector info (``VectorEnv._add_info`` of every environment's info), with the
+        keys every environment has and whose values are not dicts batched at once."""
+        def flat(info):
+            return [k for k, v in info.items() if k != "final_obs" and not isinstance(v, dict)]
+
+        keys = flat(per_env[0])
+        if any(flat(info) != keys for info in per_env[1:]):
+            keys = []
+        n = self.num_envs
         infos: dict = {}
+        for key in keys:
+            values = [info[key] for info in per_env]
+            if key in _SEED_KEYS:
+                column = np.array(values, dtype=np.uint64)
+            elif type(values[0]) in (int, float, bool):
+                column = np.array(values, dtype=type(values[0]))
+            else:
+                column = np.empty(n, dtype=object)
+                for i, v in enumerate(values):
+                    column[i] = v
+            infos[key] = column
+            infos["_" + key] = np.ones(n, dtype=bool)
+        batched = set(keys)
         for i, info in enumerate(per_env):
-            infos = self._add_info(infos, _unsigned_seeds(info), i)
+            rest = {k: v for k, v in info.items() if k not in batched}
+            if rest:
+                infos = self._add_info(infos, _unsigned_seeds(rest), i)
         return infos
 
     def _next_seed(self, i: int) -> int:
