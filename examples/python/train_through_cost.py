@@ -8,6 +8,9 @@ It shows the mechanics, not a good driver: a linear-size network on 2,400 expert
 to start and to follow the lane, but also the expert's many stops (a third of its frames), and on
 the unseen town it slows down and stays stopped (Leaderboard "blocked"): behaviour cloning's
 inertia problem, which more data, a history of frames and the planner as a teacher address.
+With the defaults, on random-Town02-5 seed 0 (2-core Xeon): driving score 2.9, blocked on all
+five routes, where `tarmac eval --routes random-Town02-5 --seeds 0..1` gives the expert 100.0,
+gradient MPC (`mpc`) 84.1 and the shipped behaviour-cloned policy (`policy-bc`) 35.8.
 """
 
 import argparse

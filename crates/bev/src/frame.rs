@@ -19,15 +19,15 @@ pub struct BevFrame {
     words: Vec<u64>,
 }
 
-/// The eight dense 0/1 bytes of each byte of a packed row (least significant bit first), as a
-/// little-endian `u64`: [`BevFrame::write_dense_u8`]'s lookup table.
-const BYTE_PIXELS: [u64; 256] = {
-    let mut table = [0u64; 256];
+/// The eight dense 0/1 pixels of each byte of a packed row (least significant bit first): the
+/// lookup table of [`BevFrame::write_dense_u8`].
+const BYTE_PIXELS: [[u8; 8]; 256] = {
+    let mut table = [[0u8; 8]; 256];
     let mut b = 0;
     while b < 256 {
         let mut bit = 0;
         while bit < 8 {
-            table[b] |= (((b >> bit) & 1) as u64) << (8 * bit);
+            table[b][bit] = ((b >> bit) & 1) as u8;
             bit += 1;
         }
         b += 1;
@@ -35,16 +35,14 @@ const BYTE_PIXELS: [u64; 256] = {
     table
 };
 
-/// [`BYTE_PIXELS`] as `f32` 0.0/1.0 values: [`BevFrame::write_dense_f32`]'s table.
+/// [`BYTE_PIXELS`] as `f32` 0.0/1.0 values: the table of [`BevFrame::write_dense_f32`].
 const BYTE_PIXELS_F32: [[f32; 8]; 256] = {
     let mut table = [[0.0f32; 8]; 256];
     let mut b = 0;
     while b < 256 {
         let mut bit = 0;
         while bit < 8 {
-            if (b >> bit) & 1 == 1 {
-                table[b][bit] = 1.0;
-            }
+            table[b][bit] = BYTE_PIXELS[b][bit] as f32;
             bit += 1;
         }
         b += 1;
@@ -172,59 +170,39 @@ impl BevFrame {
     }
 
     /// Writes the frame as dense `f32` 0.0/1.0 values in `[C, H, W]` order into `out`
-    /// (length `C·H·W`), without allocating: the hot path of feeding a network. Eight pixels per
-    /// table lookup, as [`BevFrame::write_dense_u8`].
+    /// (length `C·H·W`), without allocating: the hot path of feeding a network.
     pub fn write_dense_f32(&self, out: &mut [f32]) {
-        assert_eq!(out.len(), self.channels * self.height * self.width);
-        for (row, dst) in out.chunks_exact_mut(self.width.max(1)).enumerate() {
-            let words = &self.words[row * self.words_per_row..(row + 1) * self.words_per_row];
-            let mut full = dst.chunks_exact_mut(64);
-            for (pixels, &word) in (&mut full).zip(words) {
-                for (group, byte) in pixels.chunks_exact_mut(8).zip(word.to_le_bytes()) {
-                    group.copy_from_slice(&BYTE_PIXELS_F32[usize::from(byte)]);
-                }
-            }
-            let tail = full.into_remainder();
-            let done = tail.len() - tail.len() % 8;
-            if let Some(&word) = words.get(self.width / 64) {
-                let bytes = word.to_le_bytes();
-                let mut groups = tail.chunks_exact_mut(8);
-                for (group, &byte) in (&mut groups).zip(&bytes) {
-                    group.copy_from_slice(&BYTE_PIXELS_F32[usize::from(byte)]);
-                }
-                for (j, d) in groups.into_remainder().iter_mut().enumerate() {
-                    let bit = done + j;
-                    *d = ((word >> bit) & 1) as f32;
-                }
-            }
-        }
+        self.write_dense(out, &BYTE_PIXELS_F32);
     }
 
     /// Writes the frame as dense `u8` 0/1 values in `[C, H, W]` order into `out` (length `C·H·W`):
-    /// the observation of every step (the cost, the Python environment). Written by hand, eight
-    /// pixels per table lookup ([`BYTE_PIXELS`]), because the bit-by-bit loop was the step's
-    /// largest cost.
+    /// the observation of every step (the cost, the Python environment).
     pub fn write_dense_u8(&self, out: &mut [u8]) {
+        self.write_dense(out, &BYTE_PIXELS);
+    }
+
+    /// The dense writers' one loop, eight pixels per lookup in `table` (the pixels of each byte
+    /// value). Written by hand because the bit-by-bit loop it replaced was an environment step's
+    /// largest cost.
+    fn write_dense<T: Copy + From<u8>>(&self, out: &mut [T], table: &[[T; 8]; 256]) {
         assert_eq!(out.len(), self.channels * self.height * self.width);
         for (row, dst) in out.chunks_exact_mut(self.width.max(1)).enumerate() {
             let words = &self.words[row * self.words_per_row..(row + 1) * self.words_per_row];
             let mut full = dst.chunks_exact_mut(64);
             for (pixels, &word) in (&mut full).zip(words) {
                 for (group, byte) in pixels.chunks_exact_mut(8).zip(word.to_le_bytes()) {
-                    group.copy_from_slice(&BYTE_PIXELS[usize::from(byte)].to_le_bytes());
+                    group.copy_from_slice(&table[usize::from(byte)]);
                 }
             }
             let tail = full.into_remainder();
             let done = tail.len() - tail.len() % 8;
             if let Some(&word) = words.get(self.width / 64) {
-                let bytes = word.to_le_bytes();
                 let mut groups = tail.chunks_exact_mut(8);
-                for (group, &byte) in (&mut groups).zip(&bytes) {
-                    group.copy_from_slice(&BYTE_PIXELS[usize::from(byte)].to_le_bytes());
+                for (group, byte) in (&mut groups).zip(word.to_le_bytes()) {
+                    group.copy_from_slice(&table[usize::from(byte)]);
                 }
                 for (j, d) in groups.into_remainder().iter_mut().enumerate() {
-                    let bit = done + j;
-                    *d = ((word >> bit) & 1) as u8;
+                    *d = T::from(((word >> (done + j)) & 1) as u8);
                 }
             }
         }

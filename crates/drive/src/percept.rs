@@ -181,6 +181,12 @@ impl Perceiver {
         &self.config
     }
 
+    /// The main frame of the last [`Perceiver::perceive`] (`None` before the first), for showing
+    /// what was perceived without rendering it again.
+    pub fn last_main(&self) -> Option<PerceivedFrame<'_>> {
+        self.views.first().map(|view| PerceivedFrame { view })
+    }
+
     fn views_for(&mut self, roads: &Arc<Roads>) -> Result<bool, DriveError> {
         if self.views.first().is_some_and(|v| v.is_for(roads)) {
             return Ok(false);

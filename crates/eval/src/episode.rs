@@ -8,6 +8,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use tarmac_drive::{Entry, Registry};
@@ -134,6 +135,20 @@ pub fn evaluate(
     registry: &Registry,
     scenario: &Scenario,
 ) -> Result<RunSummary, EvalError> {
+    evaluate_until(suite, cfg, registry, scenario, &AtomicBool::new(false))
+}
+
+/// [`evaluate`] that stops early once `stop` is set (an interrupt, a failing caller-side
+/// driver): no episode starts after it, and an episode that ends after it is not written, since
+/// whatever set it may have cut its driver short. Either is an [`EvalError::Episode`] saying the
+/// run was stopped; the results written before stay, and a later run resumes from them.
+pub fn evaluate_until(
+    suite: &Suite,
+    cfg: &RunConfig,
+    registry: &Registry,
+    scenario: &Scenario,
+    stop: &AtomicBool,
+) -> Result<RunSummary, EvalError> {
     let entry = registry.get(&cfg.agent)?;
     let towns: BTreeSet<&str> = suite.routes.iter().map(|r| r.town.as_str()).collect();
     let roads: BTreeMap<&str, Arc<Roads>> = towns
@@ -146,13 +161,22 @@ pub fn evaluate(
         })
         .collect();
     run_tasks(suite, cfg, |spec| {
+        let fail = |what: String| EvalError::Episode {
+            route: format!("{}/{}", spec.suite, spec.route.id),
+            seed: spec.seed,
+            what,
+        };
+        let stopped = || fail("the run was stopped".into());
+        if stop.load(Ordering::SeqCst) {
+            return Err(stopped());
+        }
         let roads = roads
             .get(spec.route.town.as_str())
-            .ok_or_else(|| EvalError::Episode {
-                route: format!("{}/{}", spec.suite, spec.route.id),
-                seed: spec.seed,
-                what: format!("the suite has no map of {}", spec.route.town),
-            })?;
-        drive(spec, roads, scenario, entry)
+            .ok_or_else(|| fail(format!("the suite has no map of {}", spec.route.town)))?;
+        let result = drive(spec, roads, scenario, entry)?;
+        if stop.load(Ordering::SeqCst) {
+            return Err(stopped());
+        }
+        Ok(result)
     })
 }

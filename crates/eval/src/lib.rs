@@ -30,7 +30,7 @@ mod result;
 mod runner;
 mod suite;
 
-pub use episode::{drive, evaluate};
+pub use episode::{drive, evaluate, evaluate_until};
 pub use error::EvalError;
 pub use merge::{
     Aggregate, MergeReport, RESULTS_CSV, RESULTS_JSON, RESULTS_MD, aggregate, csv, load_results,

@@ -404,3 +404,53 @@ fn bad_input_gives_clear_errors_and_leaves_results_untouched() {
         assert_eq!(after.get(p), Some(bytes), "{} changed", p.display());
     }
 }
+
+/// A stop set while an episode runs (here by the third agent's construction) keeps the episodes
+/// written before it, writes no result for the one it interrupted, starts none after it, and a
+/// later run resumes from what was written.
+#[test]
+fn a_stopped_run_keeps_only_whole_results_and_resumes() {
+    use std::sync::atomic::AtomicBool;
+    let suite = small_suite();
+    let scenario = Scenario::default();
+    let stop = Arc::new(AtomicBool::new(false));
+    let built = Arc::new(AtomicUsize::new(0));
+    let mut registry = Registry::new();
+    let (s, b) = (Arc::clone(&stop), Arc::clone(&built));
+    registry.register_privileged(
+        "expert",
+        "the expert, stopping the run at the third",
+        move |_| {
+            if b.fetch_add(1, Ordering::SeqCst) == 2 {
+                s.store(true, Ordering::SeqCst);
+            }
+            Ok(Box::new(Expert::new()))
+        },
+    );
+    let out = scratch("stopped");
+    let err = tarmac_eval::evaluate_until(
+        &suite,
+        &config(&out, Shard::default(), 1),
+        &registry,
+        &scenario,
+        &stop,
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("the run was stopped"), "{err}");
+    assert_eq!(
+        built.load(Ordering::SeqCst),
+        3,
+        "nothing starts after the stop"
+    );
+    assert_eq!(results(&out).len(), 2);
+    let (registry, count) = counting_registry();
+    let s = evaluate(
+        &suite,
+        &config(&out, Shard::default(), 1),
+        &registry,
+        &scenario,
+    )
+    .unwrap();
+    assert_eq!((s.skipped, s.ran), (2, 4));
+    assert_eq!(count.load(Ordering::SeqCst), 4);
+}

@@ -10,7 +10,8 @@ use crate::PlanError;
 use tarmac_cost::{Action, CostEngine, EgoModel, State};
 
 /// Adam's hyper-parameters (PyTorch defaults).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct AdamConfig {
     /// First-moment decay β1.
     pub beta1: f64,

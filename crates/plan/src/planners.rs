@@ -189,7 +189,8 @@ fn check_common(horizon: usize, lr: f64) -> Result<(), PlanError> {
 }
 
 /// Settings of [`GradientMpc`] (defaults: the thesis code's).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct MpcConfig {
     /// Horizon T (steps of 0.05 s).
     pub horizon: usize,
@@ -305,7 +306,8 @@ impl<M: EgoModel> Planner for GradientMpc<M> {
 }
 
 /// Settings of [`GradCem`] (defaults: the thesis code's GradCEM trial).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct GradCemConfig {
     /// Horizon T.
     pub horizon: usize,
@@ -503,7 +505,8 @@ impl<M: EgoModel> Planner for GradCem<M> {
 }
 
 /// Settings of [`Mppi`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct MppiConfig {
     /// Horizon T.
     pub horizon: usize,

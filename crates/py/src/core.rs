@@ -115,6 +115,16 @@ impl Settings {
         (c.num_channels(), c.height, c.width)
     }
 
+    /// The observed channels' names, in frame order.
+    pub(crate) fn channel_names(&self) -> Vec<&'static str> {
+        self.bev().channels.iter().map(|c| c.name()).collect()
+    }
+
+    /// The suite's route ids, in order.
+    pub(crate) fn route_ids(&self) -> Vec<String> {
+        self.suite.routes.iter().map(|r| r.id.clone()).collect()
+    }
+
     /// Bytes of one observed BEV, `C·H·W`.
     pub(crate) fn bev_len(&self) -> usize {
         let (c, h, w) = self.bev_shape();
@@ -214,6 +224,11 @@ pub(crate) struct StepOutcome {
     pub(crate) end: Option<EndReason>,
 }
 
+/// The error of a slot asked for an episode before its first reset.
+fn no_episode() -> String {
+    "the environment has no episode: call reset() first".into()
+}
+
 /// One world and its perceiver.
 pub(crate) struct Slot {
     perceiver: Perceiver,
@@ -231,9 +246,7 @@ impl Slot {
 
     /// The running episode, or the message telling to reset first.
     pub(crate) fn running(&self) -> Result<&Episode, String> {
-        self.episode
-            .as_ref()
-            .ok_or_else(|| "the environment has no episode: call reset() first".to_string())
+        self.episode.as_ref().ok_or_else(no_episode)
     }
 
     /// Starts an episode on route index `route` (in range) with the world `tarmac eval --seeds
@@ -264,10 +277,7 @@ impl Slot {
         acc: f64,
         steer: f64,
     ) -> Result<StepOutcome, String> {
-        let episode = self
-            .episode
-            .as_mut()
-            .ok_or_else(|| "the environment has no episode: call reset() first".to_string())?;
+        let episode = self.episode.as_mut().ok_or_else(no_episode)?;
         if episode.done {
             return Err("the episode has ended: call reset() first".into());
         }
@@ -304,10 +314,7 @@ impl Slot {
     /// Perceives the running episode's world now: the BEV into `bev` (length `C·H·W`), the
     /// vectors returned.
     pub(crate) fn observe(&mut self, bev: &mut [u8]) -> Result<Vectors, String> {
-        let episode = self
-            .episode
-            .as_ref()
-            .ok_or_else(|| "the environment has no episode: call reset() first".to_string())?;
+        let episode = self.episode.as_ref().ok_or_else(no_episode)?;
         let obs = Observation::of(&episode.world).ok_or("the world has no ego")?;
         let percept = self
             .perceiver
@@ -317,24 +324,23 @@ impl Slot {
         write_observation(&percept, bev)
     }
 
-    /// The observed BEV as an RGB picture `(width, height, bytes)` (the legend of `tarmac bev
-    /// render`).
-    pub(crate) fn render(&mut self) -> Result<(usize, usize, Vec<u8>), String> {
-        let episode = self
-            .episode
-            .as_ref()
-            .ok_or_else(|| "the environment has no episode: call reset() first".to_string())?;
-        let obs = Observation::of(&episode.world).ok_or("the world has no ego")?;
-        let percept = self
+    /// The last observed BEV as an RGB picture `(width, height, bytes)` (the legend of `tarmac
+    /// bev render`), from the frame [`Slot::observe`] rendered: every reset and step observes.
+    pub(crate) fn render(&self) -> Result<(usize, usize, Vec<u8>), String> {
+        self.running()?;
+        let main = self
             .perceiver
-            .perceive(&obs)
-            .map_err(|e| e.to_string())?
-            .ok_or("the world has no ego")?;
-        let main = percept.main();
+            .last_main()
+            .ok_or("nothing was observed yet")?;
         let img = tarmac_bev::legend::to_rgb(main.packed(), &main.config().channels)
             .map_err(|e| e.to_string())?;
         let (w, h) = img.dimensions();
         Ok((w as usize, h as usize, img.into_raw()))
+    }
+
+    /// The running episode's world state hash (hex), the `state_hash` of `tarmac eval`.
+    pub(crate) fn state_hash(&self) -> Result<String, String> {
+        Ok(format!("{:016x}", self.running()?.world.state_hash()))
     }
 
     /// The episode's Leaderboard scores and identity, the keys of a `tarmac eval` result file.

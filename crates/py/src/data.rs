@@ -8,11 +8,38 @@ use std::path::PathBuf;
 use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use tarmac_learn::data::Dataset;
+use tarmac_learn::data::{Dataset, Split};
 use tarmac_learn::world::data::WorldDataset;
 
 use crate::env::json_to_py;
 use crate::tarmac_err;
+
+/// `{"manifest": manifest, "episodes": episodes}`, the readers' answer.
+fn dataset_dict<'py>(
+    py: Python<'py>,
+    manifest: &impl serde::Serialize,
+    episodes: Bound<'py, PyList>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    let manifest = serde_json::to_value(manifest).map_err(tarmac_err)?;
+    out.set_item("manifest", json_to_py(py, &manifest)?)?;
+    out.set_item("episodes", episodes)?;
+    Ok(out)
+}
+
+/// An episode's manifest entry into its dict.
+fn entry_items(
+    d: &Bound<'_, PyDict>,
+    file: &str,
+    split: Split,
+    seed: u64,
+    town: &str,
+) -> PyResult<()> {
+    d.set_item("file", file)?;
+    d.set_item("split", split.name())?;
+    d.set_item("seed", seed)?;
+    d.set_item("town", town)
+}
 
 /// The ego dataset in `dir`: `{"manifest": dict, "episodes": [dict]}`, each episode with
 /// `states [N, 4]`, `actions [N, 2]`, `controls [N, 3]` (float64), `collided`, and its manifest
@@ -28,17 +55,10 @@ pub fn read_ego_dataset(py: Python<'_>, dir: PathBuf) -> PyResult<Bound<'_, PyDi
             d.set_item("actions", ep.actions.into_pyarray(py))?;
             d.set_item("controls", ep.controls.into_pyarray(py))?;
             d.set_item("collided", ep.collided)?;
-            d.set_item("file", &entry.file)?;
-            d.set_item("split", entry.split.name())?;
-            d.set_item("seed", entry.seed)?;
-            d.set_item("town", &entry.town)?;
+            entry_items(&d, &entry.file, entry.split, entry.seed, &entry.town)?;
             episodes.append(d)?;
         }
-        let out = PyDict::new(py);
-        let manifest = serde_json::to_value(&ds.manifest).map_err(tarmac_err)?;
-        out.set_item("manifest", json_to_py(py, &manifest)?)?;
-        out.set_item("episodes", episodes)?;
-        Ok(out)
+        dataset_dict(py, &ds.manifest, episodes)
     })
 }
 
@@ -66,16 +86,9 @@ pub fn read_world_dataset(py: Python<'_>, dir: PathBuf) -> PyResult<Bound<'_, Py
                 Some(t) => d.set_item("target", t.clone().into_pyarray(py))?,
                 None => d.set_item("target", py.None())?,
             }
-            d.set_item("file", &entry.file)?;
-            d.set_item("split", entry.split.name())?;
-            d.set_item("seed", entry.seed)?;
-            d.set_item("town", &entry.town)?;
+            entry_items(&d, &entry.file, entry.split, entry.seed, &entry.town)?;
             episodes.append(d)?;
         }
-        let out = PyDict::new(py);
-        let manifest = serde_json::to_value(&ds.manifest).map_err(tarmac_err)?;
-        out.set_item("manifest", json_to_py(py, &manifest)?)?;
-        out.set_item("episodes", episodes)?;
-        Ok(out)
+        dataset_dict(py, &ds.manifest, episodes)
     })
 }

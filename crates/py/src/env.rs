@@ -195,6 +195,14 @@ pub(crate) fn json_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py,
     })
 }
 
+/// `slot`'s last observed BEV as an RGB picture, `uint8 [H, W, 3]`.
+pub(crate) fn picture<'py>(py: Python<'py>, slot: &Slot) -> PyResult<Bound<'py, PyArray3<u8>>> {
+    let (w, h, rgb) = slot.render().map_err(tarmac_err)?;
+    numpy::ndarray::Array3::from_shape_vec((h, w, 3), rgb)
+        .map(|a| a.into_pyarray(py))
+        .map_err(|e| tarmac_err(format!("picture shape: {e}")))
+}
+
 /// Checks that an action is finite.
 pub(crate) fn check_action(acc: f64, steer: f64) -> PyResult<()> {
     if !(acc.is_finite() && steer.is_finite()) {
@@ -291,12 +299,7 @@ impl Env {
     /// The observed channels' names, in frame order.
     #[getter]
     fn channels(&self) -> Vec<&'static str> {
-        self.settings
-            .bev()
-            .channels
-            .iter()
-            .map(|c| c.name())
-            .collect()
+        self.settings.channel_names()
     }
 
     /// The suite's name (`lb1-devtest`, `random-Town01-20`, the route file's stem, ...).
@@ -308,12 +311,7 @@ impl Env {
     /// The suite's route ids, in order (index them with `reset(route=...)`).
     #[getter]
     fn route_ids(&self) -> Vec<String> {
-        self.settings
-            .suite
-            .routes
-            .iter()
-            .map(|r| r.id.clone())
-            .collect()
+        self.settings.route_ids()
     }
 
     /// Starts an episode on route index `route` with the world `tarmac eval --seeds seed` builds
@@ -373,20 +371,12 @@ impl Env {
     }
 
     /// The observed BEV as an RGB picture, `uint8 [H, W, 3]` (the legend of `tarmac bev render`).
-    fn render<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
-        crate::guard(|| {
-            let (w, h, rgb) = self.slot.render().map_err(tarmac_err)?;
-            numpy::ndarray::Array3::from_shape_vec((h, w, 3), rgb)
-                .map(|a| a.into_pyarray(py))
-                .map_err(|e| tarmac_err(format!("picture shape: {e}")))
-        })
+    fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        crate::guard(|| picture(py, &self.slot))
     }
 
     /// The running episode's world state hash (hex), the `state_hash` of `tarmac eval`.
     fn state_hash(&self) -> PyResult<String> {
-        crate::guard(|| {
-            let episode = self.slot.running().map_err(tarmac_err)?;
-            Ok(format!("{:016x}", episode.world.state_hash()))
-        })
+        crate::guard(|| self.slot.state_hash().map_err(tarmac_err))
     }
 }

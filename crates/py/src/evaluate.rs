@@ -1,6 +1,6 @@
 //! Closed-loop evaluation from Python: `tarmac.evaluate(policy, ...)` runs a registry agent or a
 //! Python callable over a suite's route × seed tasks with the runner of `tarmac eval`
-//! (`tarmac_eval::run_tasks`), so the result files, their names, sharding, resume, the merged
+//! (`tarmac_eval::evaluate_until`, stopped through `Stop`), so the result files, their names, sharding, resume, the merged
 //! tables and the episode seeds are the CLI's.
 //!
 //! A Python policy is a non-privileged driver: each step it gets the observation dict of
@@ -21,11 +21,10 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use tarmac_drive::{Driver, Percept, PerceptConfig, Registry};
 use tarmac_eval::{
-    EvalError, Protocol, RESULTS_MD, RUNS_DIR, RunConfig, RunSummary, SeedRange, Shard, drive,
-    merge_dir,
+    EvalError, Protocol, RESULTS_MD, RUNS_DIR, RunConfig, RunSummary, SeedRange, Shard,
+    evaluate_until, merge_dir,
 };
 use tarmac_sim::Control;
-use tarmac_sim::roads::Roads;
 use tarmac_sim::scenario::Scenario;
 
 use crate::core::{action_control, write_observation};
@@ -212,38 +211,10 @@ pub fn evaluate<'py>(
             out: out.clone(),
             progress: false,
         };
-        let entry = registry.get(&agent).map_err(tarmac_err)?;
-        let roads: std::collections::BTreeMap<&str, Arc<Roads>> = suite
-            .maps
-            .iter()
-            .map(|(t, net)| (t.as_str(), Arc::new(Roads::new(Arc::clone(net)))))
-            .collect();
         let scenario = Scenario::default();
-        let episode = |spec: &tarmac_eval::EpisodeSpec<'_>| {
-            let stopped = || EvalError::Episode {
-                route: format!("{}/{}", spec.suite, spec.route.id),
-                seed: spec.seed,
-                what: "the run was stopped".into(),
-            };
-            if stop.stopped() {
-                return Err(stopped());
-            }
-            let roads = roads
-                .get(spec.route.town.as_str())
-                .ok_or_else(|| EvalError::Episode {
-                    route: format!("{}/{}", spec.suite, spec.route.id),
-                    seed: spec.seed,
-                    what: format!("the suite has no map of {}", spec.route.town),
-                })?;
-            let result = drive(spec, roads, &scenario, entry)?;
-            // An episode the stop interrupted is not a result.
-            if stop.stopped() {
-                return Err(stopped());
-            }
-            Ok(result)
-        };
-        let summary =
-            run_interruptible(py, &stop, || tarmac_eval::run_tasks(&suite, &cfg, episode))?;
+        let summary = run_interruptible(py, &stop, || {
+            evaluate_until(&suite, &cfg, &registry, &scenario, &stop.requested)
+        })?;
         if let Some(err) = stop.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
             return Err(err);
         }

@@ -11,102 +11,13 @@ use numpy::{
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use serde::Deserialize;
 use tarmac_cost::io::{ActionWeights, TargetWeights};
 use tarmac_cost::{Bev, ConstantWeights, CostParams, CostWeights, KinematicBicycle, Target, World};
-use tarmac_plan::{AdamConfig, GradCem, GradCemConfig, GradientMpc, MpcConfig, Mppi, MppiConfig};
+use tarmac_plan::{GradCem, GradCemConfig, GradientMpc, MpcConfig, Mppi, MppiConfig};
 
 use crate::cost::from_dict;
 use crate::env::json_to_py;
 use crate::tarmac_err;
-
-/// Gradient MPC settings from Python (defaults: [`MpcConfig::default`], the thesis's).
-#[derive(Deserialize)]
-#[serde(default, deny_unknown_fields)]
-struct MpcArgs {
-    horizon: usize,
-    iterations: usize,
-    lr: f64,
-    clip_norm: f64,
-    warm_start: bool,
-}
-
-impl Default for MpcArgs {
-    fn default() -> Self {
-        let c = MpcConfig::default();
-        MpcArgs {
-            horizon: c.horizon,
-            iterations: c.iterations,
-            lr: c.lr,
-            clip_norm: c.clip_norm,
-            warm_start: c.warm_start,
-        }
-    }
-}
-
-/// GradCEM settings from Python (defaults: [`GradCemConfig::default`]).
-#[derive(Deserialize)]
-#[serde(default, deny_unknown_fields)]
-struct GradCemArgs {
-    horizon: usize,
-    population: usize,
-    cem_iterations: usize,
-    grad_iterations: usize,
-    elites: usize,
-    init_std: f64,
-    min_std: f64,
-    lr: f64,
-    clip_norm: f64,
-    warm_start: bool,
-    seed: u64,
-}
-
-impl Default for GradCemArgs {
-    fn default() -> Self {
-        let c = GradCemConfig::default();
-        GradCemArgs {
-            horizon: c.horizon,
-            population: c.population,
-            cem_iterations: c.cem_iterations,
-            grad_iterations: c.grad_iterations,
-            elites: c.elites,
-            init_std: c.init_std,
-            min_std: c.min_std,
-            lr: c.lr,
-            clip_norm: c.clip_norm,
-            warm_start: c.warm_start,
-            seed: c.seed,
-        }
-    }
-}
-
-/// MPPI settings from Python (defaults: [`MppiConfig::default`]).
-#[derive(Deserialize)]
-#[serde(default, deny_unknown_fields)]
-struct MppiArgs {
-    horizon: usize,
-    samples: usize,
-    iterations: usize,
-    noise_std: f64,
-    temperature: f64,
-    warm_start: bool,
-    seed: u64,
-}
-
-impl Default for MppiArgs {
-    fn default() -> Self {
-        let c = MppiConfig::default();
-        MppiArgs {
-            horizon: c.horizon,
-            samples: c.samples,
-            iterations: c.iterations,
-            noise_std: c.noise_std,
-            temperature: c.temperature,
-            warm_start: c.warm_start,
-            seed: c.seed,
-        }
-    }
-}
 
 /// The most samples, iterations and steps a planner from Python may ask for.
 const MAX_SETTING: usize = 100_000;
@@ -134,7 +45,8 @@ pub struct Planner {
 
 #[pymethods]
 impl Planner {
-    /// A planner of `kind` (`mpc`, `gradcem`, `mppi`) with `settings` (its config's fields) and
+    /// A planner of `kind` (`mpc`, `gradcem`, `mppi`) with `settings` (the fields of its Rust
+    /// config, `MpcConfig`, `GradCemConfig` or `MppiConfig`, defaults for the rest) and
     /// the cost's parameters in `tarmac.cost`'s schema (`weights` one per channel).
     #[new]
     #[pyo3(signature = (
@@ -175,61 +87,30 @@ impl Planner {
             let settings = settings.as_ref();
             let (inner, kind): (Box<dyn tarmac_plan::Planner>, &'static str) = match kind {
                 "mpc" => {
-                    let a: MpcArgs = from_dict(py, "settings", settings)?;
-                    check_sizes(&[("horizon", a.horizon), ("iterations", a.iterations)])?;
-                    let cfg = MpcConfig {
-                        horizon: a.horizon,
-                        iterations: a.iterations,
-                        lr: a.lr,
-                        clip_norm: a.clip_norm,
-                        warm_start: a.warm_start,
-                        adam: AdamConfig::default(),
-                    };
+                    let cfg: MpcConfig = from_dict(py, "settings", settings)?;
+                    check_sizes(&[("horizon", cfg.horizon), ("iterations", cfg.iterations)])?;
                     let p = GradientMpc::new(model, params, weight_fn, cfg).map_err(bad)?;
                     (Box::new(p), "mpc")
                 }
                 "gradcem" => {
-                    let a: GradCemArgs = from_dict(py, "settings", settings)?;
+                    let cfg: GradCemConfig = from_dict(py, "settings", settings)?;
                     check_sizes(&[
-                        ("horizon", a.horizon),
-                        ("population", a.population),
-                        ("cem_iterations", a.cem_iterations),
-                        ("grad_iterations", a.grad_iterations),
-                        ("elites", a.elites),
+                        ("horizon", cfg.horizon),
+                        ("population", cfg.population),
+                        ("cem_iterations", cfg.cem_iterations),
+                        ("grad_iterations", cfg.grad_iterations),
+                        ("elites", cfg.elites),
                     ])?;
-                    let cfg = GradCemConfig {
-                        horizon: a.horizon,
-                        population: a.population,
-                        cem_iterations: a.cem_iterations,
-                        grad_iterations: a.grad_iterations,
-                        elites: a.elites,
-                        init_std: a.init_std,
-                        min_std: a.min_std,
-                        lr: a.lr,
-                        clip_norm: a.clip_norm,
-                        warm_start: a.warm_start,
-                        seed: a.seed,
-                        adam: AdamConfig::default(),
-                    };
                     let p = GradCem::new(model, params, weight_fn, cfg).map_err(bad)?;
                     (Box::new(p), "gradcem")
                 }
                 "mppi" => {
-                    let a: MppiArgs = from_dict(py, "settings", settings)?;
+                    let cfg: MppiConfig = from_dict(py, "settings", settings)?;
                     check_sizes(&[
-                        ("horizon", a.horizon),
-                        ("samples", a.samples),
-                        ("iterations", a.iterations),
+                        ("horizon", cfg.horizon),
+                        ("samples", cfg.samples),
+                        ("iterations", cfg.iterations),
                     ])?;
-                    let cfg = MppiConfig {
-                        horizon: a.horizon,
-                        samples: a.samples,
-                        iterations: a.iterations,
-                        noise_std: a.noise_std,
-                        temperature: a.temperature,
-                        warm_start: a.warm_start,
-                        seed: a.seed,
-                    };
                     let p = Mppi::new(model, params, weight_fn, cfg).map_err(bad)?;
                     (Box::new(p), "mppi")
                 }

@@ -8,7 +8,6 @@
 //! environments at once, for the same-step mode the Python layer offers.
 
 use numpy::IntoPyArray;
-use numpy::ndarray::Array3;
 use numpy::{PyArray1, PyArray2, PyArray3, PyArray4, PyArrayMethods, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -17,7 +16,7 @@ use rayon::prelude::*;
 use serde_json::Value;
 
 use crate::core::{Settings, Slot, StepOutcome, Vectors};
-use crate::env::{check_route, info_dict, json_to_py, reset_info, settings};
+use crate::env::{check_route, info_dict, json_to_py, picture, reset_info, settings};
 use crate::tarmac_err;
 
 /// The most environments one `VectorEnv` holds (each keeps a world and a BEV buffer).
@@ -114,6 +113,14 @@ impl VectorEnv {
             dids.push(did);
         }
         Ok(dids)
+    }
+
+    /// Environment `i`'s slot.
+    fn slot(&self, i: usize) -> PyResult<&Slot> {
+        let n = self.slots.len();
+        self.slots
+            .get(i)
+            .ok_or_else(|| PyValueError::new_err(format!("environment {i}: there are {n}")))
     }
 
     fn check_seeds(&self, seeds: &[u64]) -> PyResult<()> {
@@ -231,23 +238,13 @@ impl VectorEnv {
     /// The observed channels' names, in frame order.
     #[getter]
     fn channels(&self) -> Vec<&'static str> {
-        self.settings
-            .bev()
-            .channels
-            .iter()
-            .map(|c| c.name())
-            .collect()
+        self.settings.channel_names()
     }
 
     /// The suite's route ids, in order.
     #[getter]
     fn route_ids(&self) -> Vec<String> {
-        self.settings
-            .suite
-            .routes
-            .iter()
-            .map(|r| r.id.clone())
-            .collect()
+        self.settings.route_ids()
     }
 
     /// The route index each environment drives.
@@ -437,30 +434,12 @@ impl VectorEnv {
     }
 
     /// Environment `i`'s observed BEV as an RGB picture, `uint8 [H, W, 3]`.
-    fn render<'py>(&mut self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray3<u8>>> {
-        crate::guard(|| {
-            let n = self.slots.len();
-            let slot = self
-                .slots
-                .get_mut(i)
-                .ok_or_else(|| PyValueError::new_err(format!("environment {i}: there are {n}")))?;
-            let (w, h, rgb) = slot.render().map_err(tarmac_err)?;
-            Array3::from_shape_vec((h, w, 3), rgb)
-                .map(|a| a.into_pyarray(py))
-                .map_err(|e| tarmac_err(format!("picture shape: {e}")))
-        })
+    fn render<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        crate::guard(|| picture(py, self.slot(i)?))
     }
 
     /// Environment `i`'s world state hash (hex), the `state_hash` of `tarmac eval`.
     fn state_hash(&self, i: usize) -> PyResult<String> {
-        crate::guard(|| {
-            let n = self.slots.len();
-            let slot = self
-                .slots
-                .get(i)
-                .ok_or_else(|| PyValueError::new_err(format!("environment {i}: there are {n}")))?;
-            let episode = slot.running().map_err(tarmac_err)?;
-            Ok(format!("{:016x}", episode.world.state_hash()))
-        })
+        crate::guard(|| self.slot(i)?.state_hash().map_err(tarmac_err))
     }
 }
