@@ -253,3 +253,68 @@ fn a_route_for_another_town_says_so() {
         &format!("route '{id}' is for {town}, not {other}"),
     );
 }
+
+/// Counts of work are bounded before any is done: each would otherwise run for days (or abort
+/// when its bookkeeping no longer fits), and a scale of 0 silently meant 1.
+#[test]
+fn counts_of_work_past_their_limits_are_refused() {
+    let dir = scratch("work-limits");
+    let out = dir.join("out");
+    let out = out.to_str().unwrap();
+    fails_with(
+        &["collect", "ego", "--episodes", "100000000", "--out", out],
+        "`episodes` is 100000000; at most 100000 is allowed",
+    );
+    fails_with(
+        &["collect", "ego", "--max-steps", "1000000000", "--out", out],
+        "`max_steps` is 1000000000; at most 72000",
+    );
+    fails_with(
+        &[
+            "collect",
+            "ego",
+            "--hold-min",
+            "10",
+            "--hold-max",
+            "2",
+            "--out",
+            out,
+        ],
+        "need 1 <= --hold-min <= --hold-max",
+    );
+    fails_with(
+        &["collect", "world", "--threads", "100000", "--out", out],
+        "`threads` is 100000; at most 1024",
+    );
+    fails_with(
+        &["collect", "world", "--steps", "1000000000", "--out", out],
+        "`steps` is 1000000000; at most 72000",
+    );
+    assert!(
+        !dir.join("out").exists(),
+        "a refused collection made its directory"
+    );
+    fails_with(
+        &["eval-ego", "--data", out, "--expert-episodes", "100000000"],
+        "`--expert-episodes` is 100000000; at most 100000",
+    );
+    let scene = dir.join("scene.json");
+    std::fs::write(
+        &scene,
+        r#"{"town": "Town01", "ego": {"x": 0, "y": 0, "yaw": 0, "v": 0}}"#,
+    )
+    .unwrap();
+    fails_with(
+        &[
+            "bev",
+            "render",
+            "--scene",
+            scene.to_str().unwrap(),
+            "-o",
+            dir.join("b.png").to_str().unwrap(),
+            "--scale",
+            "0",
+        ],
+        "--scale must be at least 1, not 0",
+    );
+}

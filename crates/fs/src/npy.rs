@@ -5,10 +5,43 @@
 /// The magic bytes that open every `.npy` file.
 pub const MAGIC: &[u8] = b"\x93NUMPY";
 
-/// Parses the bytes of an `.npy` file holding a C-order `[C, H, W]` array of `uint8`/`bool`
-/// values that are all 0 or 1: the shape and the array's bytes (borrowed from `bytes`). The
-/// error is a message naming the offending header field or element.
-pub fn parse_binary_3d(bytes: &[u8]) -> Result<([usize; 3], &[u8]), String> {
+/// The header of an `.npy` array: what its data must hold.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NpyHeader {
+    /// The dtype string, e.g. `<f8` or `|u1`.
+    pub descr: String,
+    /// Whether the data is in Fortran (column-major) order.
+    pub fortran_order: bool,
+    /// The array's shape.
+    pub shape: Vec<usize>,
+    /// Where the data starts, in bytes from the start of the file.
+    pub data_offset: usize,
+}
+
+impl NpyHeader {
+    /// Bytes per element, from the digits that end `descr` (`<f8` → 8); `None` for a dtype
+    /// without a fixed size.
+    pub fn item_size(&self) -> Option<usize> {
+        let digits = self.descr.trim_start_matches(|c: char| !c.is_ascii_digit());
+        digits.parse().ok().filter(|&n: &usize| n > 0)
+    }
+
+    /// Bytes of data the shape claims (`None` on overflow or a dtype without a fixed size).
+    pub fn data_bytes(&self) -> Option<u64> {
+        self.shape
+            .iter()
+            .try_fold(self.item_size()? as u64, |acc, &d| {
+                acc.checked_mul(d as u64)
+            })
+    }
+}
+
+/// The longest header read before giving up (numpy writes a few hundred bytes).
+pub const MAX_HEADER_BYTES: usize = 1 << 16;
+
+/// Parses the header at the start of `bytes` (which may stop anywhere after it); the error is a
+/// message naming the offending field.
+pub fn parse_header(bytes: &[u8]) -> Result<NpyHeader, String> {
     if bytes.len() < 10 || &bytes[..6] != MAGIC {
         return Err("missing the \\x93NUMPY magic".into());
     }
@@ -20,24 +53,30 @@ pub fn parse_binary_3d(bytes: &[u8]) -> Result<([usize; 3], &[u8]), String> {
         ),
         v => return Err(format!("unsupported format version {v}")),
     };
+    if hlen > MAX_HEADER_BYTES {
+        return Err(format!(
+            "header of {hlen} bytes; at most {MAX_HEADER_BYTES} is allowed"
+        ));
+    }
     let end = start
         .checked_add(hlen)
         .filter(|&e| e <= bytes.len())
         .ok_or("header runs past the end of the file")?;
     let dict = std::str::from_utf8(&bytes[start..end]).map_err(|_| "header is not text")?;
     let descr = dict_value(dict, "descr").ok_or("header has no 'descr'")?;
-    let descr = descr.trim_matches(|c| c == '\'' || c == '"');
-    if !matches!(descr, "|u1" | "u1" | "<u1" | "|b1" | "b1" | "?") {
-        return Err(format!(
-            "'descr' is {descr}, expected uint8 ('|u1') or bool ('|b1')"
-        ));
-    }
+    let descr = descr.trim_matches(|c| c == '\'' || c == '"').to_string();
     let fortran = dict_value(dict, "fortran_order").ok_or("header has no 'fortran_order'")?;
-    if fortran != "False" {
-        return Err("'fortran_order' is True; save the array in C order".into());
-    }
+    let fortran_order = match fortran {
+        "False" => false,
+        "True" => true,
+        other => {
+            return Err(format!(
+                "'fortran_order' is {other}, expected True or False"
+            ));
+        }
+    };
     let shape = dict_value(dict, "shape").ok_or("header has no 'shape'")?;
-    let dims: Vec<usize> = shape
+    let shape = shape
         .trim_matches(|c| c == '(' || c == ')')
         .split(',')
         .map(str::trim)
@@ -47,8 +86,30 @@ pub fn parse_binary_3d(bytes: &[u8]) -> Result<([usize; 3], &[u8]), String> {
                 .map_err(|_| format!("bad 'shape' entry '{s}'"))
         })
         .collect::<Result<_, _>>()?;
-    let [c, h, w] = dims[..] else {
-        return Err(format!("'shape' is {shape}, expected [C, H, W]"));
+    Ok(NpyHeader {
+        descr,
+        fortran_order,
+        shape,
+        data_offset: end,
+    })
+}
+
+/// Parses the bytes of an `.npy` file holding a C-order `[C, H, W]` array of `uint8`/`bool`
+/// values that are all 0 or 1: the shape and the array's bytes (borrowed from `bytes`). The
+/// error is a message naming the offending header field or element.
+pub fn parse_binary_3d(bytes: &[u8]) -> Result<([usize; 3], &[u8]), String> {
+    let header = parse_header(bytes)?;
+    let descr = header.descr.as_str();
+    if !matches!(descr, "|u1" | "u1" | "<u1" | "|b1" | "b1" | "?") {
+        return Err(format!(
+            "'descr' is {descr}, expected uint8 ('|u1') or bool ('|b1')"
+        ));
+    }
+    if header.fortran_order {
+        return Err("'fortran_order' is True; save the array in C order".into());
+    }
+    let [c, h, w] = header.shape[..] else {
+        return Err(format!("'shape' is {:?}, expected [C, H, W]", header.shape));
     };
     if c == 0 || h == 0 || w == 0 {
         return Err(format!(
@@ -60,7 +121,7 @@ pub fn parse_binary_3d(bytes: &[u8]) -> Result<([usize; 3], &[u8]), String> {
         .checked_mul(h)
         .and_then(|x| x.checked_mul(w))
         .ok_or("'shape' overflows")?;
-    let data = &bytes[end..];
+    let data = &bytes[header.data_offset..];
     if data.len() != n {
         return Err(format!(
             "{} data bytes for shape ({c}, {h}, {w}) (expected {n})",

@@ -76,6 +76,33 @@ impl Default for CollectConfig {
     }
 }
 
+impl CollectConfig {
+    /// Checks the counts against [`crate::limits`] and the probabilities and step against their
+    /// ranges, naming the field.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        use crate::limits::*;
+        if self.episodes == 0 || self.max_steps == 0 {
+            return Err("`episodes` and `max_steps` must be positive".into());
+        }
+        at_most("episodes", self.episodes, MAX_EPISODES)?;
+        at_most("max_steps", self.max_steps, MAX_EPISODE_STEPS)?;
+        at_most("hold_max", self.hold_max, MAX_EPISODE_STEPS)?;
+        if self.hold_min > self.hold_max {
+            return Err(format!(
+                "`hold_min` ({}) is above `hold_max` ({})",
+                self.hold_min, self.hold_max
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.brake_prob) {
+            return Err(format!("`brake_prob` {} is not in [0, 1]", self.brake_prob));
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(format!("`dt` {} must be positive", self.dt));
+        }
+        Ok(())
+    }
+}
+
 /// Seed of episode `i` of a collection seeded with `seed`.
 pub fn episode_seed(seed: u64, i: usize) -> u64 {
     seed.wrapping_mul(0x9e37_79b9_7f4a_7c15)
@@ -140,6 +167,10 @@ pub fn collect<T: EgoTruth>(
     out: &Path,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Manifest> {
+    config.validate().map_err(|message| LearnError::Config {
+        path: out.to_path_buf(),
+        message,
+    })?;
     if out.join(MANIFEST_FILE).exists() {
         return Err(LearnError::WouldOverwrite {
             path: out.to_path_buf(),

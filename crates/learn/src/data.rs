@@ -19,12 +19,10 @@
 //! 80/20/20 of 120 episodes (thesis §4.2.1), i.e. 4 : 1 : 1 train/val/test, assigned by a seeded
 //! shuffle (see [`assign_splits`]).
 
-use std::fs::File;
-use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use ndarray::{Array0, Array2, ArrayView2, Ix0, Ix2, OwnedRepr};
-use ndarray_npy::{NpzReader, NpzWriter};
+use ndarray_npy::NpzWriter;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -87,12 +85,7 @@ impl Episode {
     /// Reads and validates an episode `.npz`: shapes, equal lengths, finite values, and actions
     /// within `[-1, 1]`. Every error names the file and the array (and row for bad values).
     pub fn read_npz(path: &Path) -> Result<Self> {
-        let file = File::open(path).map_err(|e| LearnError::io(path, e))?;
-        let mut npz = NpzReader::new(BufReader::new(file)).map_err(|e| LearnError::NpzRead {
-            path: path.to_path_buf(),
-            what: "npz archive".into(),
-            message: e.to_string(),
-        })?;
+        let mut npz = crate::npz::open(path)?;
         let mut read2 = |name: &str, cols: usize| -> Result<Array2<f64>> {
             let a: Array2<f64> =
                 npz.by_name::<OwnedRepr<f64>, Ix2>(name)

@@ -78,10 +78,10 @@ pub enum LearnError {
         /// The parser's error, with line and column.
         cause: serde_json::Error,
     },
-    /// A malformed TOML training configuration.
-    #[error("{path}: invalid training config: {message}")]
+    /// A malformed or out-of-range configuration (a training TOML, or a collection's settings).
+    #[error("{path}: invalid configuration: {message}")]
     Config {
-        /// The TOML file.
+        /// The TOML file, or the directory the settings were for.
         path: PathBuf,
         /// The parser's error, with line and column.
         message: String,

@@ -33,6 +33,7 @@ mod fingerprint;
 pub mod learner;
 pub mod limits;
 pub mod model;
+pub mod npz;
 pub mod plot;
 pub mod policy;
 pub mod residual;

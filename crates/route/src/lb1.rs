@@ -147,9 +147,28 @@ impl RouteSpec {
                 ),
             });
         }
+        // Waypoints against their lanes' direction each plan a loop around the block: a few
+        // thousand of them make a route of thousands of km that would be driven for hours.
+        if route.length_m > MAX_ROUTE_LENGTH_M {
+            return Err(RouteError::File {
+                file: self.file.clone(),
+                line: self.line,
+                what: format!(
+                    "<route id=\"{}\"> plans to {:.0} km through its {} waypoints; at most {:.0} km \
+                     is allowed (do consecutive waypoints follow the lanes' direction?)",
+                    self.id,
+                    route.length_m / 1000.0,
+                    self.waypoints.len(),
+                    MAX_ROUTE_LENGTH_M / 1000.0
+                ),
+            });
+        }
         Ok(route)
     }
 }
+
+/// The longest route a route file may plan to (100 km; Leaderboard routes are a few km).
+pub const MAX_ROUTE_LENGTH_M: f64 = 100_000.0;
 
 /// Reads a Leaderboard 1.0 route file.
 pub fn load_routes(path: impl AsRef<Path>) -> Result<Vec<RouteSpec>, RouteError> {

@@ -106,3 +106,25 @@ fn identical_waypoints_are_an_error_naming_file_and_lines() {
         "same.xml:2: <route id=\"9\"> has no length: its 2 waypoints (lines 3, 4) are all at one place"
     );
 }
+
+/// Waypoints that keep turning back each plan a loop around the block: the route file is
+/// refused by its planned length, not driven for hours.
+#[test]
+fn a_route_file_planning_past_the_length_limit_is_an_error() {
+    let waypoints: String = (0..2000)
+        .map(|i| {
+            format!(
+                "<waypoint x=\"{}\" y=\"-2\"/>",
+                if i % 2 == 0 { 100 } else { 110 }
+            )
+        })
+        .collect();
+    let text = format!("<routes><route id=\"7\" town=\"Town01\">{waypoints}</route></routes>");
+    let specs = parse_routes(&text, "back-and-forth.xml").unwrap();
+    let e = specs[0].plan(planner()).unwrap_err().to_string();
+    assert!(
+        e.starts_with("back-and-forth.xml:1: <route id=\"7\"> plans to ")
+            && e.contains("km through its 2000 waypoints; at most 100 km is allowed"),
+        "{e}"
+    );
+}

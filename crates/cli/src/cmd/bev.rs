@@ -88,7 +88,12 @@ fn render(args: &RenderArgs) -> Result<()> {
         _ => bail!("{}: output must end in .png or .npy", args.output.display()),
     };
     let config = config_of(args)?;
-    let scale = u64::from(args.scale.max(1));
+    anyhow::ensure!(
+        args.scale >= 1,
+        "--scale must be at least 1, not {}",
+        args.scale
+    );
+    let scale = u64::from(args.scale);
     legend::check_image_size(config.width as u64 * scale, config.height as u64 * scale)
         .with_context(|| format!("--scale {}", args.scale))?;
     let scene = Scene::from_file(&args.scene)?;

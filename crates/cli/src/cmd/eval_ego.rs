@@ -106,6 +106,12 @@ fn most_turning<'a>(eps: impl Iterator<Item = &'a Episode>) -> Option<(&'a Episo
 /// Runs `tarmac eval-ego`.
 pub fn run(args: EvalEgoArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.horizon > 0, "--horizon must be positive");
+    tarmac_learn::limits::at_most(
+        "--expert-episodes",
+        args.expert_episodes,
+        tarmac_learn::limits::MAX_EPISODES,
+    )
+    .map_err(anyhow::Error::msg)?;
     let model = match &args.model {
         Some(path) => load_model_file(path)?,
         None => LoadedModel::Bicycle(tarmac_learn::shipped_ego_model()?),

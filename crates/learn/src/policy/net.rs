@@ -78,7 +78,19 @@ impl PolicyNetConfig {
         use crate::limits::*;
         at_most("hidden", self.hidden, MAX_HIDDEN)?;
         at_most("layers", self.layers, MAX_LAYERS)?;
-        at_most("features", self.features, MAX_FEATURES)
+        at_most("features", self.features, MAX_FEATURES)?;
+        fits_in_memory(
+            "the policy network's weights",
+            self.parameters().and_then(|p| p.checked_mul(4)),
+        )
+    }
+
+    /// The number of weights of the hidden layers (a lower bound of the network's parameters;
+    /// `None` on overflow).
+    pub fn parameters(&self) -> Option<u64> {
+        let first = crate::limits::product(&[self.inputs(), self.hidden])?;
+        let rest = crate::limits::product(&[self.hidden, self.hidden, self.layers - 1])?;
+        first.checked_add(rest)
     }
 }
 

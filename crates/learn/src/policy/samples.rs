@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 
 use burn::tensor::{Device, Tensor, TensorData};
 use ndarray::{Array1, Array2, Array3};
-use ndarray_npy::{NpzReader, NpzWriter};
+use ndarray_npy::NpzWriter;
 use serde::{Deserialize, Serialize};
 use tarmac_agents::AgentConfig;
 use tarmac_bev::{BevConfig, Channel};
@@ -202,13 +202,7 @@ impl PolicySamples {
 
     /// Reads samples written by [`PolicySamples::write_npz`], checking every shape.
     pub fn read_npz(path: &Path) -> Result<Self> {
-        let file = std::fs::File::open(path).map_err(|e| LearnError::io(path, e))?;
-        let mut npz =
-            NpzReader::new(std::io::BufReader::new(file)).map_err(|e| LearnError::NpzRead {
-                path: path.to_path_buf(),
-                what: "npz archive".into(),
-                message: e.to_string(),
-            })?;
+        let mut npz = crate::npz::open(path)?;
         let read_err = |name: &str, e: ndarray_npy::ReadNpzError| LearnError::NpzRead {
             path: path.to_path_buf(),
             what: format!("npz array `{name}`"),

@@ -148,6 +148,14 @@ impl PolicyTrainConfig {
         at_most("batch_size", self.batch_size, MAX_BATCH_SIZE)?;
         at_most("val_samples", self.val_samples, MAX_VALIDATION)?;
         at_most("samples.horizon", self.samples.horizon, MAX_HORIZON)?;
+        // Weights, gradients and Adam's two moments, 4 bytes each, of the hidden layers alone.
+        fits_in_memory(
+            &format!(
+                "training a policy of {} hidden layers of {}",
+                self.layers, self.hidden
+            ),
+            product(&[self.hidden, self.hidden, self.layers - 1, 16]),
+        )?;
         for (name, v) in [
             ("learning_rate", self.learning_rate),
             ("cost_scale", self.cost_scale),

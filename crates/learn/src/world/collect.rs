@@ -124,6 +124,37 @@ impl Default for WorldCollectConfig {
     }
 }
 
+impl WorldCollectConfig {
+    /// Checks the counts against [`crate::limits`] and the route lengths against their ranges,
+    /// naming the field.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        use crate::limits::*;
+        if self.episodes == 0 || self.steps == 0 || self.route_candidates == 0 {
+            return Err("`episodes`, `steps` and `route_candidates` must be positive".into());
+        }
+        at_most("episodes", self.episodes, MAX_EPISODES)?;
+        at_most("steps", self.steps, MAX_EPISODE_STEPS)?;
+        at_most("threads", self.threads, MAX_THREADS)?;
+        at_most(
+            "route_candidates",
+            self.route_candidates,
+            MAX_ROUTE_CANDIDATES,
+        )?;
+        at_most("size", self.size, MAX_FRAME_SIZE)?;
+        if !(self.min_route_m.is_finite()
+            && self.min_route_m > 0.0
+            && self.max_route_m.is_finite()
+            && self.max_route_m >= self.min_route_m)
+        {
+            return Err(format!(
+                "route lengths {}..{} m must be positive, finite and in order",
+                self.min_route_m, self.max_route_m
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// One recorded drive before cutting.
 struct Drive {
     town: String,
@@ -401,6 +432,10 @@ pub fn collect_world(
     out: &Path,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<WorldManifest> {
+    config.validate().map_err(|message| LearnError::Config {
+        path: out.to_path_buf(),
+        message,
+    })?;
     if towns.is_empty() {
         return Err(LearnError::Dataset {
             path: out.to_path_buf(),

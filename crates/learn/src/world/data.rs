@@ -410,12 +410,7 @@ impl WorldEpisode {
     /// Reads and validates an episode `.npz` (shapes consistent with `shape`, finite values,
     /// actions in `[-1, 1]`, light codes ≤ 3, flags 0/1). Errors name the file and the array.
     pub fn read_npz(path: &Path) -> Result<Self> {
-        let file = File::open(path).map_err(|e| LearnError::io(path, e))?;
-        let mut npz = NpzReader::new(BufReader::new(file)).map_err(|e| LearnError::NpzRead {
-            path: path.to_path_buf(),
-            what: "npz archive".into(),
-            message: e.to_string(),
-        })?;
+        let mut npz = crate::npz::open(path)?;
         let shape_arr: Array1<i64> = read_array::<i64, Ix1>(&mut npz, path, "shape")?;
         if shape_arr.len() != 4 || shape_arr.iter().any(|&s| s < 0) {
             return Err(LearnError::BadShape {

@@ -118,6 +118,14 @@ impl WorldModelConfig {
             self.motion_lag,
             self.context,
         )?;
+        fits_in_memory(
+            &format!(
+                "one window of {} frames of {}² px at width {}",
+                self.context, self.size, self.width
+            ),
+            self.frame_activation_bytes()
+                .and_then(|b| b.checked_mul(self.context as u64)),
+        )?;
         if let Some(cv) = &self.velocity_anchor {
             if self.persistence_logit <= 0.0 {
                 return Err("`velocity_anchor` needs a positive `persistence_logit`".into());
@@ -134,6 +142,16 @@ impl WorldModelConfig {
             }
         }
         Ok(())
+    }
+
+    /// A lower bound of the bytes one frame's forward pass holds: the first stem convolution's
+    /// `w × (S/2)²` output and the decoded `C × S²` logits, as `f32` (`None` on overflow). A
+    /// window holds `N` of them, a training batch `B × (N + T)`.
+    pub fn frame_activation_bytes(&self) -> Option<u64> {
+        let pixels = crate::limits::product(&[self.size, self.size])?;
+        let stem = pixels.checked_mul(self.width as u64)? / 4;
+        stem.checked_add(pixels.checked_mul(self.num_channels() as u64)?)?
+            .checked_mul(4)
     }
 
     /// Index of the `vehicles` channel, if modelled.

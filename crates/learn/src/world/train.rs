@@ -774,6 +774,13 @@ pub fn train_world(
             ),
         });
     }
+    let mcfg = model_config(config, ds);
+    batch_fits(config, &mcfg, crate::limits::machine_memory_bytes()).map_err(|message| {
+        LearnError::Config {
+            path: data_dir.to_path_buf(),
+            message,
+        }
+    })?;
     let ckpt = Checkpointer::open(out, resume)?;
     let trainer = WorldTrainer {
         ds,
@@ -781,13 +788,35 @@ pub fn train_world(
         config,
         device,
         turning: train_w.iter().filter(|w| w.turning).count() as f64 / train_w.len() as f64,
-        mcfg: model_config(config, ds),
+        mcfg,
         weights: loss_weights(config),
         spec,
         train_w,
         val_w,
     };
     learner::fit(trainer, out, &ckpt, progress)
+}
+
+/// `Err` when a training batch of `config` at the dataset's frame size (`mcfg`) cannot fit in
+/// `memory`: each of the batch's `B × (N + T)` frames holds at least
+/// [`WorldModelConfig::frame_activation_bytes`] for the backward pass.
+pub(crate) fn batch_fits(
+    config: &WorldTrainConfig,
+    mcfg: &WorldModelConfig,
+    memory: u64,
+) -> std::result::Result<(), String> {
+    let frames = config.context + config.horizon;
+    crate::limits::fits_in(
+        &format!(
+            "a batch of {} windows of {frames} frames of {}² px at width {}",
+            config.batch_size, mcfg.size, config.width
+        ),
+        mcfg.frame_activation_bytes().and_then(|b| {
+            b.checked_mul(frames as u64)?
+                .checked_mul(config.batch_size as u64)
+        }),
+        memory,
+    )
 }
 
 /// Writes a model directory (`world.json` naming `world.safetensors` = `best`) into `out`.

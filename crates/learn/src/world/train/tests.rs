@@ -176,7 +176,31 @@ fn configs_asking_for_too_much_memory_are_refused_by_name() {
             .to_string();
         assert!(err.contains("huge.toml") && err.contains(needle), "{err}");
     }
+    // Each size within its limit, their product beyond any machine.
+    let ds = moving_vehicle_dataset(16);
+    let wide = WorldTrainConfig {
+        batch_size: crate::limits::MAX_BATCH_SIZE,
+        width: crate::limits::MAX_WORLD_WIDTH,
+        context: crate::limits::MAX_HORIZON,
+        horizon: crate::limits::MAX_HORIZON,
+        ..WorldTrainConfig::default()
+    };
+    wide.validate().unwrap();
+    let mcfg = model_config(&wide, &ds);
+    let gib = 1u64 << 30;
+    let err = batch_fits(&wide, &mcfg, 24 * gib).unwrap_err();
+    assert!(
+        err.starts_with(
+            "a batch of 4096 windows of 256 frames of 16² px at width 256 needs at least"
+        ),
+        "{err}"
+    );
+    assert!(batch_fits(&WorldTrainConfig::default(), &mcfg, gib).is_ok());
     for (text, needle) in [
+        (
+            "hidden = 16384\nlayers = 64\n",
+            "training a policy of 64 hidden layers of 16384 needs at least 252.0 GiB",
+        ),
         ("batch_size = 1000000\n", "`batch_size` is 1000000"),
         ("hidden = 10000000\n", "`hidden` is 10000000; at most 16384"),
     ] {
