@@ -61,6 +61,9 @@ enum Command {
     EvalEgo(cmd::eval_ego::EvalEgoArgs),
     /// Evaluate world models: per-class IoU, precision, recall, F1 over the prediction horizon.
     EvalWorld(cmd::eval_world::EvalWorldArgs),
+    /// Replay an `eval` result and say why the ego stood still or collided (who it waited for,
+    /// and why they did; lights, junction reservations, wait-for cycles), with BEV pictures.
+    Explain(cmd::explain::ExplainArgs),
     /// The embedded default main job: an MPC drive on Town01 with a GIF, a timelapse and scores.
     Demo(cmd::demo::DemoArgs),
     /// Benchmark a hot path; `--json` prints one object per result.
@@ -98,6 +101,7 @@ fn main() -> std::process::ExitCode {
         Command::Collect(c) => cmd::collect::run(c),
         Command::Train(c) => cmd::train::run(c),
         Command::EvalEgo(c) => cmd::eval_ego::run(c),
+        Command::Explain(a) => cmd::explain::run(a),
         Command::EvalWorld(c) => cmd::eval_world::run(c),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),

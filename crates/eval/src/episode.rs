@@ -59,6 +59,18 @@ pub fn drive(
     scenario: &Scenario,
     entry: &Entry,
 ) -> Result<RouteResult, EvalError> {
+    drive_watched(spec, roads, scenario, entry, |_, _| {})
+}
+
+/// [`drive`] with `on_step` called with the world and the step's result after every step: how
+/// [`crate::explain`] replays a result. Watching changes nothing of the episode.
+pub fn drive_watched(
+    spec: &EpisodeSpec<'_>,
+    roads: &Arc<Roads>,
+    scenario: &Scenario,
+    entry: &Entry,
+    on_step: impl FnMut(&World, &tarmac_sim::world::StepResult),
+) -> Result<RouteResult, EvalError> {
     let fail = |what: String| EvalError::Episode {
         route: format!("{}/{}", spec.suite, spec.route.id),
         seed: spec.seed,
@@ -88,7 +100,7 @@ pub fn drive(
         halt_on_collision: spec.protocol == Protocol::HaltOnCollision,
         max_steps: None,
     };
-    let s = run_episode(&mut world, &mut agent, options, |_, _| {})
+    let s = run_episode(&mut world, &mut agent, options, on_step)
         .ok_or_else(|| fail("the world has no ego or route".into()))?;
     let end = match (s.route_end, s.halted_on_collision) {
         (Some(e), _) => EndReason::from(e),

@@ -24,13 +24,14 @@
 
 mod episode;
 mod error;
+pub mod explain;
 mod merge;
 mod plan;
 mod result;
 mod runner;
 mod suite;
 
-pub use episode::{drive, evaluate, evaluate_until};
+pub use episode::{drive, drive_watched, evaluate, evaluate_until};
 pub use error::EvalError;
 pub use merge::{
     Aggregate, MergeReport, RESULTS_CSV, RESULTS_JSON, RESULTS_MD, aggregate, csv, load_results,

@@ -29,7 +29,7 @@ use crate::control::Control;
 use crate::dynamics::{GRAVITY, VehicleParams};
 use crate::lights::LightState;
 use crate::mechanics::ego::segments_cross;
-use crate::roads::StopLine;
+use crate::roads::{LaneIx, StopLine};
 use crate::world::{EgoState, VehicleView, World};
 
 /// Cruising speed on straight road (m/s).
@@ -124,10 +124,7 @@ impl Agent for Expert {
             half_len,
             half_wid: 0.5 * p.width,
         };
-        let mut lead = Lead {
-            gap: f64::INFINITY,
-            v: 0.0,
-        };
+        let mut lead = Lead::NONE;
         vehicles_ahead(world, &ahead, &mut lead);
         pedestrians_ahead(world, &ahead, &mut lead);
         junction_ahead(world, &ahead, &mut lead);
@@ -138,11 +135,87 @@ impl Agent for Expert {
     }
 }
 
-/// The nearest obstacle found so far along the route: the gap to it (m) and its speed along the
-/// route (m/s).
+/// The nearest obstacle found so far along the route: the gap to it (m), its speed along the
+/// route (m/s) and what it is.
 struct Lead {
     gap: f64,
     v: f64,
+    cause: Option<EgoHold>,
+}
+
+impl Lead {
+    const NONE: Lead = Lead {
+        gap: f64::INFINITY,
+        v: 0.0,
+        cause: None,
+    };
+
+    /// Takes the obstacle `cause` at `gap` moving at `v` if it is nearer than the current one.
+    fn offer(&mut self, gap: f64, v: f64, cause: EgoHold) {
+        if gap < self.gap {
+            *self = Lead {
+                gap,
+                v,
+                cause: Some(cause),
+            };
+        }
+    }
+}
+
+/// What the route ahead holds the ego back for, as the expert sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EgoHold {
+    /// A vehicle (or parked car) whose box comes near the route ahead: its actor id.
+    Vehicle(u32),
+    /// A pedestrian near the route ahead, now or where it walks to: its actor id.
+    Pedestrian(u32),
+    /// The stop line of the next junction: its light says stop (`light`), or the junction
+    /// manager has not granted the ego junction lane `lane` (`granted == false`).
+    Junction {
+        /// The junction lane (driving-lane index) the route enters.
+        lane: LaneIx,
+        /// The light governing it, if any.
+        light: Option<LightState>,
+        /// Whether the ego holds the lane's reservation.
+        granted: bool,
+    },
+    /// The stop line of light `light` (index into `Roads::lights`) that the route crosses.
+    Light(usize),
+    /// The line of stop sign `sign` (index into `Roads::stop_signs`) not yet stopped at.
+    StopSign(u32),
+}
+
+/// The obstacle the expert would stop or slow for at the ego's place in `world` now: `(gap,
+/// its speed along the route, what it is)`, `None` with a free road ahead, no ego or no route.
+/// The stop sign the ego already stood at is not known here (it is the expert's memory), so a
+/// sign just behind the stop is still named.
+pub fn ego_hold(world: &World) -> Option<(f64, f64, EgoHold)> {
+    let route = world.route()?;
+    let vehicle = world.ego_vehicle()?;
+    let ego = world.ego_state()?;
+    let pts = &route.points;
+    let loc = route.locate(
+        ego.x,
+        ego.y,
+        world.ego_route_progress()?.saturating_sub(2),
+        40,
+    )?;
+    let half_len = 0.5 * vehicle.params.length;
+    let (sy, cy) = ego.yaw.sin_cos();
+    let ahead = Ahead {
+        pts: &pts[loc.index..],
+        here: loc.dist,
+        ego,
+        front: [ego.x + cy * half_len, ego.y + sy * half_len],
+        half_len,
+        half_wid: 0.5 * vehicle.params.width,
+    };
+    let mut lead = Lead::NONE;
+    vehicles_ahead(world, &ahead, &mut lead);
+    pedestrians_ahead(world, &ahead, &mut lead);
+    junction_ahead(world, &ahead, &mut lead);
+    Expert::default().stop_lines_ahead(world, &ahead, &mut lead);
+    lead.cause.map(|c| (lead.gap, lead.v, c))
 }
 
 /// The ego and the route ahead of it, as the obstacle checks see them.
@@ -215,11 +288,8 @@ fn vehicles_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
                 radius: ahead.half_wid + 0.5,
             };
             if o.overlaps_disc(&disc) {
-                let g = d - ahead.half_len;
-                if g < lead.gap {
-                    lead.gap = g;
-                    lead.v = (veh.speed * (o.yaw - pt.yaw).cos()).max(0.0);
-                }
+                let v = (veh.speed * (o.yaw - pt.yaw).cos()).max(0.0);
+                lead.offer(d - ahead.half_len, v, EgoHold::Vehicle(veh.id));
                 break;
             }
         }
@@ -254,11 +324,11 @@ fn pedestrians_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
             };
             let reach = ahead.half_wid + c.radius + 0.7;
             if (pt.x - c.x).hypot(pt.y - c.y) < reach || (pt.x - px).hypot(pt.y - py) < reach {
-                let g = d - ahead.half_len - c.radius;
-                if g < lead.gap {
-                    lead.gap = g;
-                    lead.v = 0.0;
-                }
+                lead.offer(
+                    d - ahead.half_len - c.radius,
+                    0.0,
+                    EgoHold::Pedestrian(ped.id),
+                );
                 break;
             }
         }
@@ -291,15 +361,25 @@ fn junction_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
             continue;
         }
         let stop_gap = d - ahead.half_len;
-        let light_stop = match world.lane_light(lane) {
+        let light = world.lane_light(lane);
+        let light_stop = match light {
             Some(LightState::Red) => true,
             Some(LightState::Yellow) => stop_gap > v * v / (2.0 * 3.5),
             _ => false,
         };
-        let wait = light_stop || !world.ego_may_enter(lane);
-        if wait && stop_gap > -1.0 && stop_gap < lead.gap {
-            lead.gap = stop_gap.max(0.0);
-            lead.v = 0.0;
+        let granted = world.ego_may_enter(lane);
+        // Compared before clamping, as the expert always has: a line just behind the front
+        // (within 1 m) still holds it at a gap of 0.
+        if (light_stop || !granted) && stop_gap > -1.0 && stop_gap < lead.gap {
+            *lead = Lead {
+                gap: stop_gap.max(0.0),
+                v: 0.0,
+                cause: Some(EgoHold::Junction {
+                    lane,
+                    light,
+                    granted,
+                }),
+            };
         }
         break;
     }
@@ -355,16 +435,15 @@ impl Expert {
     /// count them too). A stop sign is passed after standing still within 4 m of its line.
     fn stop_lines_ahead(&mut self, world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
         let v = ahead.ego.v;
-        for (light, state) in world.lights() {
+        for (index, (light, state)) in world.lights().enumerate() {
             if !state.is_stop() {
                 continue;
             }
             for sl in &light.stop_lines {
                 if let Some(d) = crossing(ahead, sl) {
                     let stop = state == LightState::Red || d > v * v / (2.0 * 3.5);
-                    if stop && d < lead.gap {
-                        lead.gap = d;
-                        lead.v = 0.0;
+                    if stop {
+                        lead.offer(d, 0.0, EgoHold::Light(index));
                     }
                 }
             }
@@ -376,9 +455,8 @@ impl Expert {
                     if v < 0.1 && d < 4.0 {
                         self.sign_done = Some(k);
                     }
-                    if self.sign_done != Some(k) && d < lead.gap {
-                        lead.gap = d;
-                        lead.v = 0.0;
+                    if self.sign_done != Some(k) {
+                        lead.offer(d, 0.0, EgoHold::StopSign(k));
                     }
                 }
             }

@@ -81,6 +81,9 @@ use recorder::Recorder;
 
 mod queries;
 mod recorder;
+mod why;
+
+pub use why::{Blocker, Cause, WaitChain, Why};
 
 /// The ego's actor id.
 pub const EGO_ID: u32 = 0;

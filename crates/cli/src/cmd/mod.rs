@@ -15,6 +15,7 @@ pub mod drive;
 pub mod eval;
 pub mod eval_ego;
 pub mod eval_world;
+pub mod explain;
 pub mod map;
 pub mod route;
 pub mod train;

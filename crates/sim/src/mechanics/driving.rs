@@ -54,12 +54,39 @@ pub(crate) struct Npc {
     pub sign_ok: bool,
 }
 
+/// What an NPC adjusted its speed to in the last step: the nearest obstacle on its path (read by
+/// [`crate::diagnosis`]; the driving itself needs only the gap and speed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum HoldCause {
+    /// Nothing within its look-ahead: it drives at its desired speed.
+    Free,
+    /// The vehicle ahead on its path (an NPC index, or [`super::EGO_SLOT`]).
+    Vehicle(u32),
+    /// The stop line before junction lane `lane`, for `why`.
+    StopLine(LaneIx, StopWhy),
+    /// A pedestrian on the road ahead.
+    Pedestrian,
+}
+
+/// Why a vehicle stops at a junction's stop line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum StopWhy {
+    /// The junction manager has not granted the lane.
+    NotGranted,
+    /// A stop sign it has not stopped at yet.
+    StopSign,
+    /// The light is red, or yellow and it can still stop.
+    Light,
+}
+
 /// The NPC vehicles, their accelerations for the current step and where they may spawn.
 #[derive(Debug, Clone)]
 pub(crate) struct Driving {
     /// Every NPC, active or waiting for a free place.
     pub npcs: Vec<Npc>,
     accel: Vec<f64>,
+    /// Per NPC: the gap to what its acceleration of the last step answered, and what that was.
+    pub holds: Vec<(f64, HoldCause)>,
     /// Lanes outside junctions longer than 12 m with the cumulative spawnable length.
     spawn_cum: Vec<(LaneIx, f64)>,
     /// Positions of the pedestrians on the road this step.
@@ -92,6 +119,7 @@ impl Driving {
         Driving {
             npcs: Vec::new(),
             accel: Vec::new(),
+            holds: Vec::new(),
             spawn_cum,
             road_peds: Vec::new(),
         }
@@ -139,6 +167,7 @@ impl Driving {
             self.npcs.push(npc);
         }
         self.accel = vec![0.0; self.npcs.len()];
+        self.holds = vec![(f64::INFINITY, HoldCause::Free); self.npcs.len()];
     }
 
     /// Computes every NPC's acceleration from the state at the start of the step (so that the
@@ -155,25 +184,27 @@ impl Driving {
         for i in 0..self.npcs.len() {
             if !self.npcs[i].active {
                 self.accel[i] = 0.0;
+                self.holds[i] = (f64::INFINITY, HoldCause::Free);
                 continue;
             }
-            let (gap, v_lead) = self.npc_obstacle(ctx, occ, i);
+            let (gap, v_lead, cause) = self.npc_obstacle(ctx, occ, i);
+            self.holds[i] = (gap, cause);
             let n = &self.npcs[i];
             let v0 = npc_desired_speed(ctx.roads, n);
             self.accel[i] = idm(n.v, v0, n.headway, gap, v_lead).clamp(-MAX_DECEL, IDM_ACCEL);
         }
     }
 
-    /// The nearest obstacle on NPC `i`'s path: `(gap, speed of the obstacle)`.
-    fn npc_obstacle(&self, ctx: &StepCtx<'_>, occ: &Occupancy, i: usize) -> (f64, f64) {
+    /// The nearest obstacle on NPC `i`'s path: `(gap, speed of the obstacle, what it is)`.
+    fn npc_obstacle(&self, ctx: &StepCtx<'_>, occ: &Occupancy, i: usize) -> (f64, f64, HoldCause) {
         let roads = ctx.roads;
         let n = &self.npcs[i];
         let look = (10.0 + 4.0 * n.v).min(60.0);
         let half = 0.5 * n.length;
-        let mut best = (f64::INFINITY, 0.0);
+        let mut best = (f64::INFINITY, 0.0, HoldCause::Free);
         let mut base = -n.s;
         let mut stopped = false;
-        let check_lane = |lane: LaneIx, base: f64, after: f64, best: &mut (f64, f64)| {
+        let check_lane = |lane: LaneIx, base: f64, after: f64, best: &mut (f64, f64, HoldCause)| {
             let occ = occ.occupants(lane);
             let start = occ.partition_point(|o| o.s <= after);
             for o in &occ[start..] {
@@ -182,7 +213,7 @@ impl Driving {
                 }
                 let gap = base + o.s - half - o.half;
                 if gap < best.0 {
-                    *best = (gap, o.v);
+                    *best = (gap, o.v, HoldCause::Vehicle(o.who));
                 }
                 break;
             }
@@ -200,13 +231,19 @@ impl Driving {
                     let light = l.light.map(|x| ctx.lights[x as usize]);
                     let can_stop = d > n.v * n.v / (2.0 * YELLOW_STOP_DECEL);
                     let sign = is_entry && l.stop_sign.is_some() && !n.sign_ok;
-                    let stop = !held
-                        || sign
-                        || (is_entry && light.is_some_and(LightState::is_stop) && can_stop);
+                    let red = is_entry && light.is_some_and(LightState::is_stop) && can_stop;
+                    let stop = !held || sign || red;
                     if stop && d > -1.0 {
                         stopped = true;
                         if d < best.0 {
-                            best = (d.max(0.0), 0.0);
+                            let why = if red {
+                                StopWhy::Light
+                            } else if sign {
+                                StopWhy::StopSign
+                            } else {
+                                StopWhy::NotGranted
+                            };
+                            best = (d.max(0.0), 0.0, HoldCause::StopLine(lane, why));
                         }
                     }
                 }
@@ -222,7 +259,7 @@ impl Driving {
             }
         }
         if n.change_from != NONE {
-            let mut other = (f64::INFINITY, 0.0);
+            let mut other = (f64::INFINITY, 0.0, HoldCause::Free);
             check_lane(
                 n.change_from,
                 -(n.s + n.change_offset),
@@ -241,7 +278,7 @@ impl Driving {
             if let Some(d) = path_hit(roads, n, px, py, 0.5 * n.width + PED_RADIUS + 0.6, look) {
                 let gap = d - half - PED_RADIUS;
                 if gap < best.0 {
-                    best = (gap.max(0.0), 0.0);
+                    best = (gap.max(0.0), 0.0, HoldCause::Pedestrian);
                 }
             }
         }

@@ -346,7 +346,7 @@ impl Ego {
 }
 
 /// Whether every lane in `held` appears on the route only before `progress`.
-fn route_passed(roads: &Roads, route: &Route, progress: usize, held: &[LaneIx]) -> bool {
+pub(crate) fn route_passed(roads: &Roads, route: &Route, progress: usize, held: &[LaneIx]) -> bool {
     route
         .points
         .iter()

@@ -160,48 +160,19 @@ impl Intersections {
     /// The ego asks for the junction ahead on its route once it is within braking distance (plus
     /// 12 m), the light is not red and nobody is ahead of it before the junction.
     fn request_for_ego(&mut self, ctx: &StepCtx<'_>, occ: &Occupancy, e: &mut Ego) {
-        let roads = ctx.roads;
-        if e.n_held != 0 {
-            return;
-        }
-        let Some(route) = &e.route else { return };
-        let Some((lane, d)) = ego_next_junction(roads, route, e.progress) else {
-            return;
-        };
-        let light = roads.lanes[lane as usize]
-            .light
-            .map(|l| ctx.lights[l as usize]);
-        let v = e.vehicle.state.speed();
-        let mut before = [NONE; 4];
-        let mut nb = 0;
-        for p in route.points.iter().skip(e.progress) {
-            let Some(ix) = roads.index_of(p.lane) else {
-                continue;
-            };
-            if ix == lane || nb == before.len() {
-                break;
+        match ego_request_check(ctx.roads, ctx.lights, occ, e) {
+            Ok(()) => {
+                if e.request_since < 0.0 {
+                    e.request_since = ctx.t;
+                }
+                self.requests.push(Request {
+                    since: e.request_since,
+                    who: EGO_SLOT,
+                    first: 0,
+                });
             }
-            if nb == 0 || before[nb - 1] != ix {
-                before[nb] = ix;
-                nb += 1;
-            }
-        }
-        let s_first = e.occupancy[..e.n_occ]
-            .iter()
-            .find(|o| nb > 0 && o.0 == before[0])
-            .map_or(0.0, |o| o.1);
-        let front = occ.clear_ahead(&before[..nb], s_first, EGO_SLOT);
-        if d < (v * v / (2.0 * 3.0) + 12.0) && light != Some(LightState::Red) && front {
-            if e.request_since < 0.0 {
-                e.request_since = ctx.t;
-            }
-            self.requests.push(Request {
-                since: e.request_since,
-                who: EGO_SLOT,
-                first: 0,
-            });
-        } else {
-            e.request_since = -1.0;
+            Err(EgoNotAsking::HoldsRun | EgoNotAsking::NoJunctionAhead) => {}
+            Err(_) => e.request_since = -1.0,
         }
     }
 
@@ -220,7 +191,11 @@ impl Intersections {
             let (run, n, exit) = if r.who == EGO_SLOT {
                 let Some(e) = ego.as_deref() else { continue };
                 let Some(route) = &e.route else { continue };
-                ego_junction_run(roads, route, e.progress)
+                let (run, n, exit) = ego_junction_run(roads, route, e.progress);
+                if e.n_held + n > MAX_RUN {
+                    continue;
+                }
+                (run, n, exit)
             } else {
                 let npc = &npcs[r.who as usize];
                 let (run, n, exit) = junction_run_of(roads, &npc.path[..npc.n_path], r.first);
@@ -254,8 +229,15 @@ impl Intersections {
             }
             if r.who == EGO_SLOT {
                 if let Some(e) = ego.as_deref_mut() {
-                    e.held = run;
-                    e.n_held = n;
+                    // Added to a run left behind (see `ego_request_check`), which goes back
+                    // with it once the box is clear of both; the old exit's claim is the lane
+                    // the ego is on, so it goes back now.
+                    let base = e.n_held;
+                    e.held[base..base + n].copy_from_slice(&run[..n]);
+                    e.n_held = base + n;
+                    if e.exit != NONE && e.exit != exit {
+                        self.release_exit(e.exit);
+                    }
                     e.exit = exit;
                     e.request_since = -1.0;
                 }
@@ -302,6 +284,197 @@ impl Intersections {
 
 /// Whether NPC `n`, `d` m from a stop line (centre to line), can still stop comfortably for a
 /// yellow light.
+/// How a vehicle keeps another from being granted its junction run (a diagnosis, see
+/// [`crate::world::Why`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Blocking {
+    /// It holds a junction lane that conflicts with the run.
+    Holds(LaneIx),
+    /// Its earlier waiting request wants a conflicting lane.
+    AskedFirst(LaneIx),
+    /// The ego's box covers a conflicting lane.
+    Covers(LaneIx),
+    /// It stands at the start of the run's exit lane (or has claimed room there).
+    ExitFull(LaneIx),
+}
+
+impl Intersections {
+    /// Who keeps vehicle `who` (an NPC index or [`EGO_SLOT`]) from its next junction run, and
+    /// how, by the rules of [`Intersections::grant`]: whether it is asking now, and the blockers
+    /// (vehicle slot, how). Reads this step's requests and reservations; changes nothing.
+    pub(crate) fn blockers(
+        &self,
+        roads: &Roads,
+        occ: &Occupancy,
+        npcs: &[Npc],
+        ego: Option<&Ego>,
+        who: u32,
+    ) -> (bool, Vec<(u32, Blocking)>) {
+        let (run, n, exit, since) = if who == EGO_SLOT {
+            let Some(e) = ego else {
+                return (false, Vec::new());
+            };
+            let Some(route) = &e.route else {
+                return (false, Vec::new());
+            };
+            let (run, n, exit) = ego_junction_run(roads, route, e.progress);
+            (run, n, exit, e.request_since)
+        } else {
+            let npc = &npcs[who as usize];
+            let path = &npc.path[..npc.n_path];
+            let Some((k, _)) = next_unheld_junction(roads, path, npc.s, &npc.held[..npc.n_held])
+            else {
+                return (false, Vec::new());
+            };
+            let (run, n, exit) = junction_run_of(roads, path, k);
+            (run, n, exit, npc.request_since)
+        };
+        let mut out: Vec<(u32, Blocking)> = Vec::new();
+        let mut push = |slot: u32, how: Blocking| {
+            if slot != who && !out.contains(&(slot, how)) {
+                out.push((slot, how));
+            }
+        };
+        let earlier =
+            |r: &Request| r.who != who && (r.since, r.who) < (since, who) && r.since >= 0.0;
+        for &lane in &run[..n] {
+            for &c in &roads.lanes[lane as usize].conflicts {
+                if self.held[c as usize] > 0 {
+                    for (j, m) in npcs.iter().enumerate() {
+                        if m.active && m.held[..m.n_held].contains(&c) {
+                            push(j as u32, Blocking::Holds(c));
+                        }
+                    }
+                    if ego.is_some_and(|e| e.held[..e.n_held].contains(&c)) {
+                        push(EGO_SLOT, Blocking::Holds(c));
+                    }
+                }
+                if self.pending.binary_search(&c).is_ok() {
+                    for r in self.requests.iter().filter(|r| earlier(r)) {
+                        let wants = if r.who == EGO_SLOT {
+                            ego.and_then(|e| e.route.as_ref().map(|rt| (e, rt)))
+                                .is_some_and(|(e, rt)| {
+                                    let (run, n, _) = ego_junction_run(roads, rt, e.progress);
+                                    run[..n].contains(&c)
+                                })
+                        } else {
+                            let m = &npcs[r.who as usize];
+                            let (run, n, _) = junction_run_of(roads, &m.path[..m.n_path], r.first);
+                            run[..n].contains(&c)
+                        };
+                        if wants {
+                            push(r.who, Blocking::AskedFirst(c));
+                        }
+                    }
+                }
+                if who != EGO_SLOT
+                    && ego.is_some_and(|e| e.occupancy[..e.n_occ].iter().any(|o| o.0 == c))
+                {
+                    push(EGO_SLOT, Blocking::Covers(c));
+                }
+            }
+        }
+        if who != EGO_SLOT && !self.exit_has_room(roads, occ, exit) {
+            for o in occ.occupants(exit) {
+                push(o.who, Blocking::ExitFull(exit));
+            }
+            for (j, m) in npcs.iter().enumerate() {
+                if m.active && m.exits[..m.n_exits].contains(&exit) {
+                    push(j as u32, Blocking::ExitFull(exit));
+                }
+            }
+        }
+        (since >= 0.0, out)
+    }
+}
+
+/// Why the ego does not ask for the junction ahead (see [`ego_request_check`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum EgoNotAsking {
+    /// It still holds a junction run (it asks for one run at a time).
+    HoldsRun,
+    /// No junction lane within 40 m on its route.
+    NoJunctionAhead,
+    /// The junction is farther than its braking distance plus 12 m (the distance, m).
+    TooFar(f64),
+    /// The junction's light is red.
+    RedLight,
+    /// Someone (an occupancy slot) is ahead of it before the junction.
+    QueueAhead(u32),
+}
+
+/// Whether the ego asks for its next junction run this step: once it is within braking
+/// distance (plus 12 m), the light is not red and nobody is ahead of it before the junction,
+/// while it holds no run.
+pub(crate) fn ego_request_check(
+    roads: &Roads,
+    lights: &[LightState],
+    occ: &Occupancy,
+    e: &Ego,
+) -> Result<(), EgoNotAsking> {
+    let Some(route) = &e.route else {
+        return Err(EgoNotAsking::NoJunctionAhead);
+    };
+    // A run is given back once the box is clear of it; until then the ego asks for no other,
+    // except when its route has passed the run and its box only still overlaps it (the lane
+    // between two junctions is shorter than the car): it would otherwise wait at the next
+    // junction's line for ever, holding the last one.
+    if e.n_held != 0 {
+        let lane_here = route
+            .points
+            .get(e.progress)
+            .and_then(|p| roads.index_of(p.lane));
+        let left_behind = lane_here.is_some_and(|l| roads.lanes[l as usize].junction.is_none())
+            && super::ego::route_passed(roads, route, e.progress, &e.held[..e.n_held]);
+        if !left_behind {
+            return Err(EgoNotAsking::HoldsRun);
+        }
+    }
+    let Some((lane, d)) = ego_next_junction(roads, route, e.progress) else {
+        return Err(EgoNotAsking::NoJunctionAhead);
+    };
+    let light = roads.lanes[lane as usize].light.map(|l| lights[l as usize]);
+    let v = e.vehicle.state.speed();
+    let mut before = [NONE; 4];
+    let mut nb = 0;
+    for p in route.points.iter().skip(e.progress) {
+        let Some(ix) = roads.index_of(p.lane) else {
+            continue;
+        };
+        if ix == lane || nb == before.len() {
+            break;
+        }
+        if nb == 0 || before[nb - 1] != ix {
+            before[nb] = ix;
+            nb += 1;
+        }
+    }
+    // Ahead of the ego: on a lane its box is on, beyond the box's place on it; on the others,
+    // anywhere. (Only the first lane's place was used before, so a vehicle queued behind the
+    // ego on the next route lane, which the box already covers after a lane change or a
+    // merge, kept it from asking for ever while that vehicle waited for it.)
+    let mut lanes = [(NONE, 0.0); 4];
+    for (k, &lane) in before[..nb].iter().enumerate() {
+        let at = e.occupancy[..e.n_occ].iter().find(|o| o.0 == lane);
+        let from = match at {
+            Some(o) => o.1,
+            None if k == 0 => 0.0,
+            None => f64::NEG_INFINITY,
+        };
+        lanes[k] = (lane, from);
+    }
+    if d >= v * v / (2.0 * 3.0) + 12.0 {
+        return Err(EgoNotAsking::TooFar(d));
+    }
+    if light == Some(LightState::Red) {
+        return Err(EgoNotAsking::RedLight);
+    }
+    match occ.first_beyond(&lanes[..nb], EGO_SLOT) {
+        Some(who) => Err(EgoNotAsking::QueueAhead(who)),
+        None => Ok(()),
+    }
+}
+
 fn can_stop(n: &Npc, d: f64) -> bool {
     let half = 0.5 * n.length;
     d - half > n.v * n.v / (2.0 * YELLOW_STOP_DECEL)

@@ -129,10 +129,26 @@ impl Occupancy {
 
     /// Whether no one but `me` occupies `lanes` ahead of distance `s` on the first of them.
     pub(crate) fn clear_ahead(&self, lanes: &[LaneIx], s: f64, me: u32) -> bool {
-        lanes.iter().enumerate().all(|(k, &lane)| {
+        self.first_ahead(lanes, s, me).is_none()
+    }
+
+    /// The first occupant of `lanes` (other than `me`) beyond distance `from[k]` on lane `k`.
+    pub(crate) fn first_beyond(&self, lanes: &[(LaneIx, f64)], me: u32) -> Option<u32> {
+        lanes.iter().find_map(|&(lane, from)| {
             self.occupants(lane)
                 .iter()
-                .all(|o| o.who == me || (k == 0 && o.s <= s))
+                .find(|o| o.who != me && o.s > from)
+                .map(|o| o.who)
+        })
+    }
+
+    /// The first occupant that keeps [`Occupancy::clear_ahead`] from holding, if any.
+    pub(crate) fn first_ahead(&self, lanes: &[LaneIx], s: f64, me: u32) -> Option<u32> {
+        lanes.iter().enumerate().find_map(|(k, &lane)| {
+            self.occupants(lane)
+                .iter()
+                .find(|o| !(o.who == me || (k == 0 && o.s <= s)))
+                .map(|o| o.who)
         })
     }
 }

@@ -37,6 +37,31 @@ impl Signals {
         }
     }
 
+    /// When light `light` (index into `Roads::lights`) next changes after time `t` and to what,
+    /// searched over one cycle of its controller at the simulator's step; `None` if it never
+    /// changes (a controller of one group, or a light no controller drives).
+    pub(crate) fn next_change(
+        &self,
+        roads: &Roads,
+        light: usize,
+        t: f64,
+    ) -> Option<(f64, LightState)> {
+        let (ci, g) = roads.controllers.iter().enumerate().find_map(|(ci, c)| {
+            c.lights
+                .iter()
+                .position(|&l| l as usize == light)
+                .map(|g| (ci, g))
+        })?;
+        let controller = &self.controllers[ci];
+        let now = controller.state(g, t);
+        let steps = (controller.cycle() / crate::DT).ceil() as usize + 1;
+        (1..=steps).find_map(|k| {
+            let dt = k as f64 * crate::DT;
+            let next = controller.state(g, t + dt);
+            (next != now).then_some((dt, next))
+        })
+    }
+
     /// The state of every light (index into `Roads::lights`).
     pub(crate) fn states(&self) -> &[LightState] {
         &self.states

@@ -68,6 +68,11 @@ impl World {
         self.ego.as_ref().and_then(|e| e.route.as_ref())
     }
 
+    /// The index of the route point the ego has reached (its progress along the route).
+    pub fn ego_route_progress(&self) -> Option<usize> {
+        self.ego.as_ref().map(|e| e.progress)
+    }
+
     /// The ego's route monitor (completion, outside distance, timeout).
     pub fn monitor(&self) -> Option<&RouteMonitor> {
         self.ego.as_ref().and_then(|e| e.monitor.as_ref())

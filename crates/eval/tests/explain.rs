@@ -1,0 +1,111 @@
+//! The explainer replays a result exactly and names what the ego waited for; the expert is no
+//! longer blocked where the explainer found the ego's junction requests stuck (issue 19).
+
+use std::path::{Path, PathBuf};
+
+use tarmac_drive::Registry;
+use tarmac_eval::explain::{ExplainOptions, explain};
+use tarmac_eval::{
+    Assets, Protocol, RouteResult, RunConfig, SeedRange, Shard, Suite, SuiteSpec, evaluate,
+    load_results,
+};
+use tarmac_sim::expert::Expert;
+use tarmac_sim::scenario::{Scenario, TrafficLevel};
+use tarmac_sim::world::Cause;
+
+fn assets() -> Assets {
+    Assets::under(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("explain-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn expert_registry() -> Registry {
+    let mut r = Registry::new();
+    r.register_privileged("expert", "the expert", |_| Ok(Box::new(Expert::new())));
+    r
+}
+
+/// The expert's results on the `lb1-training` routes with the given ids (seed 0, regular).
+fn expert_results(suite: &Suite, ids: &[&str], out: &Path) -> Vec<RouteResult> {
+    let shards = ids.iter().map(|id| {
+        let index = suite.routes.iter().position(|r| r.id == *id).unwrap();
+        Shard {
+            index,
+            count: suite.routes.len(),
+        }
+    });
+    for shard in shards {
+        let cfg = RunConfig {
+            agent: "expert".into(),
+            traffic: TrafficLevel::Regular,
+            protocol: Protocol::Leaderboard,
+            seeds: "0".parse::<SeedRange>().unwrap(),
+            shard,
+            jobs: 1,
+            out: out.to_path_buf(),
+            progress: false,
+        };
+        evaluate(suite, &cfg, &expert_registry(), &Scenario::default()).unwrap();
+    }
+    load_results(out)
+        .unwrap()
+        .into_iter()
+        .map(|(_, r)| r)
+        .collect()
+}
+
+/// Town03 routes 23 and 28 and Town04 routes 36 and 38 ended blocked: the ego did not ask for
+/// its junction while a vehicle queued behind it on the next route lane counted as "ahead"
+/// (23, 28), or while its box still overlapped the junction run it had just left (36, 38).
+#[test]
+fn the_expert_completes_the_routes_it_was_blocked_on() {
+    let spec: SuiteSpec = "lb1-training".parse().unwrap();
+    let suite = Suite::load(&spec, &assets()).unwrap();
+    let out = scratch("blocked");
+    let results = expert_results(&suite, &["23", "28", "36", "38"], &out);
+    assert_eq!(results.len(), 4);
+    for r in &results {
+        assert!(
+            !r.blocked && r.route_completion > 99.9,
+            "route {}: {:?}, RC {:.1}",
+            r.route_id,
+            r.end,
+            r.route_completion
+        );
+    }
+    // The replay is the same episode, and its standstills are explained: route 23 waits at
+    // red lights, each named with when it turns green.
+    let r23 = results.iter().find(|r| r.route_id == "23").unwrap();
+    let e = explain(
+        r23,
+        &suite,
+        &expert_registry(),
+        &Scenario::default(),
+        &ExplainOptions::default(),
+        |_, _| {},
+    )
+    .unwrap();
+    assert!(e.replay_matches);
+    assert!(!e.standstills.is_empty());
+    for s in &e.standstills {
+        assert!(!s.until_end);
+        let ego = &s.early.chain.links[0];
+        assert_eq!(ego.id, 0);
+        assert!(
+            matches!(
+                ego.cause,
+                Cause::Light {
+                    changes_in_s: Some(_),
+                    ..
+                }
+            ),
+            "{:?}",
+            ego.cause
+        );
+    }
+}

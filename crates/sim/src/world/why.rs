@@ -1,0 +1,321 @@
+//! Why a vehicle moves as it does: the obstacle its speed answers to, and, for a vehicle held at
+//! a junction, who keeps it out. The explainer (`tarmac explain`) follows these from the ego to
+//! the end of the chain or round a wait-for cycle. Read-only: nothing here changes the world or
+//! its state hash.
+
+use super::{EGO_ID, World};
+use crate::expert::{EgoHold, ego_hold};
+use crate::lights::LightState;
+use crate::mechanics::EGO_SLOT;
+use crate::mechanics::driving::{HoldCause, StopWhy};
+use crate::mechanics::intersections::{Blocking, EgoNotAsking, ego_request_check};
+use crate::roads::LaneIx;
+
+/// What a vehicle's speed answers to at the current step.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Cause {
+    /// Nothing within its look-ahead.
+    Free,
+    /// The vehicle (or parked car) ahead, by actor id.
+    Vehicle {
+        /// Its actor id (0: the ego).
+        id: u32,
+    },
+    /// A pedestrian near its path (by actor id where known).
+    Pedestrian {
+        /// Its actor id; `None` for an NPC, which reacts to any pedestrian on the road.
+        id: Option<u32>,
+    },
+    /// A light that says stop at the line ahead.
+    Light {
+        /// The light's id (`"<junction>/<road>"`).
+        light: String,
+        /// Its state.
+        state: LightState,
+        /// Seconds until it changes, and to what (`None`: it never does).
+        changes_in_s: Option<f64>,
+        /// The state it changes to.
+        next: Option<LightState>,
+    },
+    /// A stop sign's line not yet stopped at.
+    StopSign,
+    /// The junction manager has not granted the junction lane ahead.
+    Junction {
+        /// The junction lane (`road R lane L`, OpenDRIVE ids).
+        lane: String,
+        /// Whether the vehicle is asking now (near enough, first of its queue, no light or
+        /// sign making it stop).
+        asking: bool,
+        /// For the ego not asking: why not (it holds another run, the junction is too far,
+        /// the light is red, someone is ahead of it).
+        not_asking: Option<String>,
+        /// The vehicle ahead of it before the junction, whom only the first of a queue lets
+        /// ask (actor id).
+        queue_ahead: Option<u32>,
+        /// Who keeps it out, by the grant rules.
+        blockers: Vec<Blocker>,
+    },
+}
+
+/// A vehicle keeping another out of its junction run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Blocker {
+    /// Its actor id (0: the ego).
+    pub id: u32,
+    /// How: `holds` a conflicting junction lane, `asked_first` for one, its box `covers` one
+    /// (the ego), or stands at or has claimed the start of the run's exit (`exit_full`).
+    pub how: &'static str,
+    /// The lane concerned (`road R lane L`, OpenDRIVE ids).
+    pub lane: String,
+}
+
+/// One vehicle's state and what its speed answers to.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Why {
+    /// Actor id (0: the ego).
+    pub id: u32,
+    /// Position (m) and heading (rad).
+    pub pose: [f64; 3],
+    /// Speed (m/s).
+    pub speed: f64,
+    /// Seconds it has stood still (NPCs; `None` for the ego).
+    pub still_s: Option<f64>,
+    /// Gap to the obstacle (m; `None` when free).
+    pub gap_m: Option<f64>,
+    /// The obstacle.
+    pub cause: Cause,
+}
+
+/// The chain of [`Why`]s from a vehicle through the vehicles it waits for.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct WaitChain {
+    /// The vehicles in order: the first is the one asked about, each next one the vehicle the
+    /// previous waits for (its leader, or the first blocker of its junction run).
+    pub links: Vec<Why>,
+    /// Set when the chain comes back to a vehicle already in it: the ids of the wait-for cycle.
+    pub cycle: Option<Vec<u32>>,
+}
+
+impl World {
+    /// Actor id of an occupancy / request slot.
+    fn slot_id(&self, slot: u32) -> u32 {
+        if slot == EGO_SLOT {
+            EGO_ID
+        } else {
+            self.driving.npcs[slot as usize].id
+        }
+    }
+
+    /// `road R lane L` in the map's OpenDRIVE ids.
+    fn lane_name(&self, lane: LaneIx) -> String {
+        let r = self
+            .roads
+            .net
+            .lane(self.roads.lanes[lane as usize].id)
+            .lane_ref;
+        let road = self
+            .roads
+            .net
+            .roads()
+            .get(r.road)
+            .map_or("?", |x| x.id.as_str());
+        format!("road {road} lane {}", r.lane)
+    }
+
+    fn light_cause(&self, light: usize) -> Cause {
+        let state = self.signals.states()[light];
+        let next = self.signals.next_change(&self.roads, light, self.t);
+        Cause::Light {
+            light: self.roads.lights[light].id.clone(),
+            state,
+            changes_in_s: next.map(|n| n.0),
+            next: next.map(|n| n.1),
+        }
+    }
+
+    fn junction_cause(&self, slot: u32, lane: LaneIx) -> Cause {
+        let (asking, blockers) = self.intersections.blockers(
+            &self.roads,
+            &self.occupancy,
+            &self.driving.npcs,
+            self.ego.as_ref(),
+            slot,
+        );
+        let not_asking = match (slot, self.ego.as_ref()) {
+            (EGO_SLOT, Some(e)) if !asking => Some(
+                match ego_request_check(&self.roads, self.signals.states(), &self.occupancy, e) {
+                    Ok(()) => "it asks from the next step".to_string(),
+                    Err(EgoNotAsking::HoldsRun) => format!(
+                        "it holds another junction run ({}), and asks for one run at a time",
+                        e.held[..e.n_held]
+                            .iter()
+                            .map(|&l| self.lane_name(l))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                    Err(EgoNotAsking::NoJunctionAhead) => {
+                        "its route has no junction lane within 40 m".to_string()
+                    }
+                    Err(EgoNotAsking::TooFar(d)) => {
+                        format!("the junction is {d:.1} m ahead, beyond its asking distance")
+                    }
+                    Err(EgoNotAsking::RedLight) => "the light is red".to_string(),
+                    Err(EgoNotAsking::QueueAhead(who)) => {
+                        format!("vehicle {} is ahead of it", self.slot_id(who))
+                    }
+                },
+            ),
+            _ => None,
+        };
+        let queue_ahead = if slot == EGO_SLOT {
+            self.ego.as_ref().and_then(|e| {
+                match ego_request_check(&self.roads, self.signals.states(), &self.occupancy, e) {
+                    Err(EgoNotAsking::QueueAhead(who)) => Some(self.slot_id(who)),
+                    _ => None,
+                }
+            })
+        } else {
+            let n = &self.driving.npcs[slot as usize];
+            next_junction_index(&self.roads, n).and_then(|k| {
+                self.occupancy
+                    .first_ahead(&n.path[..k], n.s, slot)
+                    .map(|who| self.slot_id(who))
+            })
+        };
+        Cause::Junction {
+            lane: self.lane_name(lane),
+            asking,
+            not_asking,
+            queue_ahead,
+            blockers: blockers
+                .into_iter()
+                .map(|(who, how)| {
+                    let (how, lane) = match how {
+                        Blocking::Holds(l) => ("holds", l),
+                        Blocking::AskedFirst(l) => ("asked_first", l),
+                        Blocking::Covers(l) => ("covers", l),
+                        Blocking::ExitFull(l) => ("exit_full", l),
+                    };
+                    Blocker {
+                        id: self.slot_id(who),
+                        how,
+                        lane: self.lane_name(lane),
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    /// Why actor `id` (the ego, 0, or an active NPC) moves as it does now; `None` for any other
+    /// id. The ego's answer is what the privileged expert would slow or stop for at its place
+    /// ([`ego_hold`]), whichever agent drives it.
+    pub fn why(&self, id: u32) -> Option<Why> {
+        if id == EGO_ID {
+            let ego = self.ego_state()?;
+            let hold = ego_hold(self);
+            let cause = match hold.map(|h| h.2) {
+                None => Cause::Free,
+                Some(EgoHold::Vehicle(id)) => Cause::Vehicle { id },
+                Some(EgoHold::Pedestrian(id)) => Cause::Pedestrian { id: Some(id) },
+                Some(EgoHold::Light(light)) => self.light_cause(light),
+                Some(EgoHold::StopSign(_)) => Cause::StopSign,
+                Some(EgoHold::Junction {
+                    lane,
+                    light,
+                    granted,
+                }) => match self.roads.lanes[lane as usize].light {
+                    Some(l) if light.is_some_and(LightState::is_stop) || granted => {
+                        self.light_cause(l as usize)
+                    }
+                    _ => self.junction_cause(EGO_SLOT, lane),
+                },
+            };
+            return Some(Why {
+                id,
+                pose: [ego.x, ego.y, ego.yaw],
+                speed: ego.v,
+                still_s: None,
+                gap_m: hold.map(|h| h.0),
+                cause,
+            });
+        }
+        let i = self
+            .driving
+            .npcs
+            .iter()
+            .position(|n| n.id == id && n.active)?;
+        let n = &self.driving.npcs[i];
+        let (gap, hold) = self.driving.holds[i];
+        let cause = match hold {
+            HoldCause::Free => Cause::Free,
+            HoldCause::Vehicle(slot) => Cause::Vehicle {
+                id: self.slot_id(slot),
+            },
+            HoldCause::Pedestrian => Cause::Pedestrian { id: None },
+            HoldCause::StopLine(lane, StopWhy::Light) => {
+                match self.roads.lanes[lane as usize].light {
+                    Some(l) => self.light_cause(l as usize),
+                    None => Cause::Free,
+                }
+            }
+            HoldCause::StopLine(_, StopWhy::StopSign) => Cause::StopSign,
+            HoldCause::StopLine(lane, StopWhy::NotGranted) => self.junction_cause(i as u32, lane),
+        };
+        Some(Why {
+            id,
+            pose: [n.x, n.y, n.yaw],
+            speed: n.v,
+            still_s: Some(if n.v > 0.1 {
+                0.0
+            } else {
+                self.t - n.still_since
+            }),
+            gap_m: gap.is_finite().then_some(gap),
+            cause,
+        })
+    }
+
+    /// [`World::why`] of `id`, then of the vehicle it waits for, and so on (at most `max_links`),
+    /// stopping at a cause that is not another vehicle or at a vehicle already in the chain (a
+    /// wait-for cycle).
+    pub fn wait_chain(&self, id: u32, max_links: usize) -> WaitChain {
+        let mut links: Vec<Why> = Vec::new();
+        let mut next = Some(id);
+        while let Some(id) = next.take() {
+            if let Some(k) = links.iter().position(|w| w.id == id) {
+                let cycle = links[k..].iter().map(|w| w.id).collect();
+                return WaitChain {
+                    links,
+                    cycle: Some(cycle),
+                };
+            }
+            let Some(why) = self.why(id) else { break };
+            next = match &why.cause {
+                Cause::Vehicle { id } => Some(*id),
+                Cause::Junction {
+                    blockers,
+                    queue_ahead,
+                    ..
+                } => queue_ahead.or_else(|| blockers.first().map(|b| b.id)),
+                _ => None,
+            };
+            links.push(why);
+            if links.len() >= max_links {
+                break;
+            }
+        }
+        WaitChain { links, cycle: None }
+    }
+}
+
+/// The index on NPC `n`'s path of its next junction lane not yet held.
+fn next_junction_index(
+    roads: &crate::roads::Roads,
+    n: &crate::mechanics::driving::Npc,
+) -> Option<usize> {
+    let path = &n.path[..n.n_path];
+    path.iter().enumerate().position(|(k, &l)| {
+        roads.lanes[l as usize].junction.is_some() && !n.held[..n.n_held].contains(&l) && k > 0
+    })
+}
