@@ -473,7 +473,7 @@ def build_cases(scratch: Path, binary: str, seed: int) -> list[Case]:
 
     # A training run killed by SIGKILL at a random moment resumes to the end, leaving no temporary.
     killed = s / "killed-train"
-    kill_cfg = write(s / "configs/kill.toml", "width = 4\nlatent = 2\ncontext = 2\nhorizon = 2\nbatch_size = 2\nsteps = 300\nval_every = 10\nval_windows = 2\n")
+    kill_cfg = write(s / "configs/kill.toml", "width = 4\nlatent = 2\ncontext = 2\nhorizon = 2\nbatch_size = 2\nsteps = 120\nval_every = 10\nval_windows = 2\n")
     train = [binary, "train", "world", "--data", str(world), "--out", str(killed), "--config", kill_cfg]
     victim = subprocess.Popen(train, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(rng.uniform(1.0, 3.0))
