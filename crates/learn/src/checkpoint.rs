@@ -241,16 +241,19 @@ impl<S: StateFile> Checkpointer<S> {
     }
 
     /// Reads the checkpoint back when the run continues one (checksums checked), after checking
-    /// that the run's configuration `asked` may continue it; `None` for a fresh run.
+    /// that the run's configuration `asked` may continue it; `None` for a fresh run, or for
+    /// `--resume` where nothing was checkpointed yet.
     #[allow(clippy::type_complexity)]
     pub fn resume(
         &self,
         asked: &S::Config,
     ) -> Result<Option<Resumed<S::Config, S::Log, S::Pending>>> {
-        if !self.resume {
+        let state_path = self.state_path();
+        // A run killed before its first checkpoint left nothing to continue: `--resume` then
+        // starts it afresh (what it would have continued from is the fresh start).
+        if !self.resume || !state_path.exists() {
             return Ok(None);
         }
-        let state_path = self.state_path();
         let file: S = read_json(&state_path)?;
         let (state, files) = file.unpack(&state_path)?;
         check_resume(&state_path, &state.config, asked, state.done)?;

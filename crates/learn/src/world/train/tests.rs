@@ -296,7 +296,9 @@ fn configs_are_checked_and_resume_is_exact() {
     };
     let device = Device::flex().autodiff();
     let whole = dir.join("whole");
-    train_world(&ds, &dir, &whole, &config, false, &device, &mut |_| {}).unwrap();
+    // `--resume` where a run was killed before its first checkpoint starts it afresh.
+    std::fs::create_dir_all(&whole).unwrap();
+    train_world(&ds, &dir, &whole, &config, true, &device, &mut |_| {}).unwrap();
     let half = dir.join("half");
     let first = WorldTrainConfig {
         steps: 2,
