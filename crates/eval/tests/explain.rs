@@ -59,16 +59,17 @@ fn expert_results(suite: &Suite, ids: &[&str], out: &Path) -> Vec<RouteResult> {
         .collect()
 }
 
-/// Town03 routes 23 and 28 and Town04 routes 36 and 38 ended blocked: the ego did not ask for
-/// its junction while a vehicle queued behind it on the next route lane counted as "ahead"
-/// (23, 28), or while its box still overlapped the junction run it had just left (36, 38).
+/// Town03 routes 23 and 28, Town04 routes 36 and 38 and Town06 route 44 ended blocked: the ego
+/// did not ask for its junction while a vehicle queued behind it on the next route lane counted
+/// as "ahead" (23, 28), or while its box still overlapped the junction run it had just left
+/// (36, 38); on 44 the expert stopped for a vehicle beside it that waited for the ego.
 #[test]
 fn the_expert_completes_the_routes_it_was_blocked_on() {
     let spec: SuiteSpec = "lb1-training".parse().unwrap();
     let suite = Suite::load(&spec, &assets()).unwrap();
     let out = scratch("blocked");
-    let results = expert_results(&suite, &["23", "28", "36", "38"], &out);
-    assert_eq!(results.len(), 4);
+    let results = expert_results(&suite, &["23", "28", "36", "38", "44"], &out);
+    assert_eq!(results.len(), 5);
     for r in &results {
         assert!(
             !r.blocked && r.route_completion > 99.9,

@@ -272,9 +272,17 @@ fn vehicles_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
         obb,
         speed: 0.0,
     });
+    let (sy, cy) = ego.yaw.sin_cos();
     for veh in world.vehicles().chain(parked) {
         let o = &veh.obb;
         if (o.x - ego.x).hypot(o.y - ego.y) > look_obs + ahead.half_len + o.bounding_radius() {
+            continue;
+        }
+        // A vehicle whose centre is behind the ego's is beside or behind it, not ahead:
+        // braking cannot keep clear of it, and it (following the ego on the lane they share)
+        // waits for the ego. Stopping for it too stood both still for good where the route
+        // leads into its lane (issue 19: Town06's multi-lane roads).
+        if (o.x - ego.x) * cy + (o.y - ego.y) * sy < 0.0 {
             continue;
         }
         for pt in ahead.pts {
