@@ -30,8 +30,8 @@ fn expert_registry() -> Registry {
     r
 }
 
-/// The expert's results on the `lb1-training` routes with the given ids (seed 0, regular).
-fn expert_results(suite: &Suite, ids: &[&str], out: &Path) -> Vec<RouteResult> {
+/// The expert's results on the `lb1-training` routes with the given ids (regular traffic).
+fn expert_results(suite: &Suite, ids: &[&str], seeds: &str, out: &Path) -> Vec<RouteResult> {
     let shards = ids.iter().map(|id| {
         let index = suite.routes.iter().position(|r| r.id == *id).unwrap();
         Shard {
@@ -44,7 +44,7 @@ fn expert_results(suite: &Suite, ids: &[&str], out: &Path) -> Vec<RouteResult> {
             agent: "expert".into(),
             traffic: TrafficLevel::Regular,
             protocol: Protocol::Leaderboard,
-            seeds: "0".parse::<SeedRange>().unwrap(),
+            seeds: seeds.parse::<SeedRange>().unwrap(),
             shard,
             jobs: 1,
             out: out.to_path_buf(),
@@ -68,8 +68,12 @@ fn the_expert_completes_the_routes_it_was_blocked_on() {
     let spec: SuiteSpec = "lb1-training".parse().unwrap();
     let suite = Suite::load(&spec, &assets()).unwrap();
     let out = scratch("blocked");
-    let results = expert_results(&suite, &["23", "28", "36", "38", "44"], &out);
+    let mut results = expert_results(&suite, &["23", "28", "36", "38", "44"], "0", &out);
     assert_eq!(results.len(), 5);
+    // Route 27 with seed 3: the ego, its box already in the junction, waited for a vehicle
+    // whose earlier request waited for the ego's box to clear.
+    results.extend(expert_results(&suite, &["27"], "3", &scratch("blocked-27")));
+    assert_eq!(results.len(), 6);
     for r in &results {
         assert!(
             !r.blocked && r.route_completion > 99.9,

@@ -186,7 +186,25 @@ impl Intersections {
         mut ego: Option<&mut Ego>,
     ) {
         let mut requests = std::mem::take(&mut self.requests);
-        requests.sort_unstable_by(|a, b| a.since.total_cmp(&b.since).then(a.who.cmp(&b.who)));
+        // An ego whose box already covers a lane of the run it asks for is committed: it goes
+        // first. Otherwise a request that waits because the ego covers a conflicting lane would
+        // keep the ego out by wanting that lane first, and the two would wait for each other
+        // for ever (issue 19: a Town03 junction).
+        let ego_inside = ego.as_deref().is_some_and(|e| {
+            e.route.as_ref().is_some_and(|route| {
+                let (run, n, _) = ego_junction_run(roads, route, e.progress);
+                e.occupancy[..e.n_occ]
+                    .iter()
+                    .any(|o| run[..n].contains(&o.0))
+            })
+        });
+        let rank = |r: &Request| u8::from(!(ego_inside && r.who == EGO_SLOT));
+        requests.sort_unstable_by(|a, b| {
+            rank(a)
+                .cmp(&rank(b))
+                .then(a.since.total_cmp(&b.since))
+                .then(a.who.cmp(&b.who))
+        });
         for r in &requests {
             let (run, n, exit) = if r.who == EGO_SLOT {
                 let Some(e) = ego.as_deref() else { continue };
