@@ -73,7 +73,10 @@ fn the_expert_completes_the_routes_it_was_blocked_on() {
     // Route 27 with seed 3: the ego, its box already in the junction, waited for a vehicle
     // whose earlier request waited for the ego's box to clear.
     results.extend(expert_results(&suite, &["27"], "3", &scratch("blocked-27")));
-    assert_eq!(results.len(), 6);
+    // Route 13 with seed 2: a queue behind a vehicle that waited for a pedestrian standing on
+    // the road, who waited for that vehicle.
+    results.extend(expert_results(&suite, &["13"], "2", &scratch("blocked-13")));
+    assert_eq!(results.len(), 7);
     for r in &results {
         assert!(
             !r.blocked && r.route_completion > 99.9,

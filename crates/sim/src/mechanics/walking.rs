@@ -162,6 +162,16 @@ fn walk(
         && traffic.vehicle_in_way(roads, p, next_s, margin)
         && !traffic.vehicle_near([p.x, p.y], PED_RADIUS + margin)
     {
+        // On the road, held up for 5 s by a vehicle (which waits for it in turn): turn back,
+        // as a crossing pedestrian does. Both stood still for good before (issue 19).
+        if cur_on {
+            if p.blocked_since < 0.0 {
+                p.blocked_since = ctx.t;
+            } else if ctx.t - p.blocked_since > 5.0 {
+                p.dir = -p.dir;
+                p.blocked_since = -1.0;
+            }
+        }
         return;
     }
     p.blocked_since = -1.0;
