@@ -34,6 +34,9 @@ enum BenchTarget {
     Mpc,
     /// Ego-model and world-model training samples per second.
     Train,
+    /// Eight simulated hours of traffic per town without ego: NPC stand-stills over 60 s by
+    /// what they wait for (anything but a red light counts against liveness).
+    Liveness,
 }
 
 /// Runs the benchmarks of one area and prints their results.
@@ -45,6 +48,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         BenchTarget::Cost => only(super::bench_cost::run()?, &["cost."]),
         BenchTarget::Mpc => only(super::bench_cost::run()?, &["mpc.", "gradcem."]),
         BenchTarget::Train => super::bench_train::run()?,
+        BenchTarget::Liveness => super::bench_liveness::run()?,
     };
     // Every record names the machine and the cost kernel that produced it.
     let (cpu, kernel) = (cpu_model(), tarmac_cost::Kernel::from_env()?);

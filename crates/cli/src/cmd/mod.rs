@@ -4,6 +4,7 @@ pub mod agents;
 pub mod bench;
 pub mod bench_bev;
 pub mod bench_cost;
+pub mod bench_liveness;
 pub mod bench_map;
 pub mod bench_sim;
 pub mod bench_train;
