@@ -37,7 +37,7 @@ import sys
 import tempfile
 import time
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -281,7 +281,7 @@ def build_cases(scratch: Path, binary: str, seed: int) -> list[Case]:
         ("unknown town", {**scene, "town": "Town99"}),
         ("10^5 vehicles", {**scene, "vehicles": [{"x": 100 + i * 1e-3, "y": 0, "yaw": 0, "length": 4, "width": 2} for i in range(100000)]}),
     ]:
-        path = write(s / "scenes" / f"{len(cases)}.json", json.dumps(body).replace("NaN", "NaN"))
+        path = write(s / "scenes" / f"{len(cases)}.json", json.dumps(body))
         expect = EITHER if label in ("route 1e10 m", "10^5 vehicles") else ERROR
         add(Case(f"scene {label}", ["bev", "render", "--scene", path, "-o", str(s / "b.png")], expect))
     for flag, values in [("--scale", ["100000", "0", "-1"]), ("--size", ["100000", "0", "7"]), ("--meters-per-pixel", ["0", "-1", "nan", "inf", "1e-30"]), ("--channels", ["", "nothing", "road,road"])]:

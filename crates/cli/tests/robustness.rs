@@ -109,19 +109,25 @@ fn sizes_past_their_limits_are_errors_naming_them() {
         r#"{"town": "Town01", "ego": {"x": 0, "y": 0, "yaw": 0, "v": 0}}"#,
     )
     .unwrap();
-    fails_with(
-        &[
-            "bev",
-            "render",
-            "--scene",
-            scene.to_str().unwrap(),
-            "-o",
-            dir.join("b.png").to_str().unwrap(),
-            "--scale",
-            "100000",
-        ],
-        "--scale 100000",
-    );
+    // Too large for any image, and 0 (which once meant 1).
+    for (scale, needle) in [
+        ("100000", "--scale 100000"),
+        ("0", "--scale must be at least 1, not 0"),
+    ] {
+        fails_with(
+            &[
+                "bev",
+                "render",
+                "--scene",
+                scene.to_str().unwrap(),
+                "-o",
+                dir.join("b.png").to_str().unwrap(),
+                "--scale",
+                scale,
+            ],
+            needle,
+        );
+    }
     assert!(!dir.join("m.png").exists() && !dir.join("b.png").exists());
 }
 
@@ -255,7 +261,7 @@ fn a_route_for_another_town_says_so() {
 }
 
 /// Counts of work are bounded before any is done: each would otherwise run for days (or abort
-/// when its bookkeeping no longer fits), and a scale of 0 silently meant 1.
+/// when its bookkeeping no longer fits).
 #[test]
 fn counts_of_work_past_their_limits_are_refused() {
     let dir = scratch("work-limits");
@@ -297,24 +303,5 @@ fn counts_of_work_past_their_limits_are_refused() {
     fails_with(
         &["eval-ego", "--data", out, "--expert-episodes", "100000000"],
         "`--expert-episodes` is 100000000; at most 100000",
-    );
-    let scene = dir.join("scene.json");
-    std::fs::write(
-        &scene,
-        r#"{"town": "Town01", "ego": {"x": 0, "y": 0, "yaw": 0, "v": 0}}"#,
-    )
-    .unwrap();
-    fails_with(
-        &[
-            "bev",
-            "render",
-            "--scene",
-            scene.to_str().unwrap(),
-            "-o",
-            dir.join("b.png").to_str().unwrap(),
-            "--scale",
-            "0",
-        ],
-        "--scale must be at least 1, not 0",
     );
 }

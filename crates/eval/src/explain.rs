@@ -104,17 +104,29 @@ pub struct CollisionReport {
     pub t: f64,
     /// The other actor's id.
     pub other: u32,
-    /// What it is: `vehicle`, `pedestrian` or `static`.
-    pub kind: &'static str,
-    /// `ego` when the ego's speed towards the other was the larger part of the closing speed,
-    /// `other` the other way round, `both` when neither was twice the other's.
-    pub moved_into: &'static str,
+    /// What it is.
+    pub kind: ObjectKind,
+    /// Who moved into whom.
+    pub moved_into: Mover,
     /// The ego's speed towards the other at the contact (m/s).
     pub ego_closing: f64,
     /// The other's speed towards the ego at the contact (m/s).
     pub other_closing: f64,
     /// Both actors every half second before the contact, oldest first.
     pub history: Vec<Snapshot>,
+}
+
+/// Who moved into whom in a collision: the party whose speed towards the other was more than
+/// twice the other's, or both.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mover {
+    /// The ego drove into the other.
+    Ego,
+    /// The other drove into the ego.
+    Other,
+    /// Neither was twice the other's closing speed.
+    Both,
 }
 
 /// The ego and the other party of a collision at one time.
@@ -330,11 +342,11 @@ fn collision_report(
         }
     };
     let moved_into = if ego_closing > 2.0 * other_closing {
-        "ego"
+        Mover::Ego
     } else if other_closing > 2.0 * ego_closing {
-        "other"
+        Mover::Other
     } else {
-        "both"
+        Mover::Both
     };
     let snapshot = |f: &Frame| Snapshot {
         t: f.t,
@@ -345,11 +357,7 @@ fn collision_report(
     CollisionReport {
         t: now.t,
         other,
-        kind: match kind {
-            ObjectKind::Vehicle => "vehicle",
-            ObjectKind::Pedestrian => "pedestrian",
-            ObjectKind::Static => "static",
-        },
+        kind,
         moved_into,
         ego_closing,
         other_closing,

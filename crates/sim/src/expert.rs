@@ -114,21 +114,8 @@ impl Agent for Expert {
         let here = loc.dist;
         let steer = pursuit_steer(pts, loc.index, here, &ego, p);
         let v_allowed = self.speed_limit(pts, loc.index, here, v);
-        let half_len = 0.5 * p.length;
-        let (sy, cy) = ego.yaw.sin_cos();
-        let ahead = Ahead {
-            pts: &pts[loc.index..],
-            here,
-            ego,
-            front: [ego.x + cy * half_len, ego.y + sy * half_len],
-            half_len,
-            half_wid: 0.5 * p.width,
-        };
-        let mut lead = Lead::NONE;
-        vehicles_ahead(world, &ahead, &mut lead);
-        pedestrians_ahead(world, &ahead, &mut lead);
-        junction_ahead(world, &ahead, &mut lead);
-        self.stop_lines_ahead(world, &ahead, &mut lead);
+        let ahead = Ahead::new(&pts[loc.index..], here, ego, p);
+        let lead = self.nearest_obstacle(world, &ahead);
         let a = idm(v, v_allowed, lead.gap, lead.v).clamp(-8.0, ACCEL);
         let remaining = pts.last().map_or(0.0, |l| l.dist) - here;
         pedals(p, v, a, steer, remaining)
@@ -200,21 +187,8 @@ pub fn ego_hold(world: &World) -> Option<(f64, f64, EgoHold)> {
         world.ego_route_progress()?.saturating_sub(2),
         40,
     )?;
-    let half_len = 0.5 * vehicle.params.length;
-    let (sy, cy) = ego.yaw.sin_cos();
-    let ahead = Ahead {
-        pts: &pts[loc.index..],
-        here: loc.dist,
-        ego,
-        front: [ego.x + cy * half_len, ego.y + sy * half_len],
-        half_len,
-        half_wid: 0.5 * vehicle.params.width,
-    };
-    let mut lead = Lead::NONE;
-    vehicles_ahead(world, &ahead, &mut lead);
-    pedestrians_ahead(world, &ahead, &mut lead);
-    junction_ahead(world, &ahead, &mut lead);
-    Expert::default().stop_lines_ahead(world, &ahead, &mut lead);
+    let ahead = Ahead::new(&pts[loc.index..], loc.dist, ego, &vehicle.params);
+    let lead = Expert::default().nearest_obstacle(world, &ahead);
     lead.cause.map(|c| (lead.gap, lead.v, c))
 }
 
@@ -231,7 +205,22 @@ struct Ahead<'a> {
     half_wid: f64,
 }
 
-impl Ahead<'_> {
+impl<'a> Ahead<'a> {
+    /// The ego (with the dimensions `p`) at distance `here` along the route, `pts` the route
+    /// from its place on.
+    fn new(pts: &'a [RoutePoint], here: f64, ego: EgoState, p: &VehicleParams) -> Ahead<'a> {
+        let half_len = 0.5 * p.length;
+        let (sy, cy) = ego.yaw.sin_cos();
+        Ahead {
+            pts,
+            here,
+            ego,
+            front: [ego.x + cy * half_len, ego.y + sy * half_len],
+            half_len,
+            half_wid: 0.5 * p.width,
+        }
+    }
+
     /// How far ahead vehicles and pedestrians are looked for (m).
     fn look(&self) -> f64 {
         (3.0 * self.ego.v + 15.0).max(20.0)
@@ -423,6 +412,17 @@ fn crossing(ahead: &Ahead<'_>, sl: &StopLine) -> Option<f64> {
 }
 
 impl Expert {
+    /// The nearest of everything ahead it slows or stops for: vehicles, pedestrians, the next
+    /// junction's line, light and stop-sign lines.
+    fn nearest_obstacle(&mut self, world: &World, ahead: &Ahead<'_>) -> Lead {
+        let mut lead = Lead::NONE;
+        vehicles_ahead(world, ahead, &mut lead);
+        pedestrians_ahead(world, ahead, &mut lead);
+        junction_ahead(world, ahead, &mut lead);
+        self.stop_lines_ahead(world, ahead, &mut lead);
+        lead
+    }
+
     /// The speed limit: [`EXPERT_SPEED`], capped by the route's curvature ahead and reached
     /// with at most [`BRAKE_PLAN`] of braking.
     fn speed_limit(&self, pts: &[RoutePoint], index: usize, here: f64, v: f64) -> f64 {

@@ -83,7 +83,7 @@ mod queries;
 mod recorder;
 mod why;
 
-pub use why::{Blocker, Cause, WaitChain, Why};
+pub use why::{BlockHow, Blocker, Cause, NotAsking, WaitChain, Why};
 
 /// The ego's actor id.
 pub const EGO_ID: u32 = 0;

@@ -17,7 +17,7 @@ use tarmac_sim::world::{Cause, World};
 use crate::cmd::drive::load_town;
 
 /// Simulated hours per town.
-pub const HOURS: f64 = 8.0;
+const HOURS: f64 = 8.0;
 /// A stand-still counts once it has lasted this long (s).
 const STILL_S: f64 = 60.0;
 /// The towns checked.

@@ -9,11 +9,12 @@ use anyhow::{Context, Result};
 use clap::Args;
 use tarmac_bev::{BevConfig, legend};
 use tarmac_drive::SimView;
-use tarmac_eval::explain::{ExplainOptions, Explanation, Moment, explain};
+use tarmac_eval::explain::{ExplainOptions, Explanation, Moment, Mover, explain};
 use tarmac_eval::{Assets, RouteResult, Suite, SuiteSpec};
+use tarmac_sim::collision::ObjectKind;
 use tarmac_sim::roads::Roads;
 use tarmac_sim::scenario::Scenario;
-use tarmac_sim::world::{Cause, WaitChain, World};
+use tarmac_sim::world::{BlockHow, Cause, NotAsking, WaitChain, World};
 
 use crate::town::assets_dir;
 
@@ -170,12 +171,16 @@ fn markdown(e: &Explanation) -> String {
              ego {:.1} m/s)",
             k + 1,
             c.t,
-            c.kind,
+            match c.kind {
+                ObjectKind::Vehicle => "vehicle",
+                ObjectKind::Pedestrian => "pedestrian",
+                ObjectKind::Static => "static obstacle",
+            },
             c.other,
             match c.moved_into {
-                "ego" => "the ego drove into it",
-                "other" => "it drove into the ego",
-                _ => "both moved into each other",
+                Mover::Ego => "the ego drove into it",
+                Mover::Other => "it drove into the ego",
+                Mover::Both => "both moved into each other",
             },
             c.ego_closing,
             c.other_closing
@@ -196,7 +201,7 @@ fn markdown(e: &Explanation) -> String {
         }
     }
     for m in &e.moments {
-        let _ = writeln!(out, "\nat {:.1} s:", m.t);
+        out.push('\n');
         out += &moment_text(m);
     }
     out
@@ -268,15 +273,30 @@ fn cause_text(c: &Cause) -> String {
             lane,
             asking,
             not_asking,
+            queue_ahead,
             blockers,
-            ..
         } => {
             let mut text = format!("waits to be let into the junction at {lane}");
             if !asking {
-                match not_asking {
-                    Some(why) => text += &format!(" (not asking: {why})"),
-                    None => text += " (not asking yet)",
-                }
+                let why = match not_asking {
+                    None => "yet".to_string(),
+                    Some(NotAsking::HoldsRun { lanes }) => format!(
+                        ": it holds another junction run ({}), and asks for one run at a time",
+                        lanes.join(", ")
+                    ),
+                    Some(NotAsking::NoJunctionAhead) => {
+                        ": its route has no junction lane within 40 m".into()
+                    }
+                    Some(NotAsking::TooFar { distance_m }) => format!(
+                        ": the junction is {distance_m:.1} m ahead, beyond its asking distance"
+                    ),
+                    Some(NotAsking::RedLight) => ": the light is red".into(),
+                    Some(NotAsking::QueueAhead) => match queue_ahead {
+                        Some(id) => format!(": vehicle {id} is ahead of it"),
+                        None => ": a vehicle is ahead of it".into(),
+                    },
+                };
+                text += &format!(" (not asking{why})");
             }
             if blockers.is_empty() {
                 text += ", nobody blocks it";
@@ -290,10 +310,10 @@ fn cause_text(c: &Cause) -> String {
                             format!("vehicle {}", b.id)
                         };
                         let how = match b.how {
-                            "holds" => "holds",
-                            "asked_first" => "asked first for",
-                            "covers" => "covers",
-                            _ => "stands at the exit",
+                            BlockHow::Holds => "holds",
+                            BlockHow::AskedFirst => "asked first for",
+                            BlockHow::Covers => "covers",
+                            BlockHow::ExitFull => "stands at the exit",
                         };
                         format!("{who} {how} {}", b.lane)
                     })

@@ -55,7 +55,7 @@ pub(crate) struct Npc {
 }
 
 /// What an NPC adjusted its speed to in the last step: the nearest obstacle on its path (read by
-/// [`crate::diagnosis`]; the driving itself needs only the gap and speed).
+/// [`crate::world::Why`]; the driving itself needs only the gap and speed).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum HoldCause {
     /// Nothing within its look-ahead: it drives at its desired speed.

@@ -300,8 +300,6 @@ impl Intersections {
     }
 }
 
-/// Whether NPC `n`, `d` m from a stop line (centre to line), can still stop comfortably for a
-/// yellow light.
 /// How a vehicle keeps another from being granted its junction run (a diagnosis, see
 /// [`crate::world::Why`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -316,36 +314,56 @@ pub(crate) enum Blocking {
     ExitFull(LaneIx),
 }
 
+/// Why a vehicle waits at a junction's line, by the rules of [`Intersections::grant`] (a
+/// diagnosis, see [`crate::world::Why`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub(crate) struct Holdup {
+    /// Whether it is asking for its run this step.
+    pub asking: bool,
+    /// The ego not asking: why not.
+    pub not_asking: Option<EgoNotAsking>,
+    /// The vehicle (slot) ahead of it before the junction: only the first of a queue asks.
+    pub queue_ahead: Option<u32>,
+    /// Who keeps its run from being granted (slot, how).
+    pub blockers: Vec<(u32, Blocking)>,
+}
+
 impl Intersections {
-    /// Who keeps vehicle `who` (an NPC index or [`EGO_SLOT`]) from its next junction run, and
-    /// how, by the rules of [`Intersections::grant`]: whether it is asking now, and the blockers
-    /// (vehicle slot, how). Reads this step's requests and reservations; changes nothing.
-    pub(crate) fn blockers(
+    /// Why vehicle `who` (an NPC index or [`EGO_SLOT`]) is not in its next junction run: reads
+    /// this step's requests and reservations; changes nothing.
+    pub(crate) fn holdup(
         &self,
-        roads: &Roads,
+        ctx: (&Roads, &[LightState]),
         occ: &Occupancy,
         npcs: &[Npc],
         ego: Option<&Ego>,
         who: u32,
-    ) -> (bool, Vec<(u32, Blocking)>) {
-        let (run, n, exit, since) = if who == EGO_SLOT {
+    ) -> Holdup {
+        let (roads, lights) = ctx;
+        let (run, n, exit, since, queue_ahead, not_asking) = if who == EGO_SLOT {
             let Some(e) = ego else {
-                return (false, Vec::new());
+                return Holdup::default();
             };
             let Some(route) = &e.route else {
-                return (false, Vec::new());
+                return Holdup::default();
             };
             let (run, n, exit) = ego_junction_run(roads, route, e.progress);
-            (run, n, exit, e.request_since)
+            let check = ego_request_check(roads, lights, occ, e).err();
+            let queue = match check {
+                Some(EgoNotAsking::QueueAhead(slot)) => Some(slot),
+                _ => None,
+            };
+            (run, n, exit, e.request_since, queue, check)
         } else {
             let npc = &npcs[who as usize];
             let path = &npc.path[..npc.n_path];
             let Some((k, _)) = next_unheld_junction(roads, path, npc.s, &npc.held[..npc.n_held])
             else {
-                return (false, Vec::new());
+                return Holdup::default();
             };
             let (run, n, exit) = junction_run_of(roads, path, k);
-            (run, n, exit, npc.request_since)
+            let queue = occ.first_ahead(&path[..k], npc.s, who);
+            (run, n, exit, npc.request_since, queue, None)
         };
         let mut out: Vec<(u32, Blocking)> = Vec::new();
         let mut push = |slot: u32, how: Blocking| {
@@ -402,7 +420,12 @@ impl Intersections {
                 }
             }
         }
-        (since >= 0.0, out)
+        Holdup {
+            asking: since >= 0.0,
+            not_asking,
+            queue_ahead,
+            blockers: out,
+        }
     }
 }
 
@@ -423,7 +446,7 @@ pub(crate) enum EgoNotAsking {
 
 /// Whether the ego asks for its next junction run this step: once it is within braking
 /// distance (plus 12 m), the light is not red and nobody is ahead of it before the junction,
-/// while it holds no run.
+/// while it holds no run or only one its route has left behind.
 pub(crate) fn ego_request_check(
     roads: &Roads,
     lights: &[LightState],
@@ -451,8 +474,13 @@ pub(crate) fn ego_request_check(
     let Some((lane, d)) = ego_next_junction(roads, route, e.progress) else {
         return Err(EgoNotAsking::NoJunctionAhead);
     };
-    let light = roads.lanes[lane as usize].light.map(|l| lights[l as usize]);
     let v = e.vehicle.state.speed();
+    if d >= v * v / (2.0 * 3.0) + 12.0 {
+        return Err(EgoNotAsking::TooFar(d));
+    }
+    if roads.lanes[lane as usize].light.map(|l| lights[l as usize]) == Some(LightState::Red) {
+        return Err(EgoNotAsking::RedLight);
+    }
     let mut before = [NONE; 4];
     let mut nb = 0;
     for p in route.points.iter().skip(e.progress) {
@@ -481,18 +509,14 @@ pub(crate) fn ego_request_check(
         };
         lanes[k] = (lane, from);
     }
-    if d >= v * v / (2.0 * 3.0) + 12.0 {
-        return Err(EgoNotAsking::TooFar(d));
-    }
-    if light == Some(LightState::Red) {
-        return Err(EgoNotAsking::RedLight);
-    }
     match occ.first_beyond(&lanes[..nb], EGO_SLOT) {
         Some(who) => Err(EgoNotAsking::QueueAhead(who)),
         None => Ok(()),
     }
 }
 
+/// Whether NPC `n`, `d` m from a stop line (centre to line), can still stop comfortably for a
+/// yellow light.
 fn can_stop(n: &Npc, d: f64) -> bool {
     let half = 0.5 * n.length;
     d - half > n.v * n.v / (2.0 * YELLOW_STOP_DECEL)

@@ -8,7 +8,7 @@ use crate::expert::{EgoHold, ego_hold};
 use crate::lights::LightState;
 use crate::mechanics::EGO_SLOT;
 use crate::mechanics::driving::{HoldCause, StopWhy};
-use crate::mechanics::intersections::{Blocking, EgoNotAsking, ego_request_check};
+use crate::mechanics::intersections::{Blocking, EgoNotAsking};
 use crate::roads::LaneIx;
 
 /// What a vehicle's speed answers to at the current step.
@@ -47,9 +47,8 @@ pub enum Cause {
         /// Whether the vehicle is asking now (near enough, first of its queue, no light or
         /// sign making it stop).
         asking: bool,
-        /// For the ego not asking: why not (it holds another run, the junction is too far,
-        /// the light is red, someone is ahead of it).
-        not_asking: Option<String>,
+        /// For the ego not asking: why not.
+        not_asking: Option<NotAsking>,
         /// The vehicle ahead of it before the junction, whom only the first of a queue lets
         /// ask (actor id).
         queue_ahead: Option<u32>,
@@ -58,14 +57,49 @@ pub enum Cause {
     },
 }
 
+/// Why the ego does not ask the junction manager for the junction ahead.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum NotAsking {
+    /// It holds another junction run and asks for one at a time.
+    HoldsRun {
+        /// The lanes it holds (`road R lane L`).
+        lanes: Vec<String>,
+    },
+    /// Its route has no junction lane within 40 m.
+    NoJunctionAhead,
+    /// The junction is beyond its asking distance (braking distance plus 12 m).
+    TooFar {
+        /// How far ahead the junction is (m).
+        distance_m: f64,
+    },
+    /// The junction's light is red.
+    RedLight,
+    /// A vehicle is ahead of it before the junction (`queue_ahead`).
+    QueueAhead,
+}
+
+/// How a [`Blocker`] keeps a vehicle out of its junction run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BlockHow {
+    /// It holds a conflicting junction lane.
+    Holds,
+    /// Its earlier waiting request wants a conflicting lane.
+    AskedFirst,
+    /// Its box (the ego's) covers a conflicting lane.
+    Covers,
+    /// It stands at, or has claimed, the start of the run's exit lane.
+    ExitFull,
+}
+
 /// A vehicle keeping another out of its junction run.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Blocker {
     /// Its actor id (0: the ego).
     pub id: u32,
-    /// How: `holds` a conflicting junction lane, `asked_first` for one, its box `covers` one
-    /// (the ego), or stands at or has claimed the start of the run's exit (`exit_full`).
-    pub how: &'static str,
+    /// How.
+    pub how: BlockHow,
     /// The lane concerned (`road R lane L`, OpenDRIVE ids).
     pub lane: String,
 }
@@ -135,67 +169,41 @@ impl World {
     }
 
     fn junction_cause(&self, slot: u32, lane: LaneIx) -> Cause {
-        let (asking, blockers) = self.intersections.blockers(
-            &self.roads,
+        let h = self.intersections.holdup(
+            (&self.roads, self.signals.states()),
             &self.occupancy,
             &self.driving.npcs,
             self.ego.as_ref(),
             slot,
         );
-        let not_asking = match (slot, self.ego.as_ref()) {
-            (EGO_SLOT, Some(e)) if !asking => Some(
-                match ego_request_check(&self.roads, self.signals.states(), &self.occupancy, e) {
-                    Ok(()) => "it asks from the next step".to_string(),
-                    Err(EgoNotAsking::HoldsRun) => format!(
-                        "it holds another junction run ({}), and asks for one run at a time",
-                        e.held[..e.n_held]
-                            .iter()
-                            .map(|&l| self.lane_name(l))
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                    Err(EgoNotAsking::NoJunctionAhead) => {
-                        "its route has no junction lane within 40 m".to_string()
-                    }
-                    Err(EgoNotAsking::TooFar(d)) => {
-                        format!("the junction is {d:.1} m ahead, beyond its asking distance")
-                    }
-                    Err(EgoNotAsking::RedLight) => "the light is red".to_string(),
-                    Err(EgoNotAsking::QueueAhead(who)) => {
-                        format!("vehicle {} is ahead of it", self.slot_id(who))
-                    }
-                },
-            ),
-            _ => None,
-        };
-        let queue_ahead = if slot == EGO_SLOT {
-            self.ego.as_ref().and_then(|e| {
-                match ego_request_check(&self.roads, self.signals.states(), &self.occupancy, e) {
-                    Err(EgoNotAsking::QueueAhead(who)) => Some(self.slot_id(who)),
-                    _ => None,
-                }
-            })
-        } else {
-            let n = &self.driving.npcs[slot as usize];
-            next_junction_index(&self.roads, n).and_then(|k| {
-                self.occupancy
-                    .first_ahead(&n.path[..k], n.s, slot)
-                    .map(|who| self.slot_id(who))
-            })
-        };
+        let not_asking = h.not_asking.filter(|_| !h.asking).map(|n| match n {
+            EgoNotAsking::HoldsRun => NotAsking::HoldsRun {
+                lanes: self.ego.as_ref().map_or_else(Vec::new, |e| {
+                    e.held[..e.n_held]
+                        .iter()
+                        .map(|&l| self.lane_name(l))
+                        .collect()
+                }),
+            },
+            EgoNotAsking::NoJunctionAhead => NotAsking::NoJunctionAhead,
+            EgoNotAsking::TooFar(distance_m) => NotAsking::TooFar { distance_m },
+            EgoNotAsking::RedLight => NotAsking::RedLight,
+            EgoNotAsking::QueueAhead(_) => NotAsking::QueueAhead,
+        });
         Cause::Junction {
             lane: self.lane_name(lane),
-            asking,
+            asking: h.asking,
             not_asking,
-            queue_ahead,
-            blockers: blockers
+            queue_ahead: h.queue_ahead.map(|who| self.slot_id(who)),
+            blockers: h
+                .blockers
                 .into_iter()
                 .map(|(who, how)| {
                     let (how, lane) = match how {
-                        Blocking::Holds(l) => ("holds", l),
-                        Blocking::AskedFirst(l) => ("asked_first", l),
-                        Blocking::Covers(l) => ("covers", l),
-                        Blocking::ExitFull(l) => ("exit_full", l),
+                        Blocking::Holds(l) => (BlockHow::Holds, l),
+                        Blocking::AskedFirst(l) => (BlockHow::AskedFirst, l),
+                        Blocking::Covers(l) => (BlockHow::Covers, l),
+                        Blocking::ExitFull(l) => (BlockHow::ExitFull, l),
                     };
                     Blocker {
                         id: self.slot_id(who),
@@ -307,15 +315,4 @@ impl World {
         }
         WaitChain { links, cycle: None }
     }
-}
-
-/// The index on NPC `n`'s path of its next junction lane not yet held.
-fn next_junction_index(
-    roads: &crate::roads::Roads,
-    n: &crate::mechanics::driving::Npc,
-) -> Option<usize> {
-    let path = &n.path[..n.n_path];
-    path.iter().enumerate().position(|(k, &l)| {
-        roads.lanes[l as usize].junction.is_some() && !n.held[..n.n_held].contains(&l) && k > 0
-    })
 }
