@@ -103,6 +103,14 @@ pub enum EvalError {
         /// What serde said.
         what: String,
     },
+    /// Two result directories that cannot be compared pairwise.
+    #[error("{}: {what}", dir.display())]
+    Compare {
+        /// The directory at fault.
+        dir: PathBuf,
+        /// What is wrong with it.
+        what: String,
+    },
     /// `eval merge` found nothing to merge.
     #[error("no result files under {}", dir.display())]
     NoResults {

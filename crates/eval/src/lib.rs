@@ -22,6 +22,7 @@
 //! Scoring itself (the penalty factors, completion, deviation, blocking, timeout) is the
 //! simulator's [`tarmac_sim::scoring`]; this crate runs episodes and bookkeeps.
 
+pub mod compare;
 mod episode;
 mod error;
 pub mod explain;

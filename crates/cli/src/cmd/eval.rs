@@ -30,6 +30,21 @@ pub struct EvalArgs {
 enum EvalCommand {
     /// Aggregate a directory's results into results.md, results.csv and results.json.
     Merge(MergeArgs),
+    /// Compare two directories pair by pair (same routes, seeds, traffic): each side's scores
+    /// on the shared pairs and the mean DS difference with its bootstrap 95 % interval.
+    Compare(CompareArgs),
+}
+
+/// Arguments of `tarmac eval compare`.
+#[derive(Args)]
+struct CompareArgs {
+    /// The baseline's output directory (one agent per suite and traffic).
+    before: PathBuf,
+    /// The other output directory.
+    after: PathBuf,
+    /// Print the comparisons as JSON instead of a Markdown table.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Runs every route × seed of a suite with one agent, one JSON result per run.
@@ -79,6 +94,7 @@ struct MergeArgs {
 pub fn run(args: EvalArgs) -> Result<()> {
     match args.command {
         Some(EvalCommand::Merge(m)) => merge(m),
+        Some(EvalCommand::Compare(c)) => compare(c),
         None => run_suite(args.run),
     }
 }
@@ -150,6 +166,22 @@ fn run_suite(a: RunArgs) -> Result<()> {
         );
     }
     print!("{text}");
+    Ok(())
+}
+
+fn compare(c: CompareArgs) -> Result<()> {
+    let comparisons = tarmac_eval::compare::compare_dirs(&c.before, &c.after)?;
+    anyhow::ensure!(
+        !comparisons.is_empty(),
+        "{} and {} share no route × seed of one suite and traffic",
+        c.before.display(),
+        c.after.display()
+    );
+    if c.json {
+        println!("{}", serde_json::to_string_pretty(&comparisons)?);
+    } else {
+        print!("{}", tarmac_eval::compare::markdown(&comparisons));
+    }
     Ok(())
 }
 
