@@ -2,7 +2,9 @@
 //! signs) with the lanes they govern and their stop lines, crosswalk polygons, junction areas.
 
 use crate::geometry::{Pose2, ref_point};
-use crate::model::{LaneType, Orientation, RoadMarkColor, RoadMarkLine, RoadMarkType};
+use crate::model::{
+    LaneType, Orientation, RoadMarkColor, RoadMarkLine, RoadMarkType, SignalReference,
+};
 use crate::network::{LaneId, LaneRef, RoadNetwork};
 
 /// Painted width used when a road mark gives none (m); CARLA's RoadRunner lines are 0.1–0.15 m.
@@ -86,7 +88,9 @@ pub struct SignalInfo {
     /// The junction it controls, if known (through its controller or its governed lanes).
     pub junction: Option<usize>,
     /// One stop line per governed driving lane, from the `<signalReference>`s naming this signal
-    /// (their `validity` lane ranges, on the lane section where traffic enters the road).
+    /// (their `validity` lane ranges, on the lane section where traffic enters the road), or,
+    /// where none names it and it stands on a junction's connecting road, from its own
+    /// `validity` on that road.
     pub stops: Vec<StopLine>,
 }
 
@@ -155,27 +159,51 @@ pub(crate) fn build_signals(net: &RoadNetwork) -> Vec<SignalInfo> {
                 .controllers
                 .iter()
                 .position(|c| c.signal_ids.contains(&sig.id));
+            let mut governing: Vec<(usize, SignalReference)> = odr
+                .roads
+                .iter()
+                .enumerate()
+                .flat_map(|(rj, other)| {
+                    other
+                        .signal_references
+                        .iter()
+                        .filter(|r| r.id == sig.id)
+                        .map(move |r| (rj, r.clone()))
+                })
+                .collect();
+            if governing.is_empty() && road.junction.is_some() {
+                // A signal no reference names, standing on a junction's connecting road, governs
+                // the lanes its own validity names there (Town10HD's lights 955 and 956).
+                governing.push((
+                    ri,
+                    SignalReference {
+                        id: sig.id.clone(),
+                        s: sig.s,
+                        t: sig.t,
+                        orientation: sig.orientation,
+                        validity: sig.validity.clone(),
+                    },
+                ));
+            }
             let mut stops: Vec<StopLine> = Vec::new();
-            for (rj, other) in odr.roads.iter().enumerate() {
-                for r in other.signal_references.iter().filter(|r| r.id == sig.id) {
-                    for lane_id in governed_lane_ids(other, r) {
-                        let Some(id) = entry_lane(net, rj, lane_id) else {
-                            continue;
-                        };
-                        if stops.iter().any(|s| s.lane == id) {
-                            continue;
-                        }
-                        let p = net.centerline(id)[0];
-                        stops.push(StopLine {
-                            lane: id,
-                            pose: Pose2 {
-                                x: p.x,
-                                y: p.y,
-                                yaw: p.yaw,
-                            },
-                            width: p.width,
-                        });
+            for (rj, r) in &governing {
+                for lane_id in governed_lane_ids(&odr.roads[*rj], r) {
+                    let Some(id) = entry_lane(net, *rj, lane_id) else {
+                        continue;
+                    };
+                    if stops.iter().any(|s| s.lane == id) {
+                        continue;
                     }
+                    let p = net.centerline(id)[0];
+                    stops.push(StopLine {
+                        lane: id,
+                        pose: Pose2 {
+                            x: p.x,
+                            y: p.y,
+                            yaw: p.yaw,
+                        },
+                        width: p.width,
+                    });
                 }
             }
             let junction = controller
@@ -202,7 +230,7 @@ pub(crate) fn build_signals(net: &RoadNetwork) -> Vec<SignalInfo> {
 
 /// Lane ids named by a reference's validity ranges (all non-centre lanes of the orientation's
 /// direction when it has none).
-fn governed_lane_ids(road: &crate::model::Road, r: &crate::model::SignalReference) -> Vec<i32> {
+fn governed_lane_ids(road: &crate::model::Road, r: &SignalReference) -> Vec<i32> {
     if r.validity.is_empty() {
         let sec = &road.sections[0];
         let plus = road.rule == crate::model::TrafficRule::Rht;

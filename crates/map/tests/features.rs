@@ -112,16 +112,19 @@ fn traffic_lights_govern_junction_lanes_with_stop_lines() {
             assert_eq!(expected, lights);
         }
         assert_eq!(net.traffic_lights().count(), expected, "{town}");
-        // Town10HD has two lights that no road references and no controller switches.
+        // Every light governs lanes, Town10HD's 955 and 956 too: no road references them and no
+        // controller switches them, so they govern their own junction road's lanes.
         let governing = net.traffic_lights().filter(|l| !l.stops.is_empty()).count();
-        assert!(
-            governing + 2 >= expected,
+        assert_eq!(
+            governing, expected,
             "{town}: {governing} of {expected} lights govern lanes"
         );
-        for light in net.traffic_lights().filter(|l| !l.stops.is_empty()) {
-            assert!(
-                light.controller.is_some(),
-                "{town}: light {} without controller",
+        for light in net.traffic_lights() {
+            let unlisted = town == "Town10HD" && ["955", "956"].contains(&light.id.as_str());
+            assert_eq!(
+                light.controller.is_none(),
+                unlisted,
+                "{town}: light {} and its controller",
                 light.id
             );
             assert!(light.junction.is_some());

@@ -6,12 +6,15 @@
 //!
 //! **Traffic lights.** Where the map has signals (every bundled town but Town03 and Town05), its
 //! traffic lights govern the lanes their `<signalReference>`s name, with the stop line at each
-//! governed lane's start; the signals of one junction form one controller, one group per
-//! OpenDRIVE controller (signals switched together). Where the map has none, one controller is
-//! inferred per junction with three or more incoming roads, one group per incoming road, the stop
-//! line being the start of each junction lane entered from that road (SPEC §2); those lights are
-//! named `"<junction id>/<incoming road id>"`. Junction lanes that leave the same incoming lane as
-//! a lit one share its light. Stop signs (OpenDRIVE 206) come from the map the same way.
+//! governed lane's start; a light no reference names governs the lanes of its own `validity` on
+//! the junction road it stands on (Town10HD's 955 and 956). The signals of one junction form one
+//! controller, one group per OpenDRIVE controller (signals switched together), the signals
+//! without a controller grouped by the road they stand on. Where the map has none, one
+//! controller is inferred per junction with three or more incoming roads, one group per incoming
+//! road, the stop line being the start of each junction lane entered from that road (SPEC §2);
+//! those lights are named `"<junction id>/<incoming road id>"`. Junction lanes that leave the
+//! same incoming lane as a lit one share its light. Stop signs (OpenDRIVE 206) come from the map
+//! the same way.
 //!
 //! **Junction conflicts.** Two lanes of the same junction conflict when their centrelines come
 //! closer than [`CONFLICT_DISTANCE`] anywhere (crossing, merging or diverging paths). Vehicles
@@ -452,9 +455,18 @@ fn infer_lights(
     (lights, controllers)
 }
 
-/// A traffic-light signal no light governs the lanes of: `(junction, OpenDRIVE controller,
+/// Which signals switch together: those of one OpenDRIVE controller (an index into the map's
+/// controllers) or, for signals without one, those standing on the same road (an index into its
+/// roads).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum SwitchedWith {
+    Controller(usize),
+    Road(usize),
+}
+
+/// A traffic-light signal no light governs the lanes of: `(junction, what it switches with,
 /// signal index)`.
-type Orphan = (Option<usize>, Option<usize>, usize);
+type Orphan = (Option<usize>, SwitchedWith, usize);
 
 /// The map's signals: a traffic light shows the state of the light that governs its lanes (those
 /// on lanes no light governs come back as orphans, sorted); stop signs become
@@ -478,7 +490,10 @@ fn map_signals(
                 match governed.iter().find_map(|&q| lanes[q as usize].light) {
                     Some(l) => lights[l as usize].signal_ids.push(sig.id.clone()),
                     None if !governed.is_empty() => {
-                        orphans.push((sig.junction, sig.controller, si))
+                        let with = sig
+                            .controller
+                            .map_or(SwitchedWith::Road(sig.road), SwitchedWith::Controller);
+                        orphans.push((sig.junction, with, si))
                     }
                     None => {}
                 }
@@ -506,9 +521,9 @@ fn map_signals(
     (stop_signs, orphans)
 }
 
-/// Lights for the orphan signals (junctions with fewer than three incoming roads): a controller
-/// of their own per junction, one group per OpenDRIVE controller (signals switched together) or
-/// per signal without one.
+/// Lights for the orphan signals (every traffic light of a map with signals): a controller of
+/// their own per junction, one group per OpenDRIVE controller (signals switched together), the
+/// signals without one grouped by the road they stand on.
 fn orphan_lights(
     net: &RoadNetwork,
     lane_index: &[Option<LaneIx>],
@@ -523,13 +538,12 @@ fn orphan_lights(
         let controller = controllers.len() as u32;
         let mut group_lights: Vec<u32> = Vec::new();
         while k < orphans.len() && orphans[k].0 == junction {
-            // Signals of one OpenDRIVE controller switch together: one group.
-            let group_controller = orphans[k].1;
+            // Signals that switch together form one group.
+            let switched_with = orphans[k].1;
             let light_ix = lights.len() as u32;
             let mut stop_lines = Vec::new();
             let mut ids = Vec::new();
-            while k < orphans.len() && orphans[k].0 == junction && orphans[k].1 == group_controller
-            {
+            while k < orphans.len() && orphans[k].0 == junction && orphans[k].1 == switched_with {
                 let sig = &net.signals()[orphans[k].2];
                 for st in &sig.stops {
                     if let Some(q) = lane_index[st.lane.index()]
@@ -541,9 +555,6 @@ fn orphan_lights(
                 }
                 ids.push(sig.id.clone());
                 k += 1;
-                if group_controller.is_none() {
-                    break;
-                }
             }
             if !stop_lines.is_empty() {
                 lights.push(Light {
@@ -797,6 +808,41 @@ mod tests {
         }
         let mapped: usize = roads.lights.iter().map(|l| l.signal_ids.len()).sum();
         assert_eq!(mapped, net_signals(&roads));
+    }
+
+    #[test]
+    fn town10hd_lights_without_references_govern_their_own_junction_road() {
+        let roads = Roads::new(town("Town10HD"));
+        // Every traffic light of the map governs lanes, 955 and 956 included, which no
+        // `<signalReference>` names and no OpenDRIVE controller lists.
+        assert_eq!(net_signals(&roads), roads.net.traffic_lights().count());
+        let mapped: usize = roads.lights.iter().map(|l| l.signal_ids.len()).sum();
+        assert_eq!(mapped, net_signals(&roads));
+        // The two stand on one road and switch together: one light, in the controller of the
+        // junction their road belongs to, beside that junction's own controllers' groups.
+        let light = roads
+            .lights
+            .iter()
+            .find(|l| l.signal_ids.iter().any(|id| id == "955"))
+            .expect("a light shows signal 955");
+        let mut ids = light.signal_ids.clone();
+        ids.sort();
+        assert_eq!(ids, ["955", "956"]);
+        assert_eq!(light.stop_lines.len(), 2);
+        let siblings = roads
+            .lights
+            .iter()
+            .filter(|l| l.controller == light.controller)
+            .count();
+        assert_eq!(
+            siblings, 3,
+            "junction 468: controllers 972 and 974, and the road-516 pair"
+        );
+        for sl in &light.stop_lines {
+            let lane = &roads.lanes[sl.lane as usize];
+            assert!(lane.junction.is_some());
+            assert_eq!(roads.net.roads()[lane.road].id, "516");
+        }
     }
 
     #[test]
