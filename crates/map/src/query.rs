@@ -300,6 +300,32 @@ impl RoadNetwork {
         self.nearest_in(x, y, false)
     }
 
+    /// The lane of type `kind` whose centreline is nearest to `(x, y)`, if one comes within
+    /// `radius` m of it (a bounded search, so asking a town without such lanes costs little).
+    pub fn nearest_lane_of_kind(
+        &self,
+        x: f64,
+        y: f64,
+        kind: LaneType,
+        radius: f64,
+    ) -> Option<LanePoint> {
+        let p = [x, y];
+        let mut best: Option<(f64, u32, u32)> = None;
+        for chunk in self
+            .index()
+            .all
+            .locate_within_distance(p, radius * radius)
+            .filter(|c| self.lane(LaneId(c.lane)).kind == kind)
+        {
+            let (d2, seg) = chunk.nearest(p);
+            if best.is_none_or(|b| d2 < b.0) {
+                best = Some((d2, chunk.lane, seg));
+            }
+        }
+        let (d2, lane, seg) = best?;
+        Some(self.project(LaneId(lane), seg as usize, p, d2.sqrt()))
+    }
+
     fn nearest_in(&self, x: f64, y: f64, driving_only: bool) -> Option<LanePoint> {
         let p = [x, y];
         let idx = self.index();

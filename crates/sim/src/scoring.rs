@@ -10,8 +10,10 @@
 //! * **Infraction penalty** (IS, 0–1): the product of one factor per infraction event —
 //!   pedestrian collision 0.50, vehicle 0.60, static ("layout") 0.65, red light 0.70, stop sign
 //!   0.80 — and, when the ego drove outside the route lanes, `1 − percent/100` where percent is the
-//!   distance driven outside divided by the route length (`OutsideRouteLanesTest`, one event at the
-//!   end). Route deviation, blocking and timeout carry no factor: they end the route early.
+//!   route length passed while outside divided by the route length passed (`OutsideRouteLanesTest`,
+//!   one event at the end; outside means off the road or in a lane against the direction of
+//!   travel, see the outside-lanes test in `mechanics`). Route deviation, blocking and timeout
+//!   carry no factor: they end the route early.
 //! * **Driving score** `DS = max(RC · IS, 0)`.
 //! * **Ends**: timeout after `int(0.8 s/m · length + 5 s)` of simulated time; blocked when the
 //!   speed stays below 0.1 m/s for more than 180 s (`ActorSpeedAboveThresholdTest`); route
@@ -583,27 +585,29 @@ impl RouteMonitor {
         (self.index, self.accum[self.index])
     }
 
-    /// Feeds one step: time `t` (s), the ego's position and speed, and the distance (m) it drove
-    /// in this step while outside the route lanes (0 when inside). Returns how the route ended,
-    /// if it did; checks run in the order completion, deviation, blocked, timeout.
+    /// Feeds one step: time `t` (s), the ego's position and speed, and whether it is outside the
+    /// route lanes at this step (the outside-route-lanes test's flag). The route length passed
+    /// in a step taken outside counts as driven outside. Returns how the route ended, if it did;
+    /// checks run in the order completion, deviation, blocked, timeout.
     pub fn update(
         &mut self,
         t: f64,
         x: f64,
         y: f64,
         speed: f64,
-        outside_this_step_m: f64,
+        outside: bool,
     ) -> Option<RouteEnd> {
-        if outside_this_step_m.is_finite() && outside_this_step_m > 0.0 {
-            self.outside_m += outside_this_step_m;
-        }
         let last = self.points.len() - 1;
+        let before = self.accum[self.index];
         for i in self.index..=(self.index + COMPLETION_WINDOW).min(last) {
             let [px, py, heading] = self.points[i];
             if heading.cos() * (x - px) + heading.sin() * (y - py) > 0.0 {
                 self.index = i;
                 self.completion = 100.0 * self.accum[i] / self.accum[last];
             }
+        }
+        if outside {
+            self.outside_m += self.accum[self.index] - before;
         }
         let to_end = (x - self.points[last][0]).hypot(y - self.points[last][1]);
         if self.completion > COMPLETION_PERCENT && to_end < COMPLETION_DISTANCE {
@@ -626,10 +630,12 @@ impl RouteMonitor {
     }
 
     /// The outside-route-lanes summary event that Leaderboard 1.0 emits at the end of a route, if
-    /// any distance was driven outside: percent = outside distance / route length · 100.
+    /// any distance was driven outside: percent = route length passed outside / route length
+    /// passed · 100 ("% of the completed route").
     pub fn outside_lanes_event(&self, t: f64, x: f64, y: f64) -> Option<Infraction> {
-        (self.outside_m > 0.0).then(|| Infraction {
-            percentage: Some((100.0 * self.outside_m / self.length()).min(100.0)),
+        let passed = self.accum[self.index];
+        (self.outside_m > 0.0 && passed > 0.0).then(|| Infraction {
+            percentage: Some((100.0 * self.outside_m / passed).min(100.0)),
             ..Infraction::new(InfractionKind::OutsideRouteLanes, t, x, y)
         })
     }
@@ -789,7 +795,7 @@ mod tests {
         while end.is_none() && x < 250.0 {
             t += 0.05;
             x += 0.5;
-            end = m.update(t, x, 1.0, 10.0, 0.0);
+            end = m.update(t, x, 1.0, 10.0, false);
             if x == 100.0 {
                 assert!((m.completion() - 49.5).abs() < 1.0, "{}", m.completion());
             }
@@ -803,9 +809,9 @@ mod tests {
     #[test]
     fn deviation_blocking_and_timeout_end_the_route() {
         let mut m = straight(100.0);
-        assert_eq!(m.update(0.05, 5.0, 29.0, 5.0, 0.0), None);
+        assert_eq!(m.update(0.05, 5.0, 29.0, 5.0, false), None);
         assert_eq!(
-            m.update(0.10, 5.0, 30.5, 5.0, 0.0),
+            m.update(0.10, 5.0, 30.5, 5.0, false),
             Some(RouteEnd::Deviated)
         );
 
@@ -814,29 +820,42 @@ mod tests {
         let mut t = 0.0;
         while end.is_none() {
             t += 0.05;
-            end = m.update(t, 1.0, 0.0, 0.05, 0.0);
+            end = m.update(t, 1.0, 0.0, 0.05, false);
         }
         assert_eq!(end, Some(RouteEnd::Blocked));
         assert!((t - 180.05).abs() < 0.06, "{t}");
 
         let mut m = straight(10.0);
         assert_eq!(m.timeout_s(), 13.0);
-        assert_eq!(m.update(13.0, -1.0, 0.0, 1.0, 0.0), None);
+        assert_eq!(m.update(13.0, -1.0, 0.0, 1.0, false), None);
         assert_eq!(
-            m.update(13.05, -1.0, 0.0, 1.0, 0.0),
+            m.update(13.05, -1.0, 0.0, 1.0, false),
             Some(RouteEnd::TimedOut)
         );
     }
 
     #[test]
-    fn outside_lanes_distance_becomes_one_percentage_event() {
+    fn outside_lanes_distance_becomes_one_percentage_of_the_completed_route() {
         let mut m = straight(100.0);
         assert!(m.outside_lanes_event(1.0, 0.0, 0.0).is_none());
-        m.update(0.05, 1.0, 0.0, 5.0, 2.5);
-        m.update(0.10, 1.2, 0.0, 5.0, 2.5);
-        let e = m.outside_lanes_event(1.0, 0.0, 0.0).unwrap();
-        assert_eq!(e.percentage, Some(5.0));
-        assert!((e.factor() - 0.95).abs() < 1e-12);
+        // 40 m of the 100 m route passed, the waypoints 21..=25 of them while outside: 5 m of the
+        // 40 m completed, 12.5 % (Leaderboard 1.0 divides by the distance completed, not the
+        // route's length).
+        for k in 1..=40 {
+            let outside = (21..=25).contains(&k);
+            m.update(0.05 * k as f64, k as f64 + 0.5, 0.0, 5.0, outside);
+        }
+        let e = m.outside_lanes_event(2.0, 0.0, 0.0).unwrap();
+        assert_eq!(e.percentage, Some(12.5));
+        assert!((e.factor() - 0.875).abs() < 1e-12);
+        // Standing still outside passes no route: nothing more counts.
+        for k in 41..=60 {
+            m.update(0.05 * k as f64, 40.5, 0.0, 0.0, true);
+        }
+        assert_eq!(
+            m.outside_lanes_event(3.0, 0.0, 0.0).unwrap().percentage,
+            Some(12.5)
+        );
     }
 
     #[test]

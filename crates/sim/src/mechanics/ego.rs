@@ -4,10 +4,10 @@
 
 use std::sync::Arc;
 
-use tarmac_map::LaneType;
 use tarmac_route::Route;
 
 use super::intersections::Intersections;
+use super::outside_lanes::OutsideLanesTest;
 use super::{EventHandler, LaneRun, MAX_RUN, NONE, StepCtx};
 use crate::collision::Obb;
 use crate::control::{Control, ControlWarning};
@@ -34,6 +34,8 @@ pub(crate) struct Ego {
     pub request_since: f64,
     /// Where the ego's front was when it last stood still (< 0.1 m/s), for stop signs.
     pub last_stop_front: Option<[f64; 2]>,
+    /// Leaderboard 1.0's outside-route-lanes test.
+    pub lanes_test: OutsideLanesTest,
 }
 
 /// What the ego's step gives the world's step result.
@@ -41,7 +43,7 @@ pub(crate) struct Ego {
 pub(crate) struct EgoStep {
     /// Set when the control had to be repaired.
     pub warning: ControlWarning,
-    /// Whether the ego's centre is outside the route lanes.
+    /// Whether the ego is outside the route lanes (off the road or in a wrong lane).
     pub outside_route_lanes: bool,
     /// Set on the step the route ends.
     pub route_end: Option<RouteEnd>,
@@ -111,6 +113,7 @@ impl Ego {
             exit: NONE,
             request_since: -1.0,
             last_stop_front: None,
+            lanes_test: OutsideLanesTest::default(),
         })
     }
 
@@ -145,7 +148,8 @@ impl Ego {
         self.check_red_lights(ctx, &s, front, t_next, events);
         self.check_stop_signs(roads, &s, front, t_next, events);
         self.front = front;
-        let outside = self.update_lanes_under(roads, &s, &obb);
+        self.update_lanes_under(roads, &s, &obb);
+        let outside = self.route.is_some() && self.lanes_test.update(&roads.net, s.x, s.y, s.yaw);
         self.update_progress(roads, &s, junctions);
         let route_end = self.update_monitor(&s, outside, t_next, events);
         EgoStep {
@@ -246,24 +250,15 @@ impl Ego {
     }
 
     /// Records the driving lanes under the box (centre and corners) with the ego's distance
-    /// along each; returns whether the centre is outside the route's lanes (junctions count as
-    /// inside).
-    fn update_lanes_under(&mut self, roads: &Roads, s: &VehicleState, obb: &Obb) -> bool {
+    /// along each.
+    fn update_lanes_under(&mut self, roads: &Roads, s: &VehicleState, obb: &Obb) {
         self.n_occ = 0;
         let corners = obb.corners();
         let probes = [[s.x, s.y], corners[0], corners[1], corners[2], corners[3]];
-        let mut outside = true;
         let mut on_lanes: [LaneIx; 8] = [NONE; 8];
         let mut n_on = 0;
-        for (pi, p) in probes.iter().enumerate() {
+        for p in &probes {
             for id in roads.net.lanes_at(p[0], p[1]) {
-                let info = roads.net.lane(id);
-                if pi == 0 {
-                    let is_route = self.route.as_ref().is_some_and(|r| r.is_route_lane(id));
-                    if info.kind == LaneType::Driving && (info.junction.is_some() || is_route) {
-                        outside = false;
-                    }
-                }
                 if let Some(ix) = roads.index_of(id)
                     && !on_lanes[..n_on].contains(&ix)
                     && n_on < on_lanes.len()
@@ -272,9 +267,6 @@ impl Ego {
                     n_on += 1;
                 }
             }
-        }
-        if self.route.is_none() {
-            outside = false;
         }
         for &ix in &on_lanes[..n_on] {
             let pts = &roads.lanes[ix as usize].points;
@@ -289,7 +281,6 @@ impl Ego {
             self.occupancy[self.n_occ] = (ix, sd);
             self.n_occ += 1;
         }
-        outside
     }
 
     /// Route progress; the junction reservation is given back once the ego is past it.
@@ -327,8 +318,7 @@ impl Ego {
         events: &mut impl EventHandler,
     ) -> Option<RouteEnd> {
         let m = self.monitor.as_mut()?;
-        let moved = if outside { s.speed() * crate::DT } else { 0.0 };
-        let end = m.update(t_next, s.x, s.y, s.speed(), moved);
+        let end = m.update(t_next, s.x, s.y, s.speed(), outside);
         if let Some(kind) = end {
             let inf = match kind {
                 RouteEnd::Completed => None,

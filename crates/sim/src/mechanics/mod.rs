@@ -1,8 +1,8 @@
 //! The world's subsystems, one state struct per file, in the manner of A/B Street's `sim`
 //! mechanics and rapier's pipelines: the traffic lights ([`signals`]), the lane occupancy lists
 //! ([`occupancy`]), the junction manager ([`intersections`]), the NPC autopilot ([`driving`]),
-//! pedestrians ([`walking`]), the ego and its monitoring ([`ego`]) and collision detection
-//! ([`contacts`]).
+//! pedestrians ([`walking`]), the ego and its monitoring ([`ego`], with Leaderboard 1.0's
+//! outside-route-lanes test in [`outside_lanes`]) and collision detection ([`contacts`]).
 //!
 //! No subsystem sees the whole world: each stage of [`crate::world::World::step`] hands it the
 //! shared read-only [`StepCtx`], borrows of exactly the other subsystems' state it reads or
@@ -13,6 +13,7 @@ pub(crate) mod driving;
 pub(crate) mod ego;
 pub(crate) mod intersections;
 pub(crate) mod occupancy;
+pub(crate) mod outside_lanes;
 pub(crate) mod signals;
 pub(crate) mod walking;
 
