@@ -126,6 +126,57 @@ impl Obb {
         let (du, dv) = (du.max(0.0), dv.max(0.0));
         du * du + dv * dv <= disc.radius * disc.radius
     }
+
+    /// Whether a disc of `radius` moved in a straight line from `a` to `b` touches the box on the
+    /// way: the distance between the segment and the box is at most `radius`.
+    pub fn swept_disc_touches(&self, a: [f64; 2], b: [f64; 2], radius: f64) -> bool {
+        let (hl, hw) = (self.half_length, self.half_width);
+        let p = self.to_local(a[0], a[1]);
+        let q = self.to_local(b[0], b[1]);
+        // The segment meets the box (Liang–Barsky clipping against the four sides).
+        let (dx, dy) = (q.0 - p.0, q.1 - p.1);
+        let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
+        let mut meets = true;
+        for (step, lo, hi, start) in [(dx, -hl, hl, p.0), (dy, -hw, hw, p.1)] {
+            if step.abs() < 1e-12 {
+                if start < lo || start > hi {
+                    meets = false;
+                }
+                continue;
+            }
+            let (mut ta, mut tb) = ((lo - start) / step, (hi - start) / step);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+        }
+        if meets && t0 <= t1 {
+            return true;
+        }
+        // Apart, the nearest pair has a vertex of one shape: an end of the segment against the
+        // box, or a corner of the box against the segment.
+        let to_box = |(u, v): (f64, f64)| {
+            let (du, dv) = ((u.abs() - hl).max(0.0), (v.abs() - hw).max(0.0));
+            du * du + dv * dv
+        };
+        let len2 = dx * dx + dy * dy;
+        let to_segment = |(u, v): (f64, f64)| {
+            let t = if len2 > 0.0 {
+                (((u - p.0) * dx + (v - p.1) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (u - p.0 - t * dx).powi(2) + (v - p.1 - t * dy).powi(2)
+        };
+        let corners = [(hl, hw), (hl, -hw), (-hl, hw), (-hl, -hw)];
+        let nearest = corners
+            .into_iter()
+            .map(to_segment)
+            .chain([to_box(p), to_box(q)])
+            .fold(f64::INFINITY, f64::min);
+        nearest <= radius * radius
+    }
 }
 
 impl Disc {
@@ -215,6 +266,50 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
     use std::f64::consts::FRAC_PI_4;
+
+    #[test]
+    fn a_swept_disc_touches_a_box_it_passes_through_or_grazes() {
+        // A 4 × 2 box turned by 30°, probed in its own frame through `world`.
+        let b = Obb::new(3.0, -1.0, 0.5236, 4.0, 2.0);
+        let (f, l) = b.axes();
+        let world = |u: f64, v: f64| [b.x + u * f[0] + v * l[0], b.y + u * f[1] + v * l[1]];
+        // Straight through the middle, and ends inside.
+        assert!(b.swept_disc_touches(world(-5.0, 0.0), world(5.0, 0.0), 0.0));
+        assert!(b.swept_disc_touches(world(0.5, 0.2), world(0.6, 0.3), 0.0));
+        // Passing the long side 0.5 m off: touches with radius 0.6, not with 0.4.
+        assert!(b.swept_disc_touches(world(-5.0, 1.5), world(5.0, 1.5), 0.6));
+        assert!(!b.swept_disc_touches(world(-5.0, 1.5), world(5.0, 1.5), 0.4));
+        // Diagonally past a corner: the corner is nearest, √2·0.5 ≈ 0.707 m away.
+        let (a, c) = (world(2.0, 2.0), world(3.0, 1.0));
+        assert!(b.swept_disc_touches(a, c, 0.72));
+        assert!(!b.swept_disc_touches(a, c, 0.69));
+        // Stopping short of the box, and a point (no length).
+        assert!(!b.swept_disc_touches(world(-9.0, 0.0), world(-2.5, 0.0), 0.4));
+        assert!(b.swept_disc_touches(world(-2.3, 0.0), world(-2.3, 0.0), 0.4));
+        // Agrees with discs sampled along the way.
+        for k in 0..200 {
+            let ang = k as f64 * 0.37;
+            let (p, q) = (
+                [ang.cos() * 6.0, ang.sin() * 4.0],
+                [-(ang * 1.3).sin() * 5.0, 1.0],
+            );
+            let sampled = (0..=2000).any(|i| {
+                let t = i as f64 / 2000.0;
+                let disc = Disc {
+                    x: p[0] + t * (q[0] - p[0]),
+                    y: p[1] + t * (q[1] - p[1]),
+                    radius: 0.3,
+                };
+                b.overlaps_disc(&disc)
+            });
+            let swept = b.swept_disc_touches(p, q, 0.3);
+            // Sampling can only miss a graze, never invent one.
+            assert!(swept || !sampled, "{p:?} → {q:?}");
+            if swept && !sampled {
+                assert!(b.swept_disc_touches(p, q, 0.32), "{p:?} → {q:?}");
+            }
+        }
+    }
 
     #[test]
     fn boxes_side_by_side_touch_or_not() {

@@ -37,8 +37,8 @@
 //! # Parked cars
 //! Static obstacles on parking lanes and shoulders wide enough that a car there stays off the
 //! driving lanes (see [`crate::roads::Roads::parking_spots`]). Hitting one is Leaderboard 1.0's
-//! `collisions_layout`; pedestrians are taken to step around them (their contacts are not
-//! simulated).
+//! `collisions_layout`. Pedestrians never plan a crossing whose straight way passes within
+//! 0.2 m of one (they cross elsewhere); pedestrian–parked-car contacts are not simulated.
 //!
 //! # Pedestrians
 //! They walk sidewalk lanes (both directions, with an offset inside the sidewalk) at 1.0–1.6
@@ -279,6 +279,7 @@ impl World {
         let traffic = Traffic {
             npcs: &self.driving.npcs,
             ego: self.ego.as_ref().map(|e| &e.vehicle),
+            parked: &self.contacts.parked,
         };
         self.walking
             .step(&ctx, traffic, &mut self.rng, &mut self.recorder);

@@ -366,3 +366,33 @@ fn radar_sees_the_vehicles_around_the_ego() {
     }
     assert!(hits > 0, "dense traffic passes within 10 m of some radar");
 }
+
+#[test]
+fn pedestrians_never_walk_through_parked_cars() {
+    // Town03 and Town05 have parking lanes between sidewalk and road; crowded, jaywalking
+    // pedestrians cross past them for five simulated minutes without an ego.
+    for name in ["Town03", "Town05"] {
+        let (roads, _) = town(name);
+        let scenario = Scenario {
+            traffic: TrafficLevel::Dense,
+            pedestrians: Some(150),
+            jaywalk_probability: 0.8,
+            ..Scenario::default()
+        };
+        let mut world = World::new(Arc::clone(&roads), &scenario, 7, None).unwrap();
+        let parked: Vec<_> = world.static_obstacles().map(|(_, obb)| obb).collect();
+        assert!(parked.len() > 10, "{name}: {} parked cars", parked.len());
+        let mut through = 0;
+        let mut crossings = 0;
+        for _ in 0..6000 {
+            world.step(tarmac_sim::Control::default());
+            through += world
+                .pedestrians()
+                .filter(|p| parked.iter().any(|car| car.overlaps_disc(&p.disc)))
+                .count();
+        }
+        crossings += world.stats().crossings;
+        assert!(crossings > 50, "{name}: {crossings} crossings");
+        assert_eq!(through, 0, "{name}: pedestrian-steps inside a parked car");
+    }
+}

@@ -1,6 +1,6 @@
 //! Pedestrians: they walk sidewalk lanes both ways, continue onto connected sidewalks and cross
 //! the road at sidewalk ends (or mid-block, for jaywalkers) when there is a gap in the traffic,
-//! never walking into a vehicle (see the [`crate::world`] docs).
+//! never walking into a vehicle nor through a parked car (see the [`crate::world`] docs).
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -12,6 +12,9 @@ use super::{EventHandler, PED_RADIUS, StepCtx};
 use crate::collision::{Disc, Obb};
 use crate::dynamics::Vehicle;
 use crate::roads::{Roads, pose_on};
+
+/// How far (m) a planned crossing keeps a pedestrian's disc from every parked car.
+const PARKED_CLEARANCE: f64 = 0.2;
 
 /// What a pedestrian is doing.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -55,6 +58,8 @@ pub(crate) struct Traffic<'a> {
     pub npcs: &'a [Npc],
     /// The ego's vehicle, if any.
     pub ego: Option<&'a Vehicle>,
+    /// The parked cars, which no crossing is planned through.
+    pub parked: &'a [Obb],
 }
 
 /// Every pedestrian.
@@ -182,7 +187,7 @@ fn walk(
         p.s = p.s.clamp(0.0, len);
         p.on_road = false;
         place_ped_on_walk(roads, p);
-        let cross = rng.random::<bool>() && plan_crossing(roads, ctx.t, p);
+        let cross = rng.random::<bool>() && plan_crossing(roads, traffic.parked, ctx.t, p);
         if !cross {
             let next = if at_end { &sw.next } else { &sw.prev };
             if next.is_empty() {
@@ -198,7 +203,7 @@ fn walk(
         }
     } else if p.jaywalker && !p.on_road && rng.random::<f64>() < dt / 30.0 {
         place_ped_on_walk(roads, p);
-        plan_crossing(roads, ctx.t, p);
+        plan_crossing(roads, traffic.parked, ctx.t, p);
     }
     if p.mode == PedMode::Walk {
         place_ped_on_walk(roads, p);
@@ -297,8 +302,10 @@ fn place_ped_on_walk(roads: &Roads, p: &mut Ped) {
     };
 }
 
-/// Starts waiting (at time `t`) to cross from the current place to the opposite sidewalk.
-fn plan_crossing(roads: &Roads, t: f64, p: &mut Ped) -> bool {
+/// Starts waiting (at time `t`) to cross from the current place to the opposite sidewalk, unless
+/// the way there passes a parked car closer than [`PARKED_CLEARANCE`] (a pedestrian crosses
+/// elsewhere rather than through it).
+fn plan_crossing(roads: &Roads, parked: &[Obb], t: f64, p: &mut Ped) -> bool {
     let Some(opp) = roads.sidewalks[p.walk as usize].opposite else {
         return false;
     };
@@ -320,6 +327,13 @@ fn plan_crossing(roads: &Roads, t: f64, p: &mut Ped) -> bool {
     let (dx, dy) = ((tx - p.x) / best, (ty - p.y) / best);
     let (sy, cy) = p.yaw.sin_cos();
     if (dx * cy + dy * sy).abs() > 0.5 {
+        return false;
+    }
+    let (from, to) = ([p.x, p.y], [tx, ty]);
+    if parked
+        .iter()
+        .any(|car| car.swept_disc_touches(from, to, PED_RADIUS + PARKED_CLEARANCE))
+    {
         return false;
     }
     p.mode = PedMode::Wait;
