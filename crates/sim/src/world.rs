@@ -15,8 +15,8 @@
 //! τ = 0.9 s). Speed follows the Intelligent Driver Model (IDM) towards a per-vehicle desired
 //! speed (the scenario's `npc_speed` × 0.85–1.1, capped by the curvature of the lanes ahead at
 //! 2 m/s² lateral), with the leader being the nearest vehicle (NPC or ego) on the planned lanes
-//! ahead — the ego counts as on every lane its box covers — or a pedestrian on the road in the
-//! path, or a stop line.
+//! ahead — the ego counts as on every lane its box covers — or a pedestrian on the road whose
+//! remaining way across it (to the kerb it walks to) meets the path, or a stop line.
 //! * **Lights**: a red light, or a yellow one that can still be stopped for at 3.5 m/s², makes
 //!   the stop line (the start of the junction lane) a standing obstacle.
 //! * **Junctions**: before entering, a vehicle requests its junction lanes; a request is granted

@@ -19,6 +19,8 @@ const IDM_ACCEL: f64 = 1.5;
 const IDM_DECEL: f64 = 2.5;
 const IDM_GAP: f64 = 2.0;
 const MAX_DECEL: f64 = 9.0;
+/// How far along a pedestrian's remaining way across the road NPCs look (m).
+const PED_WAY_MAX: f64 = 30.0;
 /// The deceleration (m/s²) up to which an NPC stops for a yellow light.
 pub(crate) const YELLOW_STOP_DECEL: f64 = 3.5;
 
@@ -90,7 +92,7 @@ pub(crate) struct Driving {
     /// Lanes outside junctions longer than 12 m with the cumulative spawnable length.
     spawn_cum: Vec<(LaneIx, f64)>,
     /// Positions of the pedestrians on the road this step.
-    road_peds: Vec<[f64; 2]>,
+    road_peds: Vec<[f64; 4]>,
 }
 
 fn idm(v: f64, v0: f64, headway: f64, gap: f64, v_lead: f64) -> f64 {
@@ -177,7 +179,7 @@ impl Driving {
         &mut self,
         ctx: &StepCtx<'_>,
         occ: &Occupancy,
-        peds_on_road: impl Iterator<Item = [f64; 2]>,
+        peds_on_road: impl Iterator<Item = [f64; 4]>,
     ) {
         self.road_peds.clear();
         self.road_peds.extend(peds_on_road);
@@ -270,12 +272,23 @@ impl Driving {
                 best = other;
             }
         }
-        // Pedestrians on the road.
-        for &[px, py] in &self.road_peds {
-            if (px - n.x).hypot(py - n.y) > look + half {
+        // Pedestrians on the road, and the way they still have to walk across it: an NPC stops
+        // short of that way, so it never stands where the pedestrian must pass (the two waited
+        // for each other for good before, issue 19).
+        for &[px, py, tx, ty] in &self.road_peds {
+            let way = (tx - px).hypot(ty - py);
+            if (px - n.x).hypot(py - n.y) > look + half + way {
                 continue;
             }
-            if let Some(d) = path_hit(roads, n, px, py, 0.5 * n.width + PED_RADIUS + 0.6, look) {
+            // At most the next PED_WAY_MAX m of the way.
+            let f = if way > PED_WAY_MAX {
+                PED_WAY_MAX / way
+            } else {
+                1.0
+            };
+            let to = [px + f * (tx - px), py + f * (ty - py)];
+            let radius = 0.5 * n.width + PED_RADIUS + 0.6;
+            if let Some(d) = path_hit(roads, n, [px, py], to, radius, look) {
                 let gap = d - half - PED_RADIUS;
                 if gap < best.0 {
                     best = (gap.max(0.0), 0.0, HoldCause::Pedestrian);
@@ -548,8 +561,25 @@ fn extend_path(roads: &Roads, rng: &mut ChaCha8Rng, n: &mut Npc) {
     }
 }
 
-/// Distance along NPC `n`'s path to the first path point within `radius` of `(x, y)`.
-fn path_hit(roads: &Roads, n: &Npc, x: f64, y: f64, radius: f64, look: f64) -> Option<f64> {
+/// (a pedestrian and the way it still walks; `a == b` for a point).
+fn path_hit(
+    roads: &Roads,
+    n: &Npc,
+    a: [f64; 2],
+    b: [f64; 2],
+    radius: f64,
+    look: f64,
+) -> Option<f64> {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let near = |x: f64, y: f64| {
+        let u = if len2 > 0.0 {
+            (((x - a[0]) * dx + (y - a[1]) * dy) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (x - a[0] - u * dx).hypot(y - a[1] - u * dy) < radius
+    };
     let mut base = -n.s;
     for k in 0..n.n_path {
         let lane = &roads.lanes[n.path[k] as usize];
@@ -561,7 +591,7 @@ fn path_hit(roads: &Roads, n: &Npc, x: f64, y: f64, radius: f64, look: f64) -> O
             if along > look {
                 return None;
             }
-            if (p.x - x).hypot(p.y - y) < radius {
+            if near(p.x, p.y) {
                 return Some(along);
             }
         }

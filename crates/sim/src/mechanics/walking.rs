@@ -86,12 +86,13 @@ impl Walking {
         }
     }
 
-    /// Where the pedestrians on the road (crossing or on a sidewalk across the carriageway) are.
-    pub(crate) fn on_road(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
+    /// Where the pedestrians on the road (crossing or on a sidewalk across the carriageway) are
+    /// and where they walk to: `[x, y, to_x, to_y]`.
+    pub(crate) fn on_road(&self) -> impl Iterator<Item = [f64; 4]> + '_ {
         self.peds
             .iter()
             .filter(|p| p.mode == PedMode::Cross || p.on_road)
-            .map(|p| [p.x, p.y])
+            .map(|p| [p.x, p.y, p.to[0], p.to[1]])
     }
 
     /// Moves every pedestrian by one step among `traffic`.
@@ -174,6 +175,7 @@ fn walk(
                 p.blocked_since = ctx.t;
             } else if ctx.t - p.blocked_since > 5.0 {
                 p.dir = -p.dir;
+                std::mem::swap(&mut p.from, &mut p.to);
                 p.blocked_since = -1.0;
             }
         }
