@@ -270,7 +270,7 @@ mod tests {
     #[test]
     fn a_swept_disc_touches_a_box_it_passes_through_or_grazes() {
         // A 4 × 2 box turned by 30°, probed in its own frame through `world`.
-        let b = Obb::new(3.0, -1.0, 0.5236, 4.0, 2.0);
+        let b = Obb::new(3.0, -1.0, std::f64::consts::FRAC_PI_6, 4.0, 2.0);
         let (f, l) = b.axes();
         let world = |u: f64, v: f64| [b.x + u * f[0] + v * l[0], b.y + u * f[1] + v * l[1]];
         // Straight through the middle, and ends inside.
