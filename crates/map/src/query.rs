@@ -11,6 +11,7 @@
 //! narrow neighbour near the border); outside all lanes, the nearest centreline wins.
 
 use rstar::{AABB, Envelope, PointDistance, RTree, RTreeObject};
+use tarmac_geom::segment_distance_2;
 
 use crate::geometry::ref_point;
 use crate::model::LaneType;
@@ -104,18 +105,6 @@ impl PointDistance for CentreChunk {
     fn distance_2(&self, p: &[f64; 2]) -> f64 {
         self.nearest(*p).0
     }
-}
-
-fn segment_distance_2(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> f64 {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let len2 = dx * dx + dy * dy;
-    let u = if len2 > 0.0 {
-        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let (ex, ey) = (p[0] - a[0] - u * dx, p[1] - a[1] - u * dy);
-    ex * ex + ey * ey
 }
 
 /// The spatial index of a network (built lazily by the first query).

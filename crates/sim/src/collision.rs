@@ -5,6 +5,7 @@
 //! rectangles; touching (zero-area) contact counts as overlap.
 
 use serde::{Deserialize, Serialize};
+use tarmac_geom::segment_distance_2;
 
 /// What kind of thing an actor or obstacle is, for collision events and scoring.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -160,15 +161,7 @@ impl Obb {
             let (du, dv) = ((u.abs() - hl).max(0.0), (v.abs() - hw).max(0.0));
             du * du + dv * dv
         };
-        let len2 = dx * dx + dy * dy;
-        let to_segment = |(u, v): (f64, f64)| {
-            let t = if len2 > 0.0 {
-                (((u - p.0) * dx + (v - p.1) * dy) / len2).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            (u - p.0 - t * dx).powi(2) + (v - p.1 - t * dy).powi(2)
-        };
+        let to_segment = |(u, v): (f64, f64)| segment_distance_2([p.0, p.1], [q.0, q.1], [u, v]);
         let corners = [(hl, hw), (hl, -hw), (-hl, hw), (-hl, -hw)];
         let nearest = corners
             .into_iter()

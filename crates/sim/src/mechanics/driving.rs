@@ -4,6 +4,7 @@
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use tarmac_geom::segment_distance_2;
 
 use super::intersections::{Intersections, next_entry};
 use super::occupancy::Occupancy;
@@ -561,6 +562,7 @@ fn extend_path(roads: &Roads, rng: &mut ChaCha8Rng, n: &mut Npc) {
     }
 }
 
+/// Distance along NPC `n`'s path to the first path point within `radius` of the segment `a b`
 /// (a pedestrian and the way it still walks; `a == b` for a point).
 fn path_hit(
     roads: &Roads,
@@ -570,16 +572,6 @@ fn path_hit(
     radius: f64,
     look: f64,
 ) -> Option<f64> {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let len2 = dx * dx + dy * dy;
-    let near = |x: f64, y: f64| {
-        let u = if len2 > 0.0 {
-            (((x - a[0]) * dx + (y - a[1]) * dy) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        (x - a[0] - u * dx).hypot(y - a[1] - u * dy) < radius
-    };
     let mut base = -n.s;
     for k in 0..n.n_path {
         let lane = &roads.lanes[n.path[k] as usize];
@@ -591,7 +583,7 @@ fn path_hit(
             if along > look {
                 return None;
             }
-            if near(p.x, p.y) {
+            if segment_distance_2(a, b, [p.x, p.y]) < radius * radius {
                 return Some(along);
             }
         }

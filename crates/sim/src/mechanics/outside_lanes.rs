@@ -117,8 +117,8 @@ mod tests {
         Arc::new(RoadNetwork::from_file(path).unwrap())
     }
 
-    /// A point `offset` m to the left of a non-junction driving lane's centre, with the lane's
-    /// travel heading, and the lane's opposite neighbour if it has one.
+    /// The middle centreline point `(x, y, travel heading, width)` of a non-junction driving
+    /// lane at least 40 m long whose left neighbour is a driving lane of the other direction.
     fn straight_lane(net: &RoadNetwork) -> (f64, f64, f64, f64) {
         for id in net.driving_lanes() {
             let info = net.lane(id);
