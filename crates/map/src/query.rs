@@ -192,6 +192,10 @@ pub struct LanePoint {
     pub distance: f64,
     /// Whether the point lies inside the lane's area.
     pub inside: bool,
+    /// The lane's width at the projection (m).
+    pub width: f64,
+    /// The travel-direction heading of the centreline segment nearest the point (rad).
+    pub heading: f64,
 }
 
 /// What is on the ground at a world point.
@@ -400,6 +404,8 @@ impl RoadNetwork {
             offset,
             distance,
             inside,
+            width: (to - ti).abs(),
+            heading: dy.atan2(dx),
         }
     }
 }

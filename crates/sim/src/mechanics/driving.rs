@@ -277,17 +277,18 @@ impl Driving {
         // short of that way, so it never stands where the pedestrian must pass (the two waited
         // for each other for good before, issue 19).
         for &[px, py, tx, ty] in &self.road_peds {
-            let way = (tx - px).hypot(ty - py);
-            if (px - n.x).hypot(py - n.y) > look + half + way {
-                continue;
-            }
             // At most the next PED_WAY_MAX m of the way.
+            let way = (tx - px).hypot(ty - py);
             let f = if way > PED_WAY_MAX {
                 PED_WAY_MAX / way
             } else {
                 1.0
             };
             let to = [px + f * (tx - px), py + f * (ty - py)];
+            let reach = look + half;
+            if segment_distance_2([px, py], to, [n.x, n.y]) > reach * reach {
+                continue;
+            }
             let radius = 0.5 * n.width + PED_RADIUS + 0.6;
             if let Some(d) = path_hit(roads, n, [px, py], to, radius, look) {
                 let gap = d - half - PED_RADIUS;

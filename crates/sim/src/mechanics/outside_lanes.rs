@@ -58,32 +58,17 @@ impl OutsideLanesTest {
             return true;
         };
         let info = net.lane(driving.lane);
-        let width = |lane_ref, s| {
-            net.lane_borders(lane_ref, s)
-                .map_or(0.0, |(inner, outer): (f64, f64)| (outer - inner).abs())
-        };
-        let mut off_road =
-            driving.distance > 0.5 * width(info.lane_ref, driving.s) + ALLOWED_OUT_DISTANCE;
+        let mut off_road = driving.distance > 0.5 * driving.width + ALLOWED_OUT_DISTANCE;
         if let Some(parking) =
             net.nearest_lane_of_kind(x, y, LaneType::Parking, PARKING_SEARCH_RADIUS)
             && parking.distance <= driving.distance
         {
-            let parking_ref = net.lane(parking.lane).lane_ref;
-            off_road =
-                parking.distance > 0.5 * width(parking_ref, parking.s) + ALLOWED_OUT_DISTANCE;
+            off_road = parking.distance > 0.5 * parking.width + ALLOWED_OUT_DISTANCE;
         }
-        let centre = net.lane_center(info.lane_ref, driving.s);
-        let heading = centre.map_or(yaw, |c| {
-            if info.forward {
-                c.yaw
-            } else {
-                c.yaw + std::f64::consts::PI
-            }
-        });
         let here = LaneMatch {
             road: info.lane_ref.road,
             lane: info.lane_ref.lane,
-            heading,
+            heading: driving.heading,
             in_junction: info.junction.is_some(),
         };
         if here.in_junction {
