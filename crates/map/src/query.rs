@@ -112,6 +112,7 @@ impl PointDistance for CentreChunk {
 pub(crate) struct SpatialIndex {
     cells: RTree<Cell>,
     driving: RTree<CentreChunk>,
+    parking: RTree<CentreChunk>,
     all: RTree<CentreChunk>,
 }
 
@@ -119,6 +120,7 @@ impl SpatialIndex {
     pub(crate) fn build(net: &RoadNetwork) -> SpatialIndex {
         let mut cells = Vec::new();
         let mut driving = Vec::new();
+        let mut parking = Vec::new();
         let mut all = Vec::new();
         for id in net.lane_ids() {
             let info = net.lane(id);
@@ -162,8 +164,10 @@ impl SpatialIndex {
                     pts,
                     env,
                 };
-                if info.kind == LaneType::Driving {
-                    driving.push(chunk.clone());
+                match info.kind {
+                    LaneType::Driving => driving.push(chunk.clone()),
+                    LaneType::Parking => parking.push(chunk.clone()),
+                    _ => {}
                 }
                 all.push(chunk);
                 j0 = j1;
@@ -172,6 +176,7 @@ impl SpatialIndex {
         SpatialIndex {
             cells: RTree::bulk_load(cells),
             driving: RTree::bulk_load(driving),
+            parking: RTree::bulk_load(parking),
             all: RTree::bulk_load(all),
         }
     }
@@ -293,30 +298,13 @@ impl RoadNetwork {
         self.nearest_in(x, y, false)
     }
 
-    /// The lane of type `kind` whose centreline is nearest to `(x, y)`, if one comes within
-    /// `radius` m of it (a bounded search, so asking a town without such lanes costs little).
-    pub fn nearest_lane_of_kind(
-        &self,
-        x: f64,
-        y: f64,
-        kind: LaneType,
-        radius: f64,
-    ) -> Option<LanePoint> {
+    /// The parking lane whose centreline is nearest to `(x, y)`; `None` for a network without
+    /// parking lanes.
+    pub fn nearest_parking_lane(&self, x: f64, y: f64) -> Option<LanePoint> {
         let p = [x, y];
-        let mut best: Option<(f64, u32, u32)> = None;
-        for chunk in self
-            .index()
-            .all
-            .locate_within_distance(p, radius * radius)
-            .filter(|c| self.lane(LaneId(c.lane)).kind == kind)
-        {
-            let (d2, seg) = chunk.nearest(p);
-            if best.is_none_or(|b| d2 < b.0) {
-                best = Some((d2, chunk.lane, seg));
-            }
-        }
-        let (d2, lane, seg) = best?;
-        Some(self.project(LaneId(lane), seg as usize, p, d2.sqrt()))
+        let chunk = self.index().parking.nearest_neighbor(&p)?;
+        let (d2, seg) = chunk.nearest(p);
+        Some(self.project(LaneId(chunk.lane), seg as usize, p, d2.sqrt()))
     }
 
     fn nearest_in(&self, x: f64, y: f64, driving_only: bool) -> Option<LanePoint> {

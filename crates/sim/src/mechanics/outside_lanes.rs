@@ -14,7 +14,7 @@
 //!   toggles the state (into the opposite lane, or back out of it), and a smaller one clears it
 //!   (a change to a lane of the same direction).
 
-use tarmac_map::{LaneType, RoadNetwork};
+use tarmac_map::RoadNetwork;
 
 /// Metres beyond a lane's half width that still count as on it (the shoulder between lane and
 /// kerb).
@@ -25,8 +25,6 @@ pub(crate) const MAX_VEHICLE_LANE_ANGLE: f64 = 120.0;
 /// Turn of the lane direction between two consecutive lanes that counts as crossing into (or out
 /// of) the opposite direction (degrees).
 pub(crate) const MAX_LANE_TURN_ANGLE: f64 = 150.0;
-/// How far to look for a parking lane (m): beyond it no parking lane's allowance can reach.
-const PARKING_SEARCH_RADIUS: f64 = 10.0;
 
 /// The lane the ego was last matched to.
 #[derive(Debug, Clone, Copy)]
@@ -59,8 +57,7 @@ impl OutsideLanesTest {
         };
         let info = net.lane(driving.lane);
         let mut off_road = driving.distance > 0.5 * driving.width + ALLOWED_OUT_DISTANCE;
-        if let Some(parking) =
-            net.nearest_lane_of_kind(x, y, LaneType::Parking, PARKING_SEARCH_RADIUS)
+        if let Some(parking) = net.nearest_parking_lane(x, y)
             && parking.distance <= driving.distance
         {
             off_road = parking.distance > 0.5 * parking.width + ALLOWED_OUT_DISTANCE;
@@ -115,7 +112,7 @@ mod tests {
             let opposite = net
                 .neighbor(id, tarmac_map::Side::Left)
                 .map(|n| net.lane(n.lane))
-                .filter(|o| o.kind == LaneType::Driving && o.forward != info.forward);
+                .filter(|o| o.kind == tarmac_map::LaneType::Driving && o.forward != info.forward);
             if opposite.is_some() {
                 return (mid.x, mid.y, mid.yaw, mid.width);
             }
