@@ -14,7 +14,8 @@
 //!   are built per pose with a vector `exp`/`ln`.
 //! - `α` folded into `T1`, so `α·p^(α−1)·M` is one product and the cost sum `Σ α·H·M` is
 //!   divided by `α` once at the end.
-//! - The offsets step by one subtraction per vector, the lane sums stay in registers and are
+//! - The offsets, scaled by the heatmap's slopes (so `L` and `G` are one subtraction each),
+//!   step by one subtraction per vector, the lane sums stay in registers and are
 //!   flushed to `f64` every [`FLUSH_VECTORS`] vectors.
 //!
 //! Rows are walked as full vectors plus one masked tail: `step_term_best` picks the layout whose
@@ -73,14 +74,21 @@ impl Acc {
 /// Per-pose constants, broadcast, and the power tables.
 #[derive(Clone, Copy)]
 struct K {
-    /// `d_lat/(d_lat − w/2)`: `L = relu(c_lat − |a_lat|·inv_lat)`.
+    /// `d_lat/(d_lat − w/2)`: `L = relu(c_lat − |t|)` for the scaled lateral offset
+    /// `t = a_lat/(d_lat − w/2)`. The kernel steps the offsets scaled by the heatmap's slopes
+    /// (`t`, and `l = a_long/(d_long − l/2)`); [`sums`] scales the sums weighed by an offset back.
+    /// Scaled, an offset on the support's edge (`|a_lat| = d_lat` to `f64` rounding) rounds to
+    /// the same `f32` as `c_lat` (each one `f64` product rounded once), so `L` is 0 there as in
+    /// `f64`. Unscaled, `|a_lat|·inv_lat` rounded both factors first and left `L` a rounding-sized
+    /// value of either sign; a positive one counted the edge's pixels in, with `α·L^(α−1)` (not
+    /// small at `α = 1.1`) in their gradient terms.
     c_lat: V,
-    inv_lat: V,
-    /// `d_long/(d_long − l/2)`.
+    /// `d_long/(d_long − l/2)`: `G = min(c_long − |l|, 1)`.
     c_long: V,
-    inv_long: V,
+    /// The half-extents `w/2`, `l/2` in the scaled offsets' units.
     half_w: V,
     half_l: V,
+    /// The change of the scaled offsets `l`, `t` per column.
     k_long: V,
     k_lat: V,
     /// `α·2^((α−1)·e)` for the biased exponent `b` with `b mod 16` = slot, slots 0–7 and 8–15.
@@ -138,13 +146,11 @@ impl K {
         let e_lo = b_top - 127 - 15;
         Self {
             c_lat: _mm256_set1_ps(c_lat),
-            inv_lat: set(setup.inv_lat),
             c_long: set(setup.d_long * setup.inv_long),
-            inv_long: set(setup.inv_long),
-            half_w: set(hp.width / 2.0),
-            half_l: set(hp.length / 2.0),
-            k_long: set(setup.sin * res),
-            k_lat: set(setup.cos * res),
+            half_w: set(hp.width / 2.0 * setup.inv_lat),
+            half_l: set(hp.length / 2.0 * setup.inv_long),
+            k_long: set(setup.sin * res * setup.inv_long),
+            k_lat: set(setup.cos * res * setup.inv_lat),
             t1_lo: t1(slots),
             t1_hi: t1(_mm256_add_epi32(slots, _mm256_set1_epi32(8))),
             t2: exp(_mm256_mul_ps(_mm256_set1_ps(beta), ln(x))),
@@ -222,11 +228,8 @@ fn alpha_pow(p: V, m: V, valid: V, k: &K) -> V {
 #[target_feature(enable = "avx2,fma")]
 fn lat_long(abs_l: V, abs_t: V, k: &K) -> (V, V, V, V) {
     let one = _mm256_set1_ps(1.0);
-    let lv = _mm256_max_ps(
-        _mm256_fnmadd_ps(abs_t, k.inv_lat, k.c_lat),
-        _mm256_setzero_ps(),
-    );
-    let graw = _mm256_fnmadd_ps(abs_l, k.inv_long, k.c_long);
+    let lv = _mm256_max_ps(_mm256_sub_ps(k.c_lat, abs_t), _mm256_setzero_ps());
+    let graw = _mm256_sub_ps(k.c_long, abs_l);
     let g_inside = _mm256_cmp_ps::<_CMP_LT_OQ>(graw, one);
     let gv = _mm256_min_ps(graw, one);
     (lv, gv, g_inside, _mm256_mul_ps(lv, gv))
@@ -444,6 +447,7 @@ pub(in super::super) fn sums<const GRAD: bool>(
     setup: &PoseSetup,
 ) -> Sums {
     let k = K::new(hp, setup, geom.res);
+    let (inv_lat, inv_long) = (setup.inv_lat, setup.inv_long);
     let w = geom.width;
     let mut acc = Acc::zero();
     let mut wide = [_mm256_setzero_pd(); 7];
@@ -468,8 +472,9 @@ pub(in super::super) fn sums<const GRAD: bool>(
             let row = &map[i * w + j0..i * w + j1];
             // The offsets step by 8 pixels from vector to vector (one rounding per step; a row is
             // at most a few dozen vectors).
-            let mut al = _mm256_fnmadd_ps(lane_index(), k.k_long, _mm256_set1_ps(a_long as f32));
-            let mut at = _mm256_fnmadd_ps(lane_index(), k.k_lat, _mm256_set1_ps(a_lat as f32));
+            let (l0, t0) = ((a_long * inv_long) as f32, (a_lat * inv_lat) as f32);
+            let mut al = _mm256_fnmadd_ps(lane_index(), k.k_long, _mm256_set1_ps(l0));
+            let mut at = _mm256_fnmadd_ps(lane_index(), k.k_lat, _mm256_set1_ps(t0));
             // The row's whole vectors in pieces of up to CHUNK, each in two passes: the value part
             // (the power and `cost`), keeping `(ql, qg)` per vector, then the six gradient sums
             // over them. Split, each loop keeps its sums in AVX2's sixteen registers; fused, the
@@ -501,14 +506,15 @@ pub(in super::super) fn sums<const GRAD: bool>(
     }
     acc.flush_into::<GRAD>(&mut wide);
     let [cost, ql_sl, ql_dm, qg_sg, qg_dm, qg_sg_at, ql_sl_al] = wide.map(|w| hsum_pd(w));
+    // The sums weighed by a scaled offset, back in metres.
     Sums {
         cost: cost / hp.alpha as f32 as f64,
         ql_sl,
-        ql_dm,
+        ql_dm: ql_dm / inv_lat,
         qg_sg,
-        qg_dm,
-        qg_sg_at,
-        ql_sl_al,
+        qg_dm: qg_dm / inv_long,
+        qg_sg_at: qg_sg_at / inv_lat,
+        ql_sl_al: ql_sl_al / inv_long,
     }
 }
 
@@ -568,7 +574,10 @@ fn overlap_pass<const C: usize>(
             a_long,
             a_lat,
         } = span;
-        let (al0, at0) = (_mm256_set1_ps(a_long as f32), _mm256_set1_ps(a_lat as f32));
+        let (al0, at0) = (
+            _mm256_set1_ps((a_long * setup.inv_long) as f32),
+            _mm256_set1_ps((a_lat * setup.inv_lat) as f32),
+        );
         let mut j = lane_index();
         for start in (i * w + j0..i * w + j1).step_by(LANES) {
             let count = (i * w + j1 - start).min(LANES);
