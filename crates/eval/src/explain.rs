@@ -2,7 +2,7 @@
 //! (the same world, the same agent: the same episode, which the replay's state hash confirms)
 //! and reports each standstill with the chain of what the ego waits for ([`WaitChain`]: the
 //! leader, the leader's own reason, the junction reservation and who holds it, the light and
-//! when it changes, a wait-for cycle), and each collision with who moved into whom and both
+//! when it changes, a wait-for cycle) and the vehicles it holds up, and each collision with who moved into whom and both
 //! actors' motion in the seconds before.
 
 use std::collections::VecDeque;
@@ -13,7 +13,7 @@ use tarmac_drive::Registry;
 use tarmac_sim::collision::ObjectKind;
 use tarmac_sim::roads::Roads;
 use tarmac_sim::scenario::Scenario;
-use tarmac_sim::world::{EGO_ID, WaitChain, Why, World};
+use tarmac_sim::world::{Cause, EGO_ID, WaitChain, Why, World};
 
 use crate::error::EvalError;
 use crate::plan::episode_seed;
@@ -88,13 +88,31 @@ pub struct Standstill {
     pub at_end: Option<Moment>,
 }
 
-/// The wait-for chain from the ego at one time.
+/// The wait-for chain from the ego at one time, and who the ego holds up.
 #[derive(Debug, Clone, Serialize)]
 pub struct Moment {
     /// Simulation time (s).
     pub t: f64,
     /// What the ego waits for, and on.
     pub chain: WaitChain,
+    /// The vehicles standing still for the ego (their obstacle is the ego), nearest first: an
+    /// ego stopped across other lanes shows up here as the queues it starts.
+    pub held_up: Vec<Why>,
+}
+
+/// The vehicles of `world` below 0.1 m/s whose obstacle is the ego, nearest to it first.
+fn held_up_by_ego(world: &World) -> Vec<Why> {
+    let Some(ego) = world.ego_state() else {
+        return Vec::new();
+    };
+    let mut held: Vec<(f64, Why)> = world
+        .vehicles()
+        .filter_map(|v| world.why(v.id))
+        .filter(|w| w.speed < 0.1 && matches!(w.cause, Cause::Vehicle { id } if id == EGO_ID))
+        .map(|w| ((w.pose[0] - ego.x).hypot(w.pose[1] - ego.y), w))
+        .collect();
+    held.sort_by(|a, b| a.0.total_cmp(&b.0));
+    held.into_iter().map(|(_, w)| w).collect()
 }
 
 /// One collision of the ego.
@@ -248,6 +266,7 @@ pub fn explain(
     let moment = |world: &World| Moment {
         t: world.time(),
         chain: world.wait_chain(EGO_ID, options.max_links),
+        held_up: held_up_by_ego(world),
     };
     let replayed = crate::episode::drive_watched(&spec, &roads, scenario, entry, |world, step| {
         let t = world.time();

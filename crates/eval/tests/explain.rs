@@ -116,4 +116,22 @@ fn the_expert_completes_the_routes_it_was_blocked_on() {
             ego.cause
         );
     }
+    // At a red light in regular traffic a queue forms behind the ego: the explainer names the
+    // vehicles it holds up, each standing still with the ego as its obstacle.
+    let held: Vec<_> = e
+        .standstills
+        .iter()
+        .flat_map(|s| s.early.held_up.iter())
+        .collect();
+    assert!(
+        !held.is_empty(),
+        "nobody queued behind the ego at route 23's lights"
+    );
+    for w in held {
+        assert_ne!(w.id, 0);
+        assert!(
+            w.speed < 0.1 && matches!(w.cause, Cause::Vehicle { id: 0 }),
+            "{w:?}"
+        );
+    }
 }

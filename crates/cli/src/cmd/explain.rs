@@ -210,6 +210,25 @@ fn markdown(e: &Explanation) -> String {
 fn moment_text(m: &Moment) -> String {
     let mut out = format!("  at {:.1} s:\n", m.t);
     out += &chain_text(&m.chain);
+    if !m.held_up.is_empty() {
+        let held: Vec<String> = m
+            .held_up
+            .iter()
+            .map(|w| {
+                let still = w
+                    .still_s
+                    .map_or(String::new(), |s| format!(", still {s:.0} s"));
+                format!("{} at ({:.1}, {:.1}){still}", w.id, w.pose[0], w.pose[1])
+            })
+            .collect();
+        let _ = writeln!(
+            out,
+            "    holding up {} vehicle{}: {}",
+            held.len(),
+            if held.len() == 1 { "" } else { "s" },
+            held.join("; ")
+        );
+    }
     out
 }
 
