@@ -574,18 +574,30 @@ fn combine_avx2<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
     combine_body(frame, class_w, map);
 }
 
-/// The generic [`combine`] (written to vectorise: branch-free over each channel).
+/// Pixels of the map [`combine_body`] adds every channel into before it moves on: a block
+/// small enough to stay in the first-level cache across the channels' passes (the whole map,
+/// written once per channel, did not).
+const COMBINE_BLOCK: usize = 2048;
+
+/// The generic [`combine`] (written to vectorise: branch-free over each channel), block by
+/// block of the map.
 #[inline(always)]
 fn combine_body<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
     map.fill(R::ZERO);
-    for (k, &wk) in class_w.iter().enumerate() {
-        if wk == 0.0 {
-            continue;
-        }
-        let wr = R::from_f64(wk);
-        for (m, &b) in map.iter_mut().zip(frame.channel(k)) {
-            let on = if b != 0 { wr } else { R::ZERO };
-            *m += on;
+    for (start, block) in (0..map.len())
+        .step_by(COMBINE_BLOCK)
+        .zip(map.chunks_mut(COMBINE_BLOCK))
+    {
+        for (k, &wk) in class_w.iter().enumerate() {
+            if wk == 0.0 {
+                continue;
+            }
+            let wr = R::from_f64(wk);
+            let bytes = &frame.channel(k)[start..start + block.len()];
+            for (m, &b) in block.iter_mut().zip(bytes) {
+                let on = if b != 0 { wr } else { R::ZERO };
+                *m += on;
+            }
         }
     }
 }
