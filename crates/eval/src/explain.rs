@@ -2,8 +2,8 @@
 //! (the same world, the same agent: the same episode, which the replay's state hash confirms)
 //! and reports each standstill with the chain of what the ego waits for ([`WaitChain`]: the
 //! leader, the leader's own reason, the junction reservation and who holds it, the light and
-//! when it changes, a wait-for cycle) and the vehicles it holds up, and each collision with who moved into whom and both
-//! actors' motion in the seconds before.
+//! when it changes, a wait-for cycle) and the vehicles it holds up, and each collision with who
+//! moved into whom and both actors' motion in the seconds before.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -100,7 +100,12 @@ pub struct Moment {
     pub held_up: Vec<Why>,
 }
 
-/// The vehicles of `world` below 0.1 m/s whose obstacle is the ego, nearest to it first.
+/// Below this speed (m/s) a vehicle stands still: the ego for a standstill, the others for
+/// [`held_up_by_ego`].
+const STILL_SPEED: f64 = 0.1;
+
+/// The vehicles of `world` standing still ([`STILL_SPEED`]) whose obstacle is the ego, nearest
+/// to it first.
 fn held_up_by_ego(world: &World) -> Vec<Why> {
     let Some(ego) = world.ego_state() else {
         return Vec::new();
@@ -108,7 +113,9 @@ fn held_up_by_ego(world: &World) -> Vec<Why> {
     let mut held: Vec<(f64, Why)> = world
         .vehicles()
         .filter_map(|v| world.why(v.id))
-        .filter(|w| w.speed < 0.1 && matches!(w.cause, Cause::Vehicle { id } if id == EGO_ID))
+        .filter(|w| {
+            w.speed < STILL_SPEED && matches!(w.cause, Cause::Vehicle { id } if id == EGO_ID)
+        })
         .map(|w| ((w.pose[0] - ego.x).hypot(w.pose[1] - ego.y), w))
         .collect();
     held.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -272,7 +279,7 @@ pub fn explain(
         let t = world.time();
         let Some(ego) = step.ego else { return };
         // Standstills.
-        if ego.v < 0.1 {
+        if ego.v < STILL_SPEED {
             let since = *still_since.get_or_insert(t);
             if !open && t - since >= options.still_s {
                 open = true;

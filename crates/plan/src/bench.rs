@@ -71,6 +71,23 @@ pub fn synthetic_frame(lead_offset: f64) -> Bev {
     bev
 }
 
+/// The benchmarks' start: the ego at the origin at 6 m/s heading `yaw`, its target 40 m ahead.
+pub fn bench_start(yaw: f64) -> (State, Target) {
+    let target = Target {
+        x: 40.0 * yaw.cos(),
+        y: 40.0 * yaw.sin(),
+        yaw: None,
+    };
+    ([0.0, 0.0, yaw, 6.0], target)
+}
+
+/// The action sequence `cost.eval` evaluates: T = 10, braking and steering harder step by step.
+pub fn bench_actions() -> Vec<[f64; 2]> {
+    (0..10)
+        .map(|t| [0.5 - 0.1 * t as f64, 0.05 * t as f64])
+        .collect()
+}
+
 /// Nanoseconds this thread has run on a CPU, where the OS reports it.
 fn thread_cpu_ns() -> Option<u64> {
     let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
@@ -114,20 +131,13 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
     let model = KinematicBicycle::default();
     let frame = synthetic_frame(20.0);
     let res = [channel::COUNT, 192, 192];
-    let state = [0.0, 0.0, 0.0, 6.0];
-    let target = Target {
-        x: 40.0,
-        y: 0.0,
-        yaw: None,
-    };
+    let (state, target) = bench_start(0.0);
     let world = World::Repeated(frame.view());
     let mut out = Vec::new();
 
     let mut engine = CostEngine::<f32>::new(CostParams::default())?;
     engine.prepare(&world, &CostWeights::thesis_mpc(), target)?;
-    let actions: Vec<[f64; 2]> = (0..10)
-        .map(|t| [0.5 - 0.1 * t as f64, 0.05 * t as f64])
-        .collect();
+    let actions = bench_actions();
     let mut grad = vec![[0.0; 2]; 10];
     let reps = 200;
     let (value, cpu_value) = time(reps, 10, 1e6, || {
@@ -184,13 +194,7 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
     )?);
     // The ego heading 0.4 rad off the raster's axes (as in a turn), its target 40 m ahead: the
     // heatmap's support then crosses the rows at an angle, in ~3 times as many shorter spans.
-    let yaw: f64 = 0.4;
-    let oblique_state = [0.0, 0.0, yaw, 6.0];
-    let oblique_target = Target {
-        x: 40.0 * yaw.cos(),
-        y: 40.0 * yaw.sin(),
-        yaw: None,
-    };
+    let (oblique_state, oblique_target) = bench_start(0.4);
     let oblique = (&oblique_state, &oblique_target);
     let mut mpc = GradientMpc::thesis(model)?;
     out.push(control(
@@ -241,16 +245,9 @@ mod tests {
         let model = KinematicBicycle::default();
         let frame = synthetic_frame(20.0);
         let world = World::Repeated(frame.view());
-        let actions: Vec<[f64; 2]> = (0..10)
-            .map(|t| [0.5 - 0.1 * t as f64, 0.05 * t as f64])
-            .collect();
-        for yaw in [0.0f64, 0.4] {
-            let state = [0.0, 0.0, yaw, 6.0];
-            let target = Target {
-                x: 40.0 * yaw.cos(),
-                y: 40.0 * yaw.sin(),
-                yaw: None,
-            };
+        let actions = bench_actions();
+        for yaw in [0.0, 0.4] {
+            let (state, target) = bench_start(yaw);
             let weights = CostWeights::thesis_mpc();
             let mut exact = CostEngine::<f64>::new(CostParams::default()).unwrap();
             exact.prepare(&world, &weights, target).unwrap();
