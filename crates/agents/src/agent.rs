@@ -333,6 +333,13 @@ impl PlannerAgent {
         self
     }
 
+    /// Reports itself as `name` (an agent built from other settings than its planner's
+    /// defaults, such as learned weights).
+    pub fn named(mut self, name: &'static str) -> PlannerAgent {
+        self.name = Some(name);
+        self
+    }
+
     /// Calls `recorder` after every control step.
     pub fn set_recorder(&mut self, recorder: Recorder) {
         self.recorder = Some(recorder);

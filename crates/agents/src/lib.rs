@@ -22,7 +22,7 @@ pub use error::AgentError;
 use std::path::Path;
 
 use tarmac_cost::KinematicBicycle;
-use tarmac_drive::Registry;
+use tarmac_drive::{HandRules, Registry};
 use tarmac_plan::{
     GradCem, GradCemConfig, GradientMpc, MpcConfig, Mppi, MppiConfig, MultiStart, MultiStartConfig,
 };
@@ -108,8 +108,18 @@ pub fn planner(name: &str) -> Option<PlannerSpec> {
 /// A fresh planner agent with the default settings ([`AgentConfig::new`]) for one episode
 /// seeded with `seed`.
 pub fn planner_agent(spec: PlannerSpec, seed: u64) -> Result<PlannerAgent, AgentError> {
+    planner_agent_with(spec, seed, HandRules::default())
+}
+
+/// [`planner_agent`] with the hand rules `hand` (an ablation switches some off).
+pub fn planner_agent_with(
+    spec: PlannerSpec,
+    seed: u64,
+    hand: HandRules,
+) -> Result<PlannerAgent, AgentError> {
     let mut cfg = AgentConfig::new(spec)?;
     cfg.seed = seed;
+    cfg.rules.hand = hand;
     PlannerAgent::new(cfg)
 }
 
@@ -117,7 +127,7 @@ pub fn planner_agent(spec: PlannerSpec, seed: u64) -> Result<PlannerAgent, Agent
 pub fn register(registry: &mut Registry) {
     for spec in PLANNERS {
         registry.register(spec.name, spec.description, move |ctx| {
-            planner_agent(spec, ctx.seed)
+            planner_agent_with(spec, ctx.seed, ctx.hand_rules)
                 .map(|a| Box::new(a) as Box<dyn tarmac_drive::Driver>)
                 .map_err(|e| e.to_string())
         });

@@ -27,8 +27,8 @@ pub use error::DriveError;
 pub use percept::{
     LIGHT_RANGE, LightAhead, PerceivedFrame, Perceiver, Percept, PerceptConfig, RoutePercept,
 };
-pub use registry::{DriverContext, Entry, Registry};
-pub use rules::{DriveRules, TargetMode, target_in_ego_frame};
+pub use registry::{DriverContext, Entry, Registry, Resolved};
+pub use rules::{DriveRules, HandRules, TargetMode, target_in_ego_frame};
 pub use script::ScriptedActors;
 pub use situation::{RouteSituationalWeights, bearing_situation, route_situation};
 pub use view::SimView;

@@ -25,6 +25,11 @@
 //! - **Steer limit**: the executed steer is clamped to the kinematic lateral acceleration
 //!   [`DriveRules::max_lateral_accel`]; full lock at town speeds saturates the simulated car's
 //!   front tyres and it ploughs straight on.
+//!
+//! Each of these hand rules around the cost (the curvature cap of `v_des`, the throttle cut, the
+//! steer limit) can be switched off ([`HandRules`]) to measure what it does: an agent name
+//! followed by `@no-curve-speed,no-throttle-cut,no-steer-limit` (or any of them) drives without
+//! them ([`crate::Registry::get`]).
 
 use tarmac_cost::{KinematicBicycle, SituationRule, Target};
 use tarmac_geom::{Pose2, wrap_angle};
@@ -42,6 +47,70 @@ pub enum TargetMode {
     Sparse,
     /// A point on the dense route a speed-dependent distance ahead.
     Lookahead,
+}
+
+/// Which hand rules around the cost are on (module docs); all are by default. Switching one off
+/// is an ablation: it measures whether the cost's weights make that rule unnecessary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HandRules {
+    /// The desired speed is capped by the route's curvature ahead (`√(lateral_accel / κ)`); off,
+    /// it is the cruise speed everywhere.
+    pub curve_speed: bool,
+    /// The throttle is cut above the desired speed.
+    pub throttle_cut: bool,
+    /// The executed steer is clamped to [`DriveRules::steer_limit`].
+    pub steer_limit: bool,
+}
+
+impl Default for HandRules {
+    fn default() -> Self {
+        HandRules {
+            curve_speed: true,
+            throttle_cut: true,
+            steer_limit: true,
+        }
+    }
+}
+
+/// The switch words of [`HandRules::parse`], in [`HandRules::switches`] order.
+const HAND_RULE_SWITCHES: [&str; 3] = ["no-curve-speed", "no-throttle-cut", "no-steer-limit"];
+
+impl HandRules {
+    /// All rules on except those named in `list`: comma-separated words of
+    /// `no-curve-speed`, `no-throttle-cut`, `no-steer-limit` (an unknown word is an error that
+    /// lists the known ones).
+    pub fn parse(list: &str) -> Result<HandRules, DriveError> {
+        let mut rules = HandRules::default();
+        for word in list.split(',').map(str::trim).filter(|w| !w.is_empty()) {
+            let flag = match word {
+                "no-curve-speed" => &mut rules.curve_speed,
+                "no-throttle-cut" => &mut rules.throttle_cut,
+                "no-steer-limit" => &mut rules.steer_limit,
+                _ => {
+                    return Err(DriveError::Rule {
+                        field: "hand rules",
+                        reason: format!(
+                            "unknown switch `{word}`; known: {}",
+                            HAND_RULE_SWITCHES.join(", ")
+                        ),
+                    });
+                }
+            };
+            *flag = false;
+        }
+        Ok(rules)
+    }
+
+    /// The switch words of the rules that are off, in a fixed order (empty when all are on):
+    /// what [`HandRules::parse`] reads back.
+    pub fn switches(&self) -> Vec<&'static str> {
+        [self.curve_speed, self.throttle_cut, self.steer_limit]
+            .iter()
+            .zip(HAND_RULE_SWITCHES)
+            .filter(|(on, _)| !**on)
+            .map(|(_, w)| w)
+            .collect()
+    }
 }
 
 /// The drive rules (module docs). Defaults: see each field.
@@ -64,6 +133,8 @@ pub struct DriveRules {
     /// The situation rule's parameters (stop corridor, look-ahead, turn bearing): the cost
     /// crate's defaults.
     pub situation: SituationRule,
+    /// Which hand rules around the cost are on (default: all).
+    pub hand: HandRules,
 }
 
 impl Default for DriveRules {
@@ -76,6 +147,7 @@ impl Default for DriveRules {
             lookahead_time: 0.8,
             min_lookahead: 6.0,
             situation: SituationRule::default(),
+            hand: HandRules::default(),
         }
     }
 }
@@ -102,6 +174,9 @@ impl DriveRules {
 
     /// The desired speed at route distance `dist` for the ego now at speed `v` (module docs).
     pub fn desired_speed(&self, route: &Route, dist: f64, v: f64) -> f64 {
+        if !self.hand.curve_speed {
+            return self.cruise_speed;
+        }
         let pts = &route.points;
         let reach = 10.0 + v * v / (2.0 * 3.0);
         let start = pts.partition_point(|p| p.dist < dist);
@@ -174,7 +249,8 @@ impl DriveRules {
 
     /// The safety layers (module docs) applied to a model action `(acc, steer)` at speed `v` with
     /// desired speed `v_des`: the throttle is cut above `v_des` (braking stays), the steer is
-    /// clamped to [`DriveRules::steer_limit`], and the result maps to the simulator's control.
+    /// clamped to [`DriveRules::steer_limit`] (each unless [`DriveRules::hand`] switches it off),
+    /// and the result maps to the simulator's control.
     pub fn governed_control(
         &self,
         model: &KinematicBicycle,
@@ -182,12 +258,15 @@ impl DriveRules {
         v: f64,
         v_des: f64,
     ) -> Control {
-        let [mut acc, steer] = action;
-        if v > v_des {
+        let [mut acc, mut steer] = action;
+        if self.hand.throttle_cut && v > v_des {
             acc = acc.min(0.0);
         }
-        let limit = self.steer_limit(model, v);
-        Control::from_action(acc, steer.clamp(-limit, limit))
+        if self.hand.steer_limit {
+            let limit = self.steer_limit(model, v);
+            steer = steer.clamp(-limit, limit);
+        }
+        Control::from_action(acc, steer)
     }
 }
 
@@ -246,6 +325,71 @@ mod tests {
             Control::from_action(0.8, -rules.steer_limit(&model, 3.0))
         );
         assert_eq!(rules.steer_limit(&model, 0.2), 1.0);
+    }
+
+    /// Each switched-off hand rule stops acting and the others keep acting; the switch words
+    /// round-trip and an unknown one is named in the error.
+    #[test]
+    fn hand_rules_switch_off_one_by_one() {
+        let model = KinematicBicycle::default();
+        let off = |list: &str| DriveRules {
+            hand: HandRules::parse(list).expect("known switches"),
+            ..DriveRules::default()
+        };
+        let no_cut = off("no-throttle-cut");
+        let c = no_cut.governed_control(&model, [0.8, 1.0], 8.0, 7.0);
+        assert!(c.throttle > 0.0 && (c.steer - no_cut.steer_limit(&model, 8.0)).abs() < 1e-12);
+        let no_limit = off("no-steer-limit");
+        let c = no_limit.governed_control(&model, [0.8, 1.0], 8.0, 7.0);
+        assert_eq!((c.throttle, c.steer), (0.0, 1.0));
+        let both = off(" no-steer-limit , no-throttle-cut");
+        assert_eq!(
+            both.governed_control(&model, [0.8, 1.0], 8.0, 7.0),
+            Control::from_action(0.8, 1.0)
+        );
+        assert_eq!(both.hand.switches(), ["no-throttle-cut", "no-steer-limit"]);
+        assert_eq!(HandRules::parse("").unwrap(), HandRules::default());
+        assert!(HandRules::default().switches().is_empty());
+        let e = HandRules::parse("no-brakes").unwrap_err().to_string();
+        assert!(
+            e.contains("no-brakes") && e.contains("no-curve-speed"),
+            "{e}"
+        );
+    }
+
+    /// Without the curvature cap the desired speed is the cruise speed in a bend too.
+    #[test]
+    fn curve_speed_switch_removes_the_bend_cap() {
+        use tarmac_route::{Command, RoutePoint};
+        // A 20 m radius bend, a waypoint every 0.4 m.
+        let points: Vec<RoutePoint> = (0..200)
+            .map(|i| {
+                let a = i as f64 * 0.02;
+                RoutePoint {
+                    x: 20.0 * a.sin(),
+                    y: 20.0 * (1.0 - a.cos()),
+                    yaw: a,
+                    lane: tarmac_map::LaneId(0),
+                    dist: i as f64 * 0.4,
+                    command: Command::LaneFollow,
+                }
+            })
+            .collect();
+        let route = Route {
+            length_m: points[199].dist,
+            points,
+            segments: Vec::new(),
+            targets: Vec::new(),
+            route_lanes: Vec::new(),
+        };
+        let rules = DriveRules::default();
+        let capped = rules.desired_speed(&route, 0.0, 5.0);
+        assert!(capped < 7.0, "a 20 m bend caps the speed: {capped}");
+        let free = DriveRules {
+            hand: HandRules::parse("no-curve-speed").unwrap(),
+            ..rules
+        };
+        assert_eq!(free.desired_speed(&route, 0.0, 5.0), 7.0);
     }
 
     #[test]

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use tarmac_drive::{Entry, Registry};
+use tarmac_drive::{Registry, Resolved};
 use tarmac_route::Route;
 use tarmac_sim::Control;
 use tarmac_sim::agent::{Agent, Observation};
@@ -57,7 +57,7 @@ pub fn drive(
     spec: &EpisodeSpec<'_>,
     roads: &Arc<Roads>,
     scenario: &Scenario,
-    entry: &Entry,
+    entry: &Resolved<'_>,
 ) -> Result<RouteResult, EvalError> {
     drive_watched(spec, roads, scenario, entry, |_, _| {})
 }
@@ -68,7 +68,7 @@ pub fn drive_watched(
     spec: &EpisodeSpec<'_>,
     roads: &Arc<Roads>,
     scenario: &Scenario,
-    entry: &Entry,
+    entry: &Resolved<'_>,
     on_step: impl FnMut(&World, &tarmac_sim::world::StepResult),
 ) -> Result<RouteResult, EvalError> {
     let fail = |what: String| EvalError::Episode {
@@ -185,7 +185,7 @@ pub fn evaluate_until(
         let roads = roads
             .get(spec.route.town.as_str())
             .ok_or_else(|| fail(format!("the suite has no map of {}", spec.route.town)))?;
-        let result = drive(spec, roads, scenario, entry)?;
+        let result = drive(spec, roads, scenario, &entry)?;
         if stop.load(Ordering::SeqCst) {
             return Err(stopped());
         }

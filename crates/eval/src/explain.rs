@@ -275,60 +275,61 @@ pub fn explain(
         chain: world.wait_chain(EGO_ID, options.max_links),
         held_up: held_up_by_ego(world),
     };
-    let replayed = crate::episode::drive_watched(&spec, &roads, scenario, entry, |world, step| {
-        let t = world.time();
-        let Some(ego) = step.ego else { return };
-        // Standstills.
-        if ego.v < STILL_SPEED {
-            let since = *still_since.get_or_insert(t);
-            if !open && t - since >= options.still_s {
-                open = true;
-                let label = format!("standstill-{}", standstills.len() + 1);
-                on_moment(world, &label);
-                standstills.push(Standstill {
-                    from_s: since,
-                    to_s: t,
-                    until_end: false,
-                    early: moment(world),
-                    at_end: None,
-                });
+    let replayed =
+        crate::episode::drive_watched(&spec, &roads, scenario, &entry, |world, step| {
+            let t = world.time();
+            let Some(ego) = step.ego else { return };
+            // Standstills.
+            if ego.v < STILL_SPEED {
+                let since = *still_since.get_or_insert(t);
+                if !open && t - since >= options.still_s {
+                    open = true;
+                    let label = format!("standstill-{}", standstills.len() + 1);
+                    on_moment(world, &label);
+                    standstills.push(Standstill {
+                        from_s: since,
+                        to_s: t,
+                        until_end: false,
+                        early: moment(world),
+                        at_end: None,
+                    });
+                }
+            } else {
+                still_since = None;
+                open = false;
             }
-        } else {
-            still_since = None;
-            open = false;
-        }
-        let n = standstills.len();
-        if open && let Some(s) = standstills.last_mut() {
-            s.to_s = t;
-            if step.route_end.is_some() {
-                s.until_end = true;
-                on_moment(world, &format!("standstill-{n}-end"));
-                s.at_end = Some(moment(world));
+            let n = standstills.len();
+            if open && let Some(s) = standstills.last_mut() {
+                s.to_s = t;
+                if step.route_end.is_some() {
+                    s.until_end = true;
+                    on_moment(world, &format!("standstill-{n}-end"));
+                    s.at_end = Some(moment(world));
+                }
             }
-        }
-        // Requested times.
-        while at.peek().is_some_and(|&a| a <= t) {
-            at.next();
-            on_moment(world, &format!("at-{t:.1}s"));
-            moments.push(moment(world));
-        }
-        // Collisions, with the history before them.
-        for other in step.events.iter().filter_map(|e| e.other) {
-            let k = collisions.len() + 1;
-            for f in &frames {
-                on_moment(&f.world, &format!("collision-{k}-before-{:.1}s", t - f.t));
+            // Requested times.
+            while at.peek().is_some_and(|&a| a <= t) {
+                at.next();
+                on_moment(world, &format!("at-{t:.1}s"));
+                moments.push(moment(world));
             }
-            on_moment(world, &format!("collision-{k}"));
-            let now = Frame::of(world);
-            collisions.push(collision_report(other.id, other.kind, &frames, &now));
-        }
-        if world.steps().is_multiple_of(FRAME_EVERY) {
-            frames.push_back(Frame::of(world));
-            while frames.len() > keep {
-                frames.pop_front();
+            // Collisions, with the history before them.
+            for other in step.events.iter().filter_map(|e| e.other) {
+                let k = collisions.len() + 1;
+                for f in &frames {
+                    on_moment(&f.world, &format!("collision-{k}-before-{:.1}s", t - f.t));
+                }
+                on_moment(world, &format!("collision-{k}"));
+                let now = Frame::of(world);
+                collisions.push(collision_report(other.id, other.kind, &frames, &now));
             }
-        }
-    })?;
+            if world.steps().is_multiple_of(FRAME_EVERY) {
+                frames.push_back(Frame::of(world));
+                while frames.len() > keep {
+                    frames.pop_front();
+                }
+            }
+        })?;
     Ok(Explanation {
         agent: result.agent.clone(),
         suite: result.suite.clone(),

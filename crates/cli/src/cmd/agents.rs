@@ -44,5 +44,9 @@ pub fn run(args: AgentsArgs) -> Result<()> {
         let tag = if e.privileged() { " (privileged)" } else { "" };
         println!("{:width$}  {}{tag}", e.name(), e.description());
     }
+    println!(
+        "\nA non-privileged agent's hand rules switch off with NAME@no-curve-speed,no-throttle-cut,no-steer-limit \
+         (any of the three)."
+    );
     Ok(())
 }

@@ -50,7 +50,8 @@ struct CompareArgs {
 /// Runs every route × seed of a suite with one agent, one JSON result per run.
 #[derive(Args)]
 struct RunArgs {
-    /// The agent (see the error message of an unknown name for the list).
+    /// The agent (`tarmac agents` lists them); `NAME@no-curve-speed,no-throttle-cut,no-steer-limit`
+    /// switches hand rules off.
     #[arg(long, required = true)]
     agent: Option<String>,
     /// lb1-devtest, lb1-training, random-<TOWN>-<N>, FILE.xml or FILE.xml:ID.

@@ -242,6 +242,12 @@ impl PolicyAgent {
         })
     }
 
+    /// This agent with the hand rules `hand` (an ablation switches some off).
+    pub fn with_hand_rules(mut self, hand: tarmac_drive::HandRules) -> Self {
+        self.rules.hand = hand;
+        self
+    }
+
     /// Steps that failed (the agent braked instead), and the last error.
     pub fn failures(&self) -> (u64, Option<&str>) {
         (self.failures, self.last_error.as_deref())
