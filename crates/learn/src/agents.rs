@@ -8,11 +8,16 @@
 //! - `policy-5hz`: `policy` with its world features recomputed every fourth control step (the
 //!   past encoder is most of the policy's compute);
 //! - `policy+mpc`: the `mpc` agent starting from the `policy`'s unrolled action sequence when it
-//!   costs less than its warm start (the policy prior, [`crate::policy::agent`]).
+//!   costs less than its warm start (the policy prior, [`crate::policy::agent`]);
+//! - `mpc-learned`, `gradcem-learned`: the `mpc` and `gradcem` agents planning with the weight
+//!   sets learned from the expert by `tarmac train weights` ([`crate::weights`]): the shipped
+//!   [`crate::weights::shipped_weights_dir`], or the directory in `$TARMAC_WEIGHTS_MODEL`.
+//!
+//! Every one takes the hand-rule switches of [`tarmac_drive::HandRules`] (`mpc-learned@no-throttle-cut`).
 
 use std::path::PathBuf;
 
-use tarmac_drive::{Driver, Registry};
+use tarmac_drive::{Driver, HandRules, Registry};
 
 use crate::error::{LearnError, Result};
 use crate::policy::agent::{PolicyAgent, PolicyPrior};
@@ -26,6 +31,8 @@ pub const LEARNED_AGENTS: &[&str] = &[
     "policy-cost",
     "policy-bc",
     "policy+mpc",
+    "mpc-learned",
+    "gradcem-learned",
 ];
 
 /// Control steps between world-feature refreshes of `policy-5hz` (20 Hz / 4).
@@ -65,15 +72,49 @@ fn policy_dir(name: &str) -> PathBuf {
     shipped_policy_dir(dir)
 }
 
-fn mpc_agent(seed: u64, path: &std::path::Path) -> Result<tarmac_agents::PlannerAgent> {
-    tarmac_agents::planner_agent(tarmac_agents::MPC, seed).map_err(|e| LearnError::Model {
-        path: path.to_path_buf(),
-        message: e.to_string(),
+fn mpc_agent(
+    seed: u64,
+    hand: HandRules,
+    path: &std::path::Path,
+) -> Result<tarmac_agents::PlannerAgent> {
+    tarmac_agents::planner_agent_with(tarmac_agents::MPC, seed, hand).map_err(|e| {
+        LearnError::Model {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
     })
 }
 
+/// The directory of the learned weights: `$TARMAC_WEIGHTS_MODEL`, else the shipped one.
+fn weights_dir() -> PathBuf {
+    std::env::var_os("TARMAC_WEIGHTS_MODEL")
+        .map_or_else(crate::weights::shipped_weights_dir, PathBuf::from)
+}
+
+/// The planner agent `spec` with the learned weight sets of `dir`, reported as `name`.
+fn learned_weights_agent(
+    name: &'static str,
+    spec: tarmac_agents::PlannerSpec,
+    seed: u64,
+    hand: HandRules,
+    dir: &std::path::Path,
+) -> Result<tarmac_agents::PlannerAgent> {
+    let file = crate::weights::WeightsFile::load(dir)?;
+    let fail = |e: tarmac_agents::AgentError| LearnError::Model {
+        path: dir.join(crate::weights::WEIGHTS_FILE),
+        message: e.to_string(),
+    };
+    let mut cfg = tarmac_agents::AgentConfig::new(spec).map_err(fail)?;
+    cfg.seed = seed;
+    cfg.rules.hand = hand;
+    cfg.weights = file.situational();
+    Ok(tarmac_agents::PlannerAgent::new(cfg)
+        .map_err(fail)?
+        .named(name))
+}
+
 /// One line per learned agent, for `tarmac agents`.
-const DESCRIPTIONS: [(&str, &str); 6] = [
+const DESCRIPTIONS: [(&str, &str); 8] = [
     (
         "mpc-world",
         "gradient MPC planning against the shipped world model's predicted vehicles",
@@ -98,6 +139,14 @@ const DESCRIPTIONS: [(&str, &str); 6] = [
         "policy+mpc",
         "gradient MPC starting from the policy's unrolled sequence where it costs less",
     ),
+    (
+        "mpc-learned",
+        "gradient MPC with the situational weights learned from the expert (tarmac train weights)",
+    ),
+    (
+        "gradcem-learned",
+        "GradCEM with the situational weights learned from the expert (tarmac train weights)",
+    ),
 ];
 
 /// The whole driver registry: the simulator's expert, the planner agents of `tarmac_agents` and
@@ -114,7 +163,7 @@ pub fn registry() -> Registry {
 pub fn register(registry: &mut Registry) {
     for (name, description) in DESCRIPTIONS {
         registry.register(name, description, move |ctx| {
-            match make_learned_driver(name, ctx.seed) {
+            match make_learned_driver(name, ctx.seed, ctx.hand_rules) {
                 Some(built) => built.map_err(|e| e.to_string()),
                 None => Err(format!("'{name}' is not a learned agent")),
             }
@@ -122,9 +171,13 @@ pub fn register(registry: &mut Registry) {
     }
 }
 
-/// A fresh learned driver `name` for one episode seeded with `seed`; `None` for a name not in
-/// [`LEARNED_AGENTS`].
-pub fn make_learned_driver(name: &str, seed: u64) -> Option<Result<Box<dyn Driver>>> {
+/// A fresh learned driver `name` for one episode seeded with `seed`, with the hand rules
+/// `hand`; `None` for a name not in [`LEARNED_AGENTS`].
+pub fn make_learned_driver(
+    name: &str,
+    seed: u64,
+    hand: HandRules,
+) -> Option<Result<Box<dyn Driver>>> {
     let name: &'static str = LEARNED_AGENTS.iter().find(|&&n| n == name)?;
     let build = || -> Result<Box<dyn Driver>> {
         match name {
@@ -135,22 +188,37 @@ pub fn make_learned_driver(name: &str, seed: u64) -> Option<Result<Box<dyn Drive
                 );
                 let predictor = WorldModelPredictor::load(&dir, seed)?;
                 Ok(Box::new(
-                    mpc_agent(seed, &dir)?.with_predictor(name, Box::new(predictor)),
+                    mpc_agent(seed, hand, &dir)?.with_predictor(name, Box::new(predictor)),
                 ))
             }
             "policy+mpc" => {
                 let dir = policy_dir(name);
                 let prior = PolicyPrior::load(&dir)?;
                 Ok(Box::new(
-                    mpc_agent(seed, &dir)?.with_prior(name, Box::new(prior)),
+                    mpc_agent(seed, hand, &dir)?.with_prior(name, Box::new(prior)),
                 ))
             }
-            "policy-5hz" => Ok(Box::new(PolicyAgent::load(
+            "mpc-learned" => Ok(Box::new(learned_weights_agent(
                 name,
-                &policy_dir(name),
-                POLICY_5HZ_REFRESH,
+                tarmac_agents::MPC,
+                seed,
+                hand,
+                &weights_dir(),
             )?)),
-            _ => Ok(Box::new(PolicyAgent::load(name, &policy_dir(name), 1)?)),
+            "gradcem-learned" => Ok(Box::new(learned_weights_agent(
+                name,
+                tarmac_agents::GRADCEM,
+                seed,
+                hand,
+                &weights_dir(),
+            )?)),
+            "policy-5hz" => Ok(Box::new(
+                PolicyAgent::load(name, &policy_dir(name), POLICY_5HZ_REFRESH)?
+                    .with_hand_rules(hand),
+            )),
+            _ => Ok(Box::new(
+                PolicyAgent::load(name, &policy_dir(name), 1)?.with_hand_rules(hand),
+            )),
         }
     };
     Some(build())
@@ -158,7 +226,7 @@ pub fn make_learned_driver(name: &str, seed: u64) -> Option<Result<Box<dyn Drive
 
 #[cfg(test)]
 mod tests {
-    use tarmac_drive::Registry;
+    use tarmac_drive::{HandRules, Registry};
 
     /// Every learned agent builds from the shipped models under its own name, is registered with
     /// a description and is not privileged; an unknown name is not a learned agent.
@@ -173,6 +241,6 @@ mod tests {
             let agent = entry.build(0).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(agent.name(), name);
         }
-        assert!(super::make_learned_driver("mpc", 0).is_none());
+        assert!(super::make_learned_driver("mpc", 0, HandRules::default()).is_none());
     }
 }

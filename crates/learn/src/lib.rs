@@ -40,6 +40,7 @@ pub mod residual;
 pub mod tensor_cost;
 pub mod train;
 pub mod truth;
+pub mod weights;
 pub mod world;
 
 pub use error::{LearnError, Result};

@@ -4,6 +4,8 @@
 //! model (the conditional VAE of thesis Fig. 4.3 on the unrolled BCE + β·KL loss).
 //! `tarmac train policy --data DIR --out DIR [--config FILE.toml] [--resume]`: train the policy
 //! network through the differentiable cost (thesis eq. 5.15–5.16) on a `collect world` dataset.
+//! `tarmac train weights --data DIR[,DIR] --out DIR [--config FILE.toml] [--resume]`: learn the
+//! cost's situational weight sets from the expert (maximum-entropy IOC, `tarmac_learn::weights`).
 
 use std::path::PathBuf;
 
@@ -24,6 +26,30 @@ pub enum TrainCommand {
     /// Train the policy network through the cost (cost, cost + BC or BC) on a dataset from
     /// `tarmac collect world`, with the frozen ego and world models.
     Policy(TrainPolicyArgs),
+    /// Learn the cost's situational weight sets from the expert's drives (maximum-entropy IOC) on
+    /// datasets from `tarmac collect world --size 192`.
+    Weights(TrainWeightsArgs),
+}
+
+/// Arguments of `tarmac train weights`.
+#[derive(Args)]
+pub struct TrainWeightsArgs {
+    /// Dataset directories from `tarmac collect world --size 192` (comma-separated or repeated).
+    #[arg(long, required = true, value_delimiter = ',')]
+    data: Vec<PathBuf>,
+    /// Output directory: weights.json, training.json, checkpoint/.
+    #[arg(long)]
+    out: PathBuf,
+    /// Configuration (TOML; fields every, horizon, rounds, prior, anchor, lights_by_situation,
+    /// hazard_floors, random_candidates, seed, threads); defaults otherwise.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue from OUT/checkpoint (same configuration and data; more rounds allowed).
+    #[arg(long)]
+    resume: bool,
+    /// Print the training report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Arguments of `tarmac train policy`.
@@ -110,7 +136,72 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
         TrainCommand::Ego(args) => ego(args),
         TrainCommand::World(args) => world(args),
         TrainCommand::Policy(args) => policy(args),
+        TrainCommand::Weights(args) => weights(args),
     }
+}
+
+fn weights(args: TrainWeightsArgs) -> anyhow::Result<()> {
+    use tarmac_learn::weights::train::{WeightsProgress, WeightsTrainConfig, train_weights};
+    let config = match &args.config {
+        Some(path) => WeightsTrainConfig::from_toml_file(path)?,
+        None => WeightsTrainConfig::default(),
+    };
+    let bar = ProgressBar::new(1);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} [{elapsed_precise}] {msg}")
+            .context("progress bar template")?,
+    );
+    let report = train_weights(
+        &args.data,
+        &args.out,
+        &config,
+        args.resume,
+        &mut |p| match p {
+            WeightsProgress::Planning(round, done, total) => {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+                bar.set_message(format!("round {round}: planning"));
+            }
+            WeightsProgress::Round(round, l2) => {
+                bar.println(format!(
+                    "round {round}: validation trajectory error {l2:.3} m"
+                ));
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        let s = report.states;
+        println!(
+            "learned from {} training states (drive {}, stop {}, turn {}), {} validation, {} test",
+            s[0].iter().sum::<usize>(),
+            s[0][0],
+            s[0][1],
+            s[0][2],
+            s[1].iter().sum::<usize>(),
+            s[2].iter().sum::<usize>()
+        );
+        for r in &report.rounds {
+            let [val, test] = r.imitation;
+            println!(
+                "round {}: test first action |Δacc| {:.3} |Δsteer| {:.3}, trajectory {:.3} m (final {:.3} m); validation trajectory {:.3} m",
+                r.round,
+                test.first_acc_mae,
+                test.first_steer_mae,
+                test.trajectory_l2,
+                test.final_l2,
+                val.trajectory_l2
+            );
+        }
+        println!(
+            "chose round {}; wrote {}",
+            report.chosen_round,
+            args.out.join(tarmac_learn::weights::WEIGHTS_FILE).display()
+        );
+    }
+    Ok(())
 }
 
 fn policy(args: TrainPolicyArgs) -> anyhow::Result<()> {
