@@ -52,7 +52,8 @@ pub fn compare_dirs(before: &Path, after: &Path) -> Result<Vec<Comparison>, Eval
 }
 
 /// Pairs `before` with `after` by suite, traffic, protocol, route and seed, one comparison per
-/// suite × traffic × protocol both hold. Each side must hold one agent per group (else it is
+/// suite × traffic × protocol both hold, then, when there are several of one protocol, one over
+/// all their pairs (suite and traffic [`POOLED`]). Each side must hold one agent per group (else it is
 /// not clear what is compared); `before_dir` and `after_dir` name the sides in that error.
 pub fn compare(
     before: &[RouteResult],
@@ -85,42 +86,77 @@ pub fn compare(
     };
     let (a, b) = (index(before, before_dir)?, index(after, after_dir)?);
     let mut out = Vec::new();
+    let mut pooled: Vec<(RouteResult, RouteResult)> = Vec::new();
     for (key, runs_a) in &a {
         let Some(runs_b) = b.get(key) else { continue };
-        let pairs: Vec<(&RouteResult, &RouteResult)> = runs_a
+        let pairs: Vec<(RouteResult, RouteResult)> = runs_a
             .iter()
-            .filter_map(|(k, ra)| runs_b.get(k).map(|rb| (ra, rb)))
+            .filter_map(|(k, ra)| runs_b.get(k).map(|rb| (ra.clone(), rb.clone())))
             .collect();
-        if pairs.is_empty() {
-            continue;
+        if let Some(c) = paired(&key.0, &key.1, key.2, &pairs) {
+            out.push(c);
+            pooled.extend(pairs);
         }
-        let side = |pick: fn(&(&RouteResult, &RouteResult)) -> RouteResult| {
-            let runs: Vec<RouteResult> = pairs.iter().map(pick).collect();
-            aggregate(&runs).agents.into_values().next()
-        };
-        let (Some(agg_a), Some(agg_b)) = (side(|p| p.0.clone()), side(|p| p.1.clone())) else {
-            continue;
-        };
-        let diffs: Vec<f64> = pairs
-            .iter()
-            .map(|(ra, rb)| rb.driving_score - ra.driving_score)
-            .collect();
-        out.push(Comparison {
-            suite: key.0.clone(),
-            traffic: key.1.clone(),
-            protocol: key.2,
-            pairs: pairs.len(),
-            before: agg_a,
-            after: agg_b,
-            ds_difference: mean(&diffs),
-            ds_difference_ci95: bootstrap_ci95(&diffs, RESAMPLES, 0),
-            same_episode: pairs
-                .iter()
-                .filter(|(ra, rb)| ra.state_hash == rb.state_hash)
-                .count(),
-        });
+    }
+    // Several groups of one protocol: one more row over all their pairs.
+    let protocols: std::collections::BTreeSet<Protocol> = out.iter().map(|c| c.protocol).collect();
+    if out.len() > 1 && protocols.len() == 1 {
+        // One suite and traffic label for the pooled runs, so that they aggregate as one group,
+        // and route ids that keep the groups' routes apart.
+        let label = pooled[0].0.traffic;
+        for (ra, rb) in &mut pooled {
+            for r in [ra, rb] {
+                r.route_id = format!("{}/{}/{}", r.suite, traffic_name(r.traffic), r.route_id);
+                r.suite = POOLED.into();
+                r.traffic = label;
+            }
+        }
+        if let Some(c) = paired(POOLED, POOLED, out[0].protocol, &pooled) {
+            out.push(c);
+        }
     }
     Ok(out)
+}
+
+/// The suite and traffic of the pooled row of [`compare`] (its aggregates carry the traffic
+/// level of its first pair; their route ids are `suite/traffic/route`).
+pub const POOLED: &str = "all";
+
+/// The comparison of one group's pairs; `None` when there are none.
+fn paired(
+    suite: &str,
+    traffic: &str,
+    protocol: Protocol,
+    pairs: &[(RouteResult, RouteResult)],
+) -> Option<Comparison> {
+    if pairs.is_empty() {
+        return None;
+    }
+    let side = |pick: fn(&(RouteResult, RouteResult)) -> RouteResult| {
+        let runs: Vec<RouteResult> = pairs.iter().map(pick).collect();
+        aggregate(&runs).agents.into_values().next()
+    };
+    let (Some(agg_a), Some(agg_b)) = (side(|p| p.0.clone()), side(|p| p.1.clone())) else {
+        return None;
+    };
+    let diffs: Vec<f64> = pairs
+        .iter()
+        .map(|(ra, rb)| rb.driving_score - ra.driving_score)
+        .collect();
+    Some(Comparison {
+        suite: suite.to_string(),
+        traffic: traffic.to_string(),
+        protocol,
+        pairs: pairs.len(),
+        before: agg_a,
+        after: agg_b,
+        ds_difference: mean(&diffs),
+        ds_difference_ci95: bootstrap_ci95(&diffs, RESAMPLES, 0),
+        same_episode: pairs
+            .iter()
+            .filter(|(ra, rb)| ra.state_hash == rb.state_hash)
+            .count(),
+    })
 }
 
 fn mean(x: &[f64]) -> f64 {
@@ -244,6 +280,27 @@ mod tests {
             markdown(std::slice::from_ref(c))
                 .contains("| mpc | mpc-new | 2 | 75.00 | 100.00 | +25.00 [")
         );
+        // A second suite: its own row, then the pooled one over all four pairs.
+        let other = |runs: &[RouteResult]| -> Vec<RouteResult> {
+            runs.iter()
+                .map(|r| RouteResult {
+                    suite: "other".into(),
+                    driving_score: r.driving_score / 2.0,
+                    ..r.clone()
+                })
+                .collect()
+        };
+        let two_before = [before.clone(), other(&before)].concat();
+        let two_after = [after.clone(), other(&after)].concat();
+        let c2 = compare(&two_before, &two_after, a, b).unwrap();
+        assert_eq!(c2.len(), 3);
+        let all = &c2[2];
+        assert_eq!((all.suite.as_str(), all.traffic.as_str()), (POOLED, POOLED));
+        assert_eq!(all.pairs, 4);
+        assert!((all.ds_difference - (25.0 + 12.5) / 2.0).abs() < 1e-12);
+        assert!((all.before.driving_score - (75.0 + 37.5) / 2.0).abs() < 1e-12);
+        assert_eq!(all.after.agent, "mpc-new");
+        assert_eq!(all.before.distinct_routes, 4);
         let mixed = vec![before[0].clone(), after[1].clone()];
         let e = compare(&mixed, &after, a, b).unwrap_err().to_string();
         assert!(
