@@ -875,8 +875,9 @@ mod tests {
         let _ = std::fs::remove_dir_all(&base);
         let data = base.join("data");
         let collect = WorldCollectConfig {
-            episodes: 2,
+            episodes: 3,
             seed: 5,
+            size: 192,
             steps: 120,
             route_candidates: 2,
             straight_keep: None,
