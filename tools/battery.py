@@ -505,6 +505,11 @@ def build_cases(scratch: Path, binary: str, seed: int) -> list[Case]:
     add(Case("eval-world --max-windows 0", ["eval-world", "--data", str(world), "--max-windows", "0", "--model", str(REPO / "assets/models/world/simple-n20-cv")], ERROR, "max-windows"))
     add(Case("eval-world --horizon 0", ["eval-world", "--data", str(world), "--horizon", "0", "--model", str(REPO / "assets/models/world/simple-n20-cv")], ERROR))
     add(Case("eval-world --horizon 1000000", ["eval-world", "--data", str(world), "--horizon", "1000000", "--model", str(REPO / "assets/models/world/simple-n20-cv")], ERROR))
+    # The cost-weight learner and its scorer need the planner agents' 192 px frames.
+    add(Case("train weights on 64 px frames", ["train", "weights", "--data", str(world), "--out", str(s / "weights-out")], ERROR, "--size 192"))
+    add(Case("eval-weights on 64 px frames", ["eval-weights", "--data", str(world)], ERROR, "--size 192"))
+    add(Case("eval-weights --weights missing", ["eval-weights", "--data", str(world), "--weights", str(s / "no-weights")], ERROR, "weights.json"))
+    add(Case("eval-weights --every 0", ["eval-weights", "--data", str(world), "--every", "0"], ERROR, "every"))
     add(Case("eval-world --split nothing", ["eval-world", "--data", str(world), "--split", "nothing", "--model", str(REPO / "assets/models/world/simple-n20-cv")], ERROR))
 
     def model_variant(label: str, mutate: Callable[[Path], None], needle: Optional[str] = None):

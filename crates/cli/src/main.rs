@@ -59,6 +59,9 @@ enum Command {
     Train(cmd::train::TrainCommand),
     /// Evaluate an ego forward model: location / rotation MAE over the horizon (SPEC §9).
     EvalEgo(cmd::eval_ego::EvalEgoArgs),
+    /// Score the gradient MPC's plans against the expert under the hand and the learned cost
+    /// weights, on every state of some datasets (first-action error, trajectory L2).
+    EvalWeights(cmd::eval_weights::EvalWeightsArgs),
     /// Evaluate world models: per-class IoU, precision, recall, F1 over the prediction horizon.
     EvalWorld(cmd::eval_world::EvalWorldArgs),
     /// Replay an `eval` result and say why the ego stood still or collided (who it waited for,
@@ -102,6 +105,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(c) => cmd::train::run(c),
         Command::EvalEgo(c) => cmd::eval_ego::run(c),
         Command::Explain(a) => cmd::explain::run(a),
+        Command::EvalWeights(c) => cmd::eval_weights::run(c),
         Command::EvalWorld(c) => cmd::eval_world::run(c),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),

@@ -15,6 +15,7 @@ pub mod demo;
 pub mod drive;
 pub mod eval;
 pub mod eval_ego;
+pub mod eval_weights;
 pub mod eval_world;
 pub mod explain;
 pub mod map;

@@ -859,6 +859,83 @@ pub fn train_weights(
     Ok(report)
 }
 
+/// The imitation of one weight source on every state of some datasets ([`eval_weights`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WeightsImitation {
+    /// Where the sets came from (`hand`, or a directory).
+    pub source: String,
+    /// Over all states.
+    pub all: Imitation,
+    /// Per situation (drive, stop, turn).
+    pub by_situation: [Imitation; 3],
+}
+
+/// The gradient MPC's plans under each of `sources` (name and sets) against the expert on every
+/// state of the datasets in `data` (every split: datasets the weights were not learned on, such
+/// as other towns'), a state every `every` frames; `threads` workers (0: all cores).
+pub fn eval_weights(
+    data: &[PathBuf],
+    sources: &[(String, WeightSets)],
+    every: usize,
+    threads: usize,
+) -> Result<Vec<WeightsImitation>> {
+    let config = WeightsTrainConfig {
+        every,
+        threads,
+        ..WeightsTrainConfig::default()
+    };
+    let first = data.first().cloned().unwrap_or_default();
+    config.validate().map_err(|message| LearnError::Config {
+        path: first.clone(),
+        message,
+    })?;
+    let mut sets_data = Vec::new();
+    for dir in data {
+        let ds = WorldDataset::load(dir)?;
+        check_frames(&ds, dir)?;
+        sets_data.push(ds);
+    }
+    let demos = demos(&sets_data, &config)?;
+    let model = tarmac_agents::shipped_ego_model().map_err(|e| LearnError::Config {
+        path: PathBuf::from("assets/models/ego/ego.json"),
+        message: e.to_string(),
+    })?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| LearnError::Config {
+            path: first,
+            message: format!("thread pool: {e}"),
+        })?;
+    let mut out = Vec::new();
+    for (i, (source, sets)) in sources.iter().enumerate() {
+        let plans = pool.install(|| {
+            demos
+                .par_iter()
+                .map_init(worker, |w, d| {
+                    plan_optima(w, i, sets, &model, &sets_data[d.dataset], d)
+                })
+                .collect::<Result<Vec<_>>>()
+        })?;
+        let mut all = ImitationSum::default();
+        let mut by = [
+            ImitationSum::default(),
+            ImitationSum::default(),
+            ImitationSum::default(),
+        ];
+        for (d, [zero, _]) in demos.iter().zip(&plans) {
+            all.add(d, &zero.0, &zero.1);
+            by[situation_index(d.situation)].add(d, &zero.0, &zero.1);
+        }
+        out.push(WeightsImitation {
+            source: source.clone(),
+            all: all.finish(),
+            by_situation: [by[0].finish(), by[1].finish(), by[2].finish()],
+        });
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -918,6 +995,19 @@ mod tests {
         assert!(err.contains("--resume"), "{err}");
         train_weights(std::slice::from_ref(&data), &a, &config, true, &mut |_| {}).unwrap();
         assert_eq!(WeightsFile::load(&a).unwrap(), written);
+        // Every state is scored, each under its situation.
+        let scored = eval_weights(
+            std::slice::from_ref(&data),
+            &[("hand".into(), hand), ("learned".into(), written.sets)],
+            config.every,
+            1,
+        )
+        .unwrap();
+        let total: usize = report.states.iter().flatten().sum();
+        assert_eq!(scored[0].all.states, total);
+        let by: usize = scored[0].by_situation.iter().map(|i| i.states).sum();
+        assert_eq!(by, total);
+        assert!(scored[1].all.trajectory_l2.is_finite());
         let _ = std::fs::remove_dir_all(&base);
     }
 }
