@@ -117,10 +117,20 @@ pub fn planner_agent_with(
     seed: u64,
     hand: HandRules,
 ) -> Result<PlannerAgent, AgentError> {
+    PlannerAgent::new(episode_config(spec, seed, hand)?)
+}
+
+/// The default settings of `spec` ([`AgentConfig::new`]) for one episode seeded with `seed`,
+/// with the hand rules `hand`: what [`planner_agent_with`] builds, for callers that change more.
+pub fn episode_config(
+    spec: PlannerSpec,
+    seed: u64,
+    hand: HandRules,
+) -> Result<AgentConfig, AgentError> {
     let mut cfg = AgentConfig::new(spec)?;
     cfg.seed = seed;
     cfg.rules.hand = hand;
-    PlannerAgent::new(cfg)
+    Ok(cfg)
 }
 
 /// Adds every planner of [`PLANNERS`] to `registry` as a (non-privileged) planner agent.

@@ -172,6 +172,12 @@ pub struct CostBreakdown {
     pub map_per_step: Vec<f64>,
     /// Target L1 term per step (weighted, undiscounted).
     pub target_per_step: Vec<f64>,
+    /// `|x − x_tgt| + |y − y_tgt|` per step (unweighted, undiscounted).
+    pub location_per_step: Vec<f64>,
+    /// `|wrap(yaw − yaw_tgt)|` per step (unweighted, undiscounted; 0 without a target yaw).
+    pub yaw_per_step: Vec<f64>,
+    /// `Σ_t (Δacc)²` and `Σ_t (Δsteer)²` (unweighted): the jerk part is their weighted sum.
+    pub jerk_sums: [f64; 2],
     /// Discounted map part `Σ_k per_class[k]`.
     pub map: f64,
     /// Discounted target part.
@@ -487,6 +493,8 @@ impl<R: Real> CostEngine<R> {
         out.per_class.resize(c, 0.0);
         out.map_per_step.clear();
         out.target_per_step.clear();
+        out.location_per_step.clear();
+        out.yaw_per_step.clear();
         let mut s = *s0;
         let (mut map, mut tgt, mut disc) = (0.0, 0.0, 1.0);
         for (t, a) in actions.iter().enumerate() {
@@ -502,11 +510,14 @@ impl<R: Real> CostEngine<R> {
             for (k, o) in row_overlap.iter().enumerate() {
                 out.per_class[k] += disc * self.weights.class[k] * o;
             }
-            let mut step_t = self.weights.location
-                * ((s[0] - self.target.x).abs() + (s[1] - self.target.y).abs());
-            if let Some(yaw) = self.target.yaw {
-                step_t += self.weights.yaw * wrap_angle(s[2] - yaw).abs();
-            }
+            let location = (s[0] - self.target.x).abs() + (s[1] - self.target.y).abs();
+            let yaw = self
+                .target
+                .yaw
+                .map_or(0.0, |yaw| wrap_angle(s[2] - yaw).abs());
+            let step_t = self.weights.location * location + self.weights.yaw * yaw;
+            out.location_per_step.push(location);
+            out.yaw_per_step.push(yaw);
             out.map_per_step.push(step_map);
             out.target_per_step.push(step_t);
             map += disc * step_map;
@@ -516,6 +527,12 @@ impl<R: Real> CostEngine<R> {
         out.map = out.per_class.iter().sum();
         debug_assert!((out.map - map).abs() <= 1e-9 * (1.0 + map.abs()));
         out.target = tgt;
+        out.jerk_sums = [0, 1].map(|c| {
+            actions
+                .windows(2)
+                .map(|a| (a[1][c] - a[0][c]).powi(2))
+                .sum()
+        });
         out.jerk = jerk(actions, &self.weights, None);
         out.total = out.map + out.target + out.jerk;
         Ok(())

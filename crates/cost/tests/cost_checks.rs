@@ -230,6 +230,16 @@ proptest! {
         }
         let sum: f64 = b.per_class.iter().sum();
         prop_assert!((sum - b.map).abs() <= 1e-9 * (1.0 + b.map.abs()));
+        // The unweighted target distances and jerk sums, weighted, are the target and jerk parts.
+        let mut disc = 1.0;
+        let mut tgt = 0.0;
+        for (l, y) in b.location_per_step.iter().zip(&b.yaw_per_step) {
+            tgt += disc * (w.location * l + w.yaw * y);
+            disc *= params.discount;
+        }
+        prop_assert!((tgt - b.target).abs() <= 1e-9 * (1.0 + b.target.abs()));
+        let jerk = w.acc_jerk * b.jerk_sums[0] + w.steer_jerk * b.jerk_sums[1];
+        prop_assert!((jerk - b.jerk).abs() <= 1e-9 * (1.0 + b.jerk.abs()));
         let mut w_map = w.clone();
         w_map.location = 0.0;
         w_map.yaw = 0.0;

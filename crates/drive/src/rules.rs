@@ -80,25 +80,26 @@ impl HandRules {
     /// `no-curve-speed`, `no-throttle-cut`, `no-steer-limit` (an unknown word is an error that
     /// lists the known ones).
     pub fn parse(list: &str) -> Result<HandRules, DriveError> {
-        let mut rules = HandRules::default();
+        let mut on = [true; 3];
         for word in list.split(',').map(str::trim).filter(|w| !w.is_empty()) {
-            let flag = match word {
-                "no-curve-speed" => &mut rules.curve_speed,
-                "no-throttle-cut" => &mut rules.throttle_cut,
-                "no-steer-limit" => &mut rules.steer_limit,
-                _ => {
-                    return Err(DriveError::Rule {
-                        field: "hand rules",
-                        reason: format!(
-                            "unknown switch `{word}`; known: {}",
-                            HAND_RULE_SWITCHES.join(", ")
-                        ),
-                    });
-                }
-            };
-            *flag = false;
+            let k = HAND_RULE_SWITCHES
+                .iter()
+                .position(|&w| w == word)
+                .ok_or_else(|| DriveError::Rule {
+                    field: "hand rules",
+                    reason: format!(
+                        "unknown switch `{word}`; known: {}",
+                        HAND_RULE_SWITCHES.join(", ")
+                    ),
+                })?;
+            on[k] = false;
         }
-        Ok(rules)
+        let [curve_speed, throttle_cut, steer_limit] = on;
+        Ok(HandRules {
+            curve_speed,
+            throttle_cut,
+            steer_limit,
+        })
     }
 
     /// The switch words of the rules that are off, in a fixed order (empty when all are on):
@@ -384,12 +385,15 @@ mod tests {
         };
         let rules = DriveRules::default();
         let capped = rules.desired_speed(&route, 0.0, 5.0);
-        assert!(capped < 7.0, "a 20 m bend caps the speed: {capped}");
+        assert!(
+            capped < rules.cruise_speed,
+            "a 20 m bend caps the speed: {capped}"
+        );
         let free = DriveRules {
             hand: HandRules::parse("no-curve-speed").unwrap(),
-            ..rules
+            ..rules.clone()
         };
-        assert_eq!(free.desired_speed(&route, 0.0, 5.0), 7.0);
+        assert_eq!(free.desired_speed(&route, 0.0, 5.0), rules.cruise_speed);
     }
 
     #[test]

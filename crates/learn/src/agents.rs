@@ -104,9 +104,7 @@ fn learned_weights_agent(
         path: dir.join(crate::weights::WEIGHTS_FILE),
         message: e.to_string(),
     };
-    let mut cfg = tarmac_agents::AgentConfig::new(spec).map_err(fail)?;
-    cfg.seed = seed;
-    cfg.rules.hand = hand;
+    let mut cfg = tarmac_agents::episode_config(spec, seed, hand).map_err(fail)?;
     cfg.weights = file.situational();
     Ok(tarmac_agents::PlannerAgent::new(cfg)
         .map_err(fail)?
@@ -198,20 +196,20 @@ pub fn make_learned_driver(
                     mpc_agent(seed, hand, &dir)?.with_prior(name, Box::new(prior)),
                 ))
             }
-            "mpc-learned" => Ok(Box::new(learned_weights_agent(
-                name,
-                tarmac_agents::MPC,
-                seed,
-                hand,
-                &weights_dir(),
-            )?)),
-            "gradcem-learned" => Ok(Box::new(learned_weights_agent(
-                name,
-                tarmac_agents::GRADCEM,
-                seed,
-                hand,
-                &weights_dir(),
-            )?)),
+            "mpc-learned" | "gradcem-learned" => {
+                let spec = if name == "mpc-learned" {
+                    tarmac_agents::MPC
+                } else {
+                    tarmac_agents::GRADCEM
+                };
+                Ok(Box::new(learned_weights_agent(
+                    name,
+                    spec,
+                    seed,
+                    hand,
+                    &weights_dir(),
+                )?))
+            }
             "policy-5hz" => Ok(Box::new(
                 PolicyAgent::load(name, &policy_dir(name), POLICY_5HZ_REFRESH)?
                     .with_hand_rules(hand),

@@ -39,7 +39,7 @@
 
 use tarmac_cost::{
     Action, BevView, CostBreakdown, CostEngine, CostError, CostParams, CostWeights, EgoModel,
-    State, Target, World, channel, wrap_angle,
+    State, Target, World, channel,
 };
 
 /// Number of features (and weights): one per BEV channel, then target location, target yaw,
@@ -148,13 +148,12 @@ pub fn bounds() -> [Bound; FEATURES] {
     b
 }
 
-/// Computes `φ(a)` for one state: the overlaps from the cost crate's `f64` breakdown, the
-/// target and jerk terms from the model's rollout, so that `θ·φ(a)` is the cost of `a` under
-/// weights `θ` (checked against [`CostEngine::cost`] in the tests).
+/// Computes `φ(a)` for one state from the cost crate's `f64` breakdown (its unweighted overlaps,
+/// target distances and jerk sums, discounted as the cost discounts them), so that `θ·φ(a)` is
+/// the cost of `a` under weights `θ` (checked against [`CostEngine::cost`] in the tests).
 pub struct FeatureEngine {
     engine: CostEngine<f64>,
     breakdown: CostBreakdown,
-    target: Target,
 }
 
 impl FeatureEngine {
@@ -163,11 +162,6 @@ impl FeatureEngine {
         Ok(Self {
             engine: CostEngine::new(params)?,
             breakdown: CostBreakdown::default(),
-            target: Target {
-                x: 0.0,
-                y: 0.0,
-                yaw: None,
-            },
         })
     }
 
@@ -175,9 +169,7 @@ impl FeatureEngine {
     pub fn prepare(&mut self, frame: &BevView<'_>, target: Target) -> Result<(), CostError> {
         let mut w = CostWeights::thesis_mpc();
         w.class.resize(frame.channels(), 0.0);
-        self.engine.prepare(&World::Repeated(*frame), &w, target)?;
-        self.target = target;
-        Ok(())
+        self.engine.prepare(&World::Repeated(*frame), &w, target)
     }
 
     /// `φ(actions)` from `s0` under `model`, on the prepared frame.
@@ -188,33 +180,23 @@ impl FeatureEngine {
         actions: &[Action],
         frame: &BevView<'_>,
     ) -> Result<Features, CostError> {
-        let world = World::Repeated(*frame);
+        let b = &mut self.breakdown;
         self.engine
-            .breakdown(model, s0, actions, &world, &mut self.breakdown)?;
+            .breakdown(model, s0, actions, &World::Repeated(*frame), b)?;
         let gamma = self.engine.params().discount;
-        let c = self.breakdown.channels.min(channel::COUNT);
+        let c = b.channels.min(channel::COUNT);
         let mut phi = [0.0; FEATURES];
-        let (mut s, mut disc) = (*s0, 1.0);
-        for (t, a) in actions.iter().enumerate() {
-            s = model.step(&s, a);
-            let row = &self.breakdown.overlap[t * self.breakdown.channels..];
+        let mut disc = 1.0;
+        for t in 0..b.steps {
+            let row = &b.overlap[t * b.channels..];
             for k in 0..c {
                 phi[k] += disc * row[k];
             }
-            phi[LOCATION] += disc * ((s[0] - self.target.x).abs() + (s[1] - self.target.y).abs());
-            if let Some(yaw) = self.target.yaw {
-                phi[YAW] += disc * wrap_angle(s[2] - yaw).abs();
-            }
+            phi[LOCATION] += disc * b.location_per_step[t];
+            phi[YAW] += disc * b.yaw_per_step[t];
             disc *= gamma;
         }
-        for t in 1..actions.len() {
-            let d = [
-                actions[t][0] - actions[t - 1][0],
-                actions[t][1] - actions[t - 1][1],
-            ];
-            phi[ACC_JERK] += d[0] * d[0];
-            phi[STEER_JERK] += d[1] * d[1];
-        }
+        [phi[ACC_JERK], phi[STEER_JERK]] = b.jerk_sums;
         Ok(phi)
     }
 }
@@ -403,7 +385,6 @@ fn solve(h: &Hessian, b: &Features, free: &[usize]) -> Option<Features> {
 /// starting from and regularised toward the direction of `hand` (module docs). `None` when no
 /// set has an alternative.
 pub fn fit(sets: &[Vec<Features>], hand: &Features, config: &FitConfig) -> Option<Fit> {
-    let bounds = bounds();
     // With the anchor, the target pull and the jerks are one feature at the hand set's ratio,
     // in the location slot (its weight `hand[LOCATION]` at the hand set's unit).
     let anchored = config.anchor && hand[LOCATION] > 0.0;
@@ -437,7 +418,7 @@ pub fn fit(sets: &[Vec<Features>], hand: &Features, config: &FitConfig) -> Optio
         return None;
     }
     let mut sigma = [0.0; FEATURES];
-    let mut bound = bounds;
+    let mut bound = bounds();
     for d in 0..FEATURES {
         let var = (sum2[d] / count - (sum[d] / count).powi(2)).max(0.0);
         sigma[d] = var.sqrt();
@@ -454,7 +435,7 @@ pub fn fit(sets: &[Vec<Features>], hand: &Features, config: &FitConfig) -> Optio
         rows: Vec::new(),
         starts: vec![0],
     };
-    for set in sets.iter().filter(|s| s.len() > 1) {
+    for set in sets {
         let e = &set[0];
         for phi in &set[1..] {
             let mut r = [0.0; FEATURES];

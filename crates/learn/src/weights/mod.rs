@@ -55,7 +55,7 @@ impl WeightsFile {
     pub fn new(sets: WeightSets, data: &[DataRef], round: usize) -> Self {
         Self {
             format: WEIGHTS_FORMAT.into(),
-            channel_table: tarmac_geom::CHANNEL_TABLE_VERSION,
+            channel_table: crate::channels::current_channel_table(),
             sets,
             data: data.to_vec(),
             round,
@@ -77,13 +77,11 @@ impl WeightsFile {
                 file.format
             )));
         }
-        if file.channel_table != tarmac_geom::CHANNEL_TABLE_VERSION {
-            return Err(bad(format!(
-                "class weights of BEV channel table {}, this build has table {}",
-                file.channel_table,
-                tarmac_geom::CHANNEL_TABLE_VERSION
-            )));
-        }
+        crate::channels::check_channel_table(
+            &path,
+            file.channel_table,
+            "learn the weights again with `tarmac train weights`",
+        )?;
         for (name, set) in [
             ("drive", &file.sets.drive),
             ("stop", &file.sets.stop),
@@ -109,20 +107,47 @@ fn check_set(w: &CostWeights) -> std::result::Result<(), String> {
             channel::COUNT
         ));
     }
-    let all = w
-        .class
-        .iter()
-        .chain([&w.location, &w.yaw, &w.acc_jerk, &w.steer_jerk]);
-    if let Some(x) = all.clone().find(|x| !x.is_finite()) {
-        return Err(format!("weight {x} is not finite"));
-    }
-    let bounds = ioc::bounds();
-    let v = ioc::to_vector(w);
-    let names = ioc::feature_names();
+    let (v, bounds, names) = (ioc::to_vector(w), ioc::bounds(), ioc::feature_names());
     for d in 0..ioc::FEATURES {
+        if !v[d].is_finite() {
+            return Err(format!("`{}` is {}, not a finite weight", names[d], v[d]));
+        }
         if bounds[d] == ioc::Bound::NonNegative && v[d] < 0.0 {
             return Err(format!("`{}` is {} but must be ≥ 0", names[d], v[d]));
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped file loads; a file of another format, channel table, a negative hazard weight
+    /// or a non-finite weight is refused naming the file and what is wrong.
+    #[test]
+    fn weight_files_are_checked_on_load() {
+        let shipped = WeightsFile::load(&shipped_weights_dir()).expect("shipped weights");
+        let dir = std::env::temp_dir().join(format!("tarmac-wfile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let refused = |change: &dyn Fn(&mut serde_json::Value), needle: &str| {
+            let mut v = serde_json::to_value(&shipped).unwrap();
+            change(&mut v);
+            std::fs::write(dir.join(WEIGHTS_FILE), v.to_string()).unwrap();
+            let e = WeightsFile::load(&dir).unwrap_err().to_string();
+            assert!(e.contains(WEIGHTS_FILE) && e.contains(needle), "{e}");
+        };
+        refused(&|v| v["format"] = "other".into(), "format");
+        refused(&|v| v["channel_table"] = 99.into(), "99");
+        refused(
+            &|v| v["sets"]["drive"]["class"][channel::VEHICLES] = (-1.0).into(),
+            "vehicles",
+        );
+        refused(&|v| v["sets"]["turn"]["class"][0] = "nan".into(), "invalid");
+        refused(
+            &|v| v["sets"]["stop"]["class"] = serde_json::json!([1.0]),
+            "class weights",
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

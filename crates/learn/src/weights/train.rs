@@ -610,6 +610,44 @@ impl ImitationSum {
     }
 }
 
+/// The datasets of `data`, each at the planner agents' frame and with recorded route targets.
+fn load_datasets(data: &[PathBuf]) -> Result<Vec<WorldDataset>> {
+    data.iter()
+        .map(|dir| {
+            let ds = WorldDataset::load(dir)?;
+            check_frames(&ds, dir)?;
+            if ds.episodes.iter().any(|e| e.target.is_none()) {
+                return Err(LearnError::Config {
+                    path: dir.to_path_buf(),
+                    message: "episodes without recorded route targets (collected before targets \
+                              were recorded); collect the dataset again"
+                        .into(),
+                });
+            }
+            Ok(ds)
+        })
+        .collect()
+}
+
+/// The planner agents' shipped ego model.
+fn ego_model() -> Result<KinematicBicycle> {
+    tarmac_agents::shipped_ego_model().map_err(|e| LearnError::Config {
+        path: PathBuf::from("assets/models/ego/ego.json"),
+        message: e.to_string(),
+    })
+}
+
+/// A pool of `threads` workers (0: all cores); `path` names the run in the error.
+fn thread_pool(threads: usize, path: &Path) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| LearnError::Config {
+            path: path.to_path_buf(),
+            message: format!("thread pool: {e}"),
+        })
+}
+
 fn fingerprint(dir: &Path) -> Result<String> {
     let path = dir.join(crate::data::MANIFEST_FILE);
     let bytes = tarmac_fs::read_limited(&path, tarmac_fs::MAX_INPUT_BYTES)
@@ -640,27 +678,19 @@ pub fn train_weights(
                 .into(),
         });
     }
-    let mut sets_data = Vec::new();
-    let mut refs = Vec::new();
-    for dir in data {
-        let ds = WorldDataset::load(dir)?;
-        check_frames(&ds, dir)?;
-        if ds.episodes.iter().any(|e| e.target.is_none()) {
-            return Err(LearnError::Config {
-                path: dir.to_path_buf(),
-                message: "episodes without recorded route targets (collected before targets were \
-                          recorded); collect the dataset again"
-                    .into(),
-            });
-        }
-        refs.push(DataRef {
-            path: dir.clone(),
-            towns: ds.manifest.towns.clone(),
-            traffic: ds.manifest.traffic.clone(),
-            manifest_fnv1a: fingerprint(dir)?,
-        });
-        sets_data.push(ds);
-    }
+    let sets_data = load_datasets(data)?;
+    let refs = data
+        .iter()
+        .zip(&sets_data)
+        .map(|(dir, ds)| {
+            Ok(DataRef {
+                path: dir.clone(),
+                towns: ds.manifest.towns.clone(),
+                traffic: ds.manifest.traffic.clone(),
+                manifest_fnv1a: fingerprint(dir)?,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut log: Vec<RoundLog> = Vec::new();
     if resume && state_path.exists() {
         let saved: CheckpointState = read_json(&state_path)?;
@@ -686,17 +716,8 @@ pub fn train_weights(
         log.truncate(config.rounds + 1);
     }
     let demos = demos(&sets_data, config)?;
-    let model = tarmac_agents::shipped_ego_model().map_err(|e| LearnError::Config {
-        path: PathBuf::from("assets/models/ego/ego.json"),
-        message: e.to_string(),
-    })?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(config.threads)
-        .build()
-        .map_err(|e| LearnError::Config {
-            path: out.to_path_buf(),
-            message: format!("thread pool: {e}"),
-        })?;
+    let model = ego_model()?;
+    let pool = thread_pool(config.threads, out)?;
     let mut counts = [[0usize; 3]; 3];
     for d in &demos {
         let s = match d.split {
@@ -889,24 +910,10 @@ pub fn eval_weights(
         path: first.clone(),
         message,
     })?;
-    let mut sets_data = Vec::new();
-    for dir in data {
-        let ds = WorldDataset::load(dir)?;
-        check_frames(&ds, dir)?;
-        sets_data.push(ds);
-    }
+    let sets_data = load_datasets(data)?;
     let demos = demos(&sets_data, &config)?;
-    let model = tarmac_agents::shipped_ego_model().map_err(|e| LearnError::Config {
-        path: PathBuf::from("assets/models/ego/ego.json"),
-        message: e.to_string(),
-    })?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| LearnError::Config {
-            path: first,
-            message: format!("thread pool: {e}"),
-        })?;
+    let model = ego_model()?;
+    let pool = thread_pool(threads, &first)?;
     let mut out = Vec::new();
     for (i, (source, sets)) in sources.iter().enumerate() {
         let plans = pool.install(|| {
