@@ -201,20 +201,30 @@ impl SimView {
             }
         }
         self.vehicles.clear();
-        self.vehicles.extend(world.vehicles().map(|v| VehicleBox {
-            x: v.obb.x,
-            y: v.obb.y,
-            yaw: v.obb.yaw,
-            length: 2.0 * v.obb.half_length,
-            width: 2.0 * v.obb.half_width,
-        }));
+        // Only the ego's level: a car on a bridge above or a road below is no obstacle.
+        self.vehicles.extend(
+            world
+                .vehicles()
+                .filter(|v| world.on_ego_level(v.z))
+                .map(|v| VehicleBox {
+                    x: v.obb.x,
+                    y: v.obb.y,
+                    yaw: v.obb.yaw,
+                    length: 2.0 * v.obb.half_length,
+                    width: 2.0 * v.obb.half_width,
+                }),
+        );
         self.pedestrians.clear();
-        self.pedestrians
-            .extend(world.pedestrians().map(|p| Pedestrian {
-                x: p.disc.x,
-                y: p.disc.y,
-                radius: p.disc.radius,
-            }));
+        self.pedestrians.extend(
+            world
+                .pedestrians()
+                .filter(|p| world.on_ego_level(p.z))
+                .map(|p| Pedestrian {
+                    x: p.disc.x,
+                    y: p.disc.y,
+                    radius: p.disc.radius,
+                }),
+        );
         if let Some(s) = script {
             s.extend_at(world.time(), &mut self.vehicles, &mut self.pedestrians);
         }

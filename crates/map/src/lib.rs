@@ -10,7 +10,9 @@
 //! metres and radians (CARLA's left-handed frame is `y_carla = −y`, converted by callers). Road
 //! coordinates `(s, t)`: s along a road's reference line from its start, t to its left. Right
 //! lanes (id < 0) carry traffic towards increasing s, left lanes (id > 0) against it (CARLA's
-//! right-hand traffic); a road with `rule="LHT"` is mirrored.
+//! right-hand traffic); a road with `rule="LHT"` is mirrored. Geometry is planar; heights come
+//! from the roads' elevation profiles (each centreline sample's `z`) and serve one purpose: to
+//! tell levels apart ([`LEVEL_SEPARATION`]), so that a bridge and the road it crosses do not meet.
 //!
 //! # Why not the `xodr` crate
 //! The `xodr` crate (0.8) parses OpenDRIVE and bakes every road into f32 polylines, lane graph and
@@ -36,7 +38,7 @@ pub use features::{
 pub use geometry::{Pose2, RefPoint};
 pub use model::{LaneType, RoadMarkColor, RoadMarkType};
 pub use network::{
-    CenterPoint, LaneId, LaneInfo, LaneRef, MAX_LANE_SAMPLES, MarkSpan, Neighbor, RoadNetwork,
-    SAMPLE_STEP, Side, crossing_allowed,
+    CenterPoint, LEVEL_SEPARATION, LaneId, LaneInfo, LaneRef, MAX_LANE_SAMPLES, MarkSpan, Neighbor,
+    RoadNetwork, SAMPLE_STEP, Side, crossing_allowed,
 };
 pub use query::{LanePoint, Surface};

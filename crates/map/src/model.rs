@@ -489,7 +489,7 @@ pub struct Road {
     pub rule: TrafficRule,
     /// Plan-view geometries, sorted by s.
     pub geometries: Vec<Geometry>,
-    /// Elevation records (stored, not used: Tarmac is 2-D).
+    /// Elevation records: the height of the reference line, which separates levels (bridges).
     pub elevation: Vec<Poly3>,
     /// Lane offset records, sorted by s.
     pub lane_offsets: Vec<Poly3>,

@@ -17,6 +17,10 @@ use crate::query::SpatialIndex;
 /// Maximum spacing (m) of the sampled lane centrelines and borders, measured along the lane.
 pub const SAMPLE_STEP: f64 = 0.5;
 
+/// Two places whose heights differ by more than this (m) are on different levels: a bridge and
+/// the road under it (clearances are 4.5 m and more, a car is under 2 m tall).
+pub const LEVEL_SEPARATION: f64 = 3.0;
+
 /// Most lane samples (points per lane, summed over all lanes) a network may need. The largest
 /// bundled town needs about 1 % of it; the bound stops a small hostile file from asking for
 /// gigabytes.
@@ -83,6 +87,9 @@ pub struct CenterPoint {
     pub width: f64,
     /// Distance along the centreline from its first point (m).
     pub dist: f64,
+    /// Height of the road's reference line here (m, the road's elevation profile): what tells
+    /// a bridge from the road it crosses, which share the plan.
+    pub z: f64,
 }
 
 /// Left or right, seen in a lane's travel direction.
@@ -762,6 +769,7 @@ fn sample_section(road: &Road, ri: usize, k: usize, n: usize) -> Vec<LaneData> {
             s0 + (s1 - s0) * j as f64 / n as f64
         };
         let rp = ref_point(road, s);
+        let z = eval_piecewise(&road.elevation, s).0;
         let off = section_borders(road, sec, s, s1, &mut left, &mut right);
         for (idx, d) in out.iter_mut().enumerate() {
             let id = lane_ids[idx];
@@ -788,6 +796,7 @@ fn sample_section(road: &Road, ri: usize, k: usize, n: usize) -> Vec<LaneData> {
                 s,
                 width: (outer.0 - inner.0).abs(),
                 dist: 0.0,
+                z,
             });
         }
     }

@@ -15,7 +15,7 @@ use tarmac_geom::segment_distance_2;
 
 use crate::geometry::ref_point;
 use crate::model::LaneType;
-use crate::network::{LaneId, RoadNetwork};
+use crate::network::{LEVEL_SEPARATION, LaneId, RoadNetwork};
 
 /// Sample intervals per tree entry.
 const CHUNK: usize = 4;
@@ -261,6 +261,26 @@ impl RoadNetwork {
         out.sort();
         out.dedup();
         out
+    }
+
+    /// Like [`RoadNetwork::lanes_at`], keeping only the lanes at the level of height `z`: a
+    /// bridge and the road under it share the plan, not the level.
+    pub fn lanes_at_level(&self, x: f64, y: f64, z: f64) -> Vec<LaneId> {
+        let mut out = self.lanes_at(x, y);
+        out.retain(|&id| (self.height_on(id, x, y) - z).abs() <= LEVEL_SEPARATION);
+        out
+    }
+
+    /// The height (m) of lane `id` at its centreline sample nearest to `(x, y)`.
+    pub fn height_on(&self, id: LaneId, x: f64, y: f64) -> f64 {
+        let mut best = (f64::INFINITY, 0.0);
+        for c in self.centerline(id) {
+            let d = (c.x - x).powi(2) + (c.y - y).powi(2);
+            if d < best.0 {
+                best = (d, c.z);
+            }
+        }
+        best.1
     }
 
     /// What is on the ground at `(x, y)`: driving beats sidewalk beats other lane types.

@@ -152,3 +152,34 @@ fn driving_lanes_are_finely_sampled_and_mostly_connected() {
         );
     }
 }
+
+/// Town04's road 39 (heading east at y −37.5) passes over road 47 (heading south at x −5.6)
+/// on a bridge: the two cross in the plan, and their heights, from the elevation profiles, put
+/// them on different levels; a query at one level sees only its own lane.
+#[test]
+fn town04_bridge_and_the_road_under_it_are_on_different_levels() {
+    let net = load("Town04");
+    let (x, y) = (-5.6, -37.5);
+    let on_road = |id: &str| {
+        let road = net.road_index(id).expect("road in Town04");
+        net.lanes_at(x, y)
+            .into_iter()
+            .find(|&l| net.lane(l).lane_ref.road == road && net.lane(l).kind == LaneType::Driving)
+            .unwrap_or_else(|| panic!("a driving lane of road {id} at the crossing"))
+    };
+    let (under, over) = (on_road("47"), on_road("39"));
+    let (z_under, z_over) = (net.height_on(under, x, y), net.height_on(over, x, y));
+    assert!(
+        z_over - z_under > 2.0 * tarmac_map::LEVEL_SEPARATION,
+        "heights {z_under} and {z_over}"
+    );
+    let low = net.lanes_at_level(x, y, z_under);
+    let high = net.lanes_at_level(x, y, z_over);
+    assert!(low.contains(&under) && !low.contains(&over));
+    assert!(high.contains(&over) && !high.contains(&under));
+    // A flat town stays at height 0.
+    let flat = load("Town01");
+    for id in flat.driving_lanes().take(50) {
+        assert!(flat.centerline(id).iter().all(|c| c.z == 0.0));
+    }
+}

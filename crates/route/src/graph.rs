@@ -313,6 +313,7 @@ pub(crate) fn interpolate(c: &[CenterPoint], d: f64) -> CenterPoint {
         s: p0.s + u * (p1.s - p0.s),
         width: p0.width + u * (p1.width - p0.width),
         dist: d,
+        z: p0.z + u * (p1.z - p0.z),
     }
 }
 

@@ -7,13 +7,13 @@
 //!   road-wheel angle.
 //! * **Speed limit**: 8 m/s on straight road, capped by the route's curvature at 2.5 m/s²
 //!   lateral and reached with ≤ 2 m/s² of braking ahead of each curve.
-//! * **Obstacles**: IDM (time gap 1 s, jam gap 2 m) behind the nearest of: a vehicle whose box
-//!   comes within the ego's half width + 0.5 m of the route ahead (crossing traffic in the
-//!   junction included, its speed projected on the route); a pedestrian within the half width
-//!   plus 0.7 m of it, now or (on the road) where it walks to by the time the ego arrives; the
-//!   stop line of the next junction while its light is red, or yellow and
-//!   stoppable at 3.5 m/s²; the same stop line while the junction manager has not let the ego in
-//!   (first come, first served with the NPCs).
+//! * **Obstacles**: IDM (time gap 1 s, jam gap 2 m) behind the nearest of: a vehicle on the
+//!   ego's level whose box comes within the ego's half width + 0.5 m of the route ahead
+//!   (crossing traffic in the junction included, its speed projected on the route); a
+//!   pedestrian within the half width plus 0.7 m of it, now or (on the road) where it walks
+//!   to by the time the ego arrives; the stop line of the next junction while its light is
+//!   red, or yellow and stoppable at 3.5 m/s²; the same stop line while the junction manager
+//!   has not let the ego in (first come, first served with the NPCs).
 //! * **Pedals**: the IDM acceleration is turned into throttle or brake through the vehicle's own
 //!   force map (drive force limit, power limit, rolling resistance, drag, brake force): privileged
 //!   feed-forward, with the actuator lags left to the vehicle.
@@ -30,7 +30,7 @@ use crate::dynamics::{GRAVITY, VehicleParams};
 use crate::lights::LightState;
 use crate::mechanics::ego::segments_cross;
 use crate::roads::{LaneIx, StopLine};
-use crate::world::{EgoState, VehicleView, World};
+use crate::world::{EgoState, World};
 
 /// Cruising speed on straight road (m/s).
 pub const EXPERT_SPEED: f64 = 8.0;
@@ -251,18 +251,16 @@ fn pursuit_steer(
     (delta / p.max_steer).clamp(-1.0, 1.0)
 }
 
-/// The nearest vehicle (NPC or parked car) whose box comes within the ego's half width + 0.5 m
-/// of the route ahead, its speed projected on the route.
+/// The nearest vehicle (NPC or parked car) on the ego's level whose box comes within the ego's
+/// half width + 0.5 m of the route ahead, its speed projected on the route.
 fn vehicles_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
     let ego = &ahead.ego;
     let look_obs = ahead.look();
-    let parked = world.static_obstacles().map(|(id, obb)| VehicleView {
-        id,
-        obb,
-        speed: 0.0,
-    });
     let (sy, cy) = ego.yaw.sin_cos();
-    for veh in world.vehicles().chain(parked) {
+    for veh in world.vehicles().chain(world.static_obstacles()) {
+        if !world.on_ego_level(veh.z) {
+            continue;
+        }
         let o = &veh.obb;
         if (o.x - ego.x).hypot(o.y - ego.y) > look_obs + ahead.half_len + o.bounding_radius() {
             continue;
@@ -293,13 +291,14 @@ fn vehicles_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
     }
 }
 
-/// The nearest pedestrian within the ego's half width + 0.7 m of the route ahead, now or (on
-/// the road) where it walks to by the time the ego arrives (at most 4 s ahead).
+/// The nearest pedestrian on the ego's level within the ego's half width + 0.7 m of the route
+/// ahead, now or (on the road) where it walks to by the time the ego arrives (at most 4 s
+/// ahead).
 fn pedestrians_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
     let ego = &ahead.ego;
     let v = ego.v;
     let look_obs = ahead.look();
-    for ped in world.pedestrians() {
+    for ped in world.pedestrians().filter(|p| world.on_ego_level(p.z)) {
         let c = &ped.disc;
         if (c.x - ego.x).hypot(c.y - ego.y) > look_obs + ahead.half_len {
             continue;

@@ -24,7 +24,7 @@
 use std::sync::Arc;
 
 use tarmac_geom::wrap_angle;
-use tarmac_map::{LaneId, LaneType, RoadNetwork, SignalKind};
+use tarmac_map::{LEVEL_SEPARATION, LaneId, LaneType, RoadNetwork, SignalKind};
 
 /// Centrelines of two junction lanes closer than this (m) conflict: a vehicle width (2.1 m) plus
 /// margin.
@@ -49,6 +49,9 @@ pub struct PathPoint {
     pub dist: f64,
     /// Lane width (m).
     pub width: f64,
+    /// Height (m): only compared, to tell a bridge from the road under it (see
+    /// [`same_level`]).
+    pub z: f64,
 }
 
 /// One driving lane as the simulator sees it.
@@ -169,9 +172,9 @@ pub struct Roads {
     pub sidewalks: Vec<Sidewalk>,
     /// Total driving-lane length outside junctions, km.
     pub lane_km: f64,
-    /// Places a parked car fits `(x, y, yaw)`: every 7 m along parking lanes (≥ 2 m wide) and
-    /// shoulders (≥ 2.2 m wide), where a 4.5 × 1.9 m car reaches onto no driving lane.
-    pub parking_spots: Vec<[f64; 3]>,
+    /// Places a parked car fits `(x, y, yaw, z)`: every 7 m along parking lanes (≥ 2 m wide)
+    /// and shoulders (≥ 2.2 m wide), where a 4.5 × 1.9 m car reaches onto no driving lane.
+    pub parking_spots: Vec<[f64; 4]>,
     /// World bounds `[min_x, min_y, max_x, max_y]` of all lanes, with a margin.
     pub bounds: [f64; 4],
 }
@@ -185,8 +188,15 @@ fn path_points(net: &RoadNetwork, id: LaneId) -> Vec<PathPoint> {
             yaw: c.yaw,
             dist: c.dist,
             width: c.width,
+            z: c.z,
         })
         .collect()
+}
+
+/// Whether heights `a` and `b` (m) are on the same level: actors on a bridge and on the road
+/// under it neither touch nor see each other.
+pub fn same_level(a: f64, b: f64) -> bool {
+    (a - b).abs() <= LEVEL_SEPARATION
 }
 
 fn min_distance(a: &[PathPoint], b: &[PathPoint]) -> f64 {
@@ -616,7 +626,7 @@ fn sidewalks(net: &RoadNetwork) -> Vec<Sidewalk> {
         let on_road = points
             .iter()
             .map(|q| {
-                net.lanes_at(q.x, q.y)
+                net.lanes_at_level(q.x, q.y, q.z)
                     .iter()
                     .any(|&l| net.lane(l).kind == LaneType::Driving)
             })
@@ -657,7 +667,7 @@ fn sidewalks(net: &RoadNetwork) -> Vec<Sidewalk> {
 
 /// Every 7 m along parking lanes (≥ 2 m wide) and shoulders (≥ 2.2 m wide), where a
 /// 4.5 × 1.9 m car reaches onto no driving lane.
-fn parking_spots(net: &RoadNetwork) -> Vec<[f64; 3]> {
+fn parking_spots(net: &RoadNetwork) -> Vec<[f64; 4]> {
     let mut parking_spots = Vec::new();
     for id in net.lane_ids() {
         let kind = &net.lane(id).kind;
@@ -679,7 +689,7 @@ fn parking_spots(net: &RoadNetwork) -> Vec<[f64; 3]> {
                         .any(|&l| net.lane(l).kind == LaneType::Driving)
                 });
                 if c.width >= min_width && !on_driving {
-                    parking_spots.push([c.x, c.y, c.yaw]);
+                    parking_spots.push([c.x, c.y, c.yaw, c.z]);
                 }
                 next = c.dist + 7.0;
             }
@@ -713,6 +723,22 @@ fn bounds(lanes: &[Lane], sidewalks: &[Sidewalk]) -> [f64; 4] {
         bounds[2] + margin,
         bounds[3] + margin,
     ]
+}
+
+/// The height at distance `s` along a centreline, on the segment `cursor` that [`pose_on`]
+/// found for `s`.
+pub fn height_on(points: &[PathPoint], s: f64, cursor: u32) -> f64 {
+    let i = (cursor as usize).min(points.len().saturating_sub(2));
+    let Some((a, b)) = points.get(i).zip(points.get(i + 1)) else {
+        return points.first().map_or(0.0, |p| p.z);
+    };
+    let seg = b.dist - a.dist;
+    let u = if seg > 1e-9 {
+        ((s - a.dist) / seg).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    a.z + u * (b.z - a.z)
 }
 
 /// Pose `(x, y, yaw)` at distance `s` along a centreline, `cursor` being a segment hint.
@@ -854,6 +880,7 @@ mod tests {
                 yaw: 0.0,
                 dist: i as f64,
                 width: 3.0,
+                z: 0.5 * i as f64,
             })
             .collect();
         let mut c = 0;

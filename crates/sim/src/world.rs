@@ -52,6 +52,14 @@
 //! road they never walk into a vehicle, and turn back if one that waits for them blocks them for
 //! 5 s.
 //!
+//! # Levels
+//! The plan is 2-D, but bridges cross roads (Town03, Town04, Town05): every actor carries the
+//! height of the lane or sidewalk it is on (from the map's elevation profiles; the ego follows
+//! its height from lane to lane), and actors whose heights differ by more than
+//! [`tarmac_map::LEVEL_SEPARATION`] neither touch, nor wait for, nor see each other: contacts,
+//! NPCs' leaders and pedestrians, pedestrians' gaps, the ego's lanes under the box, the
+//! expert's obstacles, the radar and the rendered view all keep to one level.
+//!
 //! # Determinism
 //! One `ChaCha8` RNG per world, seeded from the seed, drawn in a fixed order (NPCs by index, then
 //! pedestrians by index); no hash maps; NPC accelerations are computed from the state at the
@@ -112,6 +120,9 @@ pub struct VehicleView {
     pub obb: Obb,
     /// Speed (m/s).
     pub speed: f64,
+    /// Height (m): on another level than the ego's (see [`World::on_ego_level`]), it is on a
+    /// bridge above or a road below.
+    pub z: f64,
 }
 
 /// A pedestrian as the renderer and sensors see it.
@@ -127,6 +138,8 @@ pub struct PedestrianView {
     pub speed: f64,
     /// Whether it is on the road (crossing).
     pub on_road: bool,
+    /// Height (m), as [`VehicleView::z`].
+    pub z: f64,
 }
 
 /// What one step produced.
@@ -279,6 +292,7 @@ impl World {
         let traffic = Traffic {
             npcs: &self.driving.npcs,
             ego: self.ego.as_ref().map(|e| &e.vehicle),
+            ego_z: self.ego.as_ref().map_or(0.0, |e| e.z),
             parked: &self.contacts.parked,
         };
         self.walking

@@ -79,7 +79,7 @@ const GOLDEN: &[(&str, &[u64])] = &[
             0xb349c7e5ef9150bd,
         ],
     ),
-    ("Town01/roads", &[0x7ffed4950062fe6a]),
+    ("Town01/roads", &[0xd4e742622b805b8a]),
     (
         "Town03/crowded/expert/5",
         &[
@@ -93,8 +93,8 @@ const GOLDEN: &[(&str, &[u64])] = &[
             0xacb7dc7aea087cdb,
             0x938a12e2e275b49c,
             0x4c84e377f58f626a,
-            0x379aa17ffc5bee84,
-            0x3a5d82829444493c,
+            0x2d18e78fc58f3548,
+            0x9f431193be4ae07a,
         ],
     ),
     (
@@ -104,14 +104,14 @@ const GOLDEN: &[(&str, &[u64])] = &[
             0x37c840a16371c6a4,
             0x8fd82d86c168c51f,
             0xb7f5440b8070c7c8,
-            0x3688ff390958eb15,
+            0xe4ad149cace47f37,
             0x1af9f60ac72c6ff3,
-            0xabb014ee0477f70d,
+            0x9937a2f5a32f8663,
             0x2e22f46cfe999cf5,
-            0xb30e6807a2308921,
-            0xe7ec392ba4299a66,
-            0x7a24eefc41ed0379,
-            0x2e9483afa060c06a,
+            0x0f1fc0a93e159a96,
+            0x6252e580489eb93b,
+            0x5b19b31ec3cef095,
+            0x53b731e42a80bfdf,
         ],
     ),
     (
@@ -142,10 +142,10 @@ const GOLDEN: &[(&str, &[u64])] = &[
             0x64c70c515e99ad5e,
             0x56f7822a330f8f3b,
             0x5a3032b9eeaafeb4,
-            0xa1e5c980e8e08df7,
+            0x67543da32800eadf,
             0xaa03f6d9f3c19204,
-            0xb4455d35e9531dc5,
-            0x53e7693a3dc6ddb6,
+            0xd50c2c1dbb333f7e,
+            0x4f40f6ec650d44ff,
         ],
     ),
     (
@@ -161,11 +161,11 @@ const GOLDEN: &[(&str, &[u64])] = &[
             0xba5d6bd165e46269,
             0xdcf3f2c9f0403d6b,
             0x60c80a685e63b5ee,
-            0x3773bf07a7039d88,
+            0x25a35bd4edf29488,
             0x3d6345b81a4b53a6,
         ],
     ),
-    ("Town03/roads", &[0x17c2cdbc7f59b7ed]),
+    ("Town03/roads", &[0x603eb94a2be92546]),
     (
         "Town07/dense/blind/3",
         &[
@@ -217,7 +217,7 @@ const GOLDEN: &[(&str, &[u64])] = &[
             0x160e26ba5bfa41bc,
         ],
     ),
-    ("Town07/roads", &[0x7e0254ea8359a19b]),
+    ("Town07/roads", &[0x8594aed4113ac7a6]),
     (
         "Town10HD/crowded/blind/6",
         &[
@@ -286,7 +286,7 @@ const GOLDEN: &[(&str, &[u64])] = &[
             0x1c2584317807f1b5,
         ],
     ),
-    ("Town10HD/roads", &[0x493ba0635fbf3f69]),
+    ("Town10HD/roads", &[0x0d1482ad30f2a0a9]),
 ];
 
 fn town(name: &str) -> (Arc<Roads>, RoutePlanner) {
@@ -307,7 +307,7 @@ fn roads_digest(r: &Roads) -> u64 {
     let points = |h: &mut Fnv1a, pts: &[tarmac_sim::roads::PathPoint]| {
         h.u64(pts.len() as u64);
         for p in pts {
-            for v in [p.x, p.y, p.yaw, p.dist, p.width] {
+            for v in [p.x, p.y, p.yaw, p.dist, p.width, p.z] {
                 h.f64(v);
             }
         }

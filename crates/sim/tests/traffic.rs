@@ -7,6 +7,7 @@ use tarmac_map::RoadNetwork;
 use tarmac_route::RoutePlanner;
 use tarmac_sim::Control;
 use tarmac_sim::agent::{Agent, Observation};
+use tarmac_sim::collision::Shape;
 use tarmac_sim::episode::{EpisodeOptions, run_episode};
 use tarmac_sim::expert::Expert;
 use tarmac_sim::hash::Fnv1a;
@@ -96,6 +97,47 @@ fn dense_town03_traffic_is_collision_free_and_keeps_moving() {
     assert_eq!(stats.npc_collisions, 0, "{stats:?}");
     assert!(stats.max_npc_still_s <= 60.0, "{stats:?}");
     assert!(stats.lane_changes > 0 && stats.crossings > 0, "{stats:?}");
+}
+
+/// Town04's highway crosses its roads on bridges: vehicles pass over and under each other in the
+/// plan without touching (they are on different levels), and that did happen in the run.
+#[test]
+fn vehicles_on_a_bridge_and_under_it_never_touch() {
+    let (roads, _) = town("Town04");
+    let scenario = Scenario {
+        traffic: TrafficLevel::Dense,
+        route: RouteSpec::None,
+        ..Scenario::default()
+    };
+    let mut world = World::new(Arc::clone(&roads), &scenario, 3, None).unwrap();
+    let n_vehicles = world.vehicles().count() as u32;
+    let mut crossed = 0;
+    for step in 0..6_000 {
+        world.step(Control::BRAKE);
+        if step % 10 == 0 {
+            let vs: Vec<_> = world.vehicles().collect();
+            for (i, a) in vs.iter().enumerate() {
+                for b in &vs[i + 1..] {
+                    if (a.z - b.z).abs() > tarmac_map::LEVEL_SEPARATION
+                        && Shape::Box(a.obb).overlaps(&Shape::Box(b.obb))
+                    {
+                        crossed += 1;
+                    }
+                }
+            }
+        }
+    }
+    let stats = world.stats();
+    assert!(
+        crossed > 0,
+        "no vehicles met across levels: the test proves nothing"
+    );
+    let vehicle_contacts = world
+        .npc_contacts()
+        .iter()
+        .filter(|&&(_, a, b)| a <= n_vehicles && b <= n_vehicles)
+        .count();
+    assert_eq!(vehicle_contacts, 0, "{stats:?}");
 }
 
 /// The expert completes random Town01 routes in regular traffic without causing a collision.
@@ -380,7 +422,7 @@ fn pedestrians_never_walk_through_parked_cars() {
             ..Scenario::default()
         };
         let mut world = World::new(Arc::clone(&roads), &scenario, 7, None).unwrap();
-        let parked: Vec<_> = world.static_obstacles().map(|(_, obb)| obb).collect();
+        let parked: Vec<_> = world.static_obstacles().map(|v| v.obb).collect();
         assert!(parked.len() > 10, "{name}: {} parked cars", parked.len());
         let mut through = 0;
         let mut crossings = 0;

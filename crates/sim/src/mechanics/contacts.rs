@@ -10,7 +10,7 @@ use super::ego::{Ego, ego_obb};
 use super::walking::Ped;
 use super::{EventHandler, PED_RADIUS};
 use crate::collision::{ContactTracker, Disc, Obb, ObjectKind, Shape};
-use crate::roads::Roads;
+use crate::roads::{Roads, same_level};
 use crate::scenario::Scenario;
 use crate::scoring::{Infraction, InfractionKind, OtherActor};
 use crate::world::EGO_ID;
@@ -18,14 +18,17 @@ use crate::world::EGO_ID;
 /// Side of a grid cell (m).
 const GRID_CELL: f64 = 16.0;
 
-/// A collision body: actor id, kind, shape.
-pub(crate) type Body = (u32, ObjectKind, Shape);
+/// A collision body: actor id, kind, shape, height (m). Bodies on different levels (see
+/// [`same_level`]) never touch.
+pub(crate) type Body = (u32, ObjectKind, Shape, f64);
 
 /// Parked cars, the bodies of the last step and the contacts between them.
 #[derive(Debug, Clone)]
 pub(crate) struct Contacts {
     /// Parked cars (static obstacles), ids from `parked_first_id`.
     pub parked: Vec<Obb>,
+    /// The parked cars' heights (m).
+    pub parked_z: Vec<f64>,
     pub parked_first_id: u32,
     bodies: Vec<Body>,
     grid_start: Vec<u32>,
@@ -46,6 +49,7 @@ impl Contacts {
             .max(1.0) as usize;
         Contacts {
             parked: Vec::new(),
+            parked_z: Vec::new(),
             parked_first_id: 0,
             bodies: Vec::new(),
             grid_start: vec![0; width * height + 1],
@@ -74,11 +78,12 @@ impl Contacts {
             order.swap(k, pick);
         }
         for &k in &order[..n_parked] {
-            let [x, y, yaw] = roads.parking_spots[k];
+            let [x, y, yaw, z] = roads.parking_spots[k];
             if ego_xy.is_some_and(|(ex, ey)| (ex - x).hypot(ey - y) < 6.0) {
                 continue;
             }
             self.parked.push(Obb::new(x, y, yaw, 4.5, 1.9));
+            self.parked_z.push(z);
         }
         self.parked_first_id = first_id;
     }
@@ -92,14 +97,19 @@ impl Contacts {
     pub(crate) fn rebuild_bodies(&mut self, ego: Option<&Ego>, npcs: &[Npc], peds: &[Ped]) {
         self.bodies.clear();
         if let Some(e) = ego {
-            self.bodies
-                .push((EGO_ID, ObjectKind::Vehicle, Shape::Box(ego_obb(&e.vehicle))));
+            self.bodies.push((
+                EGO_ID,
+                ObjectKind::Vehicle,
+                Shape::Box(ego_obb(&e.vehicle)),
+                e.z,
+            ));
         }
         for n in npcs.iter().filter(|n| n.active) {
             self.bodies.push((
                 n.id,
                 ObjectKind::Vehicle,
                 Shape::Box(Obb::new(n.x, n.y, n.yaw, n.length, n.width)),
+                n.z,
             ));
         }
         for p in peds {
@@ -111,13 +121,15 @@ impl Contacts {
                     y: p.y,
                     radius: PED_RADIUS,
                 }),
+                p.z,
             ));
         }
-        for (k, o) in self.parked.iter().enumerate() {
+        for (k, (o, &z)) in self.parked.iter().zip(&self.parked_z).enumerate() {
             self.bodies.push((
                 self.parked_first_id + k as u32,
                 ObjectKind::Static,
                 Shape::Box(*o),
+                z,
             ));
         }
     }
@@ -224,7 +236,7 @@ impl Contacts {
                         ) {
                             continue;
                         }
-                        if body.2.overlaps(&other.2) {
+                        if same_level(body.3, other.3) && body.2.overlaps(&other.2) {
                             self.tracker.touch(body.0, other.0);
                         }
                     }

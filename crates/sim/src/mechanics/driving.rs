@@ -10,7 +10,7 @@ use super::intersections::{Intersections, next_entry};
 use super::occupancy::Occupancy;
 use super::{EventHandler, LaneRun, MAX_RUN, NONE, PED_RADIUS, StepCtx};
 use crate::lights::LightState;
-use crate::roads::{LaneIx, Roads, pose_on};
+use crate::roads::{LaneIx, Roads, height_on, pose_on, same_level};
 use crate::scenario::Scenario;
 
 /// Lanes an NPC plans ahead (its current lane included).
@@ -38,6 +38,8 @@ pub(crate) struct Npc {
     pub x: f64,
     pub y: f64,
     pub yaw: f64,
+    /// Height of its lane here (m), which tells its level.
+    pub z: f64,
     pub length: f64,
     pub width: f64,
     pub v0: f64,
@@ -92,8 +94,8 @@ pub(crate) struct Driving {
     pub holds: Vec<(f64, HoldCause)>,
     /// Lanes outside junctions longer than 12 m with the cumulative spawnable length.
     spawn_cum: Vec<(LaneIx, f64)>,
-    /// Positions of the pedestrians on the road this step.
-    road_peds: Vec<[f64; 4]>,
+    /// The pedestrians on the road this step: where each is, the kerb it walks to, its height.
+    road_peds: Vec<[f64; 5]>,
 }
 
 fn idm(v: f64, v0: f64, headway: f64, gap: f64, v_lead: f64) -> f64 {
@@ -150,6 +152,7 @@ impl Driving {
                 x: 0.0,
                 y: 0.0,
                 yaw: 0.0,
+                z: 0.0,
                 length: 4.2 + 0.8 * rng.random::<f64>(),
                 width: 1.8 + 0.3 * rng.random::<f64>(),
                 v0: scenario.npc_speed * (0.85 + 0.25 * rng.random::<f64>()),
@@ -180,7 +183,7 @@ impl Driving {
         &mut self,
         ctx: &StepCtx<'_>,
         occ: &Occupancy,
-        peds_on_road: impl Iterator<Item = [f64; 4]>,
+        peds_on_road: impl Iterator<Item = [f64; 5]>,
     ) {
         self.road_peds.clear();
         self.road_peds.extend(peds_on_road);
@@ -276,7 +279,10 @@ impl Driving {
         // Pedestrians on the road, and the way they still have to walk across it: an NPC stops
         // short of that way, so it never stands where the pedestrian must pass (the two waited
         // for each other for good before, issue 19).
-        for &[px, py, tx, ty] in &self.road_peds {
+        for &[px, py, tx, ty, pz] in &self.road_peds {
+            if !same_level(pz, n.z) {
+                continue;
+            }
             // At most the next PED_WAY_MAX m of the way.
             let way = (tx - px).hypot(ty - py);
             let f = if way > PED_WAY_MAX {
@@ -357,6 +363,7 @@ impl Driving {
             n.x = x - sn * n.lat;
             n.y = y + cs * n.lat;
             n.yaw = yaw;
+            n.z = height_on(&roads.lanes[n.path[0] as usize].points, n.s, n.cursor);
             // Standing at a stop sign's line: may go on (after the junction grants it).
             if n.v < 0.1
                 && let Some((k, d)) = next_entry(roads, &n.path[..n.n_path], n.s)
@@ -479,6 +486,7 @@ impl Driving {
             npc.x = x;
             npc.y = y;
             npc.yaw = yaw;
+            npc.z = height_on(&l.points, s, cursor);
             npc.lat = 0.0;
             npc.change_from = NONE;
             npc.held = [NONE; MAX_RUN];

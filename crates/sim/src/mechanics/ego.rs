@@ -13,7 +13,7 @@ use crate::collision::Obb;
 use crate::control::{Control, ControlWarning};
 use crate::dynamics::{Vehicle, VehicleState};
 use crate::lights::LightState;
-use crate::roads::{LaneIx, Roads};
+use crate::roads::{LaneIx, Roads, same_level};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::scoring::{Infraction, InfractionKind, RouteEnd, RouteMonitor};
 
@@ -24,8 +24,12 @@ pub(crate) struct Ego {
     pub route: Option<Arc<Route>>,
     pub monitor: Option<RouteMonitor>,
     pub progress: usize,
+    /// The driving lanes under the box at the ego's level, with its distance along each.
     pub occupancy: [(LaneIx, f64); 8],
     pub n_occ: usize,
+    /// Height (m) of the lane under it, followed from lane to lane: which level it is on where
+    /// a bridge crosses a road.
+    pub z: f64,
     pub front: [f64; 2],
     pub ended: Option<RouteEnd>,
     pub held: LaneRun,
@@ -97,6 +101,7 @@ impl Ego {
             reason: e.to_string(),
         })?;
         let vehicle = Vehicle::new(scenario.ego.clone(), first.x, first.y, first.yaw, 0.0);
+        let z = roads.net.height_on(first.lane, first.x, first.y);
         let (s, c) = first.yaw.sin_cos();
         let half = 0.5 * scenario.ego.length;
         Ok(Ego {
@@ -107,6 +112,7 @@ impl Ego {
             progress: 0,
             occupancy: [(NONE, 0.0); 8],
             n_occ: 0,
+            z,
             ended: None,
             held: [NONE; MAX_RUN],
             n_held: 0,
@@ -249,8 +255,9 @@ impl Ego {
         }
     }
 
-    /// Records the driving lanes under the box (centre and corners) with the ego's distance
-    /// along each.
+    /// Records the driving lanes under the box (centre and corners) at its level with the
+    /// ego's distance along each, and follows its height: that of the nearest of them (a lane
+    /// on another level, a bridge over it or a road under it, is not under the box).
     fn update_lanes_under(&mut self, roads: &Roads, s: &VehicleState, obb: &Obb) {
         self.n_occ = 0;
         let corners = obb.corners();
@@ -268,19 +275,28 @@ impl Ego {
                 }
             }
         }
+        let mut nearest = (f64::INFINITY, self.z);
         for &ix in &on_lanes[..n_on] {
             let pts = &roads.lanes[ix as usize].points;
-            let (mut best, mut sd) = (f64::INFINITY, 0.0);
+            let (mut best, mut sd, mut z) = (f64::INFINITY, 0.0, 0.0);
             for p in pts {
                 let d = (p.x - s.x).powi(2) + (p.y - s.y).powi(2);
                 if d < best {
                     best = d;
                     sd = p.dist;
+                    z = p.z;
                 }
+            }
+            if !same_level(z, self.z) {
+                continue;
+            }
+            if best < nearest.0 {
+                nearest = (best, z);
             }
             self.occupancy[self.n_occ] = (ix, sd);
             self.n_occ += 1;
         }
+        self.z = nearest.1;
     }
 
     /// Route progress; the junction reservation is given back once the ego is past it.

@@ -11,7 +11,7 @@ use super::ego::ego_obb;
 use super::{EventHandler, PED_RADIUS, StepCtx};
 use crate::collision::{Disc, Obb};
 use crate::dynamics::Vehicle;
-use crate::roads::{Roads, pose_on};
+use crate::roads::{Roads, height_on, pose_on, same_level};
 
 /// How far (m) a planned crossing keeps a pedestrian's disc from every parked car.
 const PARKED_CLEARANCE: f64 = 0.2;
@@ -39,6 +39,8 @@ pub(crate) struct Ped {
     pub x: f64,
     pub y: f64,
     pub yaw: f64,
+    /// Height of the sidewalk it walks (or last walked) on (m), which tells its level.
+    pub z: f64,
     pub cursor: u32,
     pub mode: PedMode,
     pub jaywalker: bool,
@@ -58,6 +60,8 @@ pub(crate) struct Traffic<'a> {
     pub npcs: &'a [Npc],
     /// The ego's vehicle, if any.
     pub ego: Option<&'a Vehicle>,
+    /// The ego's height (m).
+    pub ego_z: f64,
     /// The parked cars, which no crossing is planned through.
     pub parked: &'a [Obb],
 }
@@ -87,12 +91,12 @@ impl Walking {
     }
 
     /// Where the pedestrians on the road (crossing or on a sidewalk across the carriageway) are
-    /// and where they walk to: `[x, y, to_x, to_y]`.
-    pub(crate) fn on_road(&self) -> impl Iterator<Item = [f64; 4]> + '_ {
+    /// and where they walk to, and their height: `[x, y, to_x, to_y, z]`.
+    pub(crate) fn on_road(&self) -> impl Iterator<Item = [f64; 5]> + '_ {
         self.peds
             .iter()
             .filter(|p| p.mode == PedMode::Cross || p.on_road)
-            .map(|p| [p.x, p.y, p.to[0], p.to[1]])
+            .map(|p| [p.x, p.y, p.to[0], p.to[1], p.z])
     }
 
     /// Moves every pedestrian by one step among `traffic`.
@@ -166,7 +170,7 @@ fn walk(
     let margin = if cur_on { 0.05 } else { 0.7 };
     if next_on
         && traffic.vehicle_in_way(roads, p, next_s, margin)
-        && !traffic.vehicle_near([p.x, p.y], PED_RADIUS + margin)
+        && !traffic.vehicle_near([p.x, p.y], p.z, PED_RADIUS + margin)
     {
         // On the road, held up for 5 s by a vehicle (which waits for it in turn): turn back,
         // as a crossing pedestrian does. Both stood still for good before (issue 19).
@@ -222,8 +226,8 @@ fn cross(ctx: &StepCtx<'_>, traffic: Traffic<'_>, rng: &mut ChaCha8Rng, p: &mut 
     let ahead = [p.x + dx / d * step, p.y + dy / d * step];
     let started = (p.x - p.from[0]).hypot(p.y - p.from[1]) > 0.5;
     let margin = if started { 0.05 } else { 0.7 };
-    if traffic.vehicle_near(ahead, PED_RADIUS + margin)
-        && !traffic.vehicle_near([p.x, p.y], PED_RADIUS + margin)
+    if traffic.vehicle_near(ahead, p.z, PED_RADIUS + margin)
+        && !traffic.vehicle_near([p.x, p.y], p.z, PED_RADIUS + margin)
     {
         if p.blocked_since < 0.0 {
             p.blocked_since = ctx.t;
@@ -273,6 +277,7 @@ fn spawn_ped(roads: &Roads, jaywalk_probability: f64, id: u32, rng: &mut ChaCha8
         x: 0.0,
         y: 0.0,
         yaw: 0.0,
+        z: 0.0,
         cursor: 0,
         mode: PedMode::Walk,
         jaywalker: rng.random::<f64>() < jaywalk_probability,
@@ -292,6 +297,7 @@ fn spawn_ped(roads: &Roads, jaywalk_probability: f64, id: u32, rng: &mut ChaCha8
 fn place_ped_on_walk(roads: &Roads, p: &mut Ped) {
     let sw = &roads.sidewalks[p.walk as usize];
     let (x, y, yaw) = pose_on(&sw.points, p.s, &mut p.cursor);
+    p.z = height_on(&sw.points, p.s, p.cursor);
     let (sn, cs) = yaw.sin_cos();
     let w = sw.points[p.cursor as usize].width;
     let off = p.offset * w;
@@ -348,8 +354,8 @@ fn plan_crossing(roads: &Roads, parked: &[Obb], t: f64, p: &mut Ped) -> bool {
 }
 
 impl Traffic<'_> {
-    /// Whether `p` may cross from `p.from` to `p.to`: no moving vehicle within 20 m (12 m for
-    /// jaywalkers) of the crossing and none standing on it.
+    /// Whether `p` may cross from `p.from` to `p.to`: no moving vehicle on its level within 20 m
+    /// (12 m for jaywalkers) of the crossing and none standing on it.
     fn gap_clear(&self, p: &Ped) -> bool {
         let radius = if p.jaywalker { 12.0 } else { 20.0 };
         let mid = [0.5 * (p.from[0] + p.to[0]), 0.5 * (p.from[1] + p.to[1])];
@@ -361,21 +367,29 @@ impl Traffic<'_> {
         };
         let ego_near = self.ego.is_some_and(|e| {
             let s = &e.state;
-            near(s.x, s.y, s.speed())
+            same_level(self.ego_z, p.z) && near(s.x, s.y, s.speed())
         });
-        !ego_near && !self.npcs.iter().any(|n| n.active && near(n.x, n.y, n.v))
+        !ego_near
+            && !self
+                .npcs
+                .iter()
+                .any(|n| n.active && same_level(n.z, p.z) && near(n.x, n.y, n.v))
     }
 
-    /// Whether a vehicle box (NPC or ego) comes within `radius` of `point`.
-    fn vehicle_near(&self, point: [f64; 2], radius: f64) -> bool {
+    /// Whether a vehicle box (NPC or ego) at the level of height `z` comes within `radius` of
+    /// `point`.
+    fn vehicle_near(&self, point: [f64; 2], z: f64, radius: f64) -> bool {
         let disc = Disc {
             x: point[0],
             y: point[1],
             radius,
         };
-        let ego = self.ego.is_some_and(|e| ego_obb(e).overlaps_disc(&disc));
+        let ego = self
+            .ego
+            .is_some_and(|e| same_level(self.ego_z, z) && ego_obb(e).overlaps_disc(&disc));
         ego || self.npcs.iter().any(|n| {
             n.active
+                && same_level(n.z, z)
                 && (n.x - point[0]).abs() < 6.0
                 && (n.y - point[1]).abs() < 6.0
                 && Obb::new(n.x, n.y, n.yaw, n.length, n.width).overlaps_disc(&disc)
@@ -388,6 +402,6 @@ impl Traffic<'_> {
         let sw = &roads.sidewalks[p.walk as usize];
         let mut c = p.cursor;
         let (x, y, _) = pose_on(&sw.points, next_s, &mut c);
-        self.vehicle_near([x, y], PED_RADIUS + margin)
+        self.vehicle_near([x, y], p.z, PED_RADIUS + margin)
     }
 }

@@ -15,7 +15,7 @@ use crate::mechanics::PED_RADIUS;
 use crate::mechanics::ego::ego_obb;
 use crate::mechanics::walking::PedMode;
 use crate::radar::RadarConfig;
-use crate::roads::{LaneIx, Roads};
+use crate::roads::{LaneIx, Roads, same_level};
 use crate::scenario::Scenario;
 use crate::scoring::{Infraction, RouteEnd, RouteMonitor, RouteScore, score_route};
 
@@ -109,16 +109,34 @@ impl World {
                 id: n.id,
                 obb: Obb::new(n.x, n.y, n.yaw, n.length, n.width),
                 speed: n.v,
+                z: n.z,
             })
     }
 
-    /// Static obstacles (parked cars), with their actor ids.
-    pub fn static_obstacles(&self) -> impl Iterator<Item = (u32, Obb)> + '_ {
-        self.contacts
-            .parked
+    /// Static obstacles (parked cars, standing: speed 0).
+    pub fn static_obstacles(&self) -> impl Iterator<Item = VehicleView> + '_ {
+        let c = &self.contacts;
+        c.parked
             .iter()
+            .zip(&c.parked_z)
             .enumerate()
-            .map(|(k, o)| (self.contacts.parked_first_id + k as u32, *o))
+            .map(|(k, (o, &z))| VehicleView {
+                id: c.parked_first_id + k as u32,
+                obb: *o,
+                speed: 0.0,
+                z,
+            })
+    }
+
+    /// The height (m) of the ego's level (`None` without ego).
+    pub fn ego_height(&self) -> Option<f64> {
+        self.ego.as_ref().map(|e| e.z)
+    }
+
+    /// Whether height `z` is on the ego's level: what is not (a bridge above, a road below)
+    /// neither meets the ego nor shows in its view. `true` without ego.
+    pub fn on_ego_level(&self, z: f64) -> bool {
+        self.ego_height().is_none_or(|e| same_level(e, z))
     }
 
     /// Pedestrians.
@@ -137,6 +155,7 @@ impl World {
                 p.speed
             },
             on_road: p.mode == PedMode::Cross || p.on_road,
+            z: p.z,
         })
     }
 
@@ -172,7 +191,7 @@ impl World {
                 self.contacts
                     .bodies()
                     .iter()
-                    .filter(|b| b.0 != EGO_ID)
+                    .filter(|b| b.0 != EGO_ID && self.on_ego_level(b.3))
                     .map(|b| &b.2),
                 out,
             );
