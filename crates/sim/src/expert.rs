@@ -9,8 +9,10 @@
 //!   lateral and reached with ≤ 2 m/s² of braking ahead of each curve.
 //! * **Obstacles**: IDM (time gap 1 s, jam gap 2 m) behind the nearest of: a vehicle on the
 //!   ego's level whose box comes within the ego's half width + 0.5 m of the route ahead
-//!   (crossing traffic in the junction included, its speed projected on the route); a
-//!   pedestrian within the half width plus 0.7 m of it, now or (on the road) where it walks
+//!   (crossing traffic in the junction included, its speed projected on the route; at speed,
+//!   one alongside where the route leads into its lane is let pass, looked for also where it
+//!   will be; one that waits for the ego is passed);
+//!   a pedestrian within the half width plus 0.7 m of it, now or (on the road) where it walks
 //!   to by the time the ego arrives; the stop line of the next junction while its light is
 //!   red, or yellow and stoppable at 3.5 m/s²; the same stop line while the junction manager
 //!   has not let the ego in (first come, first served with the NPCs).
@@ -30,7 +32,7 @@ use crate::dynamics::{GRAVITY, VehicleParams};
 use crate::lights::LightState;
 use crate::mechanics::ego::segments_cross;
 use crate::roads::{LaneIx, StopLine};
-use crate::world::{EgoState, World};
+use crate::world::{EGO_ID, EgoState, World};
 
 /// Cruising speed on straight road (m/s).
 pub const EXPERT_SPEED: f64 = 8.0;
@@ -40,6 +42,9 @@ const HEADWAY: f64 = 1.0;
 const ACCEL: f64 = 1.5;
 const DECEL: f64 = 2.5;
 const JAM_GAP: f64 = 2.0;
+/// Above this speed (m/s) the expert lets a vehicle alongside pass before it merges into its
+/// lane; below it, it noses in.
+const MERGE_SPEED: f64 = 3.0;
 
 /// The privileged expert (see the module docs).
 #[derive(Debug, Clone, Default)]
@@ -265,13 +270,21 @@ fn vehicles_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
         if (o.x - ego.x).hypot(o.y - ego.y) > look_obs + ahead.half_len + o.bounding_radius() {
             continue;
         }
-        // A vehicle whose centre is behind the ego's is beside or behind it, not ahead:
-        // braking cannot keep clear of it, and it (following the ego on the lane they share)
-        // waits for the ego. Stopping for it too stood both still for good where the route
-        // leads into its lane (issue 19: Town06's multi-lane roads).
-        if (o.x - ego.x) * cy + (o.y - ego.y) * sy < 0.0 {
+        // A vehicle alongside (the boxes overlap along the ego's heading) that comes near the
+        // route ahead is where the route leads into its lane (a lane change, a merge). At speed
+        // the ego lets it pass and merges behind it; it is also looked for where it will be
+        // (along its own lanes) when the ego gets to each point. Slower (queues, a start from
+        // standstill) the ego noses in past one whose centre is behind its own, which then
+        // waits for it. One that waits for the ego (directly or down its chain of leaders) is
+        // passed in any case: stopping for it too stood both still for good (issue 19:
+        // Town03's and Town06's multi-lane roads).
+        let along = (o.x - ego.x) * cy + (o.y - ego.y) * sy;
+        let alongside = along < ahead.half_len + o.half_length;
+        let merging = ego.v > MERGE_SPEED;
+        if (along < 0.0 && !merging) || (alongside && waits_for_ego(world, veh.id)) {
             continue;
         }
+        let predict = merging && alongside && veh.speed > 0.5 && (o.yaw - ego.yaw).cos() > 0.5;
         for pt in ahead.pts {
             let d = pt.dist - ahead.here;
             if d > look_obs {
@@ -282,13 +295,32 @@ fn vehicles_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
                 y: pt.y,
                 radius: ahead.half_wid + 0.5,
             };
-            if o.overlaps_disc(&disc) {
+            let later = || {
+                let t = (d / ego.v.max(2.0)).min(4.0);
+                world
+                    .vehicle_box_ahead(veh.id, veh.speed * t)
+                    .is_some_and(|b| b.overlaps_disc(&disc))
+            };
+            if o.overlaps_disc(&disc) || (predict && later()) {
                 let v = (veh.speed * (o.yaw - pt.yaw).cos()).max(0.0);
                 lead.offer(d - ahead.half_len, v, EgoHold::Vehicle(veh.id));
                 break;
             }
         }
     }
+}
+
+/// Whether vehicle `id` follows the ego, or a vehicle that does, and so on (a few links).
+fn waits_for_ego(world: &World, id: u32) -> bool {
+    let mut next = world.leader_of(id);
+    for _ in 0..8 {
+        match next {
+            Some(EGO_ID) => return true,
+            Some(v) => next = world.leader_of(v),
+            None => return false,
+        }
+    }
+    false
 }
 
 /// The nearest pedestrian on the ego's level within the ego's half width + 0.7 m of the route

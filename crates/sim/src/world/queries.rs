@@ -15,7 +15,7 @@ use crate::mechanics::PED_RADIUS;
 use crate::mechanics::ego::ego_obb;
 use crate::mechanics::walking::PedMode;
 use crate::radar::RadarConfig;
-use crate::roads::{LaneIx, Roads, same_level};
+use crate::roads::{LaneIx, Roads, pose_on, same_level};
 use crate::scenario::Scenario;
 use crate::scoring::{Infraction, RouteEnd, RouteMonitor, RouteScore, score_route};
 
@@ -111,6 +111,24 @@ impl World {
                 speed: n.v,
                 z: n.z,
             })
+    }
+
+    /// NPC `id`'s box once it has driven `dist` m further along its planned lanes (on its
+    /// lane's centreline: a lane change's offset is left out), `None` for no active NPC `id`
+    /// or beyond its planned lanes: privileged prediction, for the expert.
+    pub fn vehicle_box_ahead(&self, id: u32, dist: f64) -> Option<Obb> {
+        let n = self.driving.npcs.iter().find(|n| n.id == id && n.active)?;
+        let mut s = n.s + dist.max(0.0);
+        for &lane in &n.path[..n.n_path] {
+            let l = &self.roads.lanes[lane as usize];
+            if s <= l.length {
+                let mut cursor = 0;
+                let (x, y, yaw) = pose_on(&l.points, s, &mut cursor);
+                return Some(Obb::new(x, y, yaw, n.length, n.width));
+            }
+            s -= l.length;
+        }
+        None
     }
 
     /// Static obstacles (parked cars, standing: speed 0).

@@ -284,6 +284,21 @@ impl World {
         })
     }
 
+    /// The vehicle NPC `id` adjusted its speed to in the last step (its leader on its lanes;
+    /// [`EGO_ID`] for the ego), if it followed one. Cheaper than [`World::why`], and safe to
+    /// call from a driver of the ego.
+    pub fn leader_of(&self, id: u32) -> Option<u32> {
+        let i = self
+            .driving
+            .npcs
+            .iter()
+            .position(|n| n.id == id && n.active)?;
+        match self.driving.holds[i].1 {
+            HoldCause::Vehicle(slot) => Some(self.slot_id(slot)),
+            _ => None,
+        }
+    }
+
     /// [`World::why`] of `id`, then of the vehicle it waits for, and so on (at most `max_links`),
     /// stopping at a cause that is not another vehicle or at a vehicle already in the chain (a
     /// wait-for cycle).
