@@ -59,6 +59,34 @@ fn expert_results(suite: &Suite, ids: &[&str], seeds: &str, out: &Path) -> Vec<R
         .collect()
 }
 
+/// Town04 route 39 with seed 2: the ego drove into a vehicle on the road under its bridge (the
+/// world was planar). Town06 routes 41 (seed 1) and 45 (seed 2): the route leads into the next
+/// lane where a vehicle drives alongside, and the ego merged into its side; it now lets it pass.
+#[test]
+fn the_expert_drives_cleanly_where_bridges_merges_and_queues_tripped_it() {
+    let spec: SuiteSpec = "lb1-training".parse().unwrap();
+    let suite = Suite::load(&spec, &assets()).unwrap();
+    let mut results = expert_results(&suite, &["39"], "2", &scratch("levels-39"));
+    results.extend(expert_results(&suite, &["41"], "1", &scratch("merge-41")));
+    results.extend(expert_results(&suite, &["45"], "2", &scratch("merge-45")));
+    // random-Town03-20 route 14 with seed 3: a vehicle queued behind the ego's box held the
+    // junction lane next to the one the ego waited for; the ego now goes first.
+    let spec: SuiteSpec = "random-Town03-20".parse().unwrap();
+    let random = Suite::load(&spec, &assets()).unwrap();
+    results.extend(expert_results(&random, &["14"], "3", &scratch("behind-14")));
+    assert_eq!(results.len(), 4);
+    for r in &results {
+        assert!(
+            !r.collided && !r.blocked && r.route_completion > 99.9,
+            "route {}: {:?}, RC {:.1}, infractions {:?}",
+            r.route_id,
+            r.end,
+            r.route_completion,
+            r.infractions
+        );
+    }
+}
+
 /// Town03 routes 23 and 28, Town04 routes 36 and 38 and Town06 route 44 ended blocked: the ego
 /// did not ask for its junction while a vehicle queued behind it on the next route lane counted
 /// as "ahead" (23, 28), or while its box still overlapped the junction run it had just left

@@ -22,8 +22,10 @@
 //! * **Junctions**: before entering, a vehicle requests its junction lanes; a request is granted
 //!   when no conflicting lane (see [`crate::roads`]) is held by another vehicle or covered by the
 //!   ego, no earlier-made conflicting request is still waiting (first come, first served), and
-//!   the exit lane has room for it (no blocking the box). Until granted, the stop line is an
-//!   obstacle. Lanes are released once the vehicle has left them. This is what keeps NPCs from
+//!   the exit lane has room for it (no blocking the box: the ego's requests too, until its box
+//!   is in the junction). Lanes held by vehicles queued behind the ego do not keep the ego out.
+//!   Until granted, the stop line is an obstacle. Lanes are released once the vehicle has left
+//!   them (the ego: once the middle of its rear is off them). This is what keeps NPCs from
 //!   colliding inside junctions.
 //! * **Lane changes**: on lanes with a same-direction neighbour whose marking allows it, at a
 //!   rate of about one per minute per vehicle, when the target lane has a gap (12 m behind the
@@ -273,6 +275,7 @@ impl World {
             &ctx,
             &self.occupancy,
             &mut self.driving.npcs,
+            &self.driving.holds,
             self.ego.as_mut(),
         );
         self.driving

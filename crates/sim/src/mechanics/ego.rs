@@ -310,9 +310,21 @@ impl Ego {
                 .points
                 .get(self.progress)
                 .and_then(|p| roads.index_of(p.lane));
-            let inside_held = self.occupancy[..self.n_occ]
-                .iter()
-                .any(|o| self.held[..self.n_held].contains(&o.0));
+            // Inside while the middle of its rear is on a held lane: a rear corner still over
+            // the edge of a wide junction lane kept the run for good while the ego queued just
+            // past it, and a vehicle waiting for that lane held up the ego's queue (issue 19:
+            // Town03).
+            let (sn, cs) = s.yaw.sin_cos();
+            let half = 0.5 * self.vehicle.params.length;
+            let rear = [s.x - cs * half, s.y - sn * half];
+            let inside_held = [[s.x, s.y], rear].iter().any(|p| {
+                roads
+                    .net
+                    .lanes_at_level(p[0], p[1], self.z)
+                    .iter()
+                    .filter_map(|&id| roads.index_of(id))
+                    .any(|ix| self.held[..self.n_held].contains(&ix))
+            });
             let past = lane_here.is_some_and(|l| roads.lanes[l as usize].junction.is_none())
                 && !inside_held
                 && route_passed(roads, route, self.progress, &self.held[..self.n_held]);

@@ -5,7 +5,7 @@
 
 use tarmac_route::Route;
 
-use super::driving::{Npc, YELLOW_STOP_DECEL};
+use super::driving::{HoldCause, Npc, YELLOW_STOP_DECEL};
 use super::ego::Ego;
 use super::occupancy::Occupancy;
 use super::{EGO_SLOT, LaneRun, MAX_RUN, NONE, StepCtx};
@@ -64,12 +64,14 @@ impl Intersections {
     }
 
     /// Collects junction requests (NPCs and the ego approaching their next junction and allowed
-    /// by its light) and grants them first come, first served.
+    /// by its light) and grants them first come, first served. `holds` is what each NPC
+    /// adjusted its speed to in the last step.
     pub(crate) fn process_requests(
         &mut self,
         ctx: &StepCtx<'_>,
         occ: &Occupancy,
         npcs: &mut [Npc],
+        holds: &[(f64, HoldCause)],
         mut ego: Option<&mut Ego>,
     ) {
         self.requests.clear();
@@ -84,7 +86,7 @@ impl Intersections {
         if let Some(e) = ego.as_deref_mut() {
             self.request_for_ego(ctx, occ, e);
         }
-        self.grant(ctx.roads, occ, npcs, ego);
+        self.grant(ctx.roads, occ, npcs, holds, ego);
     }
 
     /// Stopping for the light at a junction already reserved (it can still stop comfortably):
@@ -183,6 +185,7 @@ impl Intersections {
         roads: &Roads,
         occ: &Occupancy,
         npcs: &mut [Npc],
+        holds: &[(f64, HoldCause)],
         mut ego: Option<&mut Ego>,
     ) {
         let mut requests = std::mem::take(&mut self.requests);
@@ -198,6 +201,14 @@ impl Intersections {
                     .any(|o| run[..n].contains(&o.0))
             })
         });
+        // Lanes held by NPCs that follow the ego (queued behind its box) do not keep the ego
+        // out: they wait for the ego to move, and it waited for them (issue 19: Town03).
+        let mut behind_ego: Vec<LaneIx> = Vec::new();
+        for (n, h) in npcs.iter().zip(holds) {
+            if n.active && h.1 == HoldCause::Vehicle(EGO_SLOT) {
+                behind_ego.extend_from_slice(&n.held[..n.n_held]);
+            }
+        }
         let rank = |r: &Request| u8::from(!(ego_inside && r.who == EGO_SLOT));
         requests.sort_unstable_by(|a, b| {
             rank(a)
@@ -227,10 +238,15 @@ impl Intersections {
             if n == 0 {
                 continue;
             }
+            let for_ego = r.who == EGO_SLOT;
+            let ignored: &[LaneIx] = if for_ego { &behind_ego } else { &[] };
             let busy = run[..n]
                 .iter()
-                .any(|&l| self.conflict_busy(roads, ego.as_deref(), l, r.who == EGO_SLOT));
-            let room = r.who == EGO_SLOT || self.exit_has_room(roads, occ, exit);
+                .any(|&l| self.conflict_busy(roads, ego.as_deref(), l, for_ego, ignored));
+            // No blocking the box, for the ego too, unless it is in the junction already: an
+            // ego that queued with its tail in a junction kept a lane that the vehicle at the
+            // head of its own queue waited for (issue 19: Town03).
+            let room = (for_ego && ego_inside) || self.exit_has_room(roads, occ, exit);
             if busy || !room {
                 for &l in &run[..n] {
                     if let Err(pos) = self.pending.binary_search(&l) {
@@ -273,12 +289,20 @@ impl Intersections {
         self.requests = requests;
     }
 
-    /// Whether any lane conflicting with `lane` is held by someone, wanted by an earlier
-    /// waiting request, or (unless the ego is asking) covered by the ego.
-    fn conflict_busy(&self, roads: &Roads, ego: Option<&Ego>, lane: LaneIx, for_ego: bool) -> bool {
+    /// Whether any lane conflicting with `lane` is held by someone (other than the holders of
+    /// the lanes in `ignored`, one per entry), wanted by an earlier waiting request, or (unless
+    /// the ego is asking) covered by the ego.
+    fn conflict_busy(
+        &self,
+        roads: &Roads,
+        ego: Option<&Ego>,
+        lane: LaneIx,
+        for_ego: bool,
+        ignored: &[LaneIx],
+    ) -> bool {
         let conflicts = &roads.lanes[lane as usize].conflicts;
         conflicts.iter().any(|&c| {
-            self.held[c as usize] > 0
+            usize::from(self.held[c as usize]) > ignored.iter().filter(|&&l| l == c).count()
                 || self.pending.binary_search(&c).is_ok()
                 || (!for_ego
                     && ego.is_some_and(|e| e.occupancy[..e.n_occ].iter().any(|o| o.0 == c)))
@@ -410,7 +434,7 @@ impl Intersections {
                 }
             }
         }
-        if who != EGO_SLOT && !self.exit_has_room(roads, occ, exit) {
+        if !self.exit_has_room(roads, occ, exit) {
             for o in occ.occupants(exit) {
                 push(o.who, Blocking::ExitFull(exit));
             }
