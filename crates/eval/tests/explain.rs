@@ -115,7 +115,8 @@ fn the_expert_completes_the_routes_it_was_blocked_on() {
         );
     }
     // The replay is the same episode, and its standstills are explained: route 23 waits at
-    // red lights, each named with when it turns green.
+    // red lights (itself, or queued behind a vehicle that does), each named with when it turns
+    // green.
     let r23 = results.iter().find(|r| r.route_id == "23").unwrap();
     let e = explain(
         r23,
@@ -130,18 +131,19 @@ fn the_expert_completes_the_routes_it_was_blocked_on() {
     assert!(!e.standstills.is_empty());
     for s in &e.standstills {
         assert!(!s.until_end);
-        let ego = &s.early.chain.links[0];
-        assert_eq!(ego.id, 0);
+        let links = &s.early.chain.links;
+        assert_eq!(links[0].id, 0);
+        assert!(s.early.chain.cycle.is_none());
+        let root = links.last().unwrap();
         assert!(
             matches!(
-                ego.cause,
+                root.cause,
                 Cause::Light {
                     changes_in_s: Some(_),
                     ..
                 }
             ),
-            "{:?}",
-            ego.cause
+            "{links:?}"
         );
     }
     // At a red light in regular traffic a queue forms behind the ego: the explainer names the
