@@ -39,6 +39,6 @@ pub use geometry::{Pose2, RefPoint};
 pub use model::{LaneType, RoadMarkColor, RoadMarkType};
 pub use network::{
     CenterPoint, LEVEL_SEPARATION, LaneId, LaneInfo, LaneRef, MAX_LANE_SAMPLES, MarkSpan, Neighbor,
-    RoadNetwork, SAMPLE_STEP, Side, crossing_allowed,
+    RoadNetwork, SAMPLE_STEP, Side, crossing_allowed, same_level,
 };
 pub use query::{LanePoint, Surface};

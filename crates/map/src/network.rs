@@ -21,6 +21,11 @@ pub const SAMPLE_STEP: f64 = 0.5;
 /// the road under it (clearances are 4.5 m and more, a car is under 2 m tall).
 pub const LEVEL_SEPARATION: f64 = 3.0;
 
+/// Whether heights `a` and `b` (m) are on the same level ([`LEVEL_SEPARATION`]).
+pub fn same_level(a: f64, b: f64) -> bool {
+    (a - b).abs() <= LEVEL_SEPARATION
+}
+
 /// Most lane samples (points per lane, summed over all lanes) a network may need. The largest
 /// bundled town needs about 1 % of it; the bound stops a small hostile file from asking for
 /// gigabytes.

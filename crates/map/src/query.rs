@@ -15,7 +15,7 @@ use tarmac_geom::segment_distance_2;
 
 use crate::geometry::ref_point;
 use crate::model::LaneType;
-use crate::network::{LEVEL_SEPARATION, LaneId, RoadNetwork};
+use crate::network::{LaneId, RoadNetwork, same_level};
 
 /// Sample intervals per tree entry.
 const CHUNK: usize = 4;
@@ -267,7 +267,7 @@ impl RoadNetwork {
     /// bridge and the road under it share the plan, not the level.
     pub fn lanes_at_level(&self, x: f64, y: f64, z: f64) -> Vec<LaneId> {
         let mut out = self.lanes_at(x, y);
-        out.retain(|&id| (self.height_on(id, x, y) - z).abs() <= LEVEL_SEPARATION);
+        out.retain(|&id| same_level(self.height_on(id, x, y), z));
         out
     }
 

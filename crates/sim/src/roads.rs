@@ -24,7 +24,8 @@
 use std::sync::Arc;
 
 use tarmac_geom::wrap_angle;
-use tarmac_map::{LEVEL_SEPARATION, LaneId, LaneType, RoadNetwork, SignalKind};
+pub use tarmac_map::same_level;
+use tarmac_map::{LaneId, LaneType, RoadNetwork, SignalKind};
 
 /// Centrelines of two junction lanes closer than this (m) conflict: a vehicle width (2.1 m) plus
 /// margin.
@@ -191,12 +192,6 @@ fn path_points(net: &RoadNetwork, id: LaneId) -> Vec<PathPoint> {
             z: c.z,
         })
         .collect()
-}
-
-/// Whether heights `a` and `b` (m) are on the same level: actors on a bridge and on the road
-/// under it neither touch nor see each other.
-pub fn same_level(a: f64, b: f64) -> bool {
-    (a - b).abs() <= LEVEL_SEPARATION
 }
 
 fn min_distance(a: &[PathPoint], b: &[PathPoint]) -> f64 {

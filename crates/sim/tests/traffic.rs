@@ -70,17 +70,22 @@ fn same_seed_gives_a_bit_identical_episode_whatever_the_thread_count() {
     }
 }
 
-/// 10,000 NPC-only steps of dense traffic on Town03: no NPC–NPC contact, nobody stands still
-/// for more than 60 s (red lights included).
-#[test]
-fn dense_town03_traffic_is_collision_free_and_keeps_moving() {
-    let (roads, _) = town("Town03");
+/// A world of dense traffic on `name` with no ego.
+fn dense_world_without_ego(name: &str, seed: u64) -> World {
+    let (roads, _) = town(name);
     let scenario = Scenario {
         traffic: TrafficLevel::Dense,
         route: RouteSpec::None,
         ..Scenario::default()
     };
-    let mut world = World::new(Arc::clone(&roads), &scenario, 7, None).unwrap();
+    World::new(roads, &scenario, seed, None).unwrap()
+}
+
+/// 10,000 NPC-only steps of dense traffic on Town03: no NPC–NPC contact, nobody stands still
+/// for more than 60 s (red lights included).
+#[test]
+fn dense_town03_traffic_is_collision_free_and_keeps_moving() {
+    let mut world = dense_world_without_ego("Town03", 7);
     assert_eq!(world.vehicles().count(), 80);
     // Parked cars line Town03's parking lanes; NPCs must not touch them either.
     assert!(world.static_obstacles().count() > 10);
@@ -103,13 +108,7 @@ fn dense_town03_traffic_is_collision_free_and_keeps_moving() {
 /// plan without touching (they are on different levels), and that did happen in the run.
 #[test]
 fn vehicles_on_a_bridge_and_under_it_never_touch() {
-    let (roads, _) = town("Town04");
-    let scenario = Scenario {
-        traffic: TrafficLevel::Dense,
-        route: RouteSpec::None,
-        ..Scenario::default()
-    };
-    let mut world = World::new(Arc::clone(&roads), &scenario, 3, None).unwrap();
+    let mut world = dense_world_without_ego("Town04", 3);
     let n_vehicles = world.vehicles().count() as u32;
     let mut crossed = 0;
     for step in 0..6_000 {

@@ -317,13 +317,17 @@ impl Ego {
             let (sn, cs) = s.yaw.sin_cos();
             let half = 0.5 * self.vehicle.params.length;
             let rear = [s.x - cs * half, s.y - sn * half];
+            // The lanes under the box are already those of its level.
+            let under = &self.occupancy[..self.n_occ];
             let inside_held = [[s.x, s.y], rear].iter().any(|p| {
                 roads
                     .net
-                    .lanes_at_level(p[0], p[1], self.z)
+                    .lanes_at(p[0], p[1])
                     .iter()
                     .filter_map(|&id| roads.index_of(id))
-                    .any(|ix| self.held[..self.n_held].contains(&ix))
+                    .any(|ix| {
+                        self.held[..self.n_held].contains(&ix) && under.iter().any(|o| o.0 == ix)
+                    })
             });
             let past = lane_here.is_some_and(|l| roads.lanes[l as usize].junction.is_none())
                 && !inside_held

@@ -119,10 +119,11 @@ impl World {
     pub fn vehicle_box_ahead(&self, id: u32, dist: f64) -> Option<Obb> {
         let n = self.driving.npcs.iter().find(|n| n.id == id && n.active)?;
         let mut s = n.s + dist.max(0.0);
-        for &lane in &n.path[..n.n_path] {
+        for (k, &lane) in n.path[..n.n_path].iter().enumerate() {
             let l = &self.roads.lanes[lane as usize];
             if s <= l.length {
-                let mut cursor = 0;
+                // On its own lane, ahead of where it is: its cursor is the hint.
+                let mut cursor = if k == 0 { n.cursor } else { 0 };
                 let (x, y, yaw) = pose_on(&l.points, s, &mut cursor);
                 return Some(Obb::new(x, y, yaw, n.length, n.width));
             }
