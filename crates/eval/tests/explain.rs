@@ -30,8 +30,19 @@ fn expert_registry() -> Registry {
     r
 }
 
-/// The expert's results on the `lb1-training` routes with the given ids (regular traffic).
+/// The expert's results on the routes of `suite` with the given ids (regular traffic).
 fn expert_results(suite: &Suite, ids: &[&str], seeds: &str, out: &Path) -> Vec<RouteResult> {
+    expert_results_in(suite, ids, seeds, TrafficLevel::Regular, out)
+}
+
+/// [`expert_results`] in the given traffic.
+fn expert_results_in(
+    suite: &Suite,
+    ids: &[&str],
+    seeds: &str,
+    traffic: TrafficLevel,
+    out: &Path,
+) -> Vec<RouteResult> {
     let shards = ids.iter().map(|id| {
         let index = suite.routes.iter().position(|r| r.id == *id).unwrap();
         Shard {
@@ -42,7 +53,7 @@ fn expert_results(suite: &Suite, ids: &[&str], seeds: &str, out: &Path) -> Vec<R
     for shard in shards {
         let cfg = RunConfig {
             agent: "expert".into(),
-            traffic: TrafficLevel::Regular,
+            traffic,
             protocol: Protocol::Leaderboard,
             seeds: seeds.parse::<SeedRange>().unwrap(),
             shard,
@@ -80,6 +91,46 @@ fn the_expert_drives_cleanly_where_bridges_merges_and_queues_tripped_it() {
             !r.collided && !r.blocked && r.route_completion > 99.9,
             "route {}: {:?}, RC {:.1}, infractions {:?}",
             r.route_id,
+            r.end,
+            r.route_completion,
+            r.infractions
+        );
+    }
+}
+
+/// Routes that ended blocked in gridlocks before issue 19's junction fixes. Town04's centre in
+/// dense traffic (route 35 with seeds 1 and 2, route 36 with seed 3): two 51 m junction lanes
+/// merge there and were used one vehicle at a time, and the ego kept the lane of the junction it
+/// had left while it queued in the next one. Town03 (route 12 with seed 2, dense; route 17
+/// with seed 0, regular): cycles between junctions a few metres apart.
+#[test]
+fn the_expert_gets_through_the_gridlocks_of_close_junctions() {
+    let spec: SuiteSpec = "lb1-training".parse().unwrap();
+    let suite = Suite::load(&spec, &assets()).unwrap();
+    let dense = TrafficLevel::Dense;
+    let mut results = expert_results_in(&suite, &["35"], "1..3", dense, &scratch("grid-35"));
+    results.extend(expert_results_in(
+        &suite,
+        &["36"],
+        "3",
+        dense,
+        &scratch("grid-36"),
+    ));
+    results.extend(expert_results_in(
+        &suite,
+        &["12"],
+        "2",
+        dense,
+        &scratch("grid-12"),
+    ));
+    results.extend(expert_results(&suite, &["17"], "0", &scratch("grid-17")));
+    assert_eq!(results.len(), 5);
+    for r in &results {
+        assert!(
+            !r.collided && !r.blocked && r.route_completion > 99.9,
+            "route {} seed {}: {:?}, RC {:.1}, infractions {:?}",
+            r.route_id,
+            r.seed,
             r.end,
             r.route_completion,
             r.infractions

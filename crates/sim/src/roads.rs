@@ -78,9 +78,17 @@ pub struct Lane {
     pub stop_sign: Option<u32>,
     /// For junction lanes: the other lanes of the same junction it conflicts with (sorted).
     pub conflicts: Vec<LaneIx>,
+    /// Per entry of `conflicts`: the distance along this lane (m) from which on its centreline
+    /// stays farther than [`CONFLICT_DISTANCE`] from the other's, the end of the conflict zone.
+    /// A vehicle whose rear is past it can no longer meet one on the other lane.
+    pub conflict_ends: Vec<f64>,
     /// Same-direction driving neighbours `(left, right)` a lane change may target, with whether
     /// the marking allows the change (checked at the lane's middle).
     pub change_targets: [Option<LaneIx>; 2],
+    /// For a lane that ends beside a neighbour that goes on (a lane drop): how far along it a
+    /// vehicle may drive before it has narrowed into that neighbour (their centrelines closer
+    /// than [`CONFLICT_DISTANCE`]), or its length. Vehicles on it change lanes before this.
+    pub drop_end: Option<f64>,
     /// Road index and OpenDRIVE lane id sign (for "same road, same direction" tests).
     pub road: usize,
     /// Whether traffic runs with increasing road s.
@@ -244,6 +252,7 @@ impl Roads {
         net.prepare_queries();
         let (mut lanes, lane_index) = driving_lanes(&net);
         link_lanes(&net, &lane_index, &mut lanes);
+        add_lane_drops(&mut lanes);
         let by_junction = junction_members(&net, &lanes);
         add_conflicts(&by_junction, &mut lanes);
         let map_has_signals = net.signals().iter().any(|sig| !sig.stops.is_empty());
@@ -314,7 +323,9 @@ fn driving_lanes(net: &RoadNetwork) -> (Vec<Lane>, Vec<Option<LaneIx>>) {
             light: None,
             stop_sign: None,
             conflicts: Vec::new(),
+            conflict_ends: Vec::new(),
             change_targets: [None, None],
+            drop_end: None,
             road: info.lane_ref.road,
             forward: info.forward,
         });
@@ -359,6 +370,32 @@ fn link_lanes(net: &RoadNetwork, lane_index: &[Option<LaneIx>], lanes: &mut [Lan
     }
 }
 
+/// Where each lane drop ([`Lane::drop_end`]) narrows into the neighbour that goes on.
+fn add_lane_drops(lanes: &mut [Lane]) {
+    for i in 0..lanes.len() {
+        let lane = &lanes[i];
+        if !lane.successors.is_empty() || lane.junction.is_some() {
+            continue;
+        }
+        let mut end: Option<f64> = None;
+        for t in lane.change_targets.into_iter().flatten() {
+            let target = &lanes[t as usize];
+            if target.successors.is_empty() {
+                continue;
+            }
+            let narrowed = lane.points.iter().find(|p| {
+                target
+                    .points
+                    .iter()
+                    .any(|q| (p.x - q.x).hypot(p.y - q.y) < CONFLICT_DISTANCE)
+            });
+            let here = narrowed.map_or(lane.length, |p| p.dist);
+            end = Some(end.map_or(here, |e| e.min(here)));
+        }
+        lanes[i].drop_end = end;
+    }
+}
+
 /// The lanes of each of the map's junctions.
 fn junction_members(net: &RoadNetwork, lanes: &[Lane]) -> Vec<Vec<LaneIx>> {
     let mut by_junction: Vec<Vec<LaneIx>> = vec![Vec::new(); net.junctions().len()];
@@ -373,22 +410,37 @@ fn junction_members(net: &RoadNetwork, lanes: &[Lane]) -> Vec<Vec<LaneIx>> {
 }
 
 /// Junction conflicts: lanes of one junction whose centrelines come within
-/// [`CONFLICT_DISTANCE`] (sorted lists, symmetric).
+/// [`CONFLICT_DISTANCE`] (sorted lists, symmetric), with where each lane's conflict zone ends.
 fn add_conflicts(by_junction: &[Vec<LaneIx>], lanes: &mut [Lane]) {
+    let mut found: Vec<Vec<(LaneIx, f64)>> = vec![Vec::new(); lanes.len()];
     for members in by_junction {
         for (i, &a) in members.iter().enumerate() {
             for &b in &members[i + 1..] {
-                if min_distance(&lanes[a as usize].points, &lanes[b as usize].points)
-                    < CONFLICT_DISTANCE
-                {
-                    lanes[a as usize].conflicts.push(b);
-                    lanes[b as usize].conflicts.push(a);
+                let (pa, pb) = (&lanes[a as usize].points, &lanes[b as usize].points);
+                if min_distance(pa, pb) < CONFLICT_DISTANCE {
+                    found[a as usize].push((b, conflict_end(pa, pb)));
+                    found[b as usize].push((a, conflict_end(pb, pa)));
                 }
             }
         }
     }
-    for lane in lanes {
-        lane.conflicts.sort_unstable();
+    for (lane, mut f) in lanes.iter_mut().zip(found) {
+        f.sort_unstable_by_key(|e| e.0);
+        lane.conflicts = f.iter().map(|e| e.0).collect();
+        lane.conflict_ends = f.iter().map(|e| e.1).collect();
+    }
+}
+
+/// The distance along `a` past its last centreline point within [`CONFLICT_DISTANCE`] of `b`'s
+/// centreline (the next point's, which is the first one clear for good).
+fn conflict_end(a: &[PathPoint], b: &[PathPoint]) -> f64 {
+    let near = |p: &PathPoint| {
+        b.iter()
+            .any(|q| (p.x - q.x).hypot(p.y - q.y) < CONFLICT_DISTANCE)
+    };
+    match a.iter().rposition(near) {
+        Some(k) => a.get(k + 1).unwrap_or(&a[k]).dist,
+        None => 0.0,
     }
 }
 

@@ -15,21 +15,34 @@
 //! τ = 0.9 s). Speed follows the Intelligent Driver Model (IDM) towards a per-vehicle desired
 //! speed (the scenario's `npc_speed` × 0.85–1.1, capped by the curvature of the lanes ahead at
 //! 2 m/s² lateral), with the leader being the nearest vehicle (NPC or ego) on the planned lanes
-//! ahead — the ego counts as on every lane its box covers — or a pedestrian on the road whose
-//! remaining way across it (to the kerb it walks to) meets the path, or a stop line.
+//! ahead — the ego counts as on every lane its box covers — or a vehicle that has just turned off
+//! into another successor of its lane with its rear still over it, or the vehicle ahead by
+//! distance to the merge on another junction lane merging with its own, or a pedestrian on the
+//! road whose remaining way across it (to the kerb it walks to) meets the path, or a stop line.
 //! * **Lights**: a red light, or a yellow one that can still be stopped for at 3.5 m/s², makes
 //!   the stop line (the start of the junction lane) a standing obstacle.
 //! * **Junctions**: before entering, a vehicle requests its junction lanes; a request is granted
 //!   when no conflicting lane (see [`crate::roads`]) is held by another vehicle or covered by the
 //!   ego, no earlier-made conflicting request is still waiting (first come, first served), and
 //!   the exit lane has room for it (no blocking the box: the ego's requests too, until its box
-//!   is in the junction). Lanes held by vehicles queued behind the ego do not keep the ego out.
-//!   Until granted, the stop line is an obstacle. Lanes are released once the vehicle has left
-//!   them (the ego: once the middle of its rear is off them). This is what keeps NPCs from
-//!   colliding inside junctions.
+//!   is in the junction). A held lane stops keeping out a conflicting one once its holder's rear
+//!   is past the zone where the two conflict (an NPC that stopped just past a crossing, its front
+//!   at the next junction's line, held every crossing lane before); an NPC may enter a lane that
+//!   merges with a held one behind the holder (a zip merge) and follows it there, and it does not
+//!   ask for the junction after the merge before the vehicle ahead of it there has. Lanes held by
+//!   vehicles queued behind the ego do not keep the ego out. A request kept out only by earlier
+//!   waiting requests defers to them for 15 s, then goes: those may wait for someone who waits
+//!   for it. Until granted, the stop line is an obstacle. Lanes are released once the vehicle
+//!   has left them (the ego: once the middle of its rear is off them and its route has passed
+//!   them, each lane as it goes). An NPC that stops for a light at a junction it holds gives back
+//!   that run and every later one. This is what keeps NPCs from colliding inside junctions, and
+//!   traffic from locking up (`tarmac bench liveness`).
 //! * **Lane changes**: on lanes with a same-direction neighbour whose marking allows it, at a
 //!   rate of about one per minute per vehicle, when the target lane has a gap (12 m behind the
-//!   vehicle's projection, 10 m + 1 s ahead) and room to finish.
+//!   vehicle's projection, 10 m + 1 s ahead) and room to finish. On a lane drop (a lane that
+//!   ends beside one that goes on, [`crate::roads::Lane::drop_end`]) the change is tried every
+//!   step, at any speed, and the point where the lane narrows into its neighbour is a standing
+//!   obstacle until it has changed.
 //! * **Despawn/respawn**: an NPC reaching a dead end reappears at a random free place on a lane
 //!   outside junctions at least 50 m from the ego, so the density holds.
 //!

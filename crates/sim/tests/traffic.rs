@@ -139,6 +139,94 @@ fn vehicles_on_a_bridge_and_under_it_never_touch() {
     assert_eq!(vehicle_contacts, 0, "{stats:?}");
 }
 
+/// `seconds` of regular traffic with no ego on `name`: each stand-still over 60 s (counted once)
+/// whose chain of waits ends anywhere but at a light, described; and the NPC–NPC contacts.
+fn standstills_without_a_light(name: &str, seconds: f64) -> (Vec<String>, usize) {
+    let (roads, _) = town(name);
+    let scenario = Scenario {
+        route: RouteSpec::None,
+        ..Scenario::default()
+    };
+    let mut world = World::new(roads, &scenario, 19, None).unwrap();
+    let n_vehicles = world.vehicles().count() as u32;
+    let mut counted = std::collections::BTreeSet::new();
+    let mut stuck = Vec::new();
+    for step in 0..(seconds / tarmac_sim::DT) as u64 {
+        world.step(Control::BRAKE);
+        if step % 20 != 0 {
+            continue;
+        }
+        let ids: Vec<u32> = world.vehicles().map(|v| v.id).collect();
+        for id in ids {
+            let still = world.why(id).and_then(|w| w.still_s).unwrap_or(0.0);
+            if still < 60.0 {
+                counted.remove(&id);
+                continue;
+            }
+            if !counted.insert(id) {
+                continue;
+            }
+            let chain = world.wait_chain(id, 64);
+            let at_light = chain.cycle.is_none()
+                && chain
+                    .links
+                    .last()
+                    .is_some_and(|l| matches!(l.cause, tarmac_sim::world::Cause::Light { .. }));
+            if !at_light {
+                let last = chain.links.last().map(|l| format!("{:?}", l.cause));
+                stuck.push(format!(
+                    "t {:.0} s: vehicle {id}, cycle {:?}, chain ends at {last:?}",
+                    world.time(),
+                    chain.cycle
+                ));
+            }
+        }
+    }
+    let contacts = world
+        .npc_contacts()
+        .iter()
+        .filter(|&&(_, a, b)| a <= n_vehicles && b <= n_vehicles)
+        .count();
+    (stuck, contacts)
+}
+
+/// Two simulated hours of Town07, whose junctions are as little as 1.8 m apart: no vehicle
+/// stands still for over a minute but at a light, and none touches another. (Its traffic locked
+/// up for good within 90 minutes before issue 19's junction fixes: a reservation given back at a
+/// yellow light and asked for again fell out of path order and was never released, and vehicles
+/// stopped between two close junctions held a lane of each.)
+#[test]
+fn town07_traffic_never_locks_up() {
+    let (stuck, contacts) = standstills_without_a_light("Town07", 7200.0);
+    assert!(stuck.is_empty(), "{stuck:#?}");
+    assert_eq!(contacts, 0);
+}
+
+/// Half an hour of Town06, whose road 48 drops a lane: vehicles leave the ending lane before it
+/// narrows into its neighbour, so none touches another there (they did, and vanished at its
+/// end, before issue 19).
+#[test]
+fn town06_lane_drops_merge_without_contact() {
+    let (stuck, contacts) = standstills_without_a_light("Town06", 1800.0);
+    assert!(stuck.is_empty(), "{stuck:#?}");
+    assert_eq!(contacts, 0);
+}
+
+/// The long-run liveness check of issue 19 (`tarmac bench liveness` reports the same by town):
+/// eight simulated hours of regular traffic in every bundled town, no stand-still over a minute
+/// but at a light, no contact.
+#[test]
+#[ignore = "eight simulated hours per town: run in release"]
+fn no_town_locks_up_in_eight_hours() {
+    for name in [
+        "Town01", "Town02", "Town03", "Town04", "Town05", "Town06", "Town07", "Town10HD",
+    ] {
+        let (stuck, contacts) = standstills_without_a_light(name, 8.0 * 3600.0);
+        assert!(stuck.is_empty(), "{name}: {stuck:#?}");
+        assert_eq!(contacts, 0, "{name}");
+    }
+}
+
 /// The expert completes random Town01 routes in regular traffic without causing a collision.
 #[test]
 fn expert_completes_town01_routes_in_regular_traffic() {

@@ -1,7 +1,7 @@
 //! `liveness`: hours of simulated traffic per town with no ego, counting the NPCs that stand
 //! still for more than a minute, by what the chain of what they wait for ends at
 //! ([`tarmac_sim::world::World::wait_chain`]): a red light, a pedestrian, a wait-for cycle, a
-//! junction, a parked car, or nothing at all. Liveness is the count of these stand-stills that
+//! junction, a parked car, the end of a lane drop, or nothing at all. Liveness is the count of these stand-stills that
 //! end at anything but a light that will change (issue 19).
 
 use std::collections::BTreeMap;
@@ -38,6 +38,7 @@ fn root(world: &World, id: u32) -> &'static str {
         Cause::Light { .. } => "light",
         Cause::Pedestrian { .. } => "pedestrian",
         Cause::StopSign => "stop_sign",
+        Cause::LaneEnds { .. } => "lane_end",
         Cause::Junction { .. } => "junction",
         // The chain ends at a vehicle that is not a driving NPC: a parked car.
         Cause::Vehicle { .. } => "parked",

@@ -288,6 +288,7 @@ fn cause_text(c: &Cause) -> String {
             _ => format!("light {light} is {state:?} and never changes"),
         },
         Cause::StopSign => "stop sign".into(),
+        Cause::LaneEnds { lane } => format!("waits at the end of {lane} for a gap to merge"),
         Cause::Junction {
             lane,
             asking,

@@ -71,6 +71,9 @@ pub(crate) enum HoldCause {
     StopLine(LaneIx, StopWhy),
     /// A pedestrian on the road ahead.
     Pedestrian,
+    /// The end of lane drop `lane` ([`crate::roads::Lane::drop_end`]): it waits there for a
+    /// gap in the lane that goes on.
+    LaneEnds(LaneIx),
 }
 
 /// Why a vehicle stops at a junction's stop line.
@@ -256,10 +259,48 @@ impl Driving {
             }
             let after = if k == 0 { n.s } else { f64::NEG_INFINITY };
             check_lane(lane, base, after, &mut best);
+            let len = roads.lanes[lane as usize].length;
+            if let Some(end) = roads.lanes[lane as usize].drop_end {
+                let gap = base + end - half - 1.0;
+                if gap < best.0 && gap > -half {
+                    best = (gap.max(0.0), 0.0, HoldCause::LaneEnds(lane));
+                }
+            }
+            // A vehicle that has just turned off into another successor of this lane, its rear
+            // still over this lane's end: it is on that lane only, and the path does not go
+            // there (issue 19: a queue at a Town04 fork ran into the rear of the car ahead).
+            let next = if k + 1 < n.n_path {
+                n.path[k + 1]
+            } else {
+                NONE
+            };
+            for &other in &roads.lanes[lane as usize].successors {
+                if other == next {
+                    continue;
+                }
+                if let Some(o) = occ.occupants(other).first()
+                    && o.who != i as u32
+                    && o.s - o.half < 0.0
+                {
+                    let gap = base + len + o.s - half - o.half;
+                    if gap < best.0 {
+                        best = (gap, o.v, HoldCause::Vehicle(o.who));
+                    }
+                }
+            }
+            // At a merge of junction lanes, the nearest vehicle ahead on the other lanes into
+            // it: the junction manager lets a vehicle into a merging lane behind one already on
+            // the other (see `intersections::ahead_at_merge`).
+            if let Some((o, d)) = occ.merge_leader(roads, lane, base + len, i as u32) {
+                let gap = base + len - d - half - o.half;
+                if gap < best.0 {
+                    best = (gap, o.v, HoldCause::Vehicle(o.who));
+                }
+            }
             if best.0.is_finite() {
                 break;
             }
-            base += roads.lanes[lane as usize].length;
+            base += len;
             if base > look {
                 break;
             }
@@ -389,16 +430,26 @@ impl Driving {
         if n.change_from != NONE
             || n.n_held > 0
             || lane.junction.is_some()
-            || n.v < 2.0
+            || (n.v < 2.0 && lane.drop_end.is_none())
             || (lane.change_targets[0].is_none() && lane.change_targets[1].is_none())
         {
             return;
         }
-        if rng.random::<f64>() > crate::DT / 60.0 {
+        // A lane drop (Town06's road 48) must be left before it narrows into its neighbour, at
+        // any speed (a vehicle waits at its end for a gap); otherwise changes are random.
+        let dropped = lane.drop_end.is_some();
+        if !dropped && rng.random::<f64>() > crate::DT / 60.0 {
             return;
         }
         let side = usize::from(rng.random::<bool>());
-        let Some(target) = lane.change_targets[side].or(lane.change_targets[1 - side]) else {
+        let target = if dropped {
+            let leads_on =
+                |t: Option<LaneIx>| t.filter(|&t| !roads.lanes[t as usize].successors.is_empty());
+            leads_on(lane.change_targets[side]).or(leads_on(lane.change_targets[1 - side]))
+        } else {
+            lane.change_targets[side].or(lane.change_targets[1 - side])
+        };
+        let Some(target) = target else {
             return;
         };
         let t = &roads.lanes[target as usize];
@@ -411,7 +462,9 @@ impl Driving {
                 s_t = p.dist;
             }
         }
-        if best > 6.0 || t.length - s_t < 25.0 || n.s < 5.0 || lane.length - n.s < 20.0 {
+        let (room_left, target_left) = if dropped { (0.0, 5.0) } else { (20.0, 25.0) };
+        if best > 6.0 || t.length - s_t < target_left || n.s < 5.0 || lane.length - n.s < room_left
+        {
             return;
         }
         let free = occ

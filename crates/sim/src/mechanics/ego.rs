@@ -319,22 +319,42 @@ impl Ego {
             let rear = [s.x - cs * half, s.y - sn * half];
             // The lanes under the box are already those of its level.
             let under = &self.occupancy[..self.n_occ];
-            let inside_held = [[s.x, s.y], rear].iter().any(|p| {
-                roads
-                    .net
-                    .lanes_at(p[0], p[1])
-                    .iter()
-                    .filter_map(|&id| roads.index_of(id))
-                    .any(|ix| {
-                        self.held[..self.n_held].contains(&ix) && under.iter().any(|o| o.0 == ix)
+            let inside = |ix: LaneIx| {
+                under.iter().any(|o| o.0 == ix)
+                    && [[s.x, s.y], rear].iter().any(|p| {
+                        roads
+                            .net
+                            .lanes_at(p[0], p[1])
+                            .iter()
+                            .any(|&id| roads.index_of(id) == Some(ix))
                     })
-            });
-            let past = lane_here.is_some_and(|l| roads.lanes[l as usize].junction.is_none())
-                && !inside_held
-                && route_passed(roads, route, self.progress, &self.held[..self.n_held]);
-            if past {
-                junctions.release(&self.held[..self.n_held], self.exit);
-                self.n_held = 0;
+            };
+            // A held lane goes back once the route has passed it and the ego is not inside it:
+            // all of them once the ego is out of the junctions, and in a junction those of
+            // an earlier junction. (Before, none went back while the ego stood in the next
+            // junction: a long one, as in Town04's centre, kept the last junction's lane held
+            // while the ego queued in it, and the queue at that lane waited for good, issue 19.)
+            let junction_here = lane_here.map(|l| roads.lanes[l as usize].junction);
+            let mut k = 0;
+            while k < self.n_held {
+                let l = self.held[k];
+                let earlier = match junction_here {
+                    Some(None) => true,
+                    Some(j) => roads.lanes[l as usize].junction != j,
+                    None => false,
+                };
+                if earlier && !inside(l) && route_passed(roads, route, self.progress, &[l]) {
+                    junctions.release_lane(l);
+                    self.held.copy_within(k + 1..self.n_held, k);
+                    self.n_held -= 1;
+                } else {
+                    k += 1;
+                }
+            }
+            if self.n_held == 0 {
+                if self.exit != NONE {
+                    junctions.release_exit(self.exit);
+                }
                 self.exit = NONE;
             }
         }

@@ -1,7 +1,10 @@
 //! The junction manager: before entering a junction a vehicle (NPC or ego) requests its run of
 //! junction lanes; requests are granted first come, first served when no conflicting lane is
 //! held or wanted by an earlier waiting request and the exit lane has room. This is what keeps
-//! NPCs from colliding inside junctions (see the [`crate::world`] docs).
+//! NPCs from colliding inside junctions (see the [`crate::world`] docs). An NPC holding a lane
+//! stops keeping out the lanes whose conflict zones its rear has passed: it cannot meet them
+//! again, and a vehicle stopped just past a crossing (its tail in the junction, its front at the
+//! next junction's line) would otherwise hold every crossing lane until it moves.
 
 use tarmac_route::Route;
 
@@ -18,6 +21,8 @@ struct Request {
     since: f64,
     who: u32,
     first: usize,
+    /// From the asker's centre to the start of its run (m); `NAN` for the ego.
+    dist: f64,
 }
 
 /// Reservations per lane and the requests of the current step.
@@ -30,6 +35,10 @@ pub(crate) struct Intersections {
     requests: Vec<Request>,
     /// Lanes wanted by a request still waiting (sorted).
     pending: Vec<LaneIx>,
+    /// The junction lanes NPCs hold, with the holder and its distance (centre) to the lane's
+    /// end (`−∞` once it is past), sorted: taken when this step's requests and again when its
+    /// grants begin.
+    holders: Vec<(LaneIx, u32, f64)>,
 }
 
 impl Intersections {
@@ -40,6 +49,7 @@ impl Intersections {
             exit_claims: vec![0; n_lanes],
             requests: Vec::new(),
             pending: Vec::new(),
+            holders: Vec::new(),
         }
     }
 
@@ -51,16 +61,6 @@ impl Intersections {
     /// Gives back one exit claim on lane `exit`.
     pub(crate) fn release_exit(&mut self, exit: LaneIx) {
         self.exit_claims[exit as usize] = self.exit_claims[exit as usize].saturating_sub(1);
-    }
-
-    /// Gives back a whole reservation: `lanes` and the claim on `exit` (if any).
-    pub(crate) fn release(&mut self, lanes: &[LaneIx], exit: LaneIx) {
-        for &l in lanes {
-            self.release_lane(l);
-        }
-        if exit != NONE {
-            self.release_exit(exit);
-        }
     }
 
     /// Collects junction requests (NPCs and the ego approaching their next junction and allowed
@@ -76,6 +76,7 @@ impl Intersections {
     ) {
         self.requests.clear();
         self.pending.clear();
+        self.take_holders(ctx.roads, npcs);
         for (i, n) in npcs.iter_mut().enumerate() {
             if !n.active {
                 continue;
@@ -86,35 +87,90 @@ impl Intersections {
         if let Some(e) = ego.as_deref_mut() {
             self.request_for_ego(ctx, occ, e);
         }
-        self.grant(ctx.roads, occ, npcs, holds, ego);
+        self.grant(ctx.roads, ctx.t, occ, npcs, holds, ego);
+    }
+
+    /// Takes [`Intersections::holders`] from the NPCs' reservations.
+    fn take_holders(&mut self, roads: &Roads, npcs: &[Npc]) {
+        self.holders.clear();
+        for (i, n) in npcs.iter().enumerate() {
+            if n.active {
+                self.holders.extend(n.held[..n.n_held].iter().map(|&l| {
+                    let to_end = to_end_of(roads, n, l).unwrap_or(f64::NEG_INFINITY);
+                    (l, i as u32, to_end)
+                }));
+            }
+        }
+        self.holders
+            .sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)));
+    }
+
+    /// Whether NPC `me`, at `s` on `lanes[0]`, has someone ahead of it where a junction lane of
+    /// `lanes` merges with another: an NPC holding that other lane, nearer the merge. It is not
+    /// the first of its queue then and does not ask. (A follower that asked had reserved the
+    /// junction after the merge that the vehicle ahead of it waited for, and the two waited for
+    /// each other: issue 19, Town04 and Town07.)
+    fn behind_at_merge(&self, roads: &Roads, lanes: &[LaneIx], s: f64, me: u32) -> bool {
+        let mut to_end = -s;
+        lanes.iter().any(|&l| {
+            to_end += roads.lanes[l as usize].length;
+            let lane = &roads.lanes[l as usize];
+            if lane.junction.is_none() || lane.successors.len() != 1 {
+                return false;
+            }
+            roads.lanes[lane.successors[0] as usize]
+                .predecessors
+                .iter()
+                .filter(|&&m| m != l && merging(roads, m, l))
+                .any(|&m| {
+                    let from = self.holders.partition_point(|h| h.0 < m);
+                    self.holders[from..]
+                        .iter()
+                        .take_while(|h| h.0 == m)
+                        .any(|h| h.1 != me && h.2 < to_end)
+                })
+        })
     }
 
     /// Stopping for the light at a junction already reserved (it can still stop comfortably):
-    /// give that junction back. One that cannot stop any more keeps its reservation and clears
-    /// the junction during the all-red time.
+    /// give that junction back, with every run reserved beyond it. One that cannot stop any
+    /// more keeps its reservation and clears the junction during the all-red time.
+    ///
+    /// The later runs go back too because an NPC's reservations must stay in the order of its
+    /// path: lanes are counted as driven through in that order. Giving back only the first run
+    /// and asking for it again put it after the later ones, so it was never counted as driven:
+    /// it stayed held, with its exit claim, for good (issue 19: Town07's long cycles).
     fn give_back_if_stopping(&mut self, ctx: &StepCtx<'_>, n: &mut Npc) {
         let roads = ctx.roads;
-        if let Some((k, d)) = next_entry(roads, &n.path[..n.n_path], n.s)
-            && n.held[..n.n_held].contains(&n.path[k])
-            && roads.lanes[n.path[k] as usize]
-                .light
-                .is_some_and(|l| ctx.lights[l as usize].is_stop())
-            && can_stop(n, d)
-        {
-            let (run, len, exit) = junction_run_of(roads, &n.path[..n.n_path], k);
-            for &l in &run[..len] {
-                if let Some(pos) = n.held[..n.n_held].iter().position(|&h| h == l) {
-                    self.release_lane(l);
-                    n.held.copy_within(pos + 1..n.n_held, pos);
-                    n.n_held -= 1;
-                }
-            }
-            if let Some(pos) = n.exits[..n.n_exits].iter().position(|&x| x == exit) {
-                self.release_exit(exit);
-                n.exits.copy_within(pos + 1..n.n_exits, pos);
-                n.n_exits -= 1;
-            }
+        let path = &n.path[..n.n_path];
+        let Some((k, d)) = next_entry(roads, path, n.s) else {
+            return;
+        };
+        let Some(cut) = n.held[n.n_passed..n.n_held]
+            .iter()
+            .position(|&h| h == path[k])
+            .map(|p| p + n.n_passed)
+        else {
+            return;
+        };
+        let stop = roads.lanes[path[k] as usize]
+            .light
+            .is_some_and(|l| ctx.lights[l as usize].is_stop());
+        if !stop || !can_stop(n, d) {
+            return;
         }
+        for &l in &n.held[cut..n.n_held] {
+            self.release_lane(l);
+        }
+        n.n_held = cut;
+        let keep = n.exits[..n.n_exits]
+            .iter()
+            .take_while(|e| path[..k].contains(e))
+            .count();
+        for &x in &n.exits[keep..n.n_exits] {
+            self.release_exit(x);
+        }
+        n.n_exits = keep;
     }
 
     /// NPC `i` asks for its next junction lanes not yet held once near enough, not made to stop
@@ -144,7 +200,8 @@ impl Intersections {
         let reach = (2.5 * n.v + 10.0).max(15.0);
         // Only the first vehicle of a queue asks: a reservation held by someone stuck
         // behind a waiting leader would block that leader forever.
-        let front = occ.clear_ahead(&n.path[..k], n.s, i as u32);
+        let front = occ.clear_ahead(&n.path[..k], n.s, i as u32)
+            && !self.behind_at_merge(roads, &n.path[..k], n.s, i as u32);
         if d > reach || stop_needed || !front || n.n_held + 1 > MAX_RUN || n.n_exits >= 2 {
             n.request_since = -1.0;
             return;
@@ -156,6 +213,7 @@ impl Intersections {
             since: n.request_since,
             who: i as u32,
             first: k,
+            dist: d,
         });
     }
 
@@ -171,6 +229,7 @@ impl Intersections {
                     since: e.request_since,
                     who: EGO_SLOT,
                     first: 0,
+                    dist: f64::NAN,
                 });
             }
             Err(EgoNotAsking::HoldsRun | EgoNotAsking::NoJunctionAhead) => {}
@@ -183,6 +242,7 @@ impl Intersections {
     fn grant(
         &mut self,
         roads: &Roads,
+        t: f64,
         occ: &Occupancy,
         npcs: &mut [Npc],
         holds: &[(f64, HoldCause)],
@@ -201,14 +261,7 @@ impl Intersections {
                     .any(|o| run[..n].contains(&o.0))
             })
         });
-        // Lanes held by NPCs that follow the ego (queued behind its box) do not keep the ego
-        // out: they wait for the ego to move, and it waited for them (issue 19: Town03).
-        let mut behind_ego: Vec<LaneIx> = Vec::new();
-        for (n, h) in npcs.iter().zip(holds) {
-            if n.active && h.1 == HoldCause::Vehicle(EGO_SLOT) {
-                behind_ego.extend_from_slice(&n.held[..n.n_held]);
-            }
-        }
+        self.take_holders(roads, npcs);
         let rank = |r: &Request| u8::from(!(ego_inside && r.who == EGO_SLOT));
         requests.sort_unstable_by(|a, b| {
             rank(a)
@@ -239,10 +292,28 @@ impl Intersections {
                 continue;
             }
             let for_ego = r.who == EGO_SLOT;
-            let ignored: &[LaneIx] = if for_ego { &behind_ego } else { &[] };
-            let busy = run[..n]
-                .iter()
-                .any(|&l| self.conflict_busy(roads, ego.as_deref(), l, for_ego, ignored));
+            let ego_ref = ego.as_deref();
+            let asker = Asker {
+                for_ego,
+                length: if for_ego {
+                    0.0
+                } else {
+                    npcs[r.who as usize].length
+                },
+            };
+            let blocked = |with_pending: bool| {
+                let mut to_end = r.dist;
+                run[..n].iter().any(|&l| {
+                    to_end += roads.lanes[l as usize].length;
+                    self.conflict_busy(roads, npcs, holds, ego_ref, l, asker, to_end, with_pending)
+                })
+            };
+            // Kept out only by earlier requests that wait themselves: first come, first served
+            // until PENDING_PATIENCE, then it goes. Those requests wait for someone else, who
+            // may in turn wait for this one (issue 19: Town07's 1.8 m link between two
+            // junctions, where a car waiting at the second stands in the first).
+            let patient = t - r.since < PENDING_PATIENCE;
+            let busy = blocked(false) || (patient && blocked(true));
             // No blocking the box, for the ego too, unless it is in the junction already: an
             // ego that queued with its tail in a junction kept a lane that the vehicle at the
             // head of its own queue waited for (issue 19: Town03).
@@ -289,24 +360,64 @@ impl Intersections {
         self.requests = requests;
     }
 
-    /// Whether any lane conflicting with `lane` is held by someone (other than the holders of
-    /// the lanes in `ignored`, one per entry), wanted by an earlier waiting request, or (unless
-    /// the ego is asking) covered by the ego.
+    /// Whether any lane conflicting with `lane` is held by someone who keeps it out (see
+    /// [`Intersections::held_against`]), wanted by an earlier waiting request (counted when
+    /// `with_pending`), or (unless the ego is asking) covered by the ego.
+    #[allow(clippy::too_many_arguments)]
     fn conflict_busy(
         &self,
         roads: &Roads,
+        npcs: &[Npc],
+        holds: &[(f64, HoldCause)],
         ego: Option<&Ego>,
         lane: LaneIx,
-        for_ego: bool,
-        ignored: &[LaneIx],
+        asker: Asker,
+        to_end: f64,
+        with_pending: bool,
     ) -> bool {
         let conflicts = &roads.lanes[lane as usize].conflicts;
         conflicts.iter().any(|&c| {
-            usize::from(self.held[c as usize]) > ignored.iter().filter(|&&l| l == c).count()
-                || self.pending.binary_search(&c).is_ok()
-                || (!for_ego
+            (with_pending && self.pending.binary_search(&c).is_ok())
+                || (!asker.for_ego
                     && ego.is_some_and(|e| e.occupancy[..e.n_occ].iter().any(|o| o.0 == c)))
+                || (self.held[c as usize] > 0
+                    && self.held_against(roads, npcs, holds, (c, lane), asker, to_end))
         })
+    }
+
+    /// Whether the holders of junction lane `c` keep a request for the conflicting `lane` out
+    /// (the asker `to_end` m from the end of `lane`): any holder does but an NPC whose rear has
+    /// passed the zone where `c` conflicts with `lane` ([`past_conflict`]); an NPC ahead of an
+    /// NPC asker where the two lanes merge ([`ahead_at_merge`]), which the asker follows there;
+    /// and, for the ego's request, an NPC queued behind the ego (it waits for the ego to move,
+    /// and the ego waited for it: issue 19, Town03). Holders granted in this step are not in
+    /// `holders` yet, and keep it out.
+    fn held_against(
+        &self,
+        roads: &Roads,
+        npcs: &[Npc],
+        holds: &[(f64, HoldCause)],
+        (c, lane): (LaneIx, LaneIx),
+        asker: Asker,
+        to_end: f64,
+    ) -> bool {
+        let from = self.holders.partition_point(|h| h.0 < c);
+        let mut harmless = 0usize;
+        for &(l, who, _) in &self.holders[from..] {
+            if l != c {
+                break;
+            }
+            let holder = &npcs[who as usize];
+            let behind_ego = asker.for_ego && holds[who as usize].1 == HoldCause::Vehicle(EGO_SLOT);
+            let ahead = !asker.for_ego
+                && ahead_at_merge(roads, holder, (c, lane), to_end - 0.5 * asker.length);
+            if behind_ego || ahead || past_conflict(roads, holder, c, lane) {
+                harmless += 1;
+            } else {
+                return true;
+            }
+        }
+        usize::from(self.held[c as usize]) > harmless
     }
 
     /// Room at the start of `exit` for one more vehicle (no blocking the box).
@@ -357,13 +468,15 @@ impl Intersections {
     /// this step's requests and reservations; changes nothing.
     pub(crate) fn holdup(
         &self,
-        ctx: (&Roads, &[LightState]),
+        ctx: (&Roads, &[LightState], f64),
         occ: &Occupancy,
         npcs: &[Npc],
         ego: Option<&Ego>,
         who: u32,
     ) -> Holdup {
-        let (roads, lights) = ctx;
+        let (roads, lights, t) = ctx;
+        // From the asker's front to the start of its run (NPCs; the merge rule).
+        let mut front_to_start = f64::NAN;
         let (run, n, exit, since, queue_ahead, not_asking) = if who == EGO_SLOT {
             let Some(e) = ego else {
                 return Holdup::default();
@@ -381,12 +494,13 @@ impl Intersections {
         } else {
             let npc = &npcs[who as usize];
             let path = &npc.path[..npc.n_path];
-            let Some((k, _)) = next_unheld_junction(roads, path, npc.s, &npc.held[..npc.n_held])
+            let Some((k, d)) = next_unheld_junction(roads, path, npc.s, &npc.held[..npc.n_held])
             else {
                 return Holdup::default();
             };
             let (run, n, exit) = junction_run_of(roads, path, k);
             let queue = occ.first_ahead(&path[..k], npc.s, who);
+            front_to_start = d - 0.5 * npc.length;
             (run, n, exit, npc.request_since, queue, None)
         };
         let mut out: Vec<(u32, Blocking)> = Vec::new();
@@ -397,11 +511,18 @@ impl Intersections {
         };
         let earlier =
             |r: &Request| r.who != who && (r.since, r.who) < (since, who) && r.since >= 0.0;
+        let mut front_to_end = front_to_start;
         for &lane in &run[..n] {
+            front_to_end += roads.lanes[lane as usize].length;
             for &c in &roads.lanes[lane as usize].conflicts {
                 if self.held[c as usize] > 0 {
                     for (j, m) in npcs.iter().enumerate() {
-                        if m.active && m.held[..m.n_held].contains(&c) {
+                        if m.active
+                            && m.held[..m.n_held].contains(&c)
+                            && !past_conflict(roads, m, c, lane)
+                            && !(who != EGO_SLOT
+                                && ahead_at_merge(roads, m, (c, lane), front_to_end))
+                        {
                             push(j as u32, Blocking::Holds(c));
                         }
                     }
@@ -409,7 +530,8 @@ impl Intersections {
                         push(EGO_SLOT, Blocking::Holds(c));
                     }
                 }
-                if self.pending.binary_search(&c).is_ok() {
+                let patient = since >= 0.0 && t - since < PENDING_PATIENCE;
+                if patient && self.pending.binary_search(&c).is_ok() {
                     for r in self.requests.iter().filter(|r| earlier(r)) {
                         let wants = if r.who == EGO_SLOT {
                             ego.and_then(|e| e.route.as_ref().map(|rt| (e, rt)))
@@ -537,6 +659,90 @@ pub(crate) fn ego_request_check(
         Some(who) => Err(EgoNotAsking::QueueAhead(who)),
         None => Ok(()),
     }
+}
+
+/// Who asks for a junction run, as the grant rules need it.
+#[derive(Debug, Clone, Copy)]
+struct Asker {
+    for_ego: bool,
+    /// Its length (m; 0 for the ego, to whom the merge rule does not apply).
+    length: f64,
+}
+
+/// The gap (m) an NPC asking for a lane that merges with a held one keeps behind the holder at
+/// the merge, beyond IDM's own: it is let in only with that much room.
+const MERGE_ROOM: f64 = 4.0;
+
+/// Whether junction lanes `a` and `b` merge: both lead into the same one lane, and only there.
+pub(crate) fn merging(roads: &Roads, a: LaneIx, b: LaneIx) -> bool {
+    let (sa, sb) = (
+        &roads.lanes[a as usize].successors,
+        &roads.lanes[b as usize].successors,
+    );
+    sa.len() == 1 && sa == sb
+}
+
+/// Whether NPC `n`, holding `c`, is ahead of an asker whose front is `front_to_end` m from the
+/// end of `lane`, where `c` and `lane` merge ([`merging`]): its rear reaches the merge at least
+/// [`MERGE_ROOM`] before that front does. The asker then follows it there as its leader (the
+/// NPC autopilot looks at the other lanes into a merge), as in a zip merge: Town04's centre,
+/// where two 51 m junction lanes merge, was one vehicle at a time before (issue 19).
+fn ahead_at_merge(roads: &Roads, n: &Npc, (c, lane): (LaneIx, LaneIx), front_to_end: f64) -> bool {
+    if !merging(roads, c, lane) {
+        return false;
+    }
+    let Some(to_end) = to_end_of(roads, n, c) else {
+        return false;
+    };
+    to_end + 0.5 * n.length + MERGE_ROOM < front_to_end
+}
+
+/// From NPC `n`'s centre to the end of lane `c`, which is its current lane or on its path ahead
+/// (`None` otherwise).
+fn to_end_of(roads: &Roads, n: &Npc, c: LaneIx) -> Option<f64> {
+    let mut base = -n.s;
+    for &l in &n.path[..n.n_path] {
+        base += roads.lanes[l as usize].length;
+        if l == c {
+            return Some(base);
+        }
+        if base > 200.0 {
+            break;
+        }
+    }
+    None
+}
+
+/// How long (s) a request kept out only by earlier waiting requests defers to them.
+const PENDING_PATIENCE: f64 = 15.0;
+
+/// How far (m) past the end of a conflict zone an NPC's rear must be before it stops keeping the
+/// other lane out: room for its box's corners, which stand off the centreline on a curve.
+const PAST_ZONE_MARGIN: f64 = 1.0;
+
+/// Whether NPC `n`, holding junction lane `c`, has its rear more than [`PAST_ZONE_MARGIN`] past
+/// the end of `c`'s conflict zone with `lane` ([`crate::roads::Lane::conflict_ends`]). Its place
+/// on `c` is known while `c` is its current lane or among the held lanes it has driven off, all
+/// of them since `c`; otherwise it has not passed.
+fn past_conflict(roads: &Roads, n: &Npc, c: LaneIx, lane: LaneIx) -> bool {
+    let lc = &roads.lanes[c as usize];
+    let Ok(k) = lc.conflicts.binary_search(&lane) else {
+        return true;
+    };
+    let along = if n.path[0] == c {
+        n.s
+    } else {
+        let passed = &n.held[..n.n_passed];
+        let Some(pos) = passed.iter().rposition(|&h| h == c) else {
+            return false;
+        };
+        let between: f64 = passed[pos + 1..]
+            .iter()
+            .map(|&l| roads.lanes[l as usize].length)
+            .sum();
+        lc.length + between + n.s
+    };
+    along - 0.5 * n.length > lc.conflict_ends[k] + PAST_ZONE_MARGIN
 }
 
 /// Whether NPC `n`, `d` m from a stop line (centre to line), can still stop comfortably for a

@@ -6,7 +6,7 @@
 use super::driving::Npc;
 use super::ego::Ego;
 use super::{EGO_SLOT, NONE};
-use crate::roads::LaneIx;
+use crate::roads::{LaneIx, Roads};
 
 /// One occupant of a lane.
 #[derive(Debug, Clone, Copy)]
@@ -150,5 +150,39 @@ impl Occupancy {
                 .find(|o| !(o.who == me || (k == 0 && o.s <= s)))
                 .map(|o| o.who)
         })
+    }
+
+    /// The nearest vehicle (other than `me`) ahead of one `to_merge` m (centre) from the end of
+    /// junction lane `lane`, on the other junction lanes that merge with it
+    /// ([`super::intersections::merging`]), by distance to the merge; with its own distance
+    /// (centre) to the merge. The vehicle behind follows it there.
+    pub(crate) fn merge_leader(
+        &self,
+        roads: &Roads,
+        lane: LaneIx,
+        to_merge: f64,
+        me: u32,
+    ) -> Option<(Occ, f64)> {
+        let l = &roads.lanes[lane as usize];
+        if l.junction.is_none() || l.successors.len() != 1 {
+            return None;
+        }
+        let mut best: Option<(Occ, f64)> = None;
+        for &other in &roads.lanes[l.successors[0] as usize].predecessors {
+            if other == lane || !super::intersections::merging(roads, other, lane) {
+                continue;
+            }
+            let len = roads.lanes[other as usize].length;
+            let occ = self.occupants(other);
+            // By distance along `other`: those ahead are the ones nearer its end.
+            let from = occ.partition_point(|o| len - o.s >= to_merge);
+            if let Some(o) = occ[from..].iter().find(|o| o.who != me) {
+                let d = len - o.s;
+                if best.is_none_or(|b| d > b.1) {
+                    best = Some((*o, d));
+                }
+            }
+        }
+        best
     }
 }

@@ -40,6 +40,11 @@ pub enum Cause {
     },
     /// A stop sign's line not yet stopped at.
     StopSign,
+    /// The end of a lane that narrows into its neighbour: it waits for a gap there.
+    LaneEnds {
+        /// The lane (`road R lane L`, OpenDRIVE ids).
+        lane: String,
+    },
     /// The junction manager has not granted the junction lane ahead.
     Junction {
         /// The junction lane (`road R lane L`, OpenDRIVE ids).
@@ -170,7 +175,7 @@ impl World {
 
     fn junction_cause(&self, slot: u32, lane: LaneIx) -> Cause {
         let h = self.intersections.holdup(
-            (&self.roads, self.signals.states()),
+            (&self.roads, self.signals.states(), self.t),
             &self.occupancy,
             &self.driving.npcs,
             self.ego.as_ref(),
@@ -268,6 +273,9 @@ impl World {
                 }
             }
             HoldCause::StopLine(_, StopWhy::StopSign) => Cause::StopSign,
+            HoldCause::LaneEnds(lane) => Cause::LaneEnds {
+                lane: self.lane_name(lane),
+            },
             HoldCause::StopLine(lane, StopWhy::NotGranted) => self.junction_cause(i as u32, lane),
         };
         Some(Why {
