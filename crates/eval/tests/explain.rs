@@ -70,6 +70,21 @@ fn expert_results_in(
         .collect()
 }
 
+/// Every run completed, with no collision and no block.
+fn assert_clean(results: &[RouteResult]) {
+    for r in results {
+        assert!(
+            !r.collided && !r.blocked && r.route_completion > 99.9,
+            "route {} seed {}: {:?}, RC {:.1}, infractions {:?}",
+            r.route_id,
+            r.seed,
+            r.end,
+            r.route_completion,
+            r.infractions
+        );
+    }
+}
+
 /// Town04 route 39 with seed 2: the ego drove into a vehicle on the road under its bridge (the
 /// world was planar). Town06 routes 41 (seed 1) and 45 (seed 2): the route leads into the next
 /// lane where a vehicle drives alongside, and the ego merged into its side; it now lets it pass.
@@ -86,16 +101,7 @@ fn the_expert_drives_cleanly_where_bridges_merges_and_queues_tripped_it() {
     let random = Suite::load(&spec, &assets()).unwrap();
     results.extend(expert_results(&random, &["14"], "3", &scratch("behind-14")));
     assert_eq!(results.len(), 4);
-    for r in &results {
-        assert!(
-            !r.collided && !r.blocked && r.route_completion > 99.9,
-            "route {}: {:?}, RC {:.1}, infractions {:?}",
-            r.route_id,
-            r.end,
-            r.route_completion,
-            r.infractions
-        );
-    }
+    assert_clean(&results);
 }
 
 /// Routes that ended blocked in gridlocks before issue 19's junction fixes. Town04's centre in
@@ -125,17 +131,7 @@ fn the_expert_gets_through_the_gridlocks_of_close_junctions() {
     ));
     results.extend(expert_results(&suite, &["17"], "0", &scratch("grid-17")));
     assert_eq!(results.len(), 5);
-    for r in &results {
-        assert!(
-            !r.collided && !r.blocked && r.route_completion > 99.9,
-            "route {} seed {}: {:?}, RC {:.1}, infractions {:?}",
-            r.route_id,
-            r.seed,
-            r.end,
-            r.route_completion,
-            r.infractions
-        );
-    }
+    assert_clean(&results);
 }
 
 /// Town03 routes 23 and 28, Town04 routes 36 and 38 and Town06 route 44 ended blocked: the ego
