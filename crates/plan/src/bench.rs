@@ -238,8 +238,6 @@ mod tests {
     /// the `f64` engine's to 1e-4 of its largest component, heading along the raster and across
     /// it. (At yaw 0 the frame puts rows of pixel centres on the support's lateral edge at some
     /// steps, where an `f32` edge that rounds the other way than `f64`'s changes the gradient.)
-    /// The AVX-512 build is left out until it is checked on an AVX-512 CPU: it still scales the
-    /// offsets per pixel, as the AVX2 build did when it failed this test.
     #[test]
     fn fast_builds_match_f64_on_the_benchmark_frame() {
         let model = KinematicBicycle::default();
@@ -256,11 +254,7 @@ mod tests {
                 .cost_and_grad(&model, &state, &actions, &mut want)
                 .unwrap();
             let scale = want.iter().flatten().fold(0.0f64, |m, g| m.max(g.abs()));
-            let checked = [Kernel::Generic, Kernel::Avx2];
-            for kernel in Kernel::supported()
-                .into_iter()
-                .filter(|k| checked.contains(k))
-            {
+            for kernel in Kernel::supported() {
                 let mut fast =
                     CostEngine::<f32>::with_kernel(CostParams::default(), kernel).unwrap();
                 fast.prepare(&world, &weights, target).unwrap();

@@ -60,17 +60,27 @@ impl Acc {
     }
 }
 
+/// A scaled offset below this (2⁻¹⁸, a few micrometres) counts as 0 in the subgradient's
+/// `sign(0) = 0`.
+const ZERO_OFFSET: f32 = 1.0 / 262_144.0;
+
 /// Per-pose constants, broadcast, and the power tables.
 #[derive(Clone, Copy)]
 struct K {
-    /// `d_lat/(d_lat − w/2)`: `L = relu(c_lat − |a_lat|·inv_lat)`.
+    /// `d_lat/(d_lat − w/2)`: `L = relu(c_lat − |t|)` for the scaled lateral offset
+    /// `t = a_lat/(d_lat − w/2)`. As in the AVX2 build, the kernel steps the offsets scaled by
+    /// the heatmap's slopes (`t`, and `l = a_long/(d_long − l/2)`) and [`sums`] scales the sums
+    /// weighed by an offset back: an offset on the support's edge then rounds to the same `f32`
+    /// as `c_lat`, so `L` is 0 there as in `f64`. (Unscaled, `L` came out a rounding-sized value
+    /// of either sign there, and a positive one counted the edge's pixels in: on the benchmark
+    /// frame at yaw 0 the action gradient was 2.6 % off `f64`'s.)
     c_lat: V,
-    inv_lat: V,
-    /// `d_long/(d_long − l/2)`.
+    /// `d_long/(d_long − l/2)`: `G = min(c_long − |l|, 1)`.
     c_long: V,
-    inv_long: V,
+    /// The half-extents `w/2`, `l/2` in the scaled offsets' units.
     half_w: V,
     half_l: V,
+    /// The change of the scaled offsets `l`, `t` per column.
     k_long: V,
     k_lat: V,
     /// `α·2^((α−1)·e)` at slot `(e + 127) mod 32`, slots 0–15 and 16–31.
@@ -129,13 +139,11 @@ impl K {
         let e_lo = b_top - 127 - 31;
         Self {
             c_lat: _mm512_set1_ps(c_lat),
-            inv_lat: set(setup.inv_lat),
             c_long: set(setup.d_long * setup.inv_long),
-            inv_long: set(setup.inv_long),
-            half_w: set(hp.width / 2.0),
-            half_l: set(hp.length / 2.0),
-            k_long: set(setup.sin * res),
-            k_lat: set(setup.cos * res),
+            half_w: set(hp.width / 2.0 * setup.inv_lat),
+            half_l: set(hp.length / 2.0 * setup.inv_long),
+            k_long: set(setup.sin * res * setup.inv_long),
+            k_lat: set(setup.cos * res * setup.inv_lat),
             t1_lo: t1(slots),
             t1_hi: t1(_mm512_add_epi32(slots, _mm512_set1_epi32(16))),
             t2_lo: pow_beta(x_lo),
@@ -199,11 +207,8 @@ fn alpha_pow(p: V, valid: M, k: &K) -> V {
 #[target_feature(enable = "avx512f")]
 fn lat_long(abs_l: V, abs_t: V, k: &K) -> (V, V, M, V) {
     let one = _mm512_set1_ps(1.0);
-    let lv = _mm512_max_ps(
-        _mm512_fnmadd_ps(abs_t, k.inv_lat, k.c_lat),
-        _mm512_setzero_ps(),
-    );
-    let graw = _mm512_fnmadd_ps(abs_l, k.inv_long, k.c_long);
+    let lv = _mm512_max_ps(_mm512_sub_ps(k.c_lat, abs_t), _mm512_setzero_ps());
+    let graw = _mm512_sub_ps(k.c_long, abs_l);
     let g_inside: M = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(graw, one);
     let gv = _mm512_min_ps(graw, one);
     (lv, gv, g_inside, _mm512_mul_ps(lv, gv))
@@ -214,7 +219,6 @@ fn lat_long(abs_l: V, abs_t: V, k: &K) -> (V, V, M, V) {
 #[inline]
 #[target_feature(enable = "avx512f")]
 fn block<const GRAD: bool>(acc: &mut Acc, m: V, al: V, at: V, k: &K) {
-    let zero = _mm512_setzero_ps();
     let abs_l = _mm512_abs_ps(al);
     let abs_t = _mm512_abs_ps(at);
     let (lv, gv, g_inside, p) = lat_long(abs_l, abs_t, k);
@@ -238,8 +242,11 @@ fn block<const GRAD: bool>(acc: &mut Acc, m: V, al: V, at: V, k: &K) {
             _mm512_castps_si512(al),
             sign,
         ));
-        let at_nz: M = _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(at, zero);
-        let al_nz: M = _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(al, zero);
+        // An offset within rounding of 0 is 0: a scaled offset stepped to a pixel centre on the
+        // pose's axis is a few f32 ulps off it, where the unscaled one was exactly 0.
+        let eps = _mm512_set1_ps(ZERO_OFFSET);
+        let at_nz: M = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(abs_t, eps);
+        let al_nz: M = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(abs_l, eps);
         acc.ql_sl = _mm512_mask_add_ps(acc.ql_sl, at_nz, acc.ql_sl, ql_sl);
         acc.ql_sl_al = _mm512_mask3_fmadd_ps(ql_sl, al, acc.ql_sl_al, at_nz);
         acc.qg_sg = _mm512_mask_add_ps(acc.qg_sg, al_nz, acc.qg_sg, qg_sg);
@@ -283,8 +290,8 @@ pub(in super::super) fn sums<const GRAD: bool>(
             a_lat,
         } = span;
         let row = &map[i * w + j0..i * w + j1];
-        let al0 = _mm512_set1_ps(a_long as f32);
-        let at0 = _mm512_set1_ps(a_lat as f32);
+        let al0 = _mm512_set1_ps((a_long * setup.inv_long) as f32);
+        let at0 = _mm512_set1_ps((a_lat * setup.inv_lat) as f32);
         // The offsets step by 16 pixels from vector to vector (one rounding per step; a row
         // is at most a few dozen vectors).
         let mut al = _mm512_fnmadd_ps(lanes, k.k_long, al0);
@@ -315,14 +322,16 @@ pub(in super::super) fn sums<const GRAD: bool>(
     acc.flush_into::<GRAD>(&mut wide);
     let [cost, ql_sl, ql_dm, qg_sg, qg_dm, qg_sg_at, ql_sl_al] =
         wide.map(|w| _mm512_reduce_add_pd(w));
+    // The sums weighed by a scaled offset, back in metres.
+    let (inv_lat, inv_long) = (setup.inv_lat, setup.inv_long);
     Sums {
         cost: cost / hp.alpha as f32 as f64,
         ql_sl,
-        ql_dm,
+        ql_dm: ql_dm / inv_lat,
         qg_sg,
-        qg_dm,
-        qg_sg_at,
-        ql_sl_al,
+        qg_dm: qg_dm / inv_long,
+        qg_sg_at: qg_sg_at / inv_lat,
+        ql_sl_al: ql_sl_al / inv_long,
     }
 }
 
@@ -387,8 +396,8 @@ fn overlap_pass<const C: usize>(
             a_long,
             a_lat,
         } = span;
-        let al0 = _mm512_set1_ps(a_long as f32);
-        let at0 = _mm512_set1_ps(a_lat as f32);
+        let al0 = _mm512_set1_ps((a_long * setup.inv_long) as f32);
+        let at0 = _mm512_set1_ps((a_lat * setup.inv_lat) as f32);
         let mut j = lanes;
         for start in (i * w + j0..i * w + j1).step_by(16) {
             let count = (i * w + j1 - start).min(16);
