@@ -72,8 +72,8 @@ struct K {
     /// the heatmap's slopes (`t`, and `l = a_long/(d_long − l/2)`) and [`sums`] scales the sums
     /// weighed by an offset back: an offset on the support's edge then rounds to the same `f32`
     /// as `c_lat`, so `L` is 0 there as in `f64`. (Unscaled, `L` came out a rounding-sized value
-    /// of either sign there, and a positive one counted the edge's pixels in: on the benchmark
-    /// frame at yaw 0 the action gradient was 2.6 % off `f64`'s.)
+    /// of either sign there, and a positive one counted the edge's pixels in, with `α·L^(α−1)`,
+    /// not small, in their gradient terms.)
     c_lat: V,
     /// `d_long/(d_long − l/2)`: `G = min(c_long − |l|, 1)`.
     c_long: V,
