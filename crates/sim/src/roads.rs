@@ -85,6 +85,9 @@ pub struct Lane {
     /// Same-direction driving neighbours `(left, right)` a lane change may target, with whether
     /// the marking allows the change (checked at the lane's middle).
     pub change_targets: [Option<LaneIx>; 2],
+    /// For a lane with a single successor: the other lanes whose only successor is that one too,
+    /// in the successor's order of predecessors; where this lane merges with them.
+    pub merges_with: Vec<LaneIx>,
     /// For a lane that ends beside a neighbour that goes on (a lane drop): how far along it a
     /// vehicle may drive before it has narrowed into that neighbour (their centrelines closer
     /// than [`CONFLICT_DISTANCE`]), or its length. Vehicles on it change lanes before this.
@@ -252,6 +255,7 @@ impl Roads {
         net.prepare_queries();
         let (mut lanes, lane_index) = driving_lanes(&net);
         link_lanes(&net, &lane_index, &mut lanes);
+        add_merges(&mut lanes);
         add_lane_drops(&mut lanes);
         let by_junction = junction_members(&net, &lanes);
         add_conflicts(&by_junction, &mut lanes);
@@ -325,6 +329,7 @@ fn driving_lanes(net: &RoadNetwork) -> (Vec<Lane>, Vec<Option<LaneIx>>) {
             conflicts: Vec::new(),
             conflict_ends: Vec::new(),
             change_targets: [None, None],
+            merges_with: Vec::new(),
             drop_end: None,
             road: info.lane_ref.road,
             forward: info.forward,
@@ -367,6 +372,22 @@ fn link_lanes(net: &RoadNetwork, lane_index: &[Option<LaneIx>], lanes: &mut [Lan
         } else {
             targets
         };
+    }
+}
+
+/// Which lanes merge with which ([`Lane::merges_with`]).
+fn add_merges(lanes: &mut [Lane]) {
+    for i in 0..lanes.len() {
+        let [succ] = lanes[i].successors[..] else {
+            continue;
+        };
+        let with: Vec<LaneIx> = lanes[succ as usize]
+            .predecessors
+            .iter()
+            .copied()
+            .filter(|&p| p as usize != i && lanes[p as usize].successors[..] == [succ])
+            .collect();
+        lanes[i].merges_with = with;
     }
 }
 

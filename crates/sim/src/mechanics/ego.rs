@@ -319,16 +319,13 @@ impl Ego {
             let rear = [s.x - cs * half, s.y - sn * half];
             // The lanes under the box are already those of its level.
             let under = &self.occupancy[..self.n_occ];
-            let inside = |ix: LaneIx| {
-                under.iter().any(|o| o.0 == ix)
-                    && [[s.x, s.y], rear].iter().any(|p| {
-                        roads
-                            .net
-                            .lanes_at(p[0], p[1])
-                            .iter()
-                            .any(|&id| roads.index_of(id) == Some(ix))
-                    })
-            };
+            let at_centre_or_rear: Vec<LaneIx> = [[s.x, s.y], rear]
+                .iter()
+                .flat_map(|p| roads.net.lanes_at(p[0], p[1]))
+                .filter_map(|id| roads.index_of(id))
+                .collect();
+            let inside =
+                |ix: LaneIx| at_centre_or_rear.contains(&ix) && under.iter().any(|o| o.0 == ix);
             // A held lane goes back once the route has passed it and the ego is not inside it:
             // all of them once the ego is out of the junctions, and in a junction those of
             // an earlier junction. (Before, none went back while the ego stood in the next

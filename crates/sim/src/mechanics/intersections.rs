@@ -36,8 +36,8 @@ pub(crate) struct Intersections {
     /// Lanes wanted by a request still waiting (sorted).
     pending: Vec<LaneIx>,
     /// The junction lanes NPCs hold, with the holder and its distance (centre) to the lane's
-    /// end (`−∞` once it is past), sorted: taken when this step's requests and again when its
-    /// grants begin.
+    /// end (`−∞` once it is past), sorted: taken once a step, after the give-backs at lights
+    /// and before the requests (which change no reservation until the grants).
     holders: Vec<(LaneIx, u32, f64)>,
 }
 
@@ -76,13 +76,14 @@ impl Intersections {
     ) {
         self.requests.clear();
         self.pending.clear();
+        for n in npcs.iter_mut().filter(|n| n.active) {
+            self.give_back_if_stopping(ctx, n);
+        }
         self.take_holders(ctx.roads, npcs);
         for (i, n) in npcs.iter_mut().enumerate() {
-            if !n.active {
-                continue;
+            if n.active {
+                self.request_for_npc(ctx, occ, i, n);
             }
-            self.give_back_if_stopping(ctx, n);
-            self.request_for_npc(ctx, occ, i, n);
         }
         if let Some(e) = ego.as_deref_mut() {
             self.request_for_ego(ctx, occ, e);
@@ -115,14 +116,8 @@ impl Intersections {
         lanes.iter().any(|&l| {
             to_end += roads.lanes[l as usize].length;
             let lane = &roads.lanes[l as usize];
-            if lane.junction.is_none() || lane.successors.len() != 1 {
-                return false;
-            }
-            roads.lanes[lane.successors[0] as usize]
-                .predecessors
-                .iter()
-                .filter(|&&m| m != l && merging(roads, m, l))
-                .any(|&m| {
+            lane.junction.is_some()
+                && lane.merges_with.iter().any(|&m| {
                     let from = self.holders.partition_point(|h| h.0 < m);
                     self.holders[from..]
                         .iter()
@@ -261,7 +256,6 @@ impl Intersections {
                     .any(|o| run[..n].contains(&o.0))
             })
         });
-        self.take_holders(roads, npcs);
         let rank = |r: &Request| u8::from(!(ego_inside && r.who == EGO_SLOT));
         requests.sort_unstable_by(|a, b| {
             rank(a)
@@ -301,11 +295,19 @@ impl Intersections {
                     npcs[r.who as usize].length
                 },
             };
-            let blocked = |with_pending: bool| {
+            let held = || {
                 let mut to_end = r.dist;
                 run[..n].iter().any(|&l| {
                     to_end += roads.lanes[l as usize].length;
-                    self.conflict_busy(roads, npcs, holds, ego_ref, l, asker, to_end, with_pending)
+                    self.conflict_busy(roads, npcs, holds, ego_ref, l, asker, to_end)
+                })
+            };
+            let pending = || {
+                run[..n].iter().any(|&l| {
+                    roads.lanes[l as usize]
+                        .conflicts
+                        .iter()
+                        .any(|c| self.pending.binary_search(c).is_ok())
                 })
             };
             // Kept out only by earlier requests that wait themselves: first come, first served
@@ -313,7 +315,7 @@ impl Intersections {
             // may in turn wait for this one (issue 19: Town07's 1.8 m link between two
             // junctions, where a car waiting at the second stands in the first).
             let patient = t - r.since < PENDING_PATIENCE;
-            let busy = blocked(false) || (patient && blocked(true));
+            let busy = held() || (patient && pending());
             // No blocking the box, for the ego too, unless it is in the junction already: an
             // ego that queued with its tail in a junction kept a lane that the vehicle at the
             // head of its own queue waited for (issue 19: Town03).
@@ -361,8 +363,8 @@ impl Intersections {
     }
 
     /// Whether any lane conflicting with `lane` is held by someone who keeps it out (see
-    /// [`Intersections::held_against`]), wanted by an earlier waiting request (counted when
-    /// `with_pending`), or (unless the ego is asking) covered by the ego.
+    /// [`Intersections::held_against`]) or (unless the ego is asking) covered by the ego. (Lanes
+    /// wanted by earlier waiting requests are checked apart, in [`Intersections::grant`].)
     #[allow(clippy::too_many_arguments)]
     fn conflict_busy(
         &self,
@@ -373,13 +375,10 @@ impl Intersections {
         lane: LaneIx,
         asker: Asker,
         to_end: f64,
-        with_pending: bool,
     ) -> bool {
         let conflicts = &roads.lanes[lane as usize].conflicts;
         conflicts.iter().any(|&c| {
-            (with_pending && self.pending.binary_search(&c).is_ok())
-                || (!asker.for_ego
-                    && ego.is_some_and(|e| e.occupancy[..e.n_occ].iter().any(|o| o.0 == c)))
+            (!asker.for_ego && ego.is_some_and(|e| e.occupancy[..e.n_occ].iter().any(|o| o.0 == c)))
                 || (self.held[c as usize] > 0
                     && self.held_against(roads, npcs, holds, (c, lane), asker, to_end))
         })
@@ -403,14 +402,15 @@ impl Intersections {
     ) -> bool {
         let from = self.holders.partition_point(|h| h.0 < c);
         let mut harmless = 0usize;
-        for &(l, who, _) in &self.holders[from..] {
+        for &(l, who, holder_to_end) in &self.holders[from..] {
             if l != c {
                 break;
             }
             let holder = &npcs[who as usize];
             let behind_ego = asker.for_ego && holds[who as usize].1 == HoldCause::Vehicle(EGO_SLOT);
             let ahead = !asker.for_ego
-                && ahead_at_merge(roads, holder, (c, lane), to_end - 0.5 * asker.length);
+                && merges(roads, c, lane)
+                && ahead_at_merge(holder_to_end, holder.length, to_end - 0.5 * asker.length);
             if behind_ego || ahead || past_conflict(roads, holder, c, lane) {
                 harmless += 1;
             } else {
@@ -521,7 +521,12 @@ impl Intersections {
                             && m.held[..m.n_held].contains(&c)
                             && !past_conflict(roads, m, c, lane)
                             && !(who != EGO_SLOT
-                                && ahead_at_merge(roads, m, (c, lane), front_to_end))
+                                && merges(roads, c, lane)
+                                && ahead_at_merge(
+                                    to_end_of(roads, m, c).unwrap_or(f64::NEG_INFINITY),
+                                    m.length,
+                                    front_to_end,
+                                ))
                         {
                             push(j as u32, Blocking::Holds(c));
                         }
@@ -673,28 +678,20 @@ struct Asker {
 /// the merge, beyond IDM's own: it is let in only with that much room.
 const MERGE_ROOM: f64 = 4.0;
 
-/// Whether junction lanes `a` and `b` merge: both lead into the same one lane, and only there.
-pub(crate) fn merging(roads: &Roads, a: LaneIx, b: LaneIx) -> bool {
-    let (sa, sb) = (
-        &roads.lanes[a as usize].successors,
-        &roads.lanes[b as usize].successors,
-    );
-    sa.len() == 1 && sa == sb
+/// Whether lanes `a` and `b` merge (`a` is among [`crate::roads::Lane::merges_with`] of `b`).
+pub(crate) fn merges(roads: &Roads, a: LaneIx, b: LaneIx) -> bool {
+    roads.lanes[b as usize].merges_with.contains(&a)
 }
 
-/// Whether NPC `n`, holding `c`, is ahead of an asker whose front is `front_to_end` m from the
-/// end of `lane`, where `c` and `lane` merge ([`merging`]): its rear reaches the merge at least
-/// [`MERGE_ROOM`] before that front does. The asker then follows it there as its leader (the
-/// NPC autopilot looks at the other lanes into a merge), as in a zip merge: Town04's centre,
-/// where two 51 m junction lanes merge, was one vehicle at a time before (issue 19).
-fn ahead_at_merge(roads: &Roads, n: &Npc, (c, lane): (LaneIx, LaneIx), front_to_end: f64) -> bool {
-    if !merging(roads, c, lane) {
-        return false;
-    }
-    let Some(to_end) = to_end_of(roads, n, c) else {
-        return false;
-    };
-    to_end + 0.5 * n.length + MERGE_ROOM < front_to_end
+/// Whether a holder whose centre is `holder_to_end` m from the end of its lane (`−∞`: not known,
+/// its lane behind it), `holder_length` long, is ahead of an asker whose front is `front_to_end`
+/// m from the end of a lane merging with it: its rear reaches the merge at least [`MERGE_ROOM`]
+/// before that front does. The asker then follows it there as its leader (the NPC autopilot
+/// looks at the other lanes into a merge, [`Occupancy::merge_leader`]), as in a zip merge:
+/// Town04's centre, where two 51 m junction lanes merge, was one vehicle at a time before
+/// (issue 19).
+fn ahead_at_merge(holder_to_end: f64, holder_length: f64, front_to_end: f64) -> bool {
+    holder_to_end.is_finite() && holder_to_end + 0.5 * holder_length + MERGE_ROOM < front_to_end
 }
 
 /// From NPC `n`'s centre to the end of lane `c`, which is its current lane or on its path ahead

@@ -153,8 +153,8 @@ impl Occupancy {
     }
 
     /// The nearest vehicle (other than `me`) ahead of one `to_merge` m (centre) from the end of
-    /// junction lane `lane`, on the other junction lanes that merge with it
-    /// ([`super::intersections::merging`]), by distance to the merge; with its own distance
+    /// junction lane `lane`, on the other lanes that merge with it
+    /// ([`crate::roads::Lane::merges_with`]), by distance to the merge; with its own distance
     /// (centre) to the merge. The vehicle behind follows it there.
     pub(crate) fn merge_leader(
         &self,
@@ -164,14 +164,10 @@ impl Occupancy {
         me: u32,
     ) -> Option<(Occ, f64)> {
         let l = &roads.lanes[lane as usize];
-        if l.junction.is_none() || l.successors.len() != 1 {
-            return None;
-        }
+        // Junction lanes only.
+        l.junction?;
         let mut best: Option<(Occ, f64)> = None;
-        for &other in &roads.lanes[l.successors[0] as usize].predecessors {
-            if other == lane || !super::intersections::merging(roads, other, lane) {
-                continue;
-            }
+        for &other in &l.merges_with {
             let len = roads.lanes[other as usize].length;
             let occ = self.occupants(other);
             // By distance along `other`: those ahead are the ones nearer its end.
