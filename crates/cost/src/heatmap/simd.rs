@@ -5,6 +5,12 @@
 //! and are flushed to `f64` every few dozen vectors. (The auto-vectorised generic code keeps its
 //! lane sums in memory, behind masked stores.) [`crate::kernel::Kernel`] picks the build.
 
+/// A scaled offset (both builds step the offsets scaled by the heatmap's slopes) below this,
+/// 2⁻¹⁸ or a few micrometres, counts as 0 in the subgradient's `sign(0) = 0`: stepped to a pixel
+/// centre on the pose's axis, a scaled offset comes out a few `f32` ulps off 0 where `f64`'s is
+/// exactly 0.
+const ZERO_OFFSET: f32 = 1.0 / 262_144.0;
+
 /// Channels per pass of the breakdown's passes (`overlaps`): the BEV's twelve, so a frame takes
 /// one pass, each pass keeping one lane sum per channel in registers.
 const OVERLAP_GROUP: usize = 12;

@@ -22,7 +22,7 @@
 //! rows run along the support's long axis, so a tail is a small share of a row.
 
 use super::super::{Edge, HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows};
-use super::OVERLAP_GROUP;
+use super::{OVERLAP_GROUP, ZERO_OFFSET};
 use std::arch::x86_64::*;
 
 type V = __m256;
@@ -236,16 +236,15 @@ fn lat_long(abs_l: V, abs_t: V, k: &K) -> (V, V, V, V) {
 }
 
 /// `q·sign(a)` lane-wise with `sign(0) = 0`: `q` with `a`'s sign bit moved onto it, 0 where
-/// `a = 0`.
+/// `|a|` is within rounding of 0 ([`ZERO_OFFSET`]).
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 fn times_sign(q: V, a: V) -> V {
     let sign = _mm256_set1_ps(-0.0);
     let flipped = _mm256_xor_ps(q, _mm256_and_ps(a, sign));
-    _mm256_and_ps(
-        flipped,
-        _mm256_cmp_ps::<_CMP_NEQ_OQ>(a, _mm256_setzero_ps()),
-    )
+    let nonzero =
+        _mm256_cmp_ps::<_CMP_GT_OQ>(_mm256_andnot_ps(sign, a), _mm256_set1_ps(ZERO_OFFSET));
+    _mm256_and_ps(flipped, nonzero)
 }
 
 /// The value part of one vector of pixels (map values `m`, offsets `al`, `at`): adds

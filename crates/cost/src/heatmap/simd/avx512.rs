@@ -18,7 +18,7 @@
 //! rows run along the support's long axis, so a tail is a small share of a row.
 
 use super::super::{HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows};
-use super::OVERLAP_GROUP;
+use super::{OVERLAP_GROUP, ZERO_OFFSET};
 use std::arch::x86_64::*;
 
 type V = __m512;
@@ -59,10 +59,6 @@ impl Acc {
         *self = Self::zero();
     }
 }
-
-/// A scaled offset below this (2⁻¹⁸, a few micrometres) counts as 0 in the subgradient's
-/// `sign(0) = 0`.
-const ZERO_OFFSET: f32 = 1.0 / 262_144.0;
 
 /// Per-pose constants, broadcast, and the power tables.
 #[derive(Clone, Copy)]
@@ -242,8 +238,7 @@ fn block<const GRAD: bool>(acc: &mut Acc, m: V, al: V, at: V, k: &K) {
             _mm512_castps_si512(al),
             sign,
         ));
-        // An offset within rounding of 0 is 0: a scaled offset stepped to a pixel centre on the
-        // pose's axis is a few f32 ulps off it, where the unscaled one was exactly 0.
+        // An offset within rounding of 0 is 0 (see `ZERO_OFFSET`).
         let eps = _mm512_set1_ps(ZERO_OFFSET);
         let at_nz: M = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(abs_t, eps);
         let al_nz: M = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(abs_l, eps);
