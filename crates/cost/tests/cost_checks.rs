@@ -140,6 +140,56 @@ fn fd_grad(
     out
 }
 
+/// How close, in the units the `f32` kernels step (offsets scaled by the heatmap's slopes,
+/// `a_lat/(d_lat − w/2)` and `a_long/(d_long − l/2)`), a weighted support pixel of some step comes
+/// to a kink whose side decides its slope: an offset's sign (`|a| = 0`) or `G`'s saturation
+/// (`|a_long| = l/2`). An offset exactly 0 is not counted: every kernel takes `sign(0) = 0` there.
+///
+/// Within rounding of a kink the `f32` kernels may take the other side's slope, and then their
+/// gradient differs from `f64`'s by that pixel's jump; a correct kernel agrees everywhere else.
+fn kink_gap(
+    bev: &Bev,
+    params: &CostParams,
+    w: &CostWeights,
+    model: &KinematicBicycle,
+    s0: &State,
+    actions: &[[f64; 2]],
+) -> f64 {
+    let v = bev.view();
+    let (c, h, wd, res) = (v.channels(), v.height(), v.width(), v.meters_per_pixel());
+    let hp = &params.heatmap;
+    let mut s = *s0;
+    let mut gap = f64::INFINITY;
+    for a in actions {
+        s = model.step(&s, a);
+        let [x, y, yaw, sp] = s;
+        let (d_lat, d_long) = hp.margins(sp);
+        let (slope_lat, slope_long) = (d_lat - hp.width / 2.0, d_long - hp.length / 2.0);
+        for i in 0..h {
+            for j in 0..wd {
+                let weighted: f64 = (0..c)
+                    .filter(|&k| v.channel(k)[i * wd + j] != 0)
+                    .map(|k| w.class[k])
+                    .sum();
+                let fwd = (h as f64 - 0.5 - i as f64) * res;
+                let left = (wd as f64 / 2.0 - 0.5 - j as f64) * res;
+                let (dx, dy) = (fwd - x, left - y);
+                let a_long = yaw.cos() * dx + yaw.sin() * dy;
+                let a_lat = -yaw.sin() * dx + yaw.cos() * dy;
+                if weighted == 0.0 || a_lat.abs() >= d_lat || a_long.abs() >= d_long {
+                    continue;
+                }
+                let (t, l) = (a_lat / slope_lat, a_long / slope_long);
+                for near in [t.abs(), l.abs()].into_iter().filter(|&d| d > 0.0) {
+                    gap = gap.min(near);
+                }
+                gap = gap.min((a_long.abs() - hp.length / 2.0).abs() / slope_long);
+            }
+        }
+    }
+    gap
+}
+
 fn rel_err(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
     let d: f64 = a
         .iter()
@@ -216,8 +266,6 @@ proptest! {
         let mut g32 = vec![[0.0; 2]; actions.len()];
         let c32 = e32.cost_and_grad(&model, &s0, &actions, &mut g32).unwrap();
         prop_assert!((c32 - naive).abs() <= 1e-5 * (1.0 + naive.abs()), "f32 {c32} vs naive {naive}");
-        let e = rel_err(&g32, &g64);
-        prop_assert!(e < 1e-4, "f32 grad rel error {e}: {g32:?} vs {g64:?}");
         // The breakdown's terms add up to the total, its classes to the map part.
         let mut b = CostBreakdown::default();
         e64.breakdown(&model, &s0, &actions, &world, &mut b).unwrap();
@@ -248,6 +296,13 @@ proptest! {
         e64.prepare(&world, &w_map, target).unwrap();
         let map_only = e64.cost(&model, &s0, &actions).unwrap();
         prop_assert!((map_only - b.map).abs() <= 1e-9 * (1.0 + map_only.abs()));
+        // The f32 kernels round a scaled offset by up to a few 2^-18 (one rounding per vector
+        // stepped along a row), so a pixel that close to a kink may take the other side's slope.
+        // Such cases are left out of this last check (about one in a hundred); the exact zeros
+        // (poses on a row of pixel centres) stay in it.
+        prop_assume!(kink_gap(&bev, &params, &w, &model, &s0, &actions) > 2.0 / 262_144.0);
+        let e = rel_err(&g32, &g64);
+        prop_assert!(e < 1e-4, "f32 grad rel error {e}: {g32:?} vs {g64:?}");
     }
 }
 
