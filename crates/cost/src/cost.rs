@@ -209,6 +209,10 @@ pub struct CostEngine<R: Real = f32> {
     states: Vec<State>,
     jacs: Vec<StepJacobian>,
     dstate: Vec<State>,
+    /// A model with memory's earlier actions for the step being taken (newest first).
+    past: Vec<Action>,
+    /// `∂s_{t+1}/∂a_{t−1−k}` per step `t` and `k < memory` (a model with memory only).
+    dpast: Vec<[[f64; 2]; 4]>,
 }
 
 impl<R: Real> CostEngine<R> {
@@ -244,6 +248,8 @@ impl<R: Real> CostEngine<R> {
             states: Vec::new(),
             jacs: Vec::new(),
             dstate: Vec::new(),
+            past: Vec::new(),
+            dpast: Vec::new(),
         })
     }
 
@@ -396,13 +402,29 @@ impl<R: Real> CostEngine<R> {
         let mut s = *s0;
         let mut disc = 1.0;
         let mut total = 0.0;
+        let memory = model.memory();
+        self.dpast.clear();
         for (t, a) in actions.iter().enumerate() {
-            if GRAD {
-                let (n, j) = model.step_with_jacobian(&s, a);
-                s = n;
-                self.jacs.push(j);
+            if memory == 0 {
+                if GRAD {
+                    let (n, j) = model.step_with_jacobian(&s, a);
+                    s = n;
+                    self.jacs.push(j);
+                } else {
+                    s = model.step(&s, a);
+                }
             } else {
-                s = model.step(&s, a);
+                earlier_actions(model, actions, t, &mut self.past);
+                if GRAD {
+                    let first = self.dpast.len();
+                    self.dpast.resize(first + memory, [[0.0; 2]; 4]);
+                    let (n, j) =
+                        model.step_after_with_jacobian(&s, a, &self.past, &mut self.dpast[first..]);
+                    s = n;
+                    self.jacs.push(j);
+                } else {
+                    s = model.step_after(&s, a, &self.past);
+                }
             }
             self.states.push(s);
             let k = if self.repeated { 0 } else { t };
@@ -445,6 +467,13 @@ impl<R: Real> CostEngine<R> {
                 let j = &self.jacs[t];
                 for (c, g) in grad[t].iter_mut().enumerate() {
                     *g += (0..4).map(|r| j.da[r][c] * lam[r]).sum::<f64>();
+                }
+                // A model with memory: s_{t+1} also reads the plan's earlier actions.
+                for k in 0..memory.min(t) {
+                    let d = &self.dpast[t * memory + k];
+                    for (c, g) in grad[t - 1 - k].iter_mut().enumerate() {
+                        *g += (0..4).map(|r| d[r][c] * lam[r]).sum::<f64>();
+                    }
                 }
                 let mut prev = [0.0; 4];
                 for (c, p) in prev.iter_mut().enumerate() {
@@ -498,7 +527,12 @@ impl<R: Real> CostEngine<R> {
         let mut s = *s0;
         let (mut map, mut tgt, mut disc) = (0.0, 0.0, 1.0);
         for (t, a) in actions.iter().enumerate() {
-            s = model.step(&s, a);
+            s = if model.memory() == 0 {
+                model.step(&s, a)
+            } else {
+                earlier_actions(model, actions, t, &mut self.past);
+                model.step_after(&s, a, &self.past)
+            };
             let f = world.frame(t + 1).ok_or(CostError::NoFrames)?;
             let row_overlap = &mut out.overlap[t * c..(t + 1) * c];
             class_overlaps(f, &hp, &s, row_overlap, &mut self.heat, self.kernel);
@@ -537,6 +571,20 @@ impl<R: Real> CostEngine<R> {
         out.total = out.map + out.target + out.jerk;
         Ok(())
     }
+}
+
+/// The earlier actions step `t` of `actions` reads under a model with memory, newest first: the
+/// plan's own `a_{t−1}, …, a_0`, then the executed ones, then `(0, 0)`.
+fn earlier_actions<M: EgoModel>(model: &M, actions: &[Action], t: usize, out: &mut Vec<Action>) {
+    let executed = model.executed();
+    out.clear();
+    out.extend((0..model.memory()).map(|k| {
+        if k < t {
+            actions[t - 1 - k]
+        } else {
+            executed.get(k - t).copied().unwrap_or([0.0; 2])
+        }
+    }));
 }
 
 /// The jerk part, adding its gradient into `grad` (which it initialises) when given.

@@ -47,7 +47,8 @@ pub enum EgoModelError {
 ///
 /// The cost's gradient reaches the actions through [`EgoModel::step_with_jacobian`] (reverse pass over
 /// the unroll); a learner fits `θ` through [`EgoModel::param_jacobian`]. Implementations must be pure
-/// (no interior state) so that planners may unroll them freely.
+/// (no interior state) so that planners may unroll them freely; a model with memory of earlier
+/// actions ([`EgoModel::memory`]) holds only the executed ones, set between plans.
 pub trait EgoModel {
     /// One explicit step.
     fn step(&self, s: &State, a: &Action) -> State;
@@ -63,6 +64,40 @@ pub trait EgoModel {
     fn set_params(&mut self, p: &[f64]) -> Result<(), EgoModelError>;
     /// `out[p][r] = ∂s'_r / ∂θ_p` for one step; `out.len()` must be at least [`EgoModel::num_params`].
     fn param_jacobian(&self, s: &State, a: &Action, out: &mut [[f64; 4]]);
+
+    /// How many earlier actions a step reads besides its own (0, the default: a Markov model).
+    /// The cost engine feeds a model with memory the plan's own earlier actions and, before the
+    /// plan's first step, the executed ones ([`EgoModel::executed`]).
+    fn memory(&self) -> usize {
+        0
+    }
+
+    /// The actions executed before the plan's first step, newest first ([`EgoModel::memory`] of
+    /// them; empty for a Markov model).
+    fn executed(&self) -> &[Action] {
+        &[]
+    }
+
+    /// Replaces the executed actions (newest first; missing ones count as `(0, 0)`). A planner
+    /// calls it between plans, never during an unroll; a Markov model ignores it.
+    fn set_executed(&mut self, _executed: &[Action]) {}
+
+    /// One step after the earlier actions `past` (newest first, [`EgoModel::memory`] of them).
+    fn step_after(&self, s: &State, a: &Action, _past: &[Action]) -> State {
+        self.step(s, a)
+    }
+
+    /// [`EgoModel::step_after`] with the Jacobians w.r.t. the state and the action, and
+    /// `dpast[k][r][c] = ∂s'_r / ∂past[k]_c` written for `k < past.len()`.
+    fn step_after_with_jacobian(
+        &self,
+        s: &State,
+        a: &Action,
+        _past: &[Action],
+        _dpast: &mut [[[f64; 2]; 4]],
+    ) -> (State, StepJacobian) {
+        self.step_with_jacobian(s, a)
+    }
 }
 
 /// The reference kinematic bicycle of SPEC §3 with learnable `θ = (l_r, wheelbase, accel_gain,

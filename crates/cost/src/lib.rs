@@ -3,6 +3,8 @@
 //! - [`ego`]: the reference kinematic bicycle behind the [`EgoModel`] trait, with the Jacobians the
 //!   adjoint pass and parameter learners need.
 //! - [`bev`]: the `C × H × W` binary raster in the ego frame of SPEC §1 ([`BevView`], [`Bev`]).
+//! - [`residual`]: the bicycle plus an MLP correction that reads the recent actions, as a
+//!   planner's model with memory.
 //! - [`heatmap`]: the ego heatmap (the thesis code's form) and the fused, support-restricted kernel.
 //! - [`weights`]: class / target / jerk weights: constant, normal-distributed, situational.
 //! - [`cost`]: the total cost over a horizon, its gradient w.r.t. the actions, and the breakdown.
@@ -18,6 +20,7 @@ pub mod ego;
 pub mod heatmap;
 pub mod io;
 pub mod kernel;
+pub mod residual;
 pub mod weights;
 
 pub use bev::{Bev, BevError, BevView, channel};
@@ -25,6 +28,7 @@ pub use cost::{CostBreakdown, CostEngine, CostError, CostParams, Target, World, 
 pub use ego::{Action, EgoModel, EgoModelError, KinematicBicycle, State, StepJacobian};
 pub use heatmap::{HeatmapError, HeatmapParams, Real};
 pub use kernel::{Kernel, KernelError, SIMD_ENV};
+pub use residual::{ResidualBicycle, ResidualEgo};
 pub use weights::{
     ConstantWeights, CostWeights, NormalWeights, Situation, SituationRule, SituationalWeights,
     WeightContext, WeightError, WeightFunction,

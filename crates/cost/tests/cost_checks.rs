@@ -5,7 +5,8 @@
 use proptest::prelude::*;
 use tarmac_cost::{
     Bev, CostBreakdown, CostEngine, CostParams, CostWeights, EgoModel, HeatmapParams,
-    KinematicBicycle, State, Target, World, channel,
+    KinematicBicycle, ResidualBicycle, ResidualEgo, State, Target, World, channel,
+    residual::{HIDDEN, MlpWeights, PAST_ACTIONS},
 };
 
 /// The naive reference: every pixel of every channel, SPEC §1/§4 formulas spelled out.
@@ -108,9 +109,9 @@ fn weights(scale: f64) -> CostWeights {
 /// falls inside `±h` of the evaluation point, the central difference mixes the slopes of both
 /// sides, but the one-sided difference away from the kink is still the slope the analytic
 /// gradient takes. A wrong gradient matches none of the three.
-fn fd_grad(
+fn fd_grad<M: EgoModel>(
     engine: &mut CostEngine<f64>,
-    m: &KinematicBicycle,
+    m: &M,
     s0: &State,
     actions: &[[f64; 2]],
     analytic: &[[f64; 2]],
@@ -440,4 +441,75 @@ fn discount_of_the_map_part_by_hand() {
         "{one} vs {}",
         integral / 0.04
     );
+}
+
+/// A planner's model with memory (the residual ego model, random output layer): the engine
+/// unrolls it after the executed actions, as its plain rollout does, and its gradient — which
+/// reaches each action also through the later steps that read it — matches finite differences,
+/// in `f64` and to the fast kernel's precision in `f32`.
+#[test]
+fn gradient_through_a_model_with_memory() {
+    let mut residual = MlpWeights::init(4);
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut uniform = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    residual.w3 = (0..HIDDEN * 4).map(|_| uniform()).collect();
+    residual.b3 = vec![0.4, -0.3, 0.2, -0.5];
+    let plain = ResidualBicycle {
+        bicycle: KinematicBicycle::default(),
+        residual,
+    };
+    let mut model = ResidualEgo::new(plain.clone()).expect("valid model");
+    // Executed actions, oldest first as the plain rollout takes them.
+    let executed: Vec<[f64; 2]> = (0..PAST_ACTIONS)
+        .map(|k| [0.6 - 0.1 * k as f64, 0.3 * (k as f64).sin()])
+        .collect();
+    let newest_first: Vec<[f64; 2]> = executed.iter().rev().copied().collect();
+    model.set_executed(&newest_first);
+    let bev = random_bev(77, 12, 96, 96);
+    let w = weights(1.0);
+    let target = Target {
+        x: 12.0,
+        y: 1.5,
+        yaw: Some(0.2),
+    };
+    let s0 = [0.0, 0.0, 0.0, 6.0];
+    let actions: Vec<[f64; 2]> = (0..12)
+        .map(|t| [0.5 * (t as f64 * 0.7).cos(), 0.4 * (t as f64 * 0.45).sin()])
+        .collect();
+    let mut engine = CostEngine::<f64>::new(CostParams::default()).unwrap();
+    engine
+        .prepare(&World::Repeated(bev.view()), &w, target)
+        .unwrap();
+    let mut g = vec![[0.0; 2]; actions.len()];
+    let c = engine.cost_and_grad(&model, &s0, &actions, &mut g).unwrap();
+    let rollout = plain.rollout(s0, &executed, &actions);
+    assert_eq!(engine.trajectory(), &rollout[..]);
+    assert_eq!(c, engine.cost(&model, &s0, &actions).unwrap());
+    let fd = fd_grad(&mut engine, &model, &s0, &actions, &g);
+    let e = rel_err(&g, &fd);
+    assert!(e < 1e-4, "relative error {e}: analytic {g:?} fd {fd:?}");
+    // The memory matters: the bicycle's gradient is another one.
+    let mut gb = vec![[0.0; 2]; actions.len()];
+    engine
+        .cost_and_grad(&plain.bicycle, &s0, &actions, &mut gb)
+        .unwrap();
+    assert!(rel_err(&gb, &g) > 1e-3);
+    let mut e32 = CostEngine::<f32>::new(CostParams::default()).unwrap();
+    e32.prepare(&World::Repeated(bev.view()), &w, target)
+        .unwrap();
+    let mut g32 = vec![[0.0; 2]; actions.len()];
+    let c32 = e32.cost_and_grad(&model, &s0, &actions, &mut g32).unwrap();
+    assert!((c32 - c).abs() <= 1e-5 * (1.0 + c.abs()), "{c32} vs {c}");
+    assert!(rel_err(&g32, &g) < 1e-3, "f32 {g32:?} vs f64 {g:?}");
+    // The breakdown unrolls the same trajectory.
+    let mut b = CostBreakdown::default();
+    engine
+        .breakdown(&model, &s0, &actions, &World::Repeated(bev.view()), &mut b)
+        .unwrap();
+    assert!((b.total - c).abs() <= 1e-9 * (1.0 + c.abs()));
 }

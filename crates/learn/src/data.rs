@@ -332,8 +332,8 @@ impl Dataset {
 }
 
 /// Actions before a window's start that it carries (for models with action memory, such as the
-/// residual correction): 10 steps = 0.5 s, longer than the truth's actuator lags.
-pub const PAST_ACTIONS: usize = 10;
+/// residual correction): the residual model's memory.
+pub use tarmac_cost::residual::PAST_ACTIONS;
 
 /// A training/evaluation window: `horizon` transitions starting at one step of one episode,
 /// translated so that the first state is at the origin (the model is translation invariant, and

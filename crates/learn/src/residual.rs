@@ -9,29 +9,19 @@
 //! `s' = bicycle(s, a) + c(v, a, a_{t−1}, …, a_{t−K})`, where the MLP
 //! `[v/10, acc, steer, a_{t−1}, …, a_{t−K}] → tanh(32) → tanh(32) → 4` outputs a per-step
 //! correction `(Δlong, Δlat, Δyaw, Δv)` (scaled by [`OUTPUT_SCALE`]), the position part in the
-//! ego frame of the old state. A planner can unroll it the same way, given the actions it executed
-//! last; it is reported beside the kinematic model and is not the default ego model.
+//! ego frame of the old state. The `mpc-residual` agent plans with it (its memory filled with the
+//! actions it executed); it is not the planners' default ego model.
 //!
-//! [`BurnResidualBicycle`] is trained by [`crate::train`]; [`ResidualBicycle`] is its plain-Rust,
-//! `f64` copy (JSON-serialisable) used by the evaluation, kept equal to it by a test.
+//! [`BurnResidualBicycle`] is trained by [`crate::train`]; [`ResidualBicycle`] (in `tarmac-cost`,
+//! where planners use it) is its plain-Rust, `f64` copy (JSON-serialisable), kept equal to it by a
+//! test.
 
 use burn::module::{Module, Param, ParamId};
 use burn::tensor::{Device, Tensor, TensorData};
-use rand::{Rng, SeedableRng};
-use serde::{Deserialize, Serialize};
-use tarmac_cost::ego::{EgoModel, KinematicBicycle};
+pub use tarmac_cost::residual::{HIDDEN, INPUTS, MlpWeights, OUTPUT_SCALE, ResidualBicycle};
 
 use crate::data::PAST_ACTIONS;
 use crate::model::{BurnBicycle, BurnEgo, action_steps};
-
-/// Hidden width of the residual MLP.
-pub const HIDDEN: usize = 32;
-/// Input features: `v / 10`, `acc`, `steer`, then the [`PAST_ACTIONS`] previous actions, newest
-/// first.
-pub const INPUTS: usize = 3 + 2 * PAST_ACTIONS;
-/// Scale of the four outputs `(Δlong m, Δlat m, Δyaw rad, Δv m/s)` per step: the network's raw
-/// outputs are O(1) while the corrections are centimetres and centi-radians.
-pub const OUTPUT_SCALE: [f64; 4] = [0.02, 0.02, 0.01, 0.05];
 
 /// First parameter id of the MLP (fixed ids make optimiser checkpoints resumable).
 const ID_BASE: u64 = 0x7b_0000;
@@ -53,128 +43,6 @@ fn param1(id: u64, values: Vec<f32>, device: &Device) -> Param<Tensor<1>> {
     let t = Tensor::<1>::from_data(TensorData::new(values, [n]), device);
     let t = if t.is_autodiff() { t.require_grad() } else { t };
     Param::initialized(ParamId::from(id), t)
-}
-
-/// The MLP's weights in plain Rust, row-major `[in, out]` matrices.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MlpWeights {
-    /// `[INPUTS, HIDDEN]`.
-    pub w1: Vec<f64>,
-    /// `[HIDDEN]`.
-    pub b1: Vec<f64>,
-    /// `[HIDDEN, HIDDEN]`.
-    pub w2: Vec<f64>,
-    /// `[HIDDEN]`.
-    pub b2: Vec<f64>,
-    /// `[HIDDEN, 4]`.
-    pub w3: Vec<f64>,
-    /// `[4]`.
-    pub b3: Vec<f64>,
-}
-
-impl MlpWeights {
-    /// Seeded initialisation: uniform `±1/√fan_in` for the hidden layers, zero output layer (the
-    /// residual model starts as the bicycle).
-    pub fn init(seed: u64) -> Self {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let mut uni = |n: usize, fan_in: usize| -> Vec<f64> {
-            let k = 1.0 / (fan_in as f64).sqrt();
-            (0..n).map(|_| rng.random_range(-k..k)).collect()
-        };
-        Self {
-            w1: uni(INPUTS * HIDDEN, INPUTS),
-            b1: uni(HIDDEN, INPUTS),
-            w2: uni(HIDDEN * HIDDEN, HIDDEN),
-            b2: uni(HIDDEN, HIDDEN),
-            w3: vec![0.0; HIDDEN * 4],
-            b3: vec![0.0; 4],
-        }
-    }
-
-    /// Whether every array has its shape and finite values.
-    pub fn is_valid(&self) -> bool {
-        let ok = |v: &[f64], n: usize| v.len() == n && v.iter().all(|x| x.is_finite());
-        ok(&self.w1, INPUTS * HIDDEN)
-            && ok(&self.b1, HIDDEN)
-            && ok(&self.w2, HIDDEN * HIDDEN)
-            && ok(&self.b2, HIDDEN)
-            && ok(&self.w3, HIDDEN * 4)
-            && ok(&self.b3, 4)
-    }
-
-    /// The scaled correction `(Δlong, Δlat, Δyaw, Δv)` for speed `v`, action `a` and the previous
-    /// actions `past` (oldest first, [`PAST_ACTIONS`] of them).
-    pub fn correction(&self, v: f64, a: &[f64; 2], past: &[[f64; 2]]) -> [f64; 4] {
-        let mut x = vec![v / 10.0, a[0], a[1]];
-        for p in past.iter().rev().take(PAST_ACTIONS) {
-            x.extend_from_slice(p);
-        }
-        x.resize(INPUTS, 0.0);
-        let layer = |input: &[f64], w: &[f64], b: &[f64], out: usize, act: bool| -> Vec<f64> {
-            (0..out)
-                .map(|j| {
-                    let z = b[j]
-                        + input
-                            .iter()
-                            .enumerate()
-                            .map(|(i, xi)| xi * w[i * out + j])
-                            .sum::<f64>();
-                    if act { z.tanh() } else { z }
-                })
-                .collect()
-        };
-        let h1 = layer(&x, &self.w1, &self.b1, HIDDEN, true);
-        let h2 = layer(&h1, &self.w2, &self.b2, HIDDEN, true);
-        let o = layer(&h2, &self.w3, &self.b3, 4, false);
-        [
-            o[0] * OUTPUT_SCALE[0],
-            o[1] * OUTPUT_SCALE[1],
-            o[2] * OUTPUT_SCALE[2],
-            o[3] * OUTPUT_SCALE[3],
-        ]
-    }
-}
-
-/// The plain-Rust residual model: bicycle step plus MLP correction (`f64`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ResidualBicycle {
-    /// The kinematic part (trained jointly with the MLP).
-    pub bicycle: KinematicBicycle,
-    /// The correction network.
-    pub residual: MlpWeights,
-}
-
-impl ResidualBicycle {
-    /// One step from state `s` under action `a`, after the actions `past` (oldest first).
-    pub fn step(&self, s: &[f64; 4], a: &[f64; 2], past: &[[f64; 2]]) -> [f64; 4] {
-        let mut n = self.bicycle.step(s, a);
-        let c = self.residual.correction(s[3], a, past);
-        let (sy, cy) = s[2].sin_cos();
-        n[0] += cy * c[0] - sy * c[1];
-        n[1] += sy * c[0] + cy * c[1];
-        n[2] += c[2];
-        n[3] = (n[3] + c[3]).max(0.0);
-        n
-    }
-
-    /// Unrolls `actions` from `start` after `past` (oldest first): the states after each action.
-    pub fn rollout(
-        &self,
-        start: [f64; 4],
-        past: &[[f64; 2]],
-        actions: &[[f64; 2]],
-    ) -> Vec<[f64; 4]> {
-        let mut hist: Vec<[f64; 2]> = past.to_vec();
-        let mut s = start;
-        let mut out = Vec::with_capacity(actions.len());
-        for a in actions {
-            s = self.step(&s, a, &hist);
-            hist.push(*a);
-            out.push(s);
-        }
-        out
-    }
 }
 
 /// The MLP as a burn module with fixed parameter ids.
@@ -311,6 +179,8 @@ impl BurnEgo for BurnResidualBicycle {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use tarmac_cost::ego::{EgoModel, KinematicBicycle};
 
     /// The plain-Rust residual model and its burn copy agree (random weights, states, actions).
     #[test]

@@ -1,0 +1,764 @@
+//! The residual ego model: the kinematic bicycle plus a small MLP correction that also reads the
+//! last [`PAST_ACTIONS`] actions, with the Jacobians the cost's adjoint needs so that a planner can
+//! plan with it ([`ResidualEgo`]).
+//!
+//! The simulator's truth has what the bicycle cannot express (actuator lags and rate limits, a
+//! drive force that falls with speed, drag, brakes stronger than the throttle, understeer). The
+//! lags dominate under changing commands, and the actuators' state is not in `s`, so the
+//! correction sees the recent actions: `s' = bicycle(s, a) + c(v, a, a_{t−1}, …, a_{t−K})`, where
+//! the MLP `[v/10, acc, steer, a_{t−1}, …, a_{t−K}] → tanh(32) → tanh(32) → 4` outputs a per-step
+//! correction `(Δlong, Δlat, Δyaw, Δv)` (scaled by [`OUTPUT_SCALE`]), the position part in the ego
+//! frame of the old state, and the speed is kept at or above 0.
+//!
+//! `tarmac-learn` trains it (on burn) and writes its weights as [`ResidualBicycle`]'s JSON form;
+//! this crate holds the plain-`f64` model. Written by hand: 32-wide layers, where a tensor library
+//! would cost more in dispatch than the arithmetic.
+
+#![allow(
+    clippy::needless_range_loop,
+    reason = "index loops over (output, input) components read clearer here"
+)]
+
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::ego::{Action, EgoModel, EgoModelError, KinematicBicycle, State, StepJacobian};
+
+/// Actions before a step that the correction reads: 10 steps = 0.5 s, longer than the truth's
+/// actuator lags.
+pub const PAST_ACTIONS: usize = 10;
+/// Hidden width of the MLP.
+pub const HIDDEN: usize = 32;
+/// Input features: `v / 10`, `acc`, `steer`, then the [`PAST_ACTIONS`] previous actions, newest
+/// first.
+pub const INPUTS: usize = 3 + 2 * PAST_ACTIONS;
+/// Scale of the four outputs `(Δlong m, Δlat m, Δyaw rad, Δv m/s)` per step: the network's raw
+/// outputs are O(1) while the corrections are centimetres and centi-radians.
+pub const OUTPUT_SCALE: [f64; 4] = [0.02, 0.02, 0.01, 0.05];
+
+/// The MLP's weights, row-major `[in, out]` matrices.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MlpWeights {
+    /// `[INPUTS, HIDDEN]`.
+    pub w1: Vec<f64>,
+    /// `[HIDDEN]`.
+    pub b1: Vec<f64>,
+    /// `[HIDDEN, HIDDEN]`.
+    pub w2: Vec<f64>,
+    /// `[HIDDEN]`.
+    pub b2: Vec<f64>,
+    /// `[HIDDEN, 4]`.
+    pub w3: Vec<f64>,
+    /// `[4]`.
+    pub b3: Vec<f64>,
+}
+
+/// The MLP's activations at one input, kept for its Jacobian.
+struct Activations {
+    h1: [f64; HIDDEN],
+    h2: [f64; HIDDEN],
+    /// The scaled correction.
+    c: [f64; 4],
+}
+
+impl MlpWeights {
+    /// Seeded initialisation: uniform `±1/√fan_in` for the hidden layers, zero output layer (the
+    /// residual model starts as the bicycle).
+    pub fn init(seed: u64) -> Self {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut uni = |n: usize, fan_in: usize| -> Vec<f64> {
+            let k = 1.0 / (fan_in as f64).sqrt();
+            (0..n).map(|_| rng.random_range(-k..k)).collect()
+        };
+        Self {
+            w1: uni(INPUTS * HIDDEN, INPUTS),
+            b1: uni(HIDDEN, INPUTS),
+            w2: uni(HIDDEN * HIDDEN, HIDDEN),
+            b2: uni(HIDDEN, HIDDEN),
+            w3: vec![0.0; HIDDEN * 4],
+            b3: vec![0.0; 4],
+        }
+    }
+
+    /// Whether every array has its shape and finite values.
+    pub fn is_valid(&self) -> bool {
+        let ok = |v: &[f64], n: usize| v.len() == n && v.iter().all(|x| x.is_finite());
+        ok(&self.w1, INPUTS * HIDDEN)
+            && ok(&self.b1, HIDDEN)
+            && ok(&self.w2, HIDDEN * HIDDEN)
+            && ok(&self.b2, HIDDEN)
+            && ok(&self.w3, HIDDEN * 4)
+            && ok(&self.b3, 4)
+    }
+
+    /// The scaled correction `(Δlong, Δlat, Δyaw, Δv)` for speed `v`, action `a` and the previous
+    /// actions `past` (oldest first; the newest [`PAST_ACTIONS`] are read, missing ones are 0).
+    pub fn correction(&self, v: f64, a: &Action, past: &[Action]) -> [f64; 4] {
+        let newest_first: Vec<Action> = past.iter().rev().take(PAST_ACTIONS).copied().collect();
+        self.forward(v, a, &newest_first).c
+    }
+
+    /// The forward pass; `past` newest first (missing ones are 0).
+    fn forward(&self, v: f64, a: &Action, past: &[Action]) -> Activations {
+        let x = mlp_input(v, a, past);
+        let mut h1: [f64; HIDDEN] = self.b1[..HIDDEN].try_into().expect("HIDDEN biases");
+        for (xi, row) in x.iter().zip(self.w1.chunks_exact(HIDDEN)) {
+            for (h, w) in h1.iter_mut().zip(row) {
+                *h += xi * w;
+            }
+        }
+        h1.iter_mut().for_each(|h| *h = h.tanh());
+        let mut h2: [f64; HIDDEN] = self.b2[..HIDDEN].try_into().expect("HIDDEN biases");
+        for (hi, row) in h1.iter().zip(self.w2.chunks_exact(HIDDEN)) {
+            for (h, w) in h2.iter_mut().zip(row) {
+                *h += hi * w;
+            }
+        }
+        h2.iter_mut().for_each(|h| *h = h.tanh());
+        let mut o: [f64; 4] = self.b3[..4].try_into().expect("4 biases");
+        for (hi, row) in h2.iter().zip(self.w3.chunks_exact(4)) {
+            for (oj, w) in o.iter_mut().zip(row) {
+                *oj += hi * w;
+            }
+        }
+        let c = std::array::from_fn(|r| o[r] * OUTPUT_SCALE[r]);
+        Activations { h1, h2, c }
+    }
+
+    /// `∂c_r/∂x_i` at the activations `act` (reverse mode, one pass per output).
+    fn jacobian(&self, act: &Activations) -> [[f64; INPUTS]; 4] {
+        let d1: [f64; HIDDEN] = std::array::from_fn(|j| 1.0 - act.h1[j] * act.h1[j]);
+        let d2: [f64; HIDDEN] = std::array::from_fn(|k| 1.0 - act.h2[k] * act.h2[k]);
+        std::array::from_fn(|r| {
+            let g2: [f64; HIDDEN] =
+                std::array::from_fn(|k| OUTPUT_SCALE[r] * self.w3[k * 4 + r] * d2[k]);
+            let g1: [f64; HIDDEN] = std::array::from_fn(|j| {
+                let row = &self.w2[j * HIDDEN..(j + 1) * HIDDEN];
+                d1[j] * row.iter().zip(&g2).map(|(w, g)| w * g).sum::<f64>()
+            });
+            std::array::from_fn(|i| {
+                let row = &self.w1[i * HIDDEN..(i + 1) * HIDDEN];
+                row.iter().zip(&g1).map(|(w, g)| w * g).sum::<f64>()
+            })
+        })
+    }
+}
+
+/// [`INPUTS`] rounded up to whole 8-lane vectors, for the fast path's rows over the inputs.
+const INPUTS_PADDED: usize = INPUTS.div_ceil(8) * 8;
+
+/// The MLP in `f32`, laid out for the planner's hot loop: every loop runs along a contiguous row
+/// of 32 (or [`INPUTS_PADDED`]) values, so that the compiler vectorises it (8 lanes per AVX2
+/// register, 4 per SSE2 / NEON one), the transposed copies serving the Jacobian's reverse passes.
+/// Written by hand: the planner evaluates it ~400 times per control step, too small for a tensor
+/// library's dispatch to pay.
+#[derive(Debug, Clone, PartialEq)]
+struct FastMlp {
+    /// `w1[i][j]`: input `i` to hidden unit `j`.
+    w1: [[f32; HIDDEN]; INPUTS],
+    b1: [f32; HIDDEN],
+    /// `w2[j][k]`.
+    w2: [[f32; HIDDEN]; HIDDEN],
+    b2: [f32; HIDDEN],
+    /// `w3t[r][k]`: hidden unit `k` to output `r`, times the output's scale.
+    w3t: [[f32; HIDDEN]; 4],
+    /// The output biases, times the outputs' scales.
+    b3: [f32; 4],
+    /// `w2t[k][j] = w2[j][k]`.
+    w2t: [[f32; HIDDEN]; HIDDEN],
+    /// `w1t[j][i] = w1[i][j]`, zero past [`INPUTS`].
+    w1t: [[f32; INPUTS_PADDED]; HIDDEN],
+    /// Whether to run the AVX2 build of the loops (the process's kernel is AVX2 or AVX-512).
+    avx2: bool,
+}
+
+/// The fast path's scaled correction and `∂c_r/∂x_i`.
+struct FastOut {
+    c: [f32; 4],
+    jac: [[f32; INPUTS_PADDED]; 4],
+}
+
+/// `tanh` for the fast path: `1 − 2/(e^{2x} + 1)` with the cost kernel's branch-free `exp`,
+/// odd by construction; within `f32` rounding of `tanh` (absolutely).
+#[inline(always)]
+fn fast_tanh(x: f32) -> f32 {
+    let x = x.clamp(-9.0, 9.0);
+    1.0 - 2.0 / (crate::heatmap::fast_exp_f32(2.0 * x) + 1.0)
+}
+
+/// `a·b + c`: fused where the build has FMA (`FMA`; elsewhere `mul_add` would be a library call).
+#[inline(always)]
+fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
+}
+
+/// The sum of `a[k]·b[k]` in eight lane sums (a plain fold would keep one scalar sum).
+#[inline(always)]
+fn dot32<const FMA: bool>(a: &[f32; HIDDEN], b: &[f32; HIDDEN]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    for (ca, cb) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
+        for l in 0..8 {
+            lanes[l] = madd::<FMA>(ca[l], cb[l], lanes[l]);
+        }
+    }
+    lanes.iter().sum()
+}
+
+/// The fast path's body: forward pass, and the Jacobian when `jac` (one reverse pass per output).
+#[inline(always)]
+fn fast_body<const FMA: bool>(m: &FastMlp, x: &[f32; INPUTS], jac: bool, out: &mut FastOut) {
+    let mut h1 = m.b1;
+    for (xi, row) in x.iter().zip(&m.w1) {
+        for (h, w) in h1.iter_mut().zip(row) {
+            *h = madd::<FMA>(*xi, *w, *h);
+        }
+    }
+    h1.iter_mut().for_each(|h| *h = fast_tanh(*h));
+    let mut h2 = m.b2;
+    for (hj, row) in h1.iter().zip(&m.w2) {
+        for (h, w) in h2.iter_mut().zip(row) {
+            *h = madd::<FMA>(*hj, *w, *h);
+        }
+    }
+    h2.iter_mut().for_each(|h| *h = fast_tanh(*h));
+    for r in 0..4 {
+        out.c[r] = m.b3[r] + dot32::<FMA>(&h2, &m.w3t[r]);
+    }
+    if !jac {
+        return;
+    }
+    let mut d1 = [0.0f32; HIDDEN];
+    let mut d2 = [0.0f32; HIDDEN];
+    for j in 0..HIDDEN {
+        d1[j] = 1.0 - h1[j] * h1[j];
+        d2[j] = 1.0 - h2[j] * h2[j];
+    }
+    for r in 0..4 {
+        let mut g2 = [0.0f32; HIDDEN];
+        for k in 0..HIDDEN {
+            g2[k] = m.w3t[r][k] * d2[k];
+        }
+        let mut g1 = [0.0f32; HIDDEN];
+        for (gk, row) in g2.iter().zip(&m.w2t) {
+            for (g, w) in g1.iter_mut().zip(row) {
+                *g = madd::<FMA>(*gk, *w, *g);
+            }
+        }
+        let mut gx = [0.0f32; INPUTS_PADDED];
+        for ((gj, dj), row) in g1.iter().zip(&d1).zip(&m.w1t) {
+            let gj = gj * dj;
+            for (g, w) in gx.iter_mut().zip(row) {
+                *g = madd::<FMA>(gj, *w, *g);
+            }
+        }
+        out.jac[r] = gx;
+    }
+}
+
+/// [`fast_body`] compiled for AVX2 and FMA (the compiler vectorises its loops eight lanes wide).
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fast_body_avx2(m: &FastMlp, x: &[f32; INPUTS], jac: bool, out: &mut FastOut) {
+    fast_body::<true>(m, x, jac, out);
+}
+
+impl FastMlp {
+    fn new(w: &MlpWeights, kernel: crate::Kernel) -> Self {
+        let f = |v: f64| v as f32;
+        let w1 = std::array::from_fn(|i| std::array::from_fn(|j| f(w.w1[i * HIDDEN + j])));
+        let w2 = std::array::from_fn(|j| std::array::from_fn(|k| f(w.w2[j * HIDDEN + k])));
+        let w2t = std::array::from_fn(|k| std::array::from_fn(|j| f(w.w2[j * HIDDEN + k])));
+        let w1t = std::array::from_fn(|j| {
+            std::array::from_fn(|i| {
+                if i < INPUTS {
+                    f(w.w1[i * HIDDEN + j])
+                } else {
+                    0.0
+                }
+            })
+        });
+        Self {
+            w1,
+            b1: std::array::from_fn(|j| f(w.b1[j])),
+            w2,
+            b2: std::array::from_fn(|k| f(w.b2[k])),
+            w3t: std::array::from_fn(|r| {
+                std::array::from_fn(|k| f(w.w3[k * 4 + r] * OUTPUT_SCALE[r]))
+            }),
+            b3: std::array::from_fn(|r| f(w.b3[r] * OUTPUT_SCALE[r])),
+            w2t,
+            w1t,
+            avx2: matches!(kernel, crate::Kernel::Avx2 | crate::Kernel::Avx512)
+                && kernel.is_supported(),
+        }
+    }
+
+    /// The correction and (when `jac`) its Jacobian, in `f64`.
+    fn run(&self, x: &[f64; INPUTS], jac: bool) -> ([f64; 4], [[f64; INPUTS]; 4]) {
+        let x32: [f32; INPUTS] = std::array::from_fn(|i| x[i] as f32);
+        let mut out = FastOut {
+            c: [0.0; 4],
+            jac: [[0.0; INPUTS_PADDED]; 4],
+        };
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU supports the AVX2 kernel (AVX2 and FMA).
+            unsafe { fast_body_avx2(self, &x32, jac, &mut out) };
+        } else {
+            fast_body::<false>(self, &x32, jac, &mut out);
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        fast_body::<false>(self, &x32, jac, &mut out);
+        (
+            out.c.map(f64::from),
+            std::array::from_fn(|r| std::array::from_fn(|i| f64::from(out.jac[r][i]))),
+        )
+    }
+}
+
+/// The MLP's input vector: `v/10`, the action, then `past` (newest first, missing ones 0).
+fn mlp_input(v: f64, a: &Action, past: &[Action]) -> [f64; INPUTS] {
+    let mut x = [0.0; INPUTS];
+    x[0] = v / 10.0;
+    x[1] = a[0];
+    x[2] = a[1];
+    for (k, p) in past.iter().take(PAST_ACTIONS).enumerate() {
+        x[3 + 2 * k] = p[0];
+        x[4 + 2 * k] = p[1];
+    }
+    x
+}
+
+/// The residual model: bicycle step plus MLP correction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResidualBicycle {
+    /// The kinematic part (trained jointly with the MLP).
+    pub bicycle: KinematicBicycle,
+    /// The correction network.
+    pub residual: MlpWeights,
+}
+
+impl ResidualBicycle {
+    /// Checks the bicycle's parameters and the MLP's shapes and values.
+    pub fn validate(&self) -> Result<(), EgoModelError> {
+        self.bicycle.validate()?;
+        if !self.residual.is_valid() {
+            return Err(EgoModelError::InvalidParam {
+                name: "residual",
+                value: f64::NAN,
+                why: "the MLP's arrays must have their shapes and finite values",
+            });
+        }
+        Ok(())
+    }
+
+    /// One step from state `s` under action `a`, after the actions `past` (oldest first).
+    pub fn step(&self, s: &State, a: &Action, past: &[Action]) -> State {
+        let newest_first: Vec<Action> = past.iter().rev().take(PAST_ACTIONS).copied().collect();
+        self.step_newest_first(s, a, &newest_first)
+    }
+
+    /// Unrolls `actions` from `start` after `past` (oldest first): the states after each action.
+    pub fn rollout(&self, start: State, past: &[Action], actions: &[Action]) -> Vec<State> {
+        let mut hist: Vec<Action> = past.to_vec();
+        let mut s = start;
+        let mut out = Vec::with_capacity(actions.len());
+        for a in actions {
+            s = self.step(&s, a, &hist);
+            hist.push(*a);
+            out.push(s);
+        }
+        out
+    }
+
+    /// [`ResidualBicycle::step`] with `past` newest first.
+    fn step_newest_first(&self, s: &State, a: &Action, past: &[Action]) -> State {
+        self.apply(s, a, &self.residual.forward(s[3], a, past).c)
+    }
+
+    /// One step with its Jacobians w.r.t. the state, the action and each earlier action (`past`
+    /// newest first; `dpast[k]` is `∂s'/∂past[k]`, for the first `past.len()` entries).
+    fn step_with_jacobians(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        dpast: &mut [[[f64; 2]; 4]],
+    ) -> (State, StepJacobian) {
+        let act = self.residual.forward(s[3], a, past);
+        let dc = self.residual.jacobian(&act);
+        self.apply_with_jacobian(s, a, &act.c, &dc, past.len(), dpast)
+    }
+
+    /// The bicycle's step from `s` under `a` plus the correction `c`.
+    fn apply(&self, s: &State, a: &Action, c: &[f64; 4]) -> State {
+        let mut n = self.bicycle.step(s, a);
+        let (sy, cy) = s[2].sin_cos();
+        n[0] += cy * c[0] - sy * c[1];
+        n[1] += sy * c[0] + cy * c[1];
+        n[2] += c[2];
+        n[3] = (n[3] + c[3]).max(0.0);
+        n
+    }
+
+    /// [`ResidualBicycle::apply`] with its Jacobians, given the correction's `dc[r][i] =
+    /// ∂c_r/∂x_i` (`x` the MLP's input) and `past` earlier actions.
+    fn apply_with_jacobian(
+        &self,
+        s: &State,
+        a: &Action,
+        c: &[f64; 4],
+        dc: &[[f64; INPUTS]; 4],
+        past: usize,
+        dpast: &mut [[[f64; 2]; 4]],
+    ) -> (State, StepJacobian) {
+        let (mut n, mut j) = self.bicycle.step_with_jacobian(s, a);
+        let (sy, cy) = s[2].sin_cos();
+        n[0] += cy * c[0] - sy * c[1];
+        n[1] += sy * c[0] + cy * c[1];
+        n[2] += c[2];
+        let v_pre = n[3] + c[3];
+        n[3] = v_pre.max(0.0);
+        // The speed's gate: `max(0, u)` passes its slope for u ≥ 0, as the bicycle's does.
+        let gate = if v_pre >= 0.0 { 1.0 } else { 0.0 };
+        // The state's rows as functions of the correction's input `i`.
+        let rows = |i: usize| -> [f64; 4] {
+            [
+                cy * dc[0][i] - sy * dc[1][i],
+                sy * dc[0][i] + cy * dc[1][i],
+                dc[2][i],
+                dc[3][i],
+            ]
+        };
+        // Through the rotation of the position part by the old yaw.
+        j.ds[0][2] += -sy * c[0] - cy * c[1];
+        j.ds[1][2] += cy * c[0] - sy * c[1];
+        let dv = rows(0);
+        for (r, d) in dv.iter().enumerate() {
+            j.ds[r][3] += d / 10.0;
+        }
+        for col in 0..2 {
+            let d = rows(1 + col);
+            for (r, dr) in d.iter().enumerate() {
+                j.da[r][col] += dr;
+            }
+        }
+        j.ds[3].iter_mut().for_each(|d| *d *= gate);
+        j.da[3].iter_mut().for_each(|d| *d *= gate);
+        for (k, out) in dpast.iter_mut().enumerate().take(past.min(PAST_ACTIONS)) {
+            for col in 0..2 {
+                let d = rows(3 + 2 * k + col);
+                for r in 0..4 {
+                    out[r][col] = d[r] * if r == 3 { gate } else { 1.0 };
+                }
+            }
+        }
+        (n, j)
+    }
+}
+
+/// A [`ResidualBicycle`] as a planner's [`EgoModel`]: its memory holds the actions executed
+/// before the plan's first step ([`EgoModel::set_executed`]), and a plan's later steps read the
+/// plan's own earlier actions ([`EgoModel::memory`]).
+///
+/// Its learnable parameters are not exposed through the trait ([`EgoModel::num_params`] is 0):
+/// `tarmac-learn` trains the bicycle and the MLP together on burn.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResidualEgo {
+    model: ResidualBicycle,
+    /// The executed actions, newest first.
+    executed: [Action; PAST_ACTIONS],
+    /// The MLP in `f32` for planning ([`ResidualEgo::fast`]); `None`: exact, in `f64`.
+    fast: Option<Box<FastMlp>>,
+}
+
+impl ResidualEgo {
+    /// The planner's model for `model` (validated), exact (`f64`), with no executed actions yet
+    /// (all `(0, 0)`: a car at rest with released pedals, as the training data starts an episode).
+    pub fn new(model: ResidualBicycle) -> Result<Self, EgoModelError> {
+        model.validate()?;
+        Ok(Self {
+            model,
+            executed: [[0.0; 2]; PAST_ACTIONS],
+            fast: None,
+        })
+    }
+
+    /// [`ResidualEgo::new`] with the MLP evaluated in `f32`, vectorised for the process's kernel
+    /// ([`crate::Kernel::from_env`]; an invalid `TARMAC_SIMD` falls back to the generic loops
+    /// here, and the planner's cost engine reports it): what planners use. Its corrections and
+    /// Jacobians agree with the exact model's to `f32` precision.
+    pub fn fast(model: ResidualBicycle) -> Result<Self, EgoModelError> {
+        let mut ego = Self::new(model)?;
+        let kernel = crate::Kernel::from_env().unwrap_or(crate::Kernel::Generic);
+        ego.fast = Some(Box::new(FastMlp::new(&ego.model.residual, kernel)));
+        Ok(ego)
+    }
+
+    /// One step after `past` (newest first), exact or fast.
+    fn step_past(&self, s: &State, a: &Action, past: &[Action]) -> State {
+        match &self.fast {
+            None => self.model.step_newest_first(s, a, past),
+            Some(f) => {
+                let (c, _) = f.run(&mlp_input(s[3], a, past), false);
+                self.model.apply(s, a, &c)
+            }
+        }
+    }
+
+    /// [`ResidualEgo::step_past`] with its Jacobians.
+    fn step_past_with_jacobian(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        dpast: &mut [[[f64; 2]; 4]],
+    ) -> (State, StepJacobian) {
+        match &self.fast {
+            None => self.model.step_with_jacobians(s, a, past, dpast),
+            Some(f) => {
+                let (c, dc) = f.run(&mlp_input(s[3], a, past), true);
+                self.model
+                    .apply_with_jacobian(s, a, &c, &dc, past.len(), dpast)
+            }
+        }
+    }
+
+    /// The model.
+    pub fn model(&self) -> &ResidualBicycle {
+        &self.model
+    }
+}
+
+impl EgoModel for ResidualEgo {
+    /// The first step of a plan: after the executed actions.
+    fn step(&self, s: &State, a: &Action) -> State {
+        self.step_past(s, a, &self.executed)
+    }
+
+    fn step_with_jacobian(&self, s: &State, a: &Action) -> (State, StepJacobian) {
+        self.step_past_with_jacobian(s, a, &self.executed, &mut [])
+    }
+
+    fn num_params(&self) -> usize {
+        0
+    }
+
+    fn params(&self) -> Vec<f64> {
+        Vec::new()
+    }
+
+    fn param_names(&self) -> &'static [&'static str] {
+        &[]
+    }
+
+    fn set_params(&mut self, p: &[f64]) -> Result<(), EgoModelError> {
+        if p.is_empty() {
+            Ok(())
+        } else {
+            Err(EgoModelError::ParamCount {
+                expected: 0,
+                got: p.len(),
+            })
+        }
+    }
+
+    fn param_jacobian(&self, _s: &State, _a: &Action, _out: &mut [[f64; 4]]) {}
+
+    fn memory(&self) -> usize {
+        PAST_ACTIONS
+    }
+
+    fn executed(&self) -> &[Action] {
+        &self.executed
+    }
+
+    fn set_executed(&mut self, executed: &[Action]) {
+        self.executed = [[0.0; 2]; PAST_ACTIONS];
+        for (slot, a) in self.executed.iter_mut().zip(executed) {
+            *slot = *a;
+        }
+    }
+
+    fn step_after(&self, s: &State, a: &Action, past: &[Action]) -> State {
+        self.step_past(s, a, past)
+    }
+
+    fn step_after_with_jacobian(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        dpast: &mut [[[f64; 2]; 4]],
+    ) -> (State, StepJacobian) {
+        self.step_past_with_jacobian(s, a, past, dpast)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A residual model whose output layer is random (the initialisation's is zero).
+    fn random_model(seed: u64) -> ResidualBicycle {
+        let mut w = MlpWeights::init(seed);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed + 1);
+        w.w3 = (0..HIDDEN * 4)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        w.b3 = vec![0.3, -0.2, 0.1, -0.4];
+        ResidualBicycle {
+            bicycle: KinematicBicycle::default(),
+            residual: w,
+        }
+    }
+
+    /// Every Jacobian of a step (state, action, each earlier action) against central finite
+    /// differences.
+    #[test]
+    fn step_jacobians_match_finite_differences() {
+        let m = random_model(3);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let h = 1e-6;
+        for _ in 0..20 {
+            let s: State = [
+                rng.random_range(-5.0..5.0),
+                rng.random_range(-5.0..5.0),
+                rng.random_range(-3.0..3.0),
+                rng.random_range(0.5..12.0),
+            ];
+            let a: Action = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+            let past: Vec<Action> = (0..PAST_ACTIONS)
+                .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+                .collect();
+            let mut dpast = [[[0.0; 2]; 4]; PAST_ACTIONS];
+            let (n, j) = m.step_with_jacobians(&s, &a, &past, &mut dpast);
+            assert_eq!(n, m.step_newest_first(&s, &a, &past));
+            let close = |an: f64, fd: f64, what: &str| {
+                assert!(
+                    (an - fd).abs() <= 1e-6 * (1.0 + fd.abs()),
+                    "{what}: {an} vs {fd}"
+                );
+            };
+            for c in 0..4 {
+                let (mut sp, mut sm) = (s, s);
+                sp[c] += h;
+                sm[c] -= h;
+                let (p, q) = (
+                    m.step_newest_first(&sp, &a, &past),
+                    m.step_newest_first(&sm, &a, &past),
+                );
+                for r in 0..4 {
+                    close(j.ds[r][c], (p[r] - q[r]) / (2.0 * h), "ds");
+                }
+            }
+            for c in 0..2 {
+                let (mut ap, mut am) = (a, a);
+                ap[c] += h;
+                am[c] -= h;
+                let (p, q) = (
+                    m.step_newest_first(&s, &ap, &past),
+                    m.step_newest_first(&s, &am, &past),
+                );
+                for r in 0..4 {
+                    close(j.da[r][c], (p[r] - q[r]) / (2.0 * h), "da");
+                }
+            }
+            for k in 0..PAST_ACTIONS {
+                for c in 0..2 {
+                    let (mut pp, mut pm) = (past.clone(), past.clone());
+                    pp[k][c] += h;
+                    pm[k][c] -= h;
+                    let (p, q) = (
+                        m.step_newest_first(&s, &a, &pp),
+                        m.step_newest_first(&s, &a, &pm),
+                    );
+                    for r in 0..4 {
+                        close(dpast[k][r][c], (p[r] - q[r]) / (2.0 * h), "dpast");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The fast (`f32`) model agrees with the exact one, in every kernel this CPU runs: states to
+    /// a few micrometres, Jacobians to 1e-4 of their largest entry.
+    #[test]
+    fn the_fast_model_agrees_with_the_exact_one() {
+        let m = random_model(5);
+        let exact = ResidualEgo::new(m.clone()).expect("valid");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        for kernel in crate::Kernel::supported() {
+            let mut fast = ResidualEgo::new(m.clone()).expect("valid");
+            fast.fast = Some(Box::new(FastMlp::new(&m.residual, kernel)));
+            for _ in 0..50 {
+                let s: State = [
+                    rng.random_range(-5.0..5.0),
+                    rng.random_range(-5.0..5.0),
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(0.0..12.0),
+                ];
+                let a: Action = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+                let past: Vec<Action> = (0..PAST_ACTIONS)
+                    .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+                    .collect();
+                let (mut dp_e, mut dp_f) =
+                    ([[[0.0; 2]; 4]; PAST_ACTIONS], [[[0.0; 2]; 4]; PAST_ACTIONS]);
+                let (ne, je) = exact.step_after_with_jacobian(&s, &a, &past, &mut dp_e);
+                let (nf, jf) = fast.step_after_with_jacobian(&s, &a, &past, &mut dp_f);
+                assert_eq!(nf, fast.step_after(&s, &a, &past));
+                for (x, y) in ne.iter().zip(&nf) {
+                    assert!((x - y).abs() < 5e-6, "{kernel:?}: {ne:?} vs {nf:?}");
+                }
+                let flat = |j: &StepJacobian, d: &[[[f64; 2]; 4]]| -> Vec<f64> {
+                    let mut v: Vec<f64> = j.ds.iter().flatten().copied().collect();
+                    v.extend(j.da.iter().flatten());
+                    v.extend(d.iter().flatten().flatten());
+                    v
+                };
+                let (fe, ff) = (flat(&je, &dp_e), flat(&jf, &dp_f));
+                let scale = fe.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                for (x, y) in fe.iter().zip(&ff) {
+                    assert!((x - y).abs() <= 1e-4 * scale, "{kernel:?}: {x} vs {y}");
+                }
+            }
+        }
+    }
+
+    /// With the initial (zero) output layer the model is the bicycle, step for step.
+    #[test]
+    fn a_fresh_residual_is_the_bicycle() {
+        let m = ResidualBicycle {
+            bicycle: KinematicBicycle::default(),
+            residual: MlpWeights::init(1),
+        };
+        let s = [1.0, 2.0, 0.3, 5.0];
+        let a = [0.4, -0.2];
+        assert_eq!(m.step(&s, &a, &[[0.1, 0.2]; 3]), m.bicycle.step(&s, &a));
+    }
+
+    /// The oldest-first and newest-first forms read the same actions, and the planner's model
+    /// starts a plan after its executed actions.
+    #[test]
+    fn the_executed_actions_are_the_first_step_memory() {
+        let m = random_model(8);
+        let past: Vec<Action> = (0..PAST_ACTIONS)
+            .map(|k| [0.1 * k as f64 - 0.4, 0.05 * k as f64])
+            .collect();
+        let newest_first: Vec<Action> = past.iter().rev().copied().collect();
+        let s = [0.0, 0.0, 0.0, 4.0];
+        let a = [0.2, 0.3];
+        let mut ego = ResidualEgo::new(m.clone()).expect("valid");
+        ego.set_executed(&newest_first);
+        assert_eq!(ego.step(&s, &a), m.step(&s, &a, &past));
+        assert_eq!(ego.executed(), &newest_first[..]);
+        assert_ne!(m.step(&s, &a, &past), m.step(&s, &a, &[]));
+        let mut bad = m;
+        bad.residual.w2.pop();
+        assert!(ResidualEgo::new(bad).is_err());
+    }
+}
