@@ -23,8 +23,10 @@
 //! [`tarmac_drive::rules`]; the weight changes in [`AgentConfig::lane_keeping`].
 
 use tarmac_bev::{BevConfig, BevFrame};
+use tarmac_cost::residual::PAST_ACTIONS;
 use tarmac_cost::{
-    BevView, CostParams, KinematicBicycle, Situation, SituationalWeights, State, Target, World,
+    Action, BevView, CostParams, EgoModel, EgoModelError, KinematicBicycle, ResidualBicycle,
+    ResidualEgo, Situation, SituationalWeights, State, StepJacobian, Target, World,
 };
 use tarmac_drive::{
     DriveRules, Driver, Percept, PerceptConfig, RouteSituationalWeights, ScriptedActors,
@@ -35,10 +37,75 @@ use tarmac_sim::world::EgoState;
 
 use crate::error::AgentError;
 
+/// The ego model a planner agent plans with: the kinematic bicycle, or the residual model whose
+/// memory the agent fills with the actions it executed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlanningEgo {
+    /// The kinematic bicycle (SPEC §3).
+    Bicycle(KinematicBicycle),
+    /// The bicycle plus an MLP correction over the recent actions ([`tarmac_cost::residual`]).
+    Residual(Box<ResidualEgo>),
+}
+
+/// Forwards every call to the model inside.
+macro_rules! forward {
+    ($self:ident, $m:ident => $e:expr) => {
+        match $self {
+            PlanningEgo::Bicycle($m) => $e,
+            PlanningEgo::Residual($m) => $e,
+        }
+    };
+}
+
+impl EgoModel for PlanningEgo {
+    fn step(&self, s: &State, a: &Action) -> State {
+        forward!(self, m => m.step(s, a))
+    }
+    fn step_with_jacobian(&self, s: &State, a: &Action) -> (State, StepJacobian) {
+        forward!(self, m => m.step_with_jacobian(s, a))
+    }
+    fn num_params(&self) -> usize {
+        forward!(self, m => m.num_params())
+    }
+    fn params(&self) -> Vec<f64> {
+        forward!(self, m => m.params())
+    }
+    fn param_names(&self) -> &'static [&'static str] {
+        forward!(self, m => m.param_names())
+    }
+    fn set_params(&mut self, p: &[f64]) -> Result<(), EgoModelError> {
+        forward!(self, m => m.set_params(p))
+    }
+    fn param_jacobian(&self, s: &State, a: &Action, out: &mut [[f64; 4]]) {
+        forward!(self, m => m.param_jacobian(s, a, out))
+    }
+    fn memory(&self) -> usize {
+        forward!(self, m => m.memory())
+    }
+    fn executed(&self) -> &[Action] {
+        forward!(self, m => m.executed())
+    }
+    fn set_executed(&mut self, executed: &[Action]) {
+        forward!(self, m => m.set_executed(executed))
+    }
+    fn step_after(&self, s: &State, a: &Action, past: &[Action]) -> State {
+        forward!(self, m => m.step_after(s, a, past))
+    }
+    fn step_after_with_jacobian(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        dpast: &mut [[[f64; 2]; 4]],
+    ) -> (State, StepJacobian) {
+        forward!(self, m => m.step_after_with_jacobian(s, a, past, dpast))
+    }
+}
+
 /// What a [`PlannerSpec`]'s constructor gets.
 pub struct PlannerSettings {
     /// The ego forward model.
-    pub model: KinematicBicycle,
+    pub model: PlanningEgo,
     /// Heatmap and discount.
     pub cost: CostParams,
     /// The weight rule (the situational sets keyed on the route's stop line).
@@ -80,8 +147,12 @@ pub struct AgentConfig {
     pub seed: u64,
     /// The BEV (default: SPEC §1's 12 × 192 × 192 at 0.2 m/px).
     pub bev: BevConfig,
-    /// The ego forward model (default: the shipped `assets/models/ego/ego.json`).
+    /// The ego forward model (default: the shipped `assets/models/ego/ego.json`); the drive
+    /// rules' steer limit reads it.
     pub ego_model: KinematicBicycle,
+    /// Plan with this residual model (the bicycle plus an MLP over the recent actions) instead of
+    /// `ego_model` (default: none).
+    pub residual_ego: Option<ResidualBicycle>,
     /// The weights: the thesis code's situational drive / stop / turn sets (default: the cost
     /// crate's [`SituationalWeights`] with [`AgentConfig::lane_keeping`] applied), chosen each step
     /// by [`RouteSituationalWeights`] under `rules.situation` (the sets' own `rule` is replaced by
@@ -103,6 +174,7 @@ impl AgentConfig {
             seed: 0,
             bev: BevConfig::default(),
             ego_model: crate::shipped_ego_model()?,
+            residual_ego: None,
             weights: Self::default_weights(),
             cost: CostParams::default(),
             script: ScriptedActors::default(),
@@ -204,6 +276,8 @@ pub struct PlannerAgent {
     last_error: Option<String>,
     /// Whether the last executed plan braked.
     braking: bool,
+    /// The model actions of the controls sent, newest first (the memory of a residual ego model).
+    executed: Vec<Action>,
 }
 
 /// Horizon of the planner agents' plans (steps of 0.05 s; every planner's default).
@@ -285,8 +359,19 @@ impl PlannerAgent {
     /// An agent with `cfg` (validated).
     pub fn new(cfg: AgentConfig) -> Result<PlannerAgent, AgentError> {
         cfg.validate()?;
+        let model = match &cfg.residual_ego {
+            Some(r) => {
+                PlanningEgo::Residual(Box::new(ResidualEgo::fast(r.clone()).map_err(|e| {
+                    AgentError::Option {
+                        field: "residual_ego",
+                        reason: e.to_string(),
+                    }
+                })?))
+            }
+            None => PlanningEgo::Bicycle(cfg.ego_model),
+        };
         let planner = (cfg.planner.build)(PlannerSettings {
-            model: cfg.ego_model,
+            model,
             cost: cfg.cost,
             weights: Box::new(RouteSituationalWeights {
                 sets: SituationalWeights {
@@ -308,6 +393,7 @@ impl PlannerAgent {
             stats: AgentStats::default(),
             last_error: None,
             braking: false,
+            executed: Vec::new(),
         })
     }
 
@@ -368,6 +454,7 @@ impl PlannerAgent {
     fn step(&mut self, percept: &Percept<'_>) -> Result<Control, AgentError> {
         if percept.new_map {
             self.planner.reset();
+            self.executed.clear();
         }
         let Some(route) = percept.route else {
             return Ok(Control::BRAKE);
@@ -427,6 +514,7 @@ impl PlannerAgent {
         } else {
             World::Repeated(dense)
         };
+        self.planner.set_executed(&self.executed);
         let plan = self.planner.plan(&state, &cost_world, &target)?;
         self.braking = plan.first_action[0] < 0.0;
         let control =
@@ -477,14 +565,18 @@ impl Driver for PlannerAgent {
     /// valid worlds do not produce) it brakes and counts the failure, never panics.
     fn drive(&mut self, percept: &Percept<'_>) -> Control {
         self.stats.steps += 1;
-        match self.step(percept) {
+        let control = match self.step(percept) {
             Ok(c) => c,
             Err(e) => {
                 self.stats.failures += 1;
                 self.last_error = Some(e.to_string());
                 Control::BRAKE
             }
-        }
+        };
+        self.executed
+            .insert(0, [control.throttle - control.brake, control.steer]);
+        self.executed.truncate(PAST_ACTIONS);
+        control
     }
 }
 
@@ -523,9 +615,31 @@ mod tests {
         }
     }
 
-    /// Drives `steps` steps on a Town01 route without traffic; returns the agent and each step's
-    /// planned sequence.
-    fn drive(prior: Option<ConstantPrior>, steps: usize) -> (PlannerAgent, Vec<Vec<[f64; 2]>>) {
+    /// What the recorder saw at one control step.
+    struct Recorded {
+        /// The planned sequence.
+        actions: Vec<[f64; 2]>,
+        /// The plan's first predicted state.
+        first: State,
+        /// The ego's speed.
+        v: f64,
+        /// The control sent.
+        control: Control,
+    }
+
+    /// Gradient MPC with the default settings, offered `prior` each step when given.
+    fn mpc_agent(prior: Option<ConstantPrior>) -> PlannerAgent {
+        let agent =
+            PlannerAgent::new(AgentConfig::new(crate::MPC).expect("config")).expect("agent");
+        match prior {
+            Some(p) => agent.with_prior("mpc-prior", Box::new(p)),
+            None => agent,
+        }
+    }
+
+    /// Drives `agent` `steps` steps on a Town01 route without traffic; returns it and what its
+    /// recorder saw each step.
+    fn drive(agent: PlannerAgent, steps: usize) -> (PlannerAgent, Vec<Recorded>) {
         use std::sync::{Arc, Mutex, OnceLock};
         use tarmac_drive::Perceiving;
         use tarmac_map::RoadNetwork;
@@ -556,15 +670,16 @@ mod tests {
         };
         let mut world =
             SimWorld::new(Arc::clone(roads), &scenario, 7, Some(route.clone())).expect("world");
-        let mut agent =
-            PlannerAgent::new(AgentConfig::new(crate::MPC).expect("config")).expect("agent");
-        if let Some(p) = prior {
-            agent = agent.with_prior("mpc-prior", Box::new(p));
-        }
+        let mut agent = agent;
         let plans = Arc::new(Mutex::new(Vec::new()));
         let sink = Arc::clone(&plans);
         agent.set_recorder(Box::new(move |s: &Snapshot<'_>| {
-            sink.lock().expect("lock").push(s.plan.actions.clone());
+            sink.lock().expect("lock").push(Recorded {
+                actions: s.plan.actions.clone(),
+                first: s.plan.trajectory[0],
+                v: s.ego.v,
+                control: s.control,
+            });
         }));
         let mut agent = Perceiving::new(agent).expect("perceiver");
         for _ in 0..steps {
@@ -588,8 +703,8 @@ mod tests {
             len,
             calls: std::sync::Arc::clone(&calls),
         };
-        let (plain, plain_plans) = drive(None, 4);
-        let (primed, primed_plans) = drive(Some(prior(1.0, PLAN_HORIZON)), 4);
+        let (plain, plain_plans) = drive(mpc_agent(None), 4);
+        let (primed, primed_plans) = drive(mpc_agent(Some(prior(1.0, PLAN_HORIZON))), 4);
         assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 4);
         assert_eq!(primed.stats().prior_steps, 4);
         assert_eq!(plain.stats().prior_steps, 0);
@@ -597,16 +712,40 @@ mod tests {
         assert_eq!(primed.name(), "mpc-prior");
         assert_eq!(plain_plans.len(), 4);
         assert_ne!(
-            plain_plans[0], primed_plans[0],
+            plain_plans[0].actions, primed_plans[0].actions,
             "the full-throttle prior beats zeros from a standstill and changes the plan"
         );
-        let (bad, _) = drive(Some(prior(0.5, 3)), 2);
+        let (bad, _) = drive(mpc_agent(Some(prior(0.5, 3))), 2);
         assert_eq!(bad.stats().failures, 2);
         assert!(
             bad.last_error().is_some_and(|e| e.contains("prior")),
             "{:?}",
             bad.last_error()
         );
+    }
+
+    /// The residual planner drives off, and plans each step after the actions it sent: its
+    /// plan's first state is the residual model's step after the controls of the steps before.
+    #[test]
+    fn the_residual_planner_plans_after_the_actions_it_sent() {
+        let residual = crate::shipped_residual_ego_model().expect("shipped model");
+        let (agent, steps) = drive(
+            crate::residual_mpc_agent(0, tarmac_drive::HandRules::default()).expect("agent"),
+            60,
+        );
+        assert_eq!(agent.name(), crate::MPC_RESIDUAL);
+        assert_eq!(agent.stats().failures, 0, "{:?}", agent.last_error());
+        assert!(steps.last().expect("steps").v > 2.0, "it drives off");
+        let mut model = ResidualEgo::fast(residual).expect("valid");
+        let mut sent: Vec<Action> = Vec::new();
+        for step in &steps {
+            model.set_executed(&sent);
+            let expect = model.step(&[0.0, 0.0, 0.0, step.v.max(0.0)], &step.actions[0]);
+            assert_eq!(step.first, expect);
+            let c = step.control;
+            sent.insert(0, [c.throttle - c.brake, c.steer]);
+            sent.truncate(PAST_ACTIONS);
+        }
     }
 
     /// The horizon of predicted frames is every planner's horizon.

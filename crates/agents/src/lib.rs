@@ -15,13 +15,13 @@ pub mod picture;
 
 pub use agent::{
     ActionPrior, AgentConfig, AgentStats, PLAN_HORIZON, PlannerAgent, PlannerSettings, PlannerSpec,
-    Recorder, Snapshot, WorldPredictor,
+    PlanningEgo, Recorder, Snapshot, WorldPredictor,
 };
 pub use error::AgentError;
 
 use std::path::Path;
 
-use tarmac_cost::KinematicBicycle;
+use tarmac_cost::{KinematicBicycle, ResidualBicycle};
 use tarmac_drive::{HandRules, Registry};
 use tarmac_plan::{
     GradCem, GradCemConfig, GradientMpc, MpcConfig, Mppi, MppiConfig, MultiStart, MultiStartConfig,
@@ -30,6 +30,14 @@ use tarmac_plan::{
 /// The shipped ego model (`assets/models/ego/ego.json`, written by `tarmac train ego`), compiled
 /// in so that a fresh clone drives with it from any working directory.
 const SHIPPED_EGO_MODEL: &str = include_str!("../../../assets/models/ego/ego.json");
+
+/// The shipped residual ego model (`assets/models/ego/ego_residual.json`, written by `tarmac train
+/// ego` with `assets/models/ego/residual.toml`), compiled in for [`MPC_RESIDUAL`].
+const SHIPPED_RESIDUAL_EGO_MODEL: &str =
+    include_str!("../../../assets/models/ego/ego_residual.json");
+
+/// The registry name of gradient MPC planning with the shipped residual ego model.
+pub const MPC_RESIDUAL: &str = "mpc-residual";
 
 /// Gradient MPC, Algorithm 1 (T = 10, n = 40 Adam steps, warm start).
 pub const MPC: PlannerSpec = PlannerSpec {
@@ -133,7 +141,8 @@ pub fn episode_config(
     Ok(cfg)
 }
 
-/// Adds every planner of [`PLANNERS`] to `registry` as a (non-privileged) planner agent.
+/// Adds every planner of [`PLANNERS`] to `registry` as a (non-privileged) planner agent, and
+/// [`MPC_RESIDUAL`].
 pub fn register(registry: &mut Registry) {
     for spec in PLANNERS {
         registry.register(spec.name, spec.description, move |ctx| {
@@ -142,6 +151,37 @@ pub fn register(registry: &mut Registry) {
                 .map_err(|e| e.to_string())
         });
     }
+    registry.register(
+        MPC_RESIDUAL,
+        "gradient MPC planning with the residual ego model (the bicycle plus an MLP over the last 10 executed actions)",
+        |ctx| {
+            residual_mpc_agent(ctx.seed, ctx.hand_rules)
+                .map(|a| Box::new(a) as Box<dyn tarmac_drive::Driver>)
+                .map_err(|e| e.to_string())
+        },
+    );
+}
+
+/// Gradient MPC planning with the shipped residual ego model ([`MPC_RESIDUAL`]).
+pub fn residual_mpc_agent(seed: u64, hand: HandRules) -> Result<PlannerAgent, AgentError> {
+    let mut cfg = episode_config(MPC, seed, hand)?;
+    cfg.residual_ego = Some(shipped_residual_ego_model()?);
+    Ok(PlannerAgent::new(cfg)?.named(MPC_RESIDUAL))
+}
+
+/// The shipped residual ego model (validated).
+pub fn shipped_residual_ego_model() -> Result<ResidualBicycle, AgentError> {
+    let path = Path::new("assets/models/ego/ego_residual.json");
+    let model: ResidualBicycle =
+        serde_json::from_str(SHIPPED_RESIDUAL_EGO_MODEL).map_err(|e| AgentError::EgoModel {
+            path: path.to_path_buf(),
+            reason: format!("line {} column {}: {e}", e.line(), e.column()),
+        })?;
+    model.validate().map_err(|e| AgentError::EgoModel {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    Ok(model)
 }
 
 fn parse_ego_model(text: &str, path: &Path) -> Result<KinematicBicycle, AgentError> {
@@ -185,7 +225,10 @@ mod tests {
             assert_eq!(entry.build(3).expect("builds").name(), spec.name);
             assert_eq!(planner(spec.name).map(|p| p.name), Some(spec.name));
         }
-        assert_eq!(registry.names().len(), PLANNERS.len());
+        let residual = registry.get(MPC_RESIDUAL).expect("registered");
+        assert!(!residual.privileged());
+        assert_eq!(residual.build(3).expect("builds").name(), MPC_RESIDUAL);
+        assert_eq!(registry.names().len(), PLANNERS.len() + 1);
         assert!(planner("expert").is_none());
     }
 

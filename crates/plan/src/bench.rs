@@ -4,7 +4,8 @@
 use crate::{GradCem, GradientMpc, PlanError, Planner};
 use std::time::Instant;
 use tarmac_cost::{
-    Bev, CostEngine, CostParams, CostWeights, KinematicBicycle, State, Target, World, channel,
+    Bev, CostEngine, CostParams, CostWeights, EgoModel, KinematicBicycle, ResidualBicycle,
+    ResidualEgo, State, Target, World, channel,
 };
 
 /// One benchmark result.
@@ -126,8 +127,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Runs the five benchmarks (`cost.eval`, `mpc.control_step`, `mpc.control_step.oblique`,
-/// `gradcem.control_step`, `mpc.control_step.predicted_frames`) on the calling thread.
-pub fn run() -> Result<Vec<BenchResult>, PlanError> {
+/// `gradcem.control_step`, `mpc.control_step.predicted_frames`) on the calling thread, and
+/// `mpc.control_step.residual_ego` (the first one planning with `residual_ego`, after ten
+/// executed actions) when given.
+pub fn run(residual_ego: Option<&ResidualBicycle>) -> Result<Vec<BenchResult>, PlanError> {
     let model = KinematicBicycle::default();
     let frame = synthetic_frame(20.0);
     let res = [channel::COUNT, 192, 192];
@@ -226,6 +229,21 @@ pub fn run() -> Result<Vec<BenchResult>, PlanError> {
         ahead,
         mpc_run,
     )?);
+    if let Some(residual) = residual_ego {
+        let mut ego = ResidualEgo::fast(residual.clone()).map_err(|e| PlanError::Config {
+            field: "residual_ego",
+            message: e.to_string(),
+        })?;
+        ego.set_executed(&[[0.3, 0.0]; 10]);
+        let mut mpc = GradientMpc::thesis(ego)?;
+        out.push(control(
+            "mpc.control_step.residual_ego",
+            &mut mpc,
+            &world,
+            ahead,
+            mpc_run,
+        )?);
+    }
     Ok(out)
 }
 

@@ -99,6 +99,9 @@ pub trait Planner {
     /// call fail with [`PlanError::PriorLength`] / [`PlanError::PriorNotFinite`] rather than being
     /// ignored, so that a caller's horizon mismatch cannot go unnoticed.
     fn set_prior(&mut self, prior: &[Action]);
+    /// The actions executed before the next plan's first step, newest first: the memory of an ego
+    /// model that reads earlier actions ([`EgoModel::memory`]); ignored by a Markov model.
+    fn set_executed(&mut self, executed: &[Action]);
     /// Short name for logs (`mpc`, `gradcem`, `mppi`, `multistart`).
     fn name(&self) -> &'static str;
 }

@@ -300,6 +300,10 @@ impl<M: EgoModel> Planner for GradientMpc<M> {
         self.core.set_prior(prior);
     }
 
+    fn set_executed(&mut self, executed: &[Action]) {
+        self.core.model.set_executed(executed);
+    }
+
     fn name(&self) -> &'static str {
         "mpc"
     }
@@ -499,6 +503,10 @@ impl<M: EgoModel> Planner for GradCem<M> {
         self.core.set_prior(prior);
     }
 
+    fn set_executed(&mut self, executed: &[Action]) {
+        self.core.model.set_executed(executed);
+    }
+
     fn name(&self) -> &'static str {
         "gradcem"
     }
@@ -642,6 +650,10 @@ impl<M: EgoModel> Planner for Mppi<M> {
         self.core.set_prior(prior);
     }
 
+    fn set_executed(&mut self, executed: &[Action]) {
+        self.core.model.set_executed(executed);
+    }
+
     fn name(&self) -> &'static str {
         "mppi"
     }
@@ -781,6 +793,10 @@ impl<M: EgoModel> Planner for MultiStart<M> {
 
     fn set_prior(&mut self, prior: &[Action]) {
         self.core.set_prior(prior);
+    }
+
+    fn set_executed(&mut self, executed: &[Action]) {
+        self.core.model.set_executed(executed);
     }
 
     fn name(&self) -> &'static str {

@@ -4,7 +4,7 @@
 #[test]
 #[ignore = "timing run; use --release -- --ignored --nocapture"]
 fn print_timings() {
-    for r in tarmac_plan::bench::run().unwrap() {
+    for r in tarmac_plan::bench::run(None).unwrap() {
         let cpu = r.cpu_value.map_or("n/a".to_owned(), |c| format!("{c:.3}"));
         println!(
             "{} wall {:.3} {u}, cpu {cpu} {u} (grad evals {}, T {}, {:?}, reps {}, threads 1)",

@@ -7,9 +7,11 @@ use serde_json::json;
 /// `cost.eval` (µs per cost + gradient evaluation over T = 10), `mpc.control_step` (ms, 40 Adam
 /// iterations), `mpc.control_step.oblique` (the same with the ego heading 0.4 rad off the raster's
 /// axes), `gradcem.control_step` (ms, 10 samples × 5 CEM × 8 gradient iterations) and
-/// `mpc.control_step.predicted_frames` (ms, 10 distinct frames instead of the repeated one).
+/// `mpc.control_step.predicted_frames` (ms, 10 distinct frames instead of the repeated one) and
+/// `mpc.control_step.residual_ego` (the first, planning with the shipped residual ego model).
 pub fn run() -> anyhow::Result<Vec<serde_json::Value>> {
-    let results = tarmac_plan::bench::run()?;
+    let residual = tarmac_agents::shipped_residual_ego_model()?;
+    let results = tarmac_plan::bench::run(Some(&residual))?;
     Ok(results
         .into_iter()
         .map(|r| {
