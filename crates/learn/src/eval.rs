@@ -261,6 +261,9 @@ pub struct EvalReport {
     /// requested.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub expert: Option<Metrics>,
+    /// Who drove the episodes of [`EvalReport::expert`] (`expert`, or a planner agent's name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub driver: Option<String>,
 }
 
 /// Speed bands (m/s) of the breakdown: lower bounds, the last open-ended.
@@ -345,6 +348,7 @@ pub fn evaluate<M: Predictor>(model: &M, data: &Dataset, horizon: usize) -> Eval
         by_horizon,
         params: model.describe(),
         expert: None,
+        driver: None,
     }
 }
 
@@ -410,7 +414,8 @@ impl EvalReport {
         s.push_str(&table("horizon", std::slice::from_ref(&self.main)));
         if let Some(e) = &self.expert {
             s.push_str(&format!(
-                "Expert actions, {}-step horizon: location MAE {:.2} cm (per-coord {:.2} cm), rotation MAE {:.4}, speed MAE {:.3} m/s ({} windows)\n\n",
+                "Actions of `{}` (its closed loop), {}-step horizon: location MAE {:.2} cm (per-coord {:.2} cm), rotation MAE {:.4}, speed MAE {:.3} m/s ({} windows)\n\n",
+                self.driver.as_deref().unwrap_or("expert"),
                 self.horizon,
                 e.location_mae_m * 100.0,
                 e.location_mae_xy_m * 100.0,

@@ -161,14 +161,19 @@ impl EgoTruth for WorldTruth {
 /// route ends or the ego collides), as an episode whose actions are the expert's controls mapped
 /// to model actions by thesis eq. 4.11 (`acc = throttle` or `−brake`).
 pub fn expert_episode(world: &mut World, steps: usize) -> Episode {
-    let mut expert = Expert::new();
+    driven_episode(world, &mut Expert::new(), steps)
+}
+
+/// [`expert_episode`] with `driver` at the wheel (a planner agent gives its own closed loop:
+/// the states it visits under the actions it executes).
+pub fn driven_episode(world: &mut World, driver: &mut dyn Agent, steps: usize) -> Episode {
     let (mut states, mut actions, mut controls) = (Vec::new(), Vec::new(), Vec::new());
     let mut collided = false;
     for _ in 0..steps {
         let Some(obs) = Observation::of(world) else {
             break;
         };
-        let control = expert.act(&obs);
+        let control = driver.act(&obs);
         let (control, _) = control.sanitized();
         let acc = if control.throttle > 0.0 {
             control.throttle

@@ -10,7 +10,7 @@ use tarmac_learn::data::{Dataset, Episode, Split, windows};
 use tarmac_learn::eval::{evaluate, metrics, most_turning_start, rollout, sequence_mae};
 use tarmac_learn::plot::{plot_episode, plot_rollout};
 use tarmac_learn::train::{LoadedModel, load_model_file};
-use tarmac_learn::truth::{WorldTruth, expert_episode};
+use tarmac_learn::truth::{WorldTruth, driven_episode};
 use tarmac_sim::scenario::Scenario;
 
 use crate::town::resolve_town;
@@ -35,6 +35,10 @@ pub struct EvalEgoArgs {
     /// Town of the expert episodes and of the expert rollout figure.
     #[arg(long, default_value = "Town01")]
     expert_town: String,
+    /// Who drives the --expert-episodes: `expert`, or any agent of `tarmac agents` (a planner
+    /// agent gives its own closed loop: the states it visits under the actions it executes).
+    #[arg(long, default_value = "expert")]
+    driver: String,
     /// Write figures into this directory: the longest test episode (Fig. 4.2), a 3 s open-loop
     /// rollout under its random actions (Fig. 4.4) and one under the expert's actions (Fig. 4.5),
     /// each over the stretch with the most turning (among the test episodes, and among at least 5
@@ -56,14 +60,16 @@ const EXPERT_SEED: u64 = 0x00e4_be27;
 /// Steps of the rollout figures (3 s).
 const ROLLOUT_STEPS: usize = 60;
 
-fn expert_episodes(town: &str, n: usize) -> anyhow::Result<Vec<Episode>> {
+fn expert_episodes(town: &str, n: usize, driver: &str) -> anyhow::Result<Vec<Episode>> {
     let xodr = resolve_town(town)?;
     let truth = WorldTruth::load(town.to_string(), &xodr, Scenario::default())?;
+    let registry = crate::cmd::agents::registry();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(EXPERT_SEED);
-    (0..n)
-        .map(|_| {
+    (0..n as u64)
+        .map(|k| {
             let mut world = truth.spawn(&mut rng)?;
-            Ok(expert_episode(&mut world, EXPERT_STEPS))
+            let mut agent = registry.build(driver, EXPERT_SEED + k)?;
+            Ok(driven_episode(&mut world, agent.as_mut(), EXPERT_STEPS))
         })
         .collect()
 }
@@ -112,6 +118,8 @@ pub fn run(args: EvalEgoArgs) -> anyhow::Result<()> {
         tarmac_learn::limits::MAX_EPISODES,
     )
     .map_err(anyhow::Error::msg)?;
+    // An unknown driver fails here, before any work.
+    crate::cmd::agents::registry().get(&args.driver)?;
     let model = match &args.model {
         Some(path) => load_model_file(path)?,
         None => LoadedModel::Bicycle(tarmac_learn::shipped_ego_model()?),
@@ -130,13 +138,14 @@ pub fn run(args: EvalEgoArgs) -> anyhow::Result<()> {
         args.expert_episodes
     };
     let experts = if want_expert > 0 {
-        expert_episodes(&args.expert_town, want_expert)?
+        expert_episodes(&args.expert_town, want_expert, &args.driver)?
     } else {
         Vec::new()
     };
     if args.expert_episodes > 0 {
         let eps: Vec<&Episode> = experts.iter().collect();
         report.expert = Some(metrics(&model, &windows(&eps, args.horizon)));
+        report.driver = Some(args.driver.clone());
     }
     if let Some(dir) = &args.plots {
         let dt = data.manifest.dt;
