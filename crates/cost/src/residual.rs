@@ -91,13 +91,6 @@ impl MlpWeights {
             && ok(&self.b3, 4)
     }
 
-    /// The scaled correction `(Δlong, Δlat, Δyaw, Δv)` for speed `v`, action `a` and the previous
-    /// actions `past` (oldest first; the newest [`PAST_ACTIONS`] are read, missing ones are 0).
-    pub fn correction(&self, v: f64, a: &Action, past: &[Action]) -> [f64; 4] {
-        let newest_first: Vec<Action> = past.iter().rev().take(PAST_ACTIONS).copied().collect();
-        self.forward(v, a, &newest_first).c
-    }
-
     /// The forward pass; `past` newest first (missing ones are 0).
     fn forward(&self, v: f64, a: &Action, past: &[Action]) -> Activations {
         let x = mlp_input(v, a, past);
@@ -526,11 +519,6 @@ impl ResidualEgo {
                     .apply_with_jacobian(s, a, &c, &dc, past.len(), dpast)
             }
         }
-    }
-
-    /// The model.
-    pub fn model(&self) -> &ResidualBicycle {
-        &self.model
     }
 }
 
