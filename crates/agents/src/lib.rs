@@ -171,28 +171,31 @@ pub fn residual_mpc_agent(seed: u64, hand: HandRules) -> Result<PlannerAgent, Ag
 
 /// The shipped residual ego model (validated).
 pub fn shipped_residual_ego_model() -> Result<ResidualBicycle, AgentError> {
-    let path = Path::new("assets/models/ego/ego_residual.json");
-    let model: ResidualBicycle =
-        serde_json::from_str(SHIPPED_RESIDUAL_EGO_MODEL).map_err(|e| AgentError::EgoModel {
-            path: path.to_path_buf(),
-            reason: format!("line {} column {}: {e}", e.line(), e.column()),
-        })?;
-    model.validate().map_err(|e| AgentError::EgoModel {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    Ok(model)
+    parse_model(
+        SHIPPED_RESIDUAL_EGO_MODEL,
+        Path::new("assets/models/ego/ego_residual.json"),
+        ResidualBicycle::validate,
+    )
 }
 
 fn parse_ego_model(text: &str, path: &Path) -> Result<KinematicBicycle, AgentError> {
-    let model: KinematicBicycle = serde_json::from_str(text).map_err(|e| AgentError::EgoModel {
+    parse_model(text, path, KinematicBicycle::validate)
+}
+
+/// An ego model from its JSON `text` (read from `path`), checked by `validate`; errors name the
+/// file and the place.
+fn parse_model<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &Path,
+    validate: impl Fn(&T) -> Result<(), tarmac_cost::EgoModelError>,
+) -> Result<T, AgentError> {
+    let error = |reason: String| AgentError::EgoModel {
         path: path.to_path_buf(),
-        reason: format!("line {} column {}: {e}", e.line(), e.column()),
-    })?;
-    model.validate().map_err(|e| AgentError::EgoModel {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+        reason,
+    };
+    let model: T = serde_json::from_str(text)
+        .map_err(|e| error(format!("line {} column {}: {e}", e.line(), e.column())))?;
+    validate(&model).map_err(|e| error(e.to_string()))?;
     Ok(model)
 }
 

@@ -605,6 +605,26 @@ mod tests {
         }
     }
 
+    /// Moves one input of a step (state, action or an earlier action) by the given amount.
+    type Nudge<'a> = &'a dyn Fn(&mut State, &mut Action, &mut Vec<Action>, f64);
+
+    /// A random state (speed in `speeds`), action and full memory of earlier actions.
+    fn random_input(
+        rng: &mut rand_chacha::ChaCha8Rng,
+        speeds: std::ops::Range<f64>,
+    ) -> (State, Action, Vec<Action>) {
+        let s: State = [
+            rng.random_range(-5.0..5.0),
+            rng.random_range(-5.0..5.0),
+            rng.random_range(-3.0..3.0),
+            rng.random_range(speeds),
+        ];
+        let mut action = || [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+        let a = action();
+        let past = (0..PAST_ACTIONS).map(|_| action()).collect();
+        (s, a, past)
+    }
+
     /// Every Jacobian of a step (state, action, each earlier action) against central finite
     /// differences.
     #[test]
@@ -613,16 +633,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let h = 1e-6;
         for _ in 0..20 {
-            let s: State = [
-                rng.random_range(-5.0..5.0),
-                rng.random_range(-5.0..5.0),
-                rng.random_range(-3.0..3.0),
-                rng.random_range(0.5..12.0),
-            ];
-            let a: Action = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
-            let past: Vec<Action> = (0..PAST_ACTIONS)
-                .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
-                .collect();
+            let (s, a, past) = random_input(&mut rng, 0.5..12.0);
             let mut dpast = [[[0.0; 2]; 4]; PAST_ACTIONS];
             let (n, j) = m.step_with_jacobians(&s, &a, &past, &mut dpast);
             assert_eq!(n, m.step_newest_first(&s, &a, &past));
@@ -632,42 +643,26 @@ mod tests {
                     "{what}: {an} vs {fd}"
                 );
             };
+            // The central difference of the step when `nudge` moves one input by ±h.
+            let central = |nudge: Nudge<'_>| {
+                let step = |d: f64| {
+                    let (mut s, mut a, mut past) = (s, a, past.clone());
+                    nudge(&mut s, &mut a, &mut past, d);
+                    m.step_newest_first(&s, &a, &past)
+                };
+                let (p, q) = (step(h), step(-h));
+                std::array::from_fn::<f64, 4, _>(|r| (p[r] - q[r]) / (2.0 * h))
+            };
             for c in 0..4 {
-                let (mut sp, mut sm) = (s, s);
-                sp[c] += h;
-                sm[c] -= h;
-                let (p, q) = (
-                    m.step_newest_first(&sp, &a, &past),
-                    m.step_newest_first(&sm, &a, &past),
-                );
-                for r in 0..4 {
-                    close(j.ds[r][c], (p[r] - q[r]) / (2.0 * h), "ds");
-                }
+                let fd = central(&|s, _, _, d| s[c] += d);
+                (0..4).for_each(|r| close(j.ds[r][c], fd[r], "ds"));
             }
             for c in 0..2 {
-                let (mut ap, mut am) = (a, a);
-                ap[c] += h;
-                am[c] -= h;
-                let (p, q) = (
-                    m.step_newest_first(&s, &ap, &past),
-                    m.step_newest_first(&s, &am, &past),
-                );
-                for r in 0..4 {
-                    close(j.da[r][c], (p[r] - q[r]) / (2.0 * h), "da");
-                }
-            }
-            for k in 0..PAST_ACTIONS {
-                for c in 0..2 {
-                    let (mut pp, mut pm) = (past.clone(), past.clone());
-                    pp[k][c] += h;
-                    pm[k][c] -= h;
-                    let (p, q) = (
-                        m.step_newest_first(&s, &a, &pp),
-                        m.step_newest_first(&s, &a, &pm),
-                    );
-                    for r in 0..4 {
-                        close(dpast[k][r][c], (p[r] - q[r]) / (2.0 * h), "dpast");
-                    }
+                let fd = central(&|_, a, _, d| a[c] += d);
+                (0..4).for_each(|r| close(j.da[r][c], fd[r], "da"));
+                for k in 0..PAST_ACTIONS {
+                    let fd = central(&|_, _, past, d| past[k][c] += d);
+                    (0..4).for_each(|r| close(dpast[k][r][c], fd[r], "dpast"));
                 }
             }
         }
@@ -684,16 +679,7 @@ mod tests {
             let mut fast = ResidualEgo::new(m.clone()).expect("valid");
             fast.fast = Some(Box::new(FastMlp::new(&m.residual, kernel)));
             for _ in 0..50 {
-                let s: State = [
-                    rng.random_range(-5.0..5.0),
-                    rng.random_range(-5.0..5.0),
-                    rng.random_range(-3.0..3.0),
-                    rng.random_range(0.0..12.0),
-                ];
-                let a: Action = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
-                let past: Vec<Action> = (0..PAST_ACTIONS)
-                    .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
-                    .collect();
+                let (s, a, past) = random_input(&mut rng, 0.0..12.0);
                 let (mut dp_e, mut dp_f) =
                     ([[[0.0; 2]; 4]; PAST_ACTIONS], [[[0.0; 2]; 4]; PAST_ACTIONS]);
                 let (ne, je) = exact.step_after_with_jacobian(&s, &a, &past, &mut dp_e);

@@ -32,11 +32,7 @@ fn naive_cost(
         let mut map = 0.0;
         for i in 0..h {
             for j in 0..wd {
-                let fwd = (h as f64 - 0.5 - i as f64) * res;
-                let left = (wd as f64 / 2.0 - 0.5 - j as f64) * res;
-                let (dx, dy) = (fwd - x, left - y);
-                let a_long = yaw.cos() * dx + yaw.sin() * dy;
-                let a_lat = -yaw.sin() * dx + yaw.cos() * dy;
+                let (a_long, a_lat) = pixel_offsets((h, wd, res), (i, j), &s);
                 let lat = ((d_lat - a_lat.abs()) / (d_lat - hp.width / 2.0)).max(0.0);
                 let long = ((d_long - a_long.abs()) / (d_long - hp.length / 2.0)).clamp(0.0, 1.0);
                 let heat = (lat * long).powf(hp.alpha);
@@ -59,6 +55,20 @@ fn naive_cost(
             + w.steer_jerk * (actions[t][1] - actions[t - 1][1]).powi(2);
     }
     total
+}
+
+/// `(a_long, a_lat)` of pixel `(i, j)` of an `h × w` raster at `res` m/px (SPEC §1: row 0 ahead,
+/// column 0 on the left) in the frame of pose `s`.
+fn pixel_offsets(
+    (h, w, res): (usize, usize, f64),
+    (i, j): (usize, usize),
+    s: &State,
+) -> (f64, f64) {
+    let fwd = (h as f64 - 0.5 - i as f64) * res;
+    let left = (w as f64 / 2.0 - 0.5 - j as f64) * res;
+    let (dx, dy) = (fwd - s[0], left - s[1]);
+    let (sin, cos) = s[2].sin_cos();
+    (cos * dx + sin * dy, -sin * dx + cos * dy)
 }
 
 /// A random BEV: a few random rectangles per channel plus salt noise, so that every channel and the
@@ -163,7 +173,7 @@ fn kink_gap(
     let mut gap = f64::INFINITY;
     for a in actions {
         s = model.step(&s, a);
-        let [x, y, yaw, sp] = s;
+        let sp = s[3];
         let (d_lat, d_long) = hp.margins(sp);
         let (slope_lat, slope_long) = (d_lat - hp.width / 2.0, d_long - hp.length / 2.0);
         for i in 0..h {
@@ -172,11 +182,7 @@ fn kink_gap(
                     .filter(|&k| v.channel(k)[i * wd + j] != 0)
                     .map(|k| w.class[k])
                     .sum();
-                let fwd = (h as f64 - 0.5 - i as f64) * res;
-                let left = (wd as f64 / 2.0 - 0.5 - j as f64) * res;
-                let (dx, dy) = (fwd - x, left - y);
-                let a_long = yaw.cos() * dx + yaw.sin() * dy;
-                let a_lat = -yaw.sin() * dx + yaw.cos() * dy;
+                let (a_long, a_lat) = pixel_offsets((h, wd, res), (i, j), &s);
                 if weighted == 0.0 || a_lat.abs() >= d_lat || a_long.abs() >= d_long {
                     continue;
                 }
