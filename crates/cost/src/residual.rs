@@ -491,45 +491,16 @@ impl ResidualEgo {
         ego.fast = Some(Box::new(FastMlp::new(&ego.model.residual, kernel)));
         Ok(ego)
     }
-
-    /// One step after `past` (newest first), exact or fast.
-    fn step_past(&self, s: &State, a: &Action, past: &[Action]) -> State {
-        match &self.fast {
-            None => self.model.step_newest_first(s, a, past),
-            Some(f) => {
-                let (c, _) = f.run(&mlp_input(s[3], a, past), false);
-                self.model.apply(s, a, &c)
-            }
-        }
-    }
-
-    /// [`ResidualEgo::step_past`] with its Jacobians.
-    fn step_past_with_jacobian(
-        &self,
-        s: &State,
-        a: &Action,
-        past: &[Action],
-        dpast: &mut [[[f64; 2]; 4]],
-    ) -> (State, StepJacobian) {
-        match &self.fast {
-            None => self.model.step_with_jacobians(s, a, past, dpast),
-            Some(f) => {
-                let (c, dc) = f.run(&mlp_input(s[3], a, past), true);
-                self.model
-                    .apply_with_jacobian(s, a, &c, &dc, past.len(), dpast)
-            }
-        }
-    }
 }
 
 impl EgoModel for ResidualEgo {
     /// The first step of a plan: after the executed actions.
     fn step(&self, s: &State, a: &Action) -> State {
-        self.step_past(s, a, &self.executed)
+        self.step_after(s, a, &self.executed)
     }
 
     fn step_with_jacobian(&self, s: &State, a: &Action) -> (State, StepJacobian) {
-        self.step_past_with_jacobian(s, a, &self.executed, &mut [])
+        self.step_after_with_jacobian(s, a, &self.executed, &mut [])
     }
 
     fn num_params(&self) -> usize {
@@ -572,8 +543,15 @@ impl EgoModel for ResidualEgo {
         }
     }
 
+    /// Exact or fast, as built.
     fn step_after(&self, s: &State, a: &Action, past: &[Action]) -> State {
-        self.step_past(s, a, past)
+        match &self.fast {
+            None => self.model.step_newest_first(s, a, past),
+            Some(f) => {
+                let (c, _) = f.run(&mlp_input(s[3], a, past), false);
+                self.model.apply(s, a, &c)
+            }
+        }
     }
 
     fn step_after_with_jacobian(
@@ -583,7 +561,14 @@ impl EgoModel for ResidualEgo {
         past: &[Action],
         dpast: &mut [[[f64; 2]; 4]],
     ) -> (State, StepJacobian) {
-        self.step_past_with_jacobian(s, a, past, dpast)
+        match &self.fast {
+            None => self.model.step_with_jacobians(s, a, past, dpast),
+            Some(f) => {
+                let (c, dc) = f.run(&mlp_input(s[3], a, past), true);
+                self.model
+                    .apply_with_jacobian(s, a, &c, &dc, past.len(), dpast)
+            }
+        }
     }
 }
 
