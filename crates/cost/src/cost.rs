@@ -211,7 +211,7 @@ pub struct CostEngine<R: Real = f32> {
     dstate: Vec<State>,
     /// A model with memory's earlier actions for the step being taken (newest first).
     past: Vec<Action>,
-    /// `∂s_{t+1}/∂a_{t−1−k}` per step `t` and `k < memory` (a model with memory only).
+    /// `∂s_{t+1}/∂a_{t−1−k}` per step `t` and `k < memory` (empty for a Markov model).
     dpast: Vec<[[f64; 2]; 4]>,
 }
 
@@ -405,26 +405,18 @@ impl<R: Real> CostEngine<R> {
         let memory = model.memory();
         self.dpast.clear();
         for (t, a) in actions.iter().enumerate() {
-            if memory == 0 {
-                if GRAD {
-                    let (n, j) = model.step_with_jacobian(&s, a);
-                    s = n;
-                    self.jacs.push(j);
-                } else {
-                    s = model.step(&s, a);
-                }
+            // A Markov model reads no earlier actions (`memory` 0): `past` stays empty and its
+            // `step_after*` are its `step*`.
+            earlier_actions(model, actions, t, &mut self.past);
+            if GRAD {
+                let first = self.dpast.len();
+                self.dpast.resize(first + memory, [[0.0; 2]; 4]);
+                let (n, j) =
+                    model.step_after_with_jacobian(&s, a, &self.past, &mut self.dpast[first..]);
+                s = n;
+                self.jacs.push(j);
             } else {
-                earlier_actions(model, actions, t, &mut self.past);
-                if GRAD {
-                    let first = self.dpast.len();
-                    self.dpast.resize(first + memory, [[0.0; 2]; 4]);
-                    let (n, j) =
-                        model.step_after_with_jacobian(&s, a, &self.past, &mut self.dpast[first..]);
-                    s = n;
-                    self.jacs.push(j);
-                } else {
-                    s = model.step_after(&s, a, &self.past);
-                }
+                s = model.step_after(&s, a, &self.past);
             }
             self.states.push(s);
             let k = if self.repeated { 0 } else { t };
@@ -527,12 +519,8 @@ impl<R: Real> CostEngine<R> {
         let mut s = *s0;
         let (mut map, mut tgt, mut disc) = (0.0, 0.0, 1.0);
         for (t, a) in actions.iter().enumerate() {
-            s = if model.memory() == 0 {
-                model.step(&s, a)
-            } else {
-                earlier_actions(model, actions, t, &mut self.past);
-                model.step_after(&s, a, &self.past)
-            };
+            earlier_actions(model, actions, t, &mut self.past);
+            s = model.step_after(&s, a, &self.past);
             let f = world.frame(t + 1).ok_or(CostError::NoFrames)?;
             let row_overlap = &mut out.overlap[t * c..(t + 1) * c];
             class_overlaps(f, &hp, &s, row_overlap, &mut self.heat, self.kernel);

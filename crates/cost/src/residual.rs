@@ -351,7 +351,10 @@ impl ResidualBicycle {
 
     /// One step from state `s` under action `a`, after the actions `past` (oldest first).
     pub fn step(&self, s: &State, a: &Action, past: &[Action]) -> State {
-        let newest_first: Vec<Action> = past.iter().rev().take(PAST_ACTIONS).copied().collect();
+        let mut newest_first = [[0.0; 2]; PAST_ACTIONS];
+        for (slot, p) in newest_first.iter_mut().zip(past.iter().rev()) {
+            *slot = *p;
+        }
         self.step_newest_first(s, a, &newest_first)
     }
 

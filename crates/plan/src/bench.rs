@@ -234,7 +234,7 @@ pub fn run(residual_ego: Option<&ResidualBicycle>) -> Result<Vec<BenchResult>, P
             field: "residual_ego",
             message: e.to_string(),
         })?;
-        ego.set_executed(&[[0.3, 0.0]; 10]);
+        ego.set_executed(&[[0.3, 0.0]; tarmac_cost::residual::PAST_ACTIONS]);
         let mut mpc = GradientMpc::thesis(ego)?;
         out.push(control(
             "mpc.control_step.residual_ego",
