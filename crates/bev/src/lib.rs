@@ -40,6 +40,6 @@ pub mod timelapse;
 pub use config::{BevConfig, Channel};
 pub use error::{BevError, Result};
 pub use frame::BevFrame;
-pub use map_layers::{LightSpec, MapLayers, default_lights};
+pub use map_layers::{Item, LightSpec, MapLayers, default_lights};
 pub use renderer::BevRenderer;
 pub use scene::{Ego, FrameInput, LightState, Pedestrian, Scene, VehicleBox};

@@ -315,37 +315,53 @@ impl BevRenderer {
         }
     }
 
+    /// Rebuilds the class table. A light's channels follow its state, except on the ego's own
+    /// route: where a route lane governed by a light crosses other lights' lane areas (a junction's
+    /// connecting lanes overlap), only the lights that govern that route lane draw there, so a
+    /// crossing lane's red is not painted over the ego's green path, nor its green over the ego's
+    /// red one.
     fn rebuild_lut(&mut self) {
         let items = self.layers.items();
+        let light_lanes = self.layers.lights();
         let in_route = &self.in_route;
         let lights = &self.light_states;
         let red_lane = bit(Channel::RedYellowLanes);
         let green_lane = bit(Channel::GreenLanes);
         let red_light = bit(Channel::RedYellowLights);
         let green_light = bit(Channel::GreenLights);
-        self.layers
-            .raster()
-            .build_lut(&mut self.lut, |item| match items[item as usize] {
-                Item::Lane(l) => {
-                    bit(Channel::Road)
-                        | if in_route[l.index()] {
-                            bit(Channel::RouteLanes)
-                        } else {
-                            bit(Channel::OtherLanes)
-                        }
+        let state_bits = |k: usize, red: u8, green: u8| match lights[k] {
+            LightState::Red | LightState::Yellow => red,
+            LightState::Green => green,
+            LightState::Off => 0,
+        };
+        self.layers.raster().build_lut(&mut self.lut, |members| {
+            let rules_route = |k: usize| {
+                members.iter().any(|&m| match items[m as usize] {
+                    Item::Lane(l) => in_route[l.index()] && light_lanes[k].lanes.contains(&l),
+                    _ => false,
+                })
+            };
+            let route_ruled = members
+                .iter()
+                .any(|&m| matches!(items[m as usize], Item::LightArea(k) if rules_route(k)));
+            let shown = |k: usize| !route_ruled || rules_route(k);
+            members.iter().fold(0u8, |acc, &m| {
+                acc | match items[m as usize] {
+                    Item::Lane(l) => {
+                        bit(Channel::Road)
+                            | if in_route[l.index()] {
+                                bit(Channel::RouteLanes)
+                            } else {
+                                bit(Channel::OtherLanes)
+                            }
+                    }
+                    Item::Marking => bit(Channel::LaneMarkings),
+                    Item::LightArea(k) if shown(k) => state_bits(k, red_lane, green_lane),
+                    Item::LightStop(k) if shown(k) => state_bits(k, red_light, green_light),
+                    Item::LightArea(_) | Item::LightStop(_) => 0,
                 }
-                Item::Marking => bit(Channel::LaneMarkings),
-                Item::LightArea(k) => match lights[k] {
-                    LightState::Red | LightState::Yellow => red_lane,
-                    LightState::Green => green_lane,
-                    LightState::Off => 0,
-                },
-                Item::LightStop(k) => match lights[k] {
-                    LightState::Red | LightState::Yellow => red_light,
-                    LightState::Green => green_light,
-                    LightState::Off => 0,
-                },
-            });
+            })
+        });
         self.lut_valid = true;
     }
 }

@@ -82,12 +82,12 @@ impl StaticRaster {
         &self.classes
     }
 
-    /// Fills `lut` with, for each class, the OR of `item_bits(item)` over its members (classes
-    /// past the raster's count get 0). Allocation-free.
-    pub fn build_lut(&self, lut: &mut Lut, mut item_bits: impl FnMut(u32) -> u8) {
+    /// Fills `lut` with, for each class, `class_bits(members)` of its member items (classes past
+    /// the raster's count get 0). Allocation-free.
+    pub fn build_lut(&self, lut: &mut Lut, mut class_bits: impl FnMut(&[u32]) -> u8) {
         lut.0.fill(0);
         for (entry, items) in lut.0.iter_mut().zip(&self.classes) {
-            *entry = items.iter().fold(0u8, |acc, &it| acc | item_bits(it));
+            *entry = class_bits(items);
         }
     }
 
@@ -444,7 +444,7 @@ mod tests {
             let raster = build(if fine { 0.1 } else { 0.2 });
             let mut lut = Lut::default();
             for item in 0..3u32 {
-                raster.build_lut(&mut lut, |it| u8::from(it == item));
+                raster.build_lut(&mut lut, |members| u8::from(members.contains(&item)));
                 let mut sampled = BevFrame::for_config(&config);
                 let mut slots = [None; 8];
                 slots[0] = Some(0);
@@ -473,7 +473,7 @@ mod tests {
         .unwrap();
         let raster = build(0.25);
         let mut lut = Lut::default();
-        raster.build_lut(&mut lut, |_| 1);
+        raster.build_lut(&mut lut, |members| u8::from(!members.is_empty()));
         let mut f = BevFrame::for_config(&config);
         let mut slots = [None; 8];
         slots[0] = Some(0);

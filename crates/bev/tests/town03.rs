@@ -122,3 +122,72 @@ fn route_lanes_include_lane_change_targets() {
         only.count(route)
     );
 }
+
+/// Pixels of `frame` set in both channels `a` and `b`.
+fn both(frame: &BevFrame, a: Channel, b: Channel) -> usize {
+    let (h, w) = (frame.height(), frame.width());
+    (0..h)
+        .flat_map(|i| (0..w).map(move |j| (i, j)))
+        .filter(|&(i, j)| frame.get(a.index(), i, j) && frame.get(b.index(), i, j))
+        .count()
+}
+
+#[test]
+fn on_the_route_only_the_route_lanes_own_light_is_drawn() {
+    let net = RoadNetwork::from_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/maps/Town03.xodr"
+    ))
+    .unwrap();
+    let layers = Arc::new(MapLayers::build(&net, 0.2).unwrap());
+    let items = layers.items();
+    // A junction lane governed by light `own` whose polygon a lane of another light crosses: the
+    // centre-line point where it does.
+    let (own, lane, at) = layers
+        .lights()
+        .iter()
+        .enumerate()
+        .flat_map(|(k, light)| light.lanes.iter().map(move |&l| (k, l)))
+        .find_map(|(k, l)| {
+            net.centerline(l).iter().find_map(|p| {
+                let class = layers.raster().class_at(p.x, p.y);
+                let crossed = layers.raster().classes()[class as usize].iter().any(|&m| {
+                    matches!(items[m as usize], tarmac_bev::Item::LightArea(o)
+                        if o != k && !layers.lights()[o].lanes.contains(&l))
+                });
+                crossed.then_some((k, l, *p))
+            })
+        })
+        .expect("Town03's junction lanes cross lanes of other lights");
+    let mut r = BevRenderer::new(layers.clone(), BevConfig::default()).unwrap();
+    r.set_route_lane_set(&[lane]);
+    let ego = tarmac_bev::Ego::new(at.x, at.y, at.yaw);
+    let render = |r: &mut BevRenderer, own_state, others| {
+        let mut lights = vec![others; layers.lights().len()];
+        lights[own] = own_state;
+        let input = tarmac_bev::FrameInput {
+            ego,
+            vehicles: &[],
+            pedestrians: &[],
+            lights: &lights,
+        };
+        let mut f = BevFrame::for_config(r.config());
+        r.render(&input, &mut f).unwrap();
+        f
+    };
+    use tarmac_bev::LightState::{Green, Red};
+    // The ego's light green, every other red: its route is green, the crossing lanes red off it.
+    let f = render(&mut r, Green, Red);
+    assert_eq!(both(&f, Channel::RouteLanes, Channel::RedYellowLanes), 0);
+    assert!(both(&f, Channel::RouteLanes, Channel::GreenLanes) > 100);
+    assert!(f.count(Channel::RedYellowLanes.index()) > 100);
+    // And the other way round.
+    let f = render(&mut r, Red, Green);
+    assert_eq!(both(&f, Channel::RouteLanes, Channel::GreenLanes), 0);
+    assert!(both(&f, Channel::RouteLanes, Channel::RedYellowLanes) > 100);
+    assert!(f.count(Channel::GreenLanes.index()) > 100);
+    // Without a route, the crossing is drawn in both colours.
+    r.set_route_lane_set(&[]);
+    let f = render(&mut r, Green, Red);
+    assert!(both(&f, Channel::GreenLanes, Channel::RedYellowLanes) > 0);
+}
