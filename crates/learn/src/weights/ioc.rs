@@ -127,14 +127,19 @@ pub enum Bound {
 }
 
 /// The bound of every weight: non-negative where the sign is physical (vehicles, red/yellow
-/// lanes and lights, pedestrians, offroad, the target and jerk terms), fixed for the agent channel, free for
-/// the lane and road classes (the thesis rewards road and route lanes with negative weights).
+/// lanes and lights, pedestrians, offroad, the target and jerk terms) and on the thin features
+/// (lane markings, green stop lines), fixed for the agent channel, free for the lane and road
+/// classes (the thesis rewards road and route lanes with negative weights). A reward on a thin
+/// feature is an attractor: the expert crosses green stop lines and markings on its way, so an
+/// unbounded likelihood rewards them, and a planner with that reward parks on the line.
 pub fn bounds() -> [Bound; FEATURES] {
     let mut b = [Bound::Free; FEATURES];
     for k in [
         channel::VEHICLES,
         channel::RED_YELLOW_LANES,
         channel::RED_YELLOW_LIGHTS,
+        channel::LANE_MARKINGS,
+        channel::GREEN_LIGHTS,
         channel::PEDESTRIANS,
         channel::OFFROAD,
         LOCATION,

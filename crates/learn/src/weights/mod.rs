@@ -123,8 +123,8 @@ fn check_set(w: &CostWeights) -> std::result::Result<(), String> {
 mod tests {
     use super::*;
 
-    /// The shipped file loads; a file of another format, channel table, a negative hazard weight
-    /// or a non-finite weight is refused naming the file and what is wrong.
+    /// The shipped file loads; a file of another format, channel table, a negative hazard or
+    /// thin-feature weight or a non-finite weight is refused naming the file and what is wrong.
     #[test]
     fn weight_files_are_checked_on_load() {
         let shipped = WeightsFile::load(&shipped_weights_dir()).expect("shipped weights");
@@ -142,6 +142,10 @@ mod tests {
         refused(
             &|v| v["sets"]["drive"]["class"][channel::VEHICLES] = (-1.0).into(),
             "vehicles",
+        );
+        refused(
+            &|v| v["sets"]["turn"]["class"][channel::GREEN_LIGHTS] = (-1.0).into(),
+            "green_lights",
         );
         refused(&|v| v["sets"]["turn"]["class"][0] = "nan".into(), "invalid");
         refused(
