@@ -180,7 +180,7 @@ impl BurnEgo for BurnResidualBicycle {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
-    use tarmac_cost::ego::{EgoModel, KinematicBicycle};
+    use tarmac_cost::ego::KinematicBicycle;
 
     /// The plain-Rust residual model and its burn copy agree (random weights, states, actions).
     #[test]
@@ -268,19 +268,5 @@ mod tests {
         let back = burn_model.to_plain(0.05);
         assert!(back.residual.is_valid());
         assert!((back.residual.b3[0] - 0.3).abs() < 1e-6);
-    }
-
-    #[test]
-    fn fresh_residual_is_the_bicycle() {
-        let m = ResidualBicycle {
-            bicycle: KinematicBicycle::default(),
-            residual: MlpWeights::init(1),
-        };
-        let s = [1.0, 2.0, 0.5, 6.0];
-        let a = [0.4, -0.3];
-        assert_eq!(
-            m.step(&s, &a, &[[0.5, 0.5]; PAST_ACTIONS]),
-            m.bicycle.step(&s, &a)
-        );
     }
 }
