@@ -601,8 +601,9 @@ fn jerk(actions: &[Action], w: &CostWeights, grad: Option<&mut [Action]>) -> f64
 }
 
 /// `map[px] = Σ_k W_k·[M_k(px) ≠ 0]`, overwriting `map`, by the build `kernel` names: AVX-512 adds
-/// every channel into a vector of pixels before storing it (`f32` maps); the others run the
-/// generic code, compiled for AVX2 where that is chosen.
+/// every channel into a vector of pixels before storing it (`f32` maps), as the portable build
+/// does four lanes at a time; `f64` maps (and AVX2) run the generic code, compiled for AVX2 where
+/// that is chosen.
 fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R], kernel: Kernel) {
     #[cfg(target_arch = "x86_64")]
     let f32_map = R::as_f32_slice(map).is_some();
@@ -616,7 +617,23 @@ fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R], kernel:
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 and FMA are implied by both kernels, checked to be supported by this CPU.
         Kernel::Avx2 | Kernel::Avx512 => unsafe { combine_avx2(frame, class_w, map) },
-        _ => combine_body(frame, class_w, map),
+        _ => match R::as_f32_mut(map) {
+            Some(map) if class_w.len() <= COMBINE_MAX_CHANNELS => {
+                // The channels with a weight, on the stack (a control step allocates nothing).
+                let mut planes: [&[u8]; COMBINE_MAX_CHANNELS] = [&[]; COMBINE_MAX_CHANNELS];
+                let mut weights = [0f32; COMBINE_MAX_CHANNELS];
+                let mut used = 0;
+                for (k, &wk) in class_w.iter().enumerate() {
+                    if wk != 0.0 {
+                        planes[used] = frame.channel(k);
+                        weights[used] = wk as f32;
+                        used += 1;
+                    }
+                }
+                crate::heatmap::combine_portable(&planes[..used], &weights[..used], map);
+            }
+            _ => combine_body(frame, class_w, map),
+        },
     }
 }
 
@@ -655,8 +672,7 @@ fn combine_body<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
     }
 }
 
-/// Channels [`combine_avx512`] takes (more go the generic way).
-#[cfg(target_arch = "x86_64")]
+/// Channels [`combine_avx512`] and the portable `f32` combine take (more go the generic way).
 const COMBINE_MAX_CHANNELS: usize = 32;
 
 /// [`combine`] for `f32` maps, 16 pixels at a time: each channel's bytes become a lane mask
@@ -696,8 +712,8 @@ fn combine_avx512(frame: &BevView<'_>, class_w: &[f64], map: &mut [f32]) {
 }
 
 /// Raw overlaps `Σ_px H·M_k` of one pose with every channel of a frame, in precision `R` per row
-/// (summed in `f64`), by the build `kernel` names: for `f32`, the AVX-512 or AVX2 pass; otherwise
-/// the generic code, compiled for AVX2 where that is chosen.
+/// (summed in `f64`), by the build `kernel` names: for `f32`, the AVX-512, AVX2 or portable pass;
+/// for `f64`, the generic code, compiled for AVX2 where that is chosen.
 fn class_overlaps<R: Real>(
     f: &BevView<'_>,
     hp: &HeatmapParams,
@@ -737,6 +753,15 @@ fn class_overlaps<R: Real>(
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = kernel;
+    if let Some(heat) = R::as_f32_vec(heat) {
+        let setup = PoseSetup::new(hp, pose[2], pose[3]);
+        let geom = MapGeom {
+            height: f.height(),
+            width: f.width(),
+            res: f.meters_per_pixel(),
+        };
+        return crate::heatmap::overlaps_portable(f.data(), geom, hp, pose, &setup, out, heat);
+    }
     class_overlaps_body(f, hp, pose, out, heat);
 }
 

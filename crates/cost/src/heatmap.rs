@@ -17,8 +17,16 @@ use crate::kernel::Kernel;
 use serde::{Deserialize, Serialize};
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 
+mod portable;
+pub(crate) use portable::{combine as combine_portable, overlaps as overlaps_portable};
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod simd;
+
+/// A scaled offset (the fast builds step the offsets scaled by the heatmap's slopes) below this,
+/// 2⁻¹⁸ or a few micrometres, counts as 0 in the subgradient's `sign(0) = 0`: stepped to a pixel
+/// centre on the pose's axis, a scaled offset comes out a few `f32` ulps off 0 where `f64`'s is
+/// exactly 0.
+pub(crate) const ZERO_OFFSET: f32 = 1.0 / 262_144.0;
 
 /// Parameters of the heatmap (SPEC §4; defaults are the thesis code's).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -205,6 +213,12 @@ pub trait Real:
         let _ = s;
         None
     }
+    /// [`Real::as_f32_slice`] for a growable buffer.
+    #[inline(always)]
+    fn as_f32_vec(v: &mut Vec<Self>) -> Option<&mut Vec<f32>> {
+        let _ = v;
+        None
+    }
 }
 
 impl Real for f64 {
@@ -264,6 +278,10 @@ impl Real for f32 {
     fn as_f32_mut(s: &mut [Self]) -> Option<&mut [f32]> {
         Some(s)
     }
+    #[inline(always)]
+    fn as_f32_vec(v: &mut Vec<Self>) -> Option<&mut Vec<f32>> {
+        Some(v)
+    }
 }
 
 /// Branch-free natural log for normal positive `f32` (written by hand so the kernel's loop
@@ -320,7 +338,7 @@ pub fn fast_exp_f32(y: f32) -> f32 {
     p * scale
 }
 
-/// `ln x` for normal positive `f32` with the shorter polynomial the generic kernel's power uses
+/// `ln x` for normal positive `f32` with the shorter polynomial the generic body's power uses
 /// ([`fast_ln_f32`]'s reduction, then `u − u²/2 + u³·P(u)` with `P` a least-squares fit of
 /// degree 4): absolute error < 1e-6, in about two thirds of the operations.
 #[inline(always)]
@@ -341,7 +359,7 @@ fn kernel_ln_f32(x: f32) -> f32 {
     u + y + e * 0.693_359_4
 }
 
-/// `exp y` for `f32` in `[-87, 88]` (clamped) with the shorter polynomial the generic kernel's
+/// `exp y` for `f32` in `[-87, 88]` (clamped) with the shorter polynomial the generic body's
 /// power uses ([`fast_exp_f32`]'s reduction, then a least-squares fit of degree 5): relative
 /// error < 5e-7.
 #[inline(always)]
@@ -574,11 +592,11 @@ impl Iterator for SupportRows {
     }
 }
 
-/// Lanes of the generic kernel's partial sums: the per-pixel terms are added `BLOCK` pixels at a
+/// Lanes of the generic body's partial sums: the per-pixel terms are added `BLOCK` pixels at a
 /// time into one lane each, and flushed to `f64` every `FLUSH_ROWS` rows.
 const BLOCK: usize = 16;
 
-/// Pixels of a row the generic kernel computes per pass (a multiple of [`BLOCK`]).
+/// Pixels of a row the generic body computes per pass (a multiple of [`BLOCK`]).
 const PIECE: usize = 64;
 
 /// The seven per-pixel terms of up to [`PIECE`] pixels, in the order of [`Block`]'s sums.
@@ -874,7 +892,8 @@ pub(crate) fn step_term<R: Real, const GRAD: bool>(
 
 /// `Σ_px H·M_w` (and with `GRAD` its pose gradient) for one pose over an `H × W` weighted map, with
 /// the pose's setup given, by the build `kernel` names (which the CPU must support: the engine
-/// checks it once). `f64` maps take the generic code, compiled for AVX2 where that is chosen.
+/// checks it once). `f32` maps take the kernel's hand-vectorised or portable build; `f64` maps take
+/// the generic body, compiled for AVX2 where that is chosen.
 fn step_term_with<R: Real, const GRAD: bool>(
     map: &[R],
     geom: MapGeom,
@@ -900,6 +919,10 @@ fn step_term_with<R: Real, const GRAD: bool>(
         (Kernel::Avx2 | Kernel::Avx512, None) => {
             // SAFETY: both kernels imply AVX2 and FMA, checked to be supported by this CPU.
             unsafe { kernel_avx2::<R, GRAD>(map, geom, hp, pose, setup) }
+        }
+        (Kernel::Generic, Some(map)) => {
+            let sums = portable::sums::<GRAD>(map, geom, hp, pose, setup);
+            finish::<GRAD>(&sums, setup, hp)
         }
         _ => kernel_body::<R, GRAD>(map, geom, hp, pose, setup),
     }
@@ -929,6 +952,9 @@ pub(crate) fn transpose_into<R: Real>(
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = kernel;
+    if let (Some(src), Some(dst)) = (R::as_f32_slice(map), R::as_f32_mut(out)) {
+        return portable::transpose(src, height, width, dst);
+    }
     for i0 in (0..height).step_by(TILE) {
         for j0 in (0..width).step_by(TILE) {
             for i in i0..(i0 + TILE).min(height) {

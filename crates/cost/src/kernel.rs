@@ -13,8 +13,8 @@ pub const SIMD_ENV: &str = "TARMAC_SIMD";
 /// combine, its transpose and the per-class breakdown).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Kernel {
-    /// Portable Rust that the compiler vectorises for the target's baseline (SSE2 on x86-64,
-    /// NEON on aarch64); the only path on CPUs without the others.
+    /// Portable 4-lane vector code (the `wide` crate: SSE2 on x86-64, NEON on aarch64, scalar
+    /// code elsewhere); the only path on CPUs without the others.
     Generic,
     /// x86-64 with AVX2 and FMA: hand-written 8-lane intrinsics.
     Avx2,

@@ -2,14 +2,8 @@
 //! `__m256`, in [`avx2`]) and AVX-512 (16 lanes per `__m512`, in [`avx512`]), both with a
 //! table-driven power. Both use the generic kernel's formulas, subgradients and row spans, and
 //! walk each span in whole vectors plus one partial one. The seven lane sums stay in registers
-//! and are flushed to `f64` every few dozen vectors. (The auto-vectorised generic code keeps its
-//! lane sums in memory, behind masked stores.) [`crate::kernel::Kernel`] picks the build.
-
-/// A scaled offset (both builds step the offsets scaled by the heatmap's slopes) below this,
-/// 2⁻¹⁸ or a few micrometres, counts as 0 in the subgradient's `sign(0) = 0`: stepped to a pixel
-/// centre on the pose's axis, a scaled offset comes out a few `f32` ulps off 0 where `f64`'s is
-/// exactly 0.
-const ZERO_OFFSET: f32 = 1.0 / 262_144.0;
+//! and are flushed to `f64` every few dozen vectors; the portable build (`super::portable`) is the
+//! same design over 4-lane vectors. [`crate::kernel::Kernel`] picks the build.
 
 /// Channels per pass of the breakdown's passes (`overlaps`): the BEV's twelve, so a frame takes
 /// one pass, each pass keeping one lane sum per channel in registers.

@@ -17,8 +17,9 @@
 //! Rows are walked as full vectors plus one masked tail: `step_term_best` picks the layout whose
 //! rows run along the support's long axis, so a tail is a small share of a row.
 
+use super::super::ZERO_OFFSET;
 use super::super::{HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows};
-use super::{OVERLAP_GROUP, ZERO_OFFSET};
+use super::OVERLAP_GROUP;
 use std::arch::x86_64::*;
 
 type V = __m512;
