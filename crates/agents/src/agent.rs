@@ -100,6 +100,29 @@ impl EgoModel for PlanningEgo {
     ) -> (State, StepJacobian) {
         forward!(self, m => m.step_after_with_jacobian(s, a, past, dpast))
     }
+    fn record_len(&self) -> usize {
+        forward!(self, m => m.record_len())
+    }
+    fn step_after_recorded(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        record: &mut [f32],
+    ) -> State {
+        forward!(self, m => m.step_after_recorded(s, a, past, record))
+    }
+    fn step_vjp(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        record: &[f32],
+        lam: &State,
+        dpast: &mut [Action],
+    ) -> (State, Action) {
+        forward!(self, m => m.step_vjp(s, a, past, record, lam, dpast))
+    }
 }
 
 /// What a [`PlannerSpec`]'s constructor gets.

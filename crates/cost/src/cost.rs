@@ -213,6 +213,11 @@ pub struct CostEngine<R: Real = f32> {
     past: Vec<Action>,
     /// `∂s_{t+1}/∂a_{t−1−k}` per step `t` and `k < memory` (empty for a Markov model).
     dpast: Vec<[[f64; 2]; 4]>,
+    /// Each step's record for a model's reverse pass ([`EgoModel::record_len`] floats a step),
+    /// kept instead of `jacs` and `dpast` for a model that records.
+    records: Vec<f32>,
+    /// One step's `λᵀ·∂s_{t+1}/∂a_{t−1−k}` for `k < memory`.
+    vjp_past: Vec<Action>,
 }
 
 impl<R: Real> CostEngine<R> {
@@ -250,6 +255,8 @@ impl<R: Real> CostEngine<R> {
             dstate: Vec::new(),
             past: Vec::new(),
             dpast: Vec::new(),
+            records: Vec::new(),
+            vjp_past: Vec::new(),
         })
     }
 
@@ -404,11 +411,19 @@ impl<R: Real> CostEngine<R> {
         let mut total = 0.0;
         let memory = model.memory();
         self.dpast.clear();
+        self.records.clear();
+        // A model that records its steps takes one vector–Jacobian product per step in the
+        // adjoint pass instead of its full Jacobians.
+        let record_len = if GRAD { model.record_len() } else { 0 };
         for (t, a) in actions.iter().enumerate() {
             // A Markov model reads no earlier actions (`memory` 0): `past` stays empty and its
             // `step_after*` are its `step*`.
             earlier_actions(model, actions, t, &mut self.past);
-            if GRAD {
+            if record_len > 0 {
+                let first = self.records.len();
+                self.records.resize(first + record_len, 0.0);
+                s = model.step_after_recorded(&s, a, &self.past, &mut self.records[first..]);
+            } else if GRAD {
                 let first = self.dpast.len();
                 self.dpast.resize(first + memory, [[0.0; 2]; 4]);
                 let (n, j) =
@@ -449,7 +464,38 @@ impl<R: Real> CostEngine<R> {
             disc *= gamma;
         }
         total += jerk(actions, wt, GRAD.then_some(&mut *grad));
-        if GRAD {
+        if record_len > 0 {
+            // Adjoint pass by products: λ_t = ∂C/∂s_t; ∂C/∂a_t = λ_tᵀ·∂s_t/∂a_t (and the
+            // earlier actions' shares); λ_{t−1} += λ_tᵀ·∂s_t/∂s_{t−1}.
+            self.vjp_past.clear();
+            self.vjp_past.resize(memory, [0.0; 2]);
+            let mut lam = [0.0; 4];
+            for t in (0..t_max).rev() {
+                for (l, d) in lam.iter_mut().zip(self.dstate[t]) {
+                    *l += d;
+                }
+                earlier_actions(model, actions, t, &mut self.past);
+                let before = if t == 0 { *s0 } else { self.states[t - 1] };
+                let record = &self.records[t * record_len..(t + 1) * record_len];
+                let (ds, da) = model.step_vjp(
+                    &before,
+                    &actions[t],
+                    &self.past,
+                    record,
+                    &lam,
+                    &mut self.vjp_past,
+                );
+                for (g, d) in grad[t].iter_mut().zip(da) {
+                    *g += d;
+                }
+                for k in 0..memory.min(t) {
+                    for (g, d) in grad[t - 1 - k].iter_mut().zip(self.vjp_past[k]) {
+                        *g += d;
+                    }
+                }
+                lam = ds;
+            }
+        } else if GRAD {
             // Adjoint pass: λ_t = ∂C/∂s_t; ∂C/∂a_t = B_tᵀλ_t; λ_{t−1} += A_tᵀλ_t.
             let mut lam = [0.0; 4];
             for t in (0..t_max).rev() {

@@ -98,6 +98,64 @@ pub trait EgoModel {
     ) -> (State, StepJacobian) {
         self.step_with_jacobian(s, a)
     }
+
+    /// Floats a step keeps for its reverse pass ([`EgoModel::step_after_recorded`]); 0, the
+    /// default, has the cost engine keep each step's full Jacobians instead. A model with many
+    /// inputs (a network reading earlier actions) records its activations and takes one
+    /// vector–Jacobian product per step, where full Jacobians would take one reverse pass per
+    /// output.
+    fn record_len(&self) -> usize {
+        0
+    }
+
+    /// [`EgoModel::step_after`] that also writes what [`EgoModel::step_vjp`] needs of the step
+    /// into `record` ([`EgoModel::record_len`] floats).
+    fn step_after_recorded(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        _record: &mut [f32],
+    ) -> State {
+        self.step_after(s, a, past)
+    }
+
+    /// The vector–Jacobian products of the step from `s` under `a` after `past` (recorded in
+    /// `record` by [`EgoModel::step_after_recorded`]) with `lam = ∂C/∂s'`: returns `λᵀ·∂s'/∂s`
+    /// and `λᵀ·∂s'/∂a`, and writes `dpast[k] = λᵀ·∂s'/∂past[k]` for `k < past.len()`. The
+    /// default takes them from [`EgoModel::step_after_with_jacobian`].
+    fn step_vjp(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        _record: &[f32],
+        lam: &State,
+        dpast: &mut [Action],
+    ) -> (State, Action) {
+        vjp_from_jacobians(self, s, a, past, lam, dpast)
+    }
+}
+
+/// [`EgoModel::step_vjp`] from the full Jacobians of [`EgoModel::step_after_with_jacobian`].
+pub(crate) fn vjp_from_jacobians<M: EgoModel + ?Sized>(
+    model: &M,
+    s: &State,
+    a: &Action,
+    past: &[Action],
+    lam: &State,
+    dpast: &mut [Action],
+) -> (State, Action) {
+    let mut jac_past = vec![[[0.0; 2]; 4]; past.len()];
+    let (_, j) = model.step_after_with_jacobian(s, a, past, &mut jac_past);
+    let times = |rows: &[[f64; 2]; 4]| -> Action {
+        std::array::from_fn(|c| (0..4).map(|r| rows[r][c] * lam[r]).sum())
+    };
+    for (out, rows) in dpast.iter_mut().zip(&jac_past) {
+        *out = times(rows);
+    }
+    let ds = std::array::from_fn(|c| (0..4).map(|r| j.ds[r][c] * lam[r]).sum());
+    (ds, times(&j.da))
 }
 
 /// The reference kinematic bicycle of SPEC §3 with learnable `θ = (l_r, wheelbase, accel_gain,

@@ -142,7 +142,7 @@ const INPUTS_PADDED: usize = INPUTS.div_ceil(8) * 8;
 
 /// The MLP in `f32`, laid out for the planner's hot loop: every loop runs along a contiguous row
 /// of 32 (or [`INPUTS_PADDED`]) values, so that the compiler vectorises it (8 lanes per AVX2
-/// register, 4 per SSE2 / NEON one), the transposed copies serving the Jacobian's reverse passes.
+/// register, 4 per SSE2 / NEON one), the transposed copies serving the reverse pass.
 /// Written by hand: the planner evaluates it ~400 times per control step, too small for a tensor
 /// library's dispatch to pay.
 #[derive(Debug, Clone, PartialEq)]
@@ -165,11 +165,9 @@ struct FastMlp {
     avx2: bool,
 }
 
-/// The fast path's scaled correction and `∂c_r/∂x_i`.
-struct FastOut {
-    c: [f32; 4],
-    jac: [[f32; INPUTS_PADDED]; 4],
-}
+/// Floats of a fast step's record ([`EgoModel::record_len`]): both hidden layers' activations,
+/// then the scaled correction.
+const RECORD: usize = 2 * HIDDEN + 4;
 
 /// `tanh` for the fast path: `1 − 2/(e^{2x} + 1)` with the cost kernel's branch-free `exp`,
 /// odd by construction; within `f32` rounding of `tanh` (absolutely).
@@ -197,9 +195,10 @@ fn dot32<const FMA: bool>(a: &[f32; HIDDEN], b: &[f32; HIDDEN]) -> f32 {
     lanes.iter().sum()
 }
 
-/// The fast path's body: forward pass, and the Jacobian when `jac` (one reverse pass per output).
+/// The fast path's forward pass: the scaled correction, the record keeping both hidden layers'
+/// activations and the correction.
 #[inline(always)]
-fn fast_body<const FMA: bool>(m: &FastMlp, x: &[f32; INPUTS], jac: bool, out: &mut FastOut) {
+fn fast_forward<const FMA: bool>(m: &FastMlp, x: &[f32; INPUTS], record: &mut [f32; RECORD]) {
     let mut h1 = m.b1;
     for (xi, row) in x.iter().zip(&m.w1) {
         for (h, w) in h1.iter_mut().zip(row) {
@@ -214,48 +213,66 @@ fn fast_body<const FMA: bool>(m: &FastMlp, x: &[f32; INPUTS], jac: bool, out: &m
         }
     }
     h2.iter_mut().for_each(|h| *h = fast_tanh(*h));
+    record[..HIDDEN].copy_from_slice(&h1);
+    record[HIDDEN..2 * HIDDEN].copy_from_slice(&h2);
     for r in 0..4 {
-        out.c[r] = m.b3[r] + dot32::<FMA>(&h2, &m.w3t[r]);
-    }
-    if !jac {
-        return;
-    }
-    let mut d1 = [0.0f32; HIDDEN];
-    let mut d2 = [0.0f32; HIDDEN];
-    for j in 0..HIDDEN {
-        d1[j] = 1.0 - h1[j] * h1[j];
-        d2[j] = 1.0 - h2[j] * h2[j];
-    }
-    for r in 0..4 {
-        let mut g2 = [0.0f32; HIDDEN];
-        for k in 0..HIDDEN {
-            g2[k] = m.w3t[r][k] * d2[k];
-        }
-        let mut g1 = [0.0f32; HIDDEN];
-        for (gk, row) in g2.iter().zip(&m.w2t) {
-            for (g, w) in g1.iter_mut().zip(row) {
-                *g = madd::<FMA>(*gk, *w, *g);
-            }
-        }
-        let mut gx = [0.0f32; INPUTS_PADDED];
-        for ((gj, dj), row) in g1.iter().zip(&d1).zip(&m.w1t) {
-            let gj = gj * dj;
-            for (g, w) in gx.iter_mut().zip(row) {
-                *g = madd::<FMA>(gj, *w, *g);
-            }
-        }
-        out.jac[r] = gx;
+        record[2 * HIDDEN + r] = m.b3[r] + dot32::<FMA>(&h2, &m.w3t[r]);
     }
 }
 
-/// [`fast_body`] compiled for AVX2 and FMA (the compiler vectorises its loops eight lanes wide).
+/// The fast path's reverse pass: `Σ_r μ_r·∂c_r/∂x_i` at the activations of `record`, in one pass
+/// (the output layer's rows weighed by `μ` first).
+#[inline(always)]
+fn fast_vjp<const FMA: bool>(
+    m: &FastMlp,
+    record: &[f32; RECORD],
+    mu: &[f32; 4],
+) -> [f32; INPUTS_PADDED] {
+    let (h1, h2) = record.split_at(HIDDEN);
+    let mut g2 = [0.0f32; HIDDEN];
+    for (k, g) in g2.iter_mut().enumerate() {
+        let w = (0..4).fold(0.0, |acc, r| madd::<FMA>(mu[r], m.w3t[r][k], acc));
+        *g = w * (1.0 - h2[k] * h2[k]);
+    }
+    let mut g1 = [0.0f32; HIDDEN];
+    for (gk, row) in g2.iter().zip(&m.w2t) {
+        for (g, w) in g1.iter_mut().zip(row) {
+            *g = madd::<FMA>(*gk, *w, *g);
+        }
+    }
+    let mut gx = [0.0f32; INPUTS_PADDED];
+    for ((gj, hj), row) in g1.iter().zip(h1).zip(&m.w1t) {
+        let gj = gj * (1.0 - hj * hj);
+        for (g, w) in gx.iter_mut().zip(row) {
+            *g = madd::<FMA>(gj, *w, *g);
+        }
+    }
+    gx
+}
+
+/// [`fast_forward`] compiled for AVX2 and FMA (the compiler vectorises its loops eight lanes
+/// wide).
 ///
 /// # Safety
 /// The CPU must support AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn fast_body_avx2(m: &FastMlp, x: &[f32; INPUTS], jac: bool, out: &mut FastOut) {
-    fast_body::<true>(m, x, jac, out);
+unsafe fn fast_forward_avx2(m: &FastMlp, x: &[f32; INPUTS], record: &mut [f32; RECORD]) {
+    fast_forward::<true>(m, x, record);
+}
+
+/// [`fast_vjp`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fast_vjp_avx2(
+    m: &FastMlp,
+    record: &[f32; RECORD],
+    mu: &[f32; 4],
+) -> [f32; INPUTS_PADDED] {
+    fast_vjp::<true>(m, record, mu)
 }
 
 impl FastMlp {
@@ -289,26 +306,34 @@ impl FastMlp {
         }
     }
 
-    /// The correction and (when `jac`) its Jacobian, in `f64`.
-    fn run(&self, x: &[f64; INPUTS], jac: bool) -> ([f64; 4], [[f64; INPUTS]; 4]) {
+    /// The correction at input `x`, with its record for [`FastMlp::vjp`].
+    fn forward(&self, x: &[f64; INPUTS], record: &mut [f32; RECORD]) -> [f64; 4] {
         let x32: [f32; INPUTS] = std::array::from_fn(|i| x[i] as f32);
-        let mut out = FastOut {
-            c: [0.0; 4],
-            jac: [[0.0; INPUTS_PADDED]; 4],
-        };
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
             // SAFETY: `avx2` is set only where the CPU supports the AVX2 kernel (AVX2 and FMA).
-            unsafe { fast_body_avx2(self, &x32, jac, &mut out) };
+            unsafe { fast_forward_avx2(self, &x32, record) };
         } else {
-            fast_body::<false>(self, &x32, jac, &mut out);
+            fast_forward::<false>(self, &x32, record);
         }
         #[cfg(not(target_arch = "x86_64"))]
-        fast_body::<false>(self, &x32, jac, &mut out);
-        (
-            out.c.map(f64::from),
-            std::array::from_fn(|r| std::array::from_fn(|i| f64::from(out.jac[r][i]))),
-        )
+        fast_forward::<false>(self, &x32, record);
+        std::array::from_fn(|r| f64::from(record[2 * HIDDEN + r]))
+    }
+
+    /// `Σ_r μ_r·∂c_r/∂x_i` at the step `record` holds.
+    fn vjp(&self, record: &[f32; RECORD], mu: &[f64; 4]) -> [f64; INPUTS] {
+        let mu32 = mu.map(|m| m as f32);
+        #[cfg(target_arch = "x86_64")]
+        let gx = if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU supports the AVX2 kernel (AVX2 and FMA).
+            unsafe { fast_vjp_avx2(self, record, &mu32) }
+        } else {
+            fast_vjp::<false>(self, record, &mu32)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let gx = fast_vjp::<false>(self, record, &mu32);
+        std::array::from_fn(|i| f64::from(gx[i]))
     }
 }
 
@@ -457,6 +482,41 @@ impl ResidualBicycle {
     }
 }
 
+impl ResidualBicycle {
+    /// [`EgoModel::step_vjp`] of a fast step from `s` under `a` after `past` earlier actions,
+    /// recorded in `record` by [`FastMlp::forward`]: the bicycle's Jacobians times `λ`, then the
+    /// correction's share by one reverse pass of the MLP.
+    fn step_vjp_fast(
+        &self,
+        mlp: &FastMlp,
+        (s, a, past): (&State, &Action, usize),
+        record: &[f32; RECORD],
+        lam: &State,
+        dpast: &mut [Action],
+    ) -> (State, Action) {
+        let (n, j) = self.bicycle.step_with_jacobian(s, a);
+        let c: [f64; 4] = std::array::from_fn(|r| f64::from(record[2 * HIDDEN + r]));
+        // The speed's gate (see `apply_with_jacobian`) on every entry of the speed's row.
+        let gate = if n[3] + c[3] >= 0.0 { 1.0 } else { 0.0 };
+        let l = [lam[0], lam[1], lam[2], lam[3] * gate];
+        let mut ds: State = std::array::from_fn(|col| (0..4).map(|r| l[r] * j.ds[r][col]).sum());
+        let mut da: Action = std::array::from_fn(|col| (0..4).map(|r| l[r] * j.da[r][col]).sum());
+        let (sy, cy) = s[2].sin_cos();
+        // Through the rotation of the position part by the old yaw.
+        ds[2] += l[0] * (-sy * c[0] - cy * c[1]) + l[1] * (cy * c[0] - sy * c[1]);
+        // The correction's adjoint: the position rows rotated back into the correction's frame.
+        let mu = [cy * l[0] + sy * l[1], -sy * l[0] + cy * l[1], l[2], l[3]];
+        let gx = mlp.vjp(record, &mu);
+        ds[3] += gx[0] / 10.0;
+        da[0] += gx[1];
+        da[1] += gx[2];
+        for (k, out) in dpast.iter_mut().enumerate().take(past.min(PAST_ACTIONS)) {
+            *out = [gx[3 + 2 * k], gx[4 + 2 * k]];
+        }
+        (ds, da)
+    }
+}
+
 /// A [`ResidualBicycle`] as a planner's [`EgoModel`]: its memory holds the actions executed
 /// before the plan's first step ([`EgoModel::set_executed`]), and a plan's later steps read the
 /// plan's own earlier actions ([`EgoModel::memory`]).
@@ -487,7 +547,8 @@ impl ResidualEgo {
     /// [`ResidualEgo::new`] with the MLP evaluated in `f32`, vectorised for the process's kernel
     /// ([`crate::Kernel::from_env`]; an invalid `TARMAC_SIMD` falls back to the generic loops
     /// here, and the planner's cost engine reports it): what planners use. Its corrections and
-    /// Jacobians agree with the exact model's to `f32` precision.
+    /// vector–Jacobian products ([`EgoModel::step_vjp`], the cost engine's adjoint pass) agree
+    /// with the exact model's to `f32` precision; its full Jacobians are the exact model's.
     pub fn fast(model: ResidualBicycle) -> Result<Self, EgoModelError> {
         let mut ego = Self::new(model)?;
         let kernel = crate::Kernel::from_env().unwrap_or(crate::Kernel::Generic);
@@ -551,12 +612,14 @@ impl EgoModel for ResidualEgo {
         match &self.fast {
             None => self.model.step_newest_first(s, a, past),
             Some(f) => {
-                let (c, _) = f.run(&mlp_input(s[3], a, past), false);
+                let c = f.forward(&mlp_input(s[3], a, past), &mut [0.0; RECORD]);
                 self.model.apply(s, a, &c)
             }
         }
     }
 
+    /// The exact model's step and Jacobians, for both builds (the fast one's planner gradient
+    /// goes through [`EgoModel::step_vjp`]).
     fn step_after_with_jacobian(
         &self,
         s: &State,
@@ -564,13 +627,46 @@ impl EgoModel for ResidualEgo {
         past: &[Action],
         dpast: &mut [[[f64; 2]; 4]],
     ) -> (State, StepJacobian) {
-        match &self.fast {
-            None => self.model.step_with_jacobians(s, a, past, dpast),
-            Some(f) => {
-                let (c, dc) = f.run(&mlp_input(s[3], a, past), true);
-                self.model
-                    .apply_with_jacobian(s, a, &c, &dc, past.len(), dpast)
+        self.model.step_with_jacobians(s, a, past, dpast)
+    }
+
+    fn record_len(&self) -> usize {
+        if self.fast.is_some() { RECORD } else { 0 }
+    }
+
+    fn step_after_recorded(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        record: &mut [f32],
+    ) -> State {
+        match (&self.fast, record.get_mut(..RECORD)) {
+            (Some(f), Some(record)) => {
+                let record = record.try_into().expect("RECORD floats");
+                let c = f.forward(&mlp_input(s[3], a, past), record);
+                self.model.apply(s, a, &c)
             }
+            _ => self.step_after(s, a, past),
+        }
+    }
+
+    fn step_vjp(
+        &self,
+        s: &State,
+        a: &Action,
+        past: &[Action],
+        record: &[f32],
+        lam: &State,
+        dpast: &mut [Action],
+    ) -> (State, Action) {
+        match (&self.fast, record.get(..RECORD)) {
+            (Some(f), Some(record)) => {
+                let record = record.try_into().expect("RECORD floats");
+                self.model
+                    .step_vjp_fast(f, (s, a, past.len()), record, lam, dpast)
+            }
+            _ => crate::ego::vjp_from_jacobians(self, s, a, past, lam, dpast),
         }
     }
 }
@@ -657,7 +753,8 @@ mod tests {
     }
 
     /// The fast (`f32`) model agrees with the exact one, in every kernel this CPU runs: states to
-    /// a few micrometres, Jacobians to 1e-4 of their largest entry.
+    /// a few micrometres, vector–Jacobian products (state, action, each earlier action) with
+    /// random adjoints to 1e-4 of their largest entry.
     #[test]
     fn the_fast_model_agrees_with_the_exact_one() {
         let m = random_model(5);
@@ -666,23 +763,27 @@ mod tests {
         for kernel in crate::Kernel::supported() {
             let mut fast = ResidualEgo::new(m.clone()).expect("valid");
             fast.fast = Some(Box::new(FastMlp::new(&m.residual, kernel)));
+            assert_eq!(fast.record_len(), RECORD);
             for _ in 0..50 {
                 let (s, a, past) = random_input(&mut rng, 0.0..12.0);
-                let (mut dp_e, mut dp_f) =
-                    ([[[0.0; 2]; 4]; PAST_ACTIONS], [[[0.0; 2]; 4]; PAST_ACTIONS]);
-                let (ne, je) = exact.step_after_with_jacobian(&s, &a, &past, &mut dp_e);
-                let (nf, jf) = fast.step_after_with_jacobian(&s, &a, &past, &mut dp_f);
+                let lam: State = std::array::from_fn(|_| rng.random_range(-50.0..50.0));
+                let mut record = [0.0; RECORD];
+                let nf = fast.step_after_recorded(&s, &a, &past, &mut record);
+                let ne = exact.step_after(&s, &a, &past);
                 assert_eq!(nf, fast.step_after(&s, &a, &past));
                 for (x, y) in ne.iter().zip(&nf) {
                     assert!((x - y).abs() < 5e-6, "{kernel:?}: {ne:?} vs {nf:?}");
                 }
-                let flat = |j: &StepJacobian, d: &[[[f64; 2]; 4]]| -> Vec<f64> {
-                    let mut v: Vec<f64> = j.ds.iter().flatten().copied().collect();
-                    v.extend(j.da.iter().flatten());
-                    v.extend(d.iter().flatten().flatten());
+                let (mut dp_e, mut dp_f) = ([[0.0; 2]; PAST_ACTIONS], [[0.0; 2]; PAST_ACTIONS]);
+                let (ds_e, da_e) =
+                    crate::ego::vjp_from_jacobians(&exact, &s, &a, &past, &lam, &mut dp_e);
+                let (ds_f, da_f) = fast.step_vjp(&s, &a, &past, &record, &lam, &mut dp_f);
+                let flat = |ds: &State, da: &Action, dp: &[Action]| -> Vec<f64> {
+                    let mut v: Vec<f64> = ds.iter().chain(da).copied().collect();
+                    v.extend(dp.iter().flatten());
                     v
                 };
-                let (fe, ff) = (flat(&je, &dp_e), flat(&jf, &dp_f));
+                let (fe, ff) = (flat(&ds_e, &da_e, &dp_e), flat(&ds_f, &da_f, &dp_f));
                 let scale = fe.iter().fold(0.0f64, |m, x| m.max(x.abs()));
                 for (x, y) in fe.iter().zip(&ff) {
                     assert!((x - y).abs() <= 1e-4 * scale, "{kernel:?}: {x} vs {y}");

@@ -512,6 +512,18 @@ fn gradient_through_a_model_with_memory() {
     let c32 = e32.cost_and_grad(&model, &s0, &actions, &mut g32).unwrap();
     assert!((c32 - c).abs() <= 1e-5 * (1.0 + c.abs()), "{c32} vs {c}");
     assert!(rel_err(&g32, &g) < 1e-3, "f32 {g32:?} vs f64 {g:?}");
+    // The planners' fast model takes its gradient by one vector–Jacobian product per step: the
+    // exact model's gradient to the MLP's `f32` precision, in both engines.
+    let mut fast = ResidualEgo::fast(plain.clone()).expect("valid model");
+    fast.set_executed(&newest_first);
+    assert!(fast.record_len() > 0 && model.record_len() == 0);
+    let mut gf = vec![[0.0; 2]; actions.len()];
+    let cf = engine.cost_and_grad(&fast, &s0, &actions, &mut gf).unwrap();
+    assert!((cf - c).abs() <= 1e-5 * (1.0 + c.abs()), "{cf} vs {c}");
+    assert!(rel_err(&gf, &g) < 1e-4, "fast {gf:?} vs exact {g:?}");
+    let mut gf32 = vec![[0.0; 2]; actions.len()];
+    e32.cost_and_grad(&fast, &s0, &actions, &mut gf32).unwrap();
+    assert!(rel_err(&gf32, &g) < 1e-3, "fast f32 {gf32:?} vs f64 {g:?}");
     // The breakdown unrolls the same trajectory.
     let mut b = CostBreakdown::default();
     engine
