@@ -665,17 +665,7 @@ fn combine<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R], kernel:
         Kernel::Avx2 | Kernel::Avx512 => unsafe { combine_avx2(frame, class_w, map) },
         _ => match R::as_f32_mut(map) {
             Some(map) if class_w.len() <= COMBINE_MAX_CHANNELS => {
-                // The channels with a weight, on the stack (a control step allocates nothing).
-                let mut planes: [&[u8]; COMBINE_MAX_CHANNELS] = [&[]; COMBINE_MAX_CHANNELS];
-                let mut weights = [0f32; COMBINE_MAX_CHANNELS];
-                let mut used = 0;
-                for (k, &wk) in class_w.iter().enumerate() {
-                    if wk != 0.0 {
-                        planes[used] = frame.channel(k);
-                        weights[used] = wk as f32;
-                        used += 1;
-                    }
-                }
+                let (planes, weights, used) = weighted_planes(frame, class_w);
                 crate::heatmap::combine_portable(&planes[..used], &weights[..used], map);
             }
             _ => combine_body(frame, class_w, map),
@@ -721,6 +711,30 @@ fn combine_body<R: Real>(frame: &BevView<'_>, class_w: &[f64], map: &mut [R]) {
 /// Channels [`combine_avx512`] and the portable `f32` combine take (more go the generic way).
 const COMBINE_MAX_CHANNELS: usize = 32;
 
+/// The channels of `frame` with a non-zero weight (at most [`COMBINE_MAX_CHANNELS`] of
+/// `class_w`), their weights in `f32` and their count: on the stack, so that a control step
+/// allocates nothing.
+fn weighted_planes<'a>(
+    frame: &'a BevView<'_>,
+    class_w: &[f64],
+) -> (
+    [&'a [u8]; COMBINE_MAX_CHANNELS],
+    [f32; COMBINE_MAX_CHANNELS],
+    usize,
+) {
+    let mut planes: [&[u8]; COMBINE_MAX_CHANNELS] = [&[]; COMBINE_MAX_CHANNELS];
+    let mut weights = [0f32; COMBINE_MAX_CHANNELS];
+    let mut used = 0;
+    for (k, &wk) in class_w.iter().enumerate().take(COMBINE_MAX_CHANNELS) {
+        if wk != 0.0 {
+            planes[used] = frame.channel(k);
+            weights[used] = wk as f32;
+            used += 1;
+        }
+    }
+    (planes, weights, used)
+}
+
 /// [`combine`] for `f32` maps, 16 pixels at a time: each channel's bytes become a lane mask
 /// (`vptestmb`) under which its weight is added, in the channels' order (so the sums round as the
 /// generic code's do).
@@ -729,17 +743,7 @@ const COMBINE_MAX_CHANNELS: usize = 32;
 fn combine_avx512(frame: &BevView<'_>, class_w: &[f64], map: &mut [f32]) {
     use std::arch::x86_64::*;
     let n = map.len();
-    // The channels with a weight, on the stack (a control step allocates nothing).
-    let mut planes: [&[u8]; COMBINE_MAX_CHANNELS] = [&[]; COMBINE_MAX_CHANNELS];
-    let mut weights = [0f32; COMBINE_MAX_CHANNELS];
-    let mut used = 0;
-    for (k, &wk) in class_w.iter().enumerate() {
-        if wk != 0.0 {
-            planes[used] = frame.channel(k);
-            weights[used] = wk as f32;
-            used += 1;
-        }
-    }
+    let (planes, weights, used) = weighted_planes(frame, class_w);
     for start in (0..n).step_by(16) {
         let count = (n - start).min(16);
         let lanes = ((1u32 << count) - 1) as __mmask16;

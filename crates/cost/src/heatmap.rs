@@ -28,6 +28,120 @@ pub(crate) mod simd;
 /// exactly 0.
 pub(crate) const ZERO_OFFSET: f32 = 1.0 / 262_144.0;
 
+/// The seven lane sums of the kernel's `Sums` in registers of vector type `V` (`cost`
+/// carries the factor `α`): shared by the vector builds (AVX-512, AVX2, portable), which differ only
+/// in `V`.
+#[derive(Clone, Copy)]
+pub(crate) struct Acc<V> {
+    cost: V,
+    ql_sl: V,
+    ql_dm: V,
+    qg_sg: V,
+    qg_dm: V,
+    qg_sg_at: V,
+    ql_sl_al: V,
+}
+
+impl<V: Copy> Acc<V> {
+    /// Every sum set to `v` (the build's zero vector).
+    #[inline(always)]
+    pub(crate) fn filled(v: V) -> Self {
+        Self {
+            cost: v,
+            ql_sl: v,
+            ql_dm: v,
+            qg_sg: v,
+            qg_dm: v,
+            qg_sg_at: v,
+            ql_sl_al: v,
+        }
+    }
+
+    /// The sums in `Sums`' order: `cost`, then the six gradient sums; with `GRAD` false only
+    /// the first is wanted.
+    #[inline(always)]
+    pub(crate) fn lanes(&self) -> [V; 7] {
+        [
+            self.cost,
+            self.ql_sl,
+            self.ql_dm,
+            self.qg_sg,
+            self.qg_dm,
+            self.qg_sg_at,
+            self.ql_sl_al,
+        ]
+    }
+
+    /// How many of [`Acc::lanes`] a kernel with or without the gradient uses.
+    pub(crate) const fn used<const GRAD: bool>() -> usize {
+        if GRAD { 7 } else { 1 }
+    }
+}
+
+/// A pose's support in the scaled offsets the vector builds step, broadcast to vectors `V`: the
+/// offsets are scaled by the heatmap's slopes (`t = a_lat/(d_lat − w/2)`, `l = a_long/(d_long −
+/// l/2)`), so that `L = relu(c_lat − |t|)` and `G = min(c_long − |l|, 1)` are one subtraction
+/// each, and the kernels scale the sums weighed by an offset back. Scaled, an offset on the
+/// support's edge (`|a_lat| = d_lat` to `f64` rounding) rounds to the same `f32` as `c_lat`
+/// (each one `f64` product rounded once), so `L` is 0 there as in `f64`. (Unscaled,
+/// `|a_lat|·inv_lat` rounded both factors first and left `L` a rounding-sized value of either
+/// sign; a positive one counted the edge's pixels in, with `α·L^(α−1)`, not small at `α = 1.1`,
+/// in their gradient terms.)
+#[derive(Clone, Copy)]
+pub(crate) struct ScaledSupport<V> {
+    /// `d_lat/(d_lat − w/2)`.
+    pub(crate) c_lat: V,
+    /// `d_long/(d_long − l/2)`.
+    pub(crate) c_long: V,
+    /// The half-extents `w/2`, `l/2` in the scaled offsets' units.
+    pub(crate) half_w: V,
+    pub(crate) half_l: V,
+    /// The change of the scaled offsets `l`, `t` per column.
+    pub(crate) k_long: V,
+    pub(crate) k_lat: V,
+}
+
+impl<V> ScaledSupport<V> {
+    /// The support of the pose `setup` on a raster of `res` m/px, each value broadcast by `set`.
+    #[inline(always)]
+    pub(crate) fn new(
+        hp: &HeatmapParams,
+        setup: &PoseSetup,
+        res: f64,
+        set: impl Fn(f64) -> V,
+    ) -> Self {
+        Self {
+            c_lat: set(setup.d_lat * setup.inv_lat),
+            c_long: set(setup.d_long * setup.inv_long),
+            half_w: set(hp.width / 2.0 * setup.inv_lat),
+            half_l: set(hp.length / 2.0 * setup.inv_long),
+            k_long: set(setup.sin * res * setup.inv_long),
+            k_lat: set(setup.cos * res * setup.inv_lat),
+        }
+    }
+}
+
+/// The half-width of the interval `ε` lies in for the 8-part power tables of the AVX2 and portable
+/// builds (`|ε| ≤ 1/17`, with margin), for [`economised_cubic`].
+pub(crate) const ECON_H: f64 = 1.0 / 16.0;
+
+/// Coefficients `c0 … c3` of `(1 + ε)^β ≈ c0 + c1·ε + c2·ε² + c3·ε³` on `|ε| ≤ ECON_H`: the
+/// Taylor series to `ε⁴` (`C(β, n)`), its last term economised (Chebyshev: `ε⁴ ≈ H²·ε² − H⁴/8`
+/// there), which cuts that term's error eightfold.
+pub(crate) fn economised_cubic(beta: f64) -> [f64; 4] {
+    let binomial = |n: i32| {
+        (0..n)
+            .map(|i| (beta - i as f64) / (i + 1) as f64)
+            .product::<f64>()
+    };
+    [
+        1.0 - binomial(4) * ECON_H.powi(4) / 8.0,
+        binomial(1),
+        binomial(2) + binomial(4) * ECON_H * ECON_H,
+        binomial(3),
+    ]
+}
+
 /// Parameters of the heatmap (SPEC §4; defaults are the thesis code's).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]

@@ -6,19 +6,23 @@
 //!
 //! - The offsets are stepped scaled by the heatmap's slopes, so `L` and `G` are one subtraction
 //!   each, and the sums weighed by an offset are scaled back once per pose.
-//! - `α·p^(α−1)` comes from one table of 128 pairs per pose: `p = 2^e·m`, `m ∈ [1, 2)`, the
+//! - `α·p^(α−1)` comes from one table of 128 entries per pose: `p = 2^e·m`, `m ∈ [1, 2)`, the
 //!   entry of `e` (one of the 16 exponents below `L`'s maximum) and of `k`, the top three bits of
-//!   `m`'s mantissa, holds `α·2^((α−1)·e)·x_k^(α−1)` and `1/x_k` (`x_k` the midpoint of that
-//!   eighth of `[1, 2)`), and `(1 + ε)^(α−1)`, `ε = m/x_k − 1`, is the AVX2 build's economised
-//!   cubic. Neither SSE2 nor NEON can gather, so the four lanes' pairs are fetched one by one;
-//!   that is still fewer operations than the power's `ln` and `exp` polynomials. Lanes below
-//!   the table's range (pixels within ~1e-4 m of the support's edge) are scaled into it by
-//!   powers of 2^16 on a rarely taken branch.
+//!   `m`'s mantissa, holds `α·2^((α−1)·e)·x_k^(α−1)` (`x_k` the midpoint of that eighth of
+//!   `[1, 2)`, exact from `m`'s bits), and `(1 + ε)^(α−1)`, `ε = m/x_k − 1` (one division per
+//!   vector), is the AVX2 build's economised cubic. Neither SSE2 nor NEON can gather, so the four
+//!   lanes' entries are fetched one by one; that is still fewer operations than the power's `ln`
+//!   and `exp` polynomials, and a second table for `1/x_k` in place of the division was slower.
+//!   Lanes below the table's range (pixels within ~1e-4 m of the support's edge) are scaled into
+//!   it by powers of 2^16 on a rarely taken branch.
 //! - Each row piece is walked in two passes, the value part (the power and the cost sum) and
 //!   then the six gradient sums over the kept `(ql, qg)`, so that each loop's sums stay in the
 //!   target's vector registers; they are flushed to `f64` every [`FLUSH_VECTORS`] vectors.
 
-use super::{HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows, ZERO_OFFSET};
+use super::{
+    HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, ScaledSupport, Sums, SupportRows,
+    ZERO_OFFSET, economised_cubic,
+};
 use wide::bytemuck::cast;
 use wide::{f32x4, u8x16, u32x4};
 
@@ -40,28 +44,16 @@ const EXPONENTS: usize = 16;
 /// Mantissa parts per exponent: the top three bits of the mantissa.
 const PARTS: usize = 8;
 
-/// The half-width of the interval `ε` lies in (`|ε| ≤ 1/17`, with margin), for the polynomial's
-/// economisation.
-const ECON_H: f64 = 1.0 / 16.0;
-
 /// Per-pose constants and the power table.
 struct K {
-    /// `d_lat/(d_lat − w/2)`: `L = relu(c_lat − |t|)` for the scaled lateral offset `t`.
-    c_lat: V,
-    /// `d_long/(d_long − l/2)`: `G = min(c_long − |l|, 1)` for the scaled longitudinal offset.
-    c_long: V,
-    /// The half-extents `w/2`, `l/2` in the scaled offsets' units.
-    half_w: V,
-    half_l: V,
-    /// The change of the scaled offsets per column.
-    k_long: V,
-    k_lat: V,
-    /// `[α·2^((α−1)·e)·x_k^(α−1), 1/x_k]` at index `(b − b_lo)·8 + k` for the biased exponent
-    /// `b` of `p` and its mantissa part `k`.
+    /// The support in the scaled offsets the kernel steps.
+    s: ScaledSupport<V>,
+    /// `α·2^((α−1)·e)·x_k^(α−1)` at index `(b − b_lo)·8 + k` for the biased exponent `b` of `p`
+    /// and its mantissa part `k` (`x_k` the midpoint of that eighth of `[1, 2)`).
     table: [f32; EXPONENTS * PARTS],
     /// `b_lo·8`: subtracted from `p`'s bits shifted right by 20 to index [`K::table`].
     base: u32x4,
-    /// Coefficients of `(1 + ε)^(α−1) ≈ c0 + c1·ε + c2·ε² + c3·ε³`.
+    /// Coefficients of `(1 + ε)^(α−1) ≈ c0 + c1·ε + c2·ε² + c3·ε³` ([`economised_cubic`]).
     c0: V,
     c1: V,
     c2: V,
@@ -94,26 +86,15 @@ impl K {
             }
             scale *= step;
         }
-        let binomial = |n: i32| {
-            (0..n)
-                .map(|i| (beta - i as f64) / (i + 1) as f64)
-                .product::<f64>()
-        };
+        let [c0, c1, c2, c3] = economised_cubic(beta);
         Self {
-            c_lat: V::splat(c_lat),
-            c_long: set(setup.d_long * setup.inv_long),
-            half_w: set(hp.width / 2.0 * setup.inv_lat),
-            half_l: set(hp.length / 2.0 * setup.inv_long),
-            k_long: set(setup.sin * res * setup.inv_long),
-            k_lat: set(setup.cos * res * setup.inv_lat),
+            s: ScaledSupport::new(hp, setup, res, set),
             table,
             base: u32x4::splat((b_lo as u32) << 3),
-            // The degree-4 Taylor polynomial economised to degree 3 on |ε| ≤ H (Chebyshev:
-            // ε⁴ ≈ H²·ε² − H⁴/8 there).
-            c0: set(1.0 - binomial(4) * ECON_H.powi(4) / 8.0),
-            c1: set(binomial(1)),
-            c2: set(binomial(2) + binomial(4) * ECON_H * ECON_H),
-            c3: set(binomial(3)),
+            c0: set(c0),
+            c1: set(c1),
+            c2: set(c2),
+            c3: set(c3),
             p_lo: V::splat(f32::from_bits((b_lo as u32) << 23)),
             down: set((-16.0 * beta).exp2()),
         }
@@ -170,45 +151,16 @@ fn times_sign(q: V, a: V) -> V {
     flipped & a.abs().simd_gt(V::splat(ZERO_OFFSET))
 }
 
-/// The seven lane sums of [`Sums`]' order (`cost` carries the factor `α`).
-#[derive(Clone, Copy)]
-struct Acc {
-    cost: V,
-    ql_sl: V,
-    ql_dm: V,
-    qg_sg: V,
-    qg_dm: V,
-    qg_sg_at: V,
-    ql_sl_al: V,
-}
+type Acc = super::Acc<V>;
 
 impl Acc {
     fn zero() -> Self {
-        let z = V::ZERO;
-        Self {
-            cost: z,
-            ql_sl: z,
-            ql_dm: z,
-            qg_sg: z,
-            qg_dm: z,
-            qg_sg_at: z,
-            ql_sl_al: z,
-        }
+        Self::filled(V::ZERO)
     }
 
     /// Adds the lanes into the `f64` sums and zeroes them.
     fn flush_into<const GRAD: bool>(&mut self, wide: &mut [f64; 7]) {
-        let lanes = [
-            self.cost,
-            self.ql_sl,
-            self.ql_dm,
-            self.qg_sg,
-            self.qg_dm,
-            self.qg_sg_at,
-            self.ql_sl_al,
-        ];
-        let used = if GRAD { 7 } else { 1 };
-        for (w, v) in wide.iter_mut().zip(lanes).take(used) {
+        for (w, v) in wide.iter_mut().zip(self.lanes()).take(Self::used::<GRAD>()) {
             *w += v.to_array().iter().map(|&x| x as f64).sum::<f64>();
         }
         *self = Self::zero();
@@ -221,8 +173,8 @@ impl Acc {
 #[inline(always)]
 fn value_block(cost: &mut V, m: V, al: V, at: V, k: &K) -> (V, V) {
     let one = V::splat(1.0);
-    let lv = (k.c_lat - at.abs()).fast_max(V::ZERO);
-    let graw = k.c_long - al.abs();
+    let lv = (k.s.c_lat - at.abs()).fast_max(V::ZERO);
+    let graw = k.s.c_long - al.abs();
     let g_inside = graw.simd_lt(one);
     let gv = graw.fast_min(one);
     // Where G would clamp at 0, L·G ≤ 0 (as L ≥ 0): the pixel is off the support.
@@ -243,14 +195,28 @@ fn grad_block(acc: &mut Acc, ql: V, qg: V, al: V, at: V, k: &K) {
     acc.ql_sl_al = ql_sl.mul_add(al, acc.ql_sl_al);
     acc.qg_sg += qg_sg;
     acc.qg_sg_at = qg_sg.mul_add(at, acc.qg_sg_at);
-    acc.ql_dm = ql.mul_add(at.abs() - k.half_w, acc.ql_dm);
-    acc.qg_dm = qg.mul_add(al.abs() - k.half_l, acc.qg_dm);
+    acc.ql_dm = ql.mul_add(at.abs() - k.s.half_w, acc.ql_dm);
+    acc.qg_dm = qg.mul_add(al.abs() - k.s.half_l, acc.qg_dm);
 }
 
 /// The lane indices `0, 1, 2, 3`.
 #[inline(always)]
 fn lane_index() -> V {
     V::from([0.0, 1.0, 2.0, 3.0])
+}
+
+/// The scaled offsets of the first vector of a row span whose first pixel has offsets `(a_long,
+/// a_lat)`.
+#[inline(always)]
+fn span_offsets((a_long, a_lat): (f64, f64), setup: &PoseSetup, k: &K) -> (V, V) {
+    let (l0, t0) = (
+        (a_long * setup.inv_long) as f32,
+        (a_lat * setup.inv_lat) as f32,
+    );
+    (
+        lane_index().mul_neg_add(k.s.k_long, V::splat(l0)),
+        lane_index().mul_neg_add(k.s.k_lat, V::splat(t0)),
+    )
 }
 
 /// Adds the whole vectors of `piece` (a multiple of 4 pixels, at most `CHUNK` vectors) to `acc`,
@@ -264,8 +230,8 @@ fn piece_sums<const GRAD: bool>(
     (al, at): (V, V),
     k: &K,
 ) -> (V, V) {
-    let step_long = k.k_long * V::splat(LANES as f32);
-    let step_lat = k.k_lat * V::splat(LANES as f32);
+    let step_long = k.s.k_long * V::splat(LANES as f32);
+    let step_lat = k.s.k_lat * V::splat(LANES as f32);
     let (mut al_v, mut at_v) = (al, at);
     let mut cost = acc.cost;
     for (chunk, slot) in piece.chunks_exact(LANES).zip(kept.iter_mut()) {
@@ -317,11 +283,7 @@ pub(super) fn sums<const GRAD: bool>(
             a_lat,
         } = span;
         let row = &map[i * w + j0..i * w + j1];
-        let (l0, t0) = ((a_long * inv_long) as f32, (a_lat * inv_lat) as f32);
-        let mut offsets = (
-            lane_index().mul_neg_add(k.k_long, V::splat(l0)),
-            lane_index().mul_neg_add(k.k_lat, V::splat(t0)),
-        );
+        let mut offsets = span_offsets((a_long, a_lat), setup, &k);
         let mut pieces = row.chunks_exact(LANES * CHUNK);
         for piece in &mut pieces {
             offsets = piece_sums::<GRAD>(&mut acc, &mut kept, piece, offsets, &k);
@@ -377,8 +339,8 @@ pub(crate) fn overlaps(
     assert!(data.len() >= out.len() * n, "fewer planes than channels");
     let k = K::new(hp, setup, geom.res);
     let one = V::splat(1.0);
-    let step_long = k.k_long * V::splat(LANES as f32);
-    let step_lat = k.k_lat * V::splat(LANES as f32);
+    let step_long = k.s.k_long * V::splat(LANES as f32);
+    let step_lat = k.s.k_lat * V::splat(LANES as f32);
     let inv_alpha = 1.0 / hp.alpha as f32 as f64;
     for span in SupportRows::new(geom.height, w, geom.res, pose, setup) {
         let RowSpan {
@@ -389,18 +351,13 @@ pub(crate) fn overlaps(
             a_lat,
         } = span;
         let len = j1 - j0;
-        let (l0, t0) = (
-            (a_long * setup.inv_long) as f32,
-            (a_lat * setup.inv_lat) as f32,
-        );
-        let mut al = lane_index().mul_neg_add(k.k_long, V::splat(l0));
-        let mut at = lane_index().mul_neg_add(k.k_lat, V::splat(t0));
+        let (mut al, mut at) = span_offsets((a_long, a_lat), setup, &k);
         heat.clear();
         heat.resize(len.div_ceil(LANES) * LANES, 0.0);
         for (c, lanes) in heat.chunks_exact_mut(LANES).enumerate() {
             let inside = lane_index().simd_lt(V::splat((len - c * LANES) as f32));
-            let lv = (k.c_lat - at.abs()).fast_max(V::ZERO);
-            let gv = (k.c_long - al.abs()).fast_min(one);
+            let lv = (k.s.c_lat - at.abs()).fast_max(V::ZERO);
+            let gv = (k.s.c_long - al.abs()).fast_min(one);
             let p = lv * gv;
             let valid = p.simd_gt(V::splat(<f32 as Real>::TINY)) & inside;
             // α·H = α·p^(α−1)·p (the factor α comes off below), 0 past the span.

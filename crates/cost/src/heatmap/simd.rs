@@ -21,55 +21,6 @@ fn channel_passes(channels: usize) -> impl Iterator<Item = (usize, usize)> {
     })
 }
 
-/// The seven lane sums of the kernel's `Sums` in registers of vector type `V` (`cost`
-/// carries the factor `α`): shared by the builds, which differ only in `V`.
-#[derive(Clone, Copy)]
-struct Acc<V> {
-    cost: V,
-    ql_sl: V,
-    ql_dm: V,
-    qg_sg: V,
-    qg_dm: V,
-    qg_sg_at: V,
-    ql_sl_al: V,
-}
-
-impl<V: Copy> Acc<V> {
-    /// Every sum set to `v` (the build's zero vector).
-    #[inline(always)]
-    fn filled(v: V) -> Self {
-        Self {
-            cost: v,
-            ql_sl: v,
-            ql_dm: v,
-            qg_sg: v,
-            qg_dm: v,
-            qg_sg_at: v,
-            ql_sl_al: v,
-        }
-    }
-
-    /// The sums in `Sums`' order: `cost`, then the six gradient sums; with `GRAD` false only
-    /// the first is wanted.
-    #[inline(always)]
-    fn lanes(&self) -> [V; 7] {
-        [
-            self.cost,
-            self.ql_sl,
-            self.ql_dm,
-            self.qg_sg,
-            self.qg_dm,
-            self.qg_sg_at,
-            self.ql_sl_al,
-        ]
-    }
-
-    /// How many of [`Acc::lanes`] a kernel with or without the gradient uses.
-    const fn used<const GRAD: bool>() -> usize {
-        if GRAD { 7 } else { 1 }
-    }
-}
-
 /// AVX2 + FMA build (8 lanes), with a table-driven power.
 pub(crate) mod avx2;
 

@@ -22,7 +22,9 @@
 //! rows run along the support's long axis, so a tail is a small share of a row.
 
 use super::super::ZERO_OFFSET;
-use super::super::{Edge, HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows};
+use super::super::{
+    Edge, HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, ScaledSupport, Sums, SupportRows,
+};
 use super::OVERLAP_GROUP;
 use std::arch::x86_64::*;
 
@@ -36,17 +38,13 @@ const LANES: usize = 8;
 /// rounding error of long sums: at most 64 products per lane, a relative 4e-6).
 const FLUSH_VECTORS: usize = 64;
 
-/// The half-width of the interval `ε` lies in (`|ε| ≤ 1/17`, with margin), for the polynomial's
-/// economisation.
-const ECON_H: f64 = 1.0 / 16.0;
-
 /// Vectors of a row per piece of [`sums`]' two passes.
 const CHUNK: usize = 32;
 
 /// Rows summed in `f32` lanes by [`overlaps`] before they are added to the `f64` sums.
 const OVERLAP_FLUSH_ROWS: usize = 8;
 
-type Acc = super::Acc<V>;
+type Acc = super::super::Acc<V>;
 
 impl Acc {
     #[inline]
@@ -75,31 +73,15 @@ impl Acc {
 /// Per-pose constants, broadcast, and the power tables.
 #[derive(Clone, Copy)]
 struct K {
-    /// `d_lat/(d_lat − w/2)`: `L = relu(c_lat − |t|)` for the scaled lateral offset
-    /// `t = a_lat/(d_lat − w/2)`. The kernel steps the offsets scaled by the heatmap's slopes
-    /// (`t`, and `l = a_long/(d_long − l/2)`); [`sums`] scales the sums weighed by an offset back.
-    /// Scaled, an offset on the support's edge (`|a_lat| = d_lat` to `f64` rounding) rounds to
-    /// the same `f32` as `c_lat` (each one `f64` product rounded once), so `L` is 0 there as in
-    /// `f64`. Unscaled, `|a_lat|·inv_lat` rounded both factors first and left `L` a rounding-sized
-    /// value of either sign; a positive one counted the edge's pixels in, with `α·L^(α−1)` (not
-    /// small at `α = 1.1`) in their gradient terms.
-    c_lat: V,
-    /// `d_long/(d_long − l/2)`: `G = min(c_long − |l|, 1)`.
-    c_long: V,
-    /// The half-extents `w/2`, `l/2` in the scaled offsets' units.
-    half_w: V,
-    half_l: V,
-    /// The change of the scaled offsets `l`, `t` per column.
-    k_long: V,
-    k_lat: V,
+    /// The support in the scaled offsets the kernel steps.
+    s: ScaledSupport<V>,
     /// `α·2^((α−1)·e)` for the biased exponent `b` with `b mod 16` = slot, slots 0–7 and 8–15.
     t1_lo: V,
     t1_hi: V,
     /// `x_k^(α−1)` and `1/x_k`, `x_k = 1 + (k + ½)/8`.
     t2: V,
     t3: V,
-    /// Coefficients of `(1 + ε)^(α−1) ≈ c0 + c1·ε + c2·ε² + c3·ε³`: the Taylor series to `ε⁴`
-    /// (`C(β, n)`, `β = α − 1`), its last term economised.
+    /// Coefficients of `(1 + ε)^(α−1) ≈ c0 + c1·ε + c2·ε² + c3·ε³` (`economised_cubic`).
     c0: V,
     c1: V,
     c2: V,
@@ -139,29 +121,18 @@ impl K {
             _mm256_set1_ps(1.0),
         );
         let b = beta as f64;
-        let binomial = |n: i32| {
-            (0..n)
-                .map(|i| (b - i as f64) / (i + 1) as f64)
-                .product::<f64>()
-        };
+        let [c0, c1, c2, c3] = super::super::economised_cubic(b);
         let e_lo = b_top - 127 - 15;
         Self {
-            c_lat: _mm256_set1_ps(c_lat),
-            c_long: set(setup.d_long * setup.inv_long),
-            half_w: set(hp.width / 2.0 * setup.inv_lat),
-            half_l: set(hp.length / 2.0 * setup.inv_long),
-            k_long: set(setup.sin * res * setup.inv_long),
-            k_lat: set(setup.cos * res * setup.inv_lat),
+            s: ScaledSupport::new(hp, setup, res, set),
             t1_lo: t1(slots),
             t1_hi: t1(_mm256_add_epi32(slots, _mm256_set1_epi32(8))),
             t2: exp(_mm256_mul_ps(_mm256_set1_ps(beta), ln(x))),
             t3: _mm256_div_ps(_mm256_set1_ps(1.0), x),
-            // The degree-4 Taylor polynomial economised to degree 3 on |ε| ≤ H (Chebyshev:
-            // ε⁴ ≈ H²·ε² − H⁴/8 there): the ε⁴ term's error falls eightfold.
-            c0: set(1.0 - binomial(4) * ECON_H.powi(4) / 8.0),
-            c1: set(binomial(1)),
-            c2: set(binomial(2) + binomial(4) * ECON_H * ECON_H),
-            c3: set(binomial(3)),
+            c0: set(c0),
+            c1: set(c1),
+            c2: set(c2),
+            c3: set(c3),
             p_lo: _mm256_set1_ps(f32::from_bits(((e_lo + 127) as u32) << 23)),
             down: _mm256_set1_ps((-16.0 * b).exp2() as f32),
         }
@@ -229,8 +200,8 @@ fn alpha_pow(p: V, m: V, valid: V, k: &K) -> V {
 #[target_feature(enable = "avx2,fma")]
 fn lat_long(abs_l: V, abs_t: V, k: &K) -> (V, V, V, V) {
     let one = _mm256_set1_ps(1.0);
-    let lv = _mm256_max_ps(_mm256_sub_ps(k.c_lat, abs_t), _mm256_setzero_ps());
-    let graw = _mm256_sub_ps(k.c_long, abs_l);
+    let lv = _mm256_max_ps(_mm256_sub_ps(k.s.c_lat, abs_t), _mm256_setzero_ps());
+    let graw = _mm256_sub_ps(k.s.c_long, abs_l);
     let g_inside = _mm256_cmp_ps::<_CMP_LT_OQ>(graw, one);
     let gv = _mm256_min_ps(graw, one);
     (lv, gv, g_inside, _mm256_mul_ps(lv, gv))
@@ -281,8 +252,8 @@ fn grad_block(acc: &mut Acc, ql: V, qg: V, al: V, at: V, k: &K) {
     acc.ql_sl_al = _mm256_fmadd_ps(ql_sl, al, acc.ql_sl_al);
     acc.qg_sg = _mm256_add_ps(acc.qg_sg, qg_sg);
     acc.qg_sg_at = _mm256_fmadd_ps(qg_sg, at, acc.qg_sg_at);
-    acc.ql_dm = _mm256_fmadd_ps(ql, _mm256_sub_ps(abs_t, k.half_w), acc.ql_dm);
-    acc.qg_dm = _mm256_fmadd_ps(qg, _mm256_sub_ps(abs_l, k.half_l), acc.qg_dm);
+    acc.ql_dm = _mm256_fmadd_ps(ql, _mm256_sub_ps(abs_t, k.s.half_w), acc.ql_dm);
+    acc.qg_dm = _mm256_fmadd_ps(qg, _mm256_sub_ps(abs_l, k.s.half_l), acc.qg_dm);
 }
 
 /// The lane indices `0, 1, …, 7`.
@@ -315,8 +286,8 @@ fn piece_sums<const GRAD: bool>(
     at: V,
     k: &K,
 ) -> (V, V) {
-    let step_long = _mm256_mul_ps(k.k_long, _mm256_set1_ps(LANES as f32));
-    let step_lat = _mm256_mul_ps(k.k_lat, _mm256_set1_ps(LANES as f32));
+    let step_long = _mm256_mul_ps(k.s.k_long, _mm256_set1_ps(LANES as f32));
+    let step_lat = _mm256_mul_ps(k.s.k_lat, _mm256_set1_ps(LANES as f32));
     let vectors = piece.len() / LANES;
     debug_assert!(vectors <= CHUNK && piece.len().is_multiple_of(LANES));
     let (mut al_v, mut at_v) = (al, at);
@@ -473,8 +444,8 @@ pub(in super::super) fn sums<const GRAD: bool>(
             // The offsets step by 8 pixels from vector to vector (one rounding per step; a row is
             // at most a few dozen vectors).
             let (l0, t0) = ((a_long * inv_long) as f32, (a_lat * inv_lat) as f32);
-            let mut al = _mm256_fnmadd_ps(lane_index(), k.k_long, _mm256_set1_ps(l0));
-            let mut at = _mm256_fnmadd_ps(lane_index(), k.k_lat, _mm256_set1_ps(t0));
+            let mut al = _mm256_fnmadd_ps(lane_index(), k.s.k_long, _mm256_set1_ps(l0));
+            let mut at = _mm256_fnmadd_ps(lane_index(), k.s.k_lat, _mm256_set1_ps(t0));
             // The row's whole vectors in pieces of up to CHUNK, each in two passes: the value part
             // (the power and `cost`), keeping `(ql, qg)` per vector, then the six gradient sums
             // over them. Split, each loop keeps its sums in AVX2's sixteen registers; fused, the
@@ -582,8 +553,8 @@ fn overlap_pass<const C: usize>(
         for start in (i * w + j0..i * w + j1).step_by(LANES) {
             let count = (i * w + j1 - start).min(LANES);
             let inside = _mm256_castsi256_ps(first_lanes(count));
-            let abs_l = _mm256_andnot_ps(sign, _mm256_fnmadd_ps(j, k.k_long, al0));
-            let abs_t = _mm256_andnot_ps(sign, _mm256_fnmadd_ps(j, k.k_lat, at0));
+            let abs_l = _mm256_andnot_ps(sign, _mm256_fnmadd_ps(j, k.s.k_long, al0));
+            let abs_t = _mm256_andnot_ps(sign, _mm256_fnmadd_ps(j, k.s.k_lat, at0));
             let (_, _, _, p) = lat_long(abs_l, abs_t, k);
             let valid = _mm256_and_ps(
                 _mm256_cmp_ps::<_CMP_GT_OQ>(p, _mm256_set1_ps(<f32 as Real>::TINY)),

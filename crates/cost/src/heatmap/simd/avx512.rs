@@ -18,7 +18,9 @@
 //! rows run along the support's long axis, so a tail is a small share of a row.
 
 use super::super::ZERO_OFFSET;
-use super::super::{HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, Sums, SupportRows};
+use super::super::{
+    HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, ScaledSupport, Sums, SupportRows,
+};
 use super::OVERLAP_GROUP;
 use std::arch::x86_64::*;
 
@@ -34,7 +36,7 @@ const XOR_AND: i32 = 0x78;
 /// `vpternlogd` truth table of `(a & b) | c` (a mantissa with `b` its mask and `c` the bits of 1.0).
 const AND_OR: i32 = 0xEA;
 
-type Acc = super::Acc<V>;
+type Acc = super::super::Acc<V>;
 
 impl Acc {
     #[inline]
@@ -64,22 +66,8 @@ impl Acc {
 /// Per-pose constants, broadcast, and the power tables.
 #[derive(Clone, Copy)]
 struct K {
-    /// `d_lat/(d_lat − w/2)`: `L = relu(c_lat − |t|)` for the scaled lateral offset
-    /// `t = a_lat/(d_lat − w/2)`. As in the AVX2 build, the kernel steps the offsets scaled by
-    /// the heatmap's slopes (`t`, and `l = a_long/(d_long − l/2)`) and [`sums`] scales the sums
-    /// weighed by an offset back: an offset on the support's edge then rounds to the same `f32`
-    /// as `c_lat`, so `L` is 0 there as in `f64`. (Unscaled, `L` came out a rounding-sized value
-    /// of either sign there, and a positive one counted the edge's pixels in, with `α·L^(α−1)`,
-    /// not small, in their gradient terms.)
-    c_lat: V,
-    /// `d_long/(d_long − l/2)`: `G = min(c_long − |l|, 1)`.
-    c_long: V,
-    /// The half-extents `w/2`, `l/2` in the scaled offsets' units.
-    half_w: V,
-    half_l: V,
-    /// The change of the scaled offsets `l`, `t` per column.
-    k_long: V,
-    k_lat: V,
+    /// The support in the scaled offsets the kernel steps.
+    s: ScaledSupport<V>,
     /// `α·2^((α−1)·e)` at slot `(e + 127) mod 32`, slots 0–15 and 16–31.
     t1_lo: V,
     t1_hi: V,
@@ -135,12 +123,7 @@ impl K {
         let (b, b1) = (beta as f64, beta as f64 - 1.0);
         let e_lo = b_top - 127 - 31;
         Self {
-            c_lat: _mm512_set1_ps(c_lat),
-            c_long: set(setup.d_long * setup.inv_long),
-            half_w: set(hp.width / 2.0 * setup.inv_lat),
-            half_l: set(hp.length / 2.0 * setup.inv_long),
-            k_long: set(setup.sin * res * setup.inv_long),
-            k_lat: set(setup.cos * res * setup.inv_lat),
+            s: ScaledSupport::new(hp, setup, res, set),
             t1_lo: t1(slots),
             t1_hi: t1(_mm512_add_epi32(slots, _mm512_set1_epi32(16))),
             t2_lo: pow_beta(x_lo),
@@ -204,8 +187,8 @@ fn alpha_pow(p: V, valid: M, k: &K) -> V {
 #[target_feature(enable = "avx512f")]
 fn lat_long(abs_l: V, abs_t: V, k: &K) -> (V, V, M, V) {
     let one = _mm512_set1_ps(1.0);
-    let lv = _mm512_max_ps(_mm512_sub_ps(k.c_lat, abs_t), _mm512_setzero_ps());
-    let graw = _mm512_sub_ps(k.c_long, abs_l);
+    let lv = _mm512_max_ps(_mm512_sub_ps(k.s.c_lat, abs_t), _mm512_setzero_ps());
+    let graw = _mm512_sub_ps(k.s.c_long, abs_l);
     let g_inside: M = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(graw, one);
     let gv = _mm512_min_ps(graw, one);
     (lv, gv, g_inside, _mm512_mul_ps(lv, gv))
@@ -247,8 +230,8 @@ fn block<const GRAD: bool>(acc: &mut Acc, m: V, al: V, at: V, k: &K) {
         acc.ql_sl_al = _mm512_mask3_fmadd_ps(ql_sl, al, acc.ql_sl_al, at_nz);
         acc.qg_sg = _mm512_mask_add_ps(acc.qg_sg, al_nz, acc.qg_sg, qg_sg);
         acc.qg_sg_at = _mm512_mask3_fmadd_ps(qg_sg, at, acc.qg_sg_at, al_nz);
-        acc.ql_dm = _mm512_fmadd_ps(ql, _mm512_sub_ps(abs_t, k.half_w), acc.ql_dm);
-        acc.qg_dm = _mm512_fmadd_ps(qg, _mm512_sub_ps(abs_l, k.half_l), acc.qg_dm);
+        acc.ql_dm = _mm512_fmadd_ps(ql, _mm512_sub_ps(abs_t, k.s.half_w), acc.ql_dm);
+        acc.qg_dm = _mm512_fmadd_ps(qg, _mm512_sub_ps(abs_l, k.s.half_l), acc.qg_dm);
     }
 }
 
@@ -267,8 +250,8 @@ pub(in super::super) fn sums<const GRAD: bool>(
     let lanes = _mm512_setr_ps(
         0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0,
     );
-    let step_long = _mm512_mul_ps(k.k_long, _mm512_set1_ps(16.0));
-    let step_lat = _mm512_mul_ps(k.k_lat, _mm512_set1_ps(16.0));
+    let step_long = _mm512_mul_ps(k.s.k_long, _mm512_set1_ps(16.0));
+    let step_lat = _mm512_mul_ps(k.s.k_lat, _mm512_set1_ps(16.0));
     let mut acc = Acc::zero();
     let mut wide = [_mm512_setzero_pd(); 7];
     let mut pending = 0usize;
@@ -290,8 +273,8 @@ pub(in super::super) fn sums<const GRAD: bool>(
         let at0 = _mm512_set1_ps((a_lat * setup.inv_lat) as f32);
         // The offsets step by 16 pixels from vector to vector (one rounding per step; a row
         // is at most a few dozen vectors).
-        let mut al = _mm512_fnmadd_ps(lanes, k.k_long, al0);
-        let mut at = _mm512_fnmadd_ps(lanes, k.k_lat, at0);
+        let mut al = _mm512_fnmadd_ps(lanes, k.s.k_long, al0);
+        let mut at = _mm512_fnmadd_ps(lanes, k.s.k_lat, at0);
         let mut chunks = row.chunks_exact(16);
         for chunk in &mut chunks {
             // SAFETY: `chunk` holds exactly 16 f32s; the load is unaligned.
@@ -398,8 +381,8 @@ fn overlap_pass<const C: usize>(
         for start in (i * w + j0..i * w + j1).step_by(16) {
             let count = (i * w + j1 - start).min(16);
             let inside = ((1u32 << count) - 1) as M;
-            let abs_l = _mm512_abs_ps(_mm512_fnmadd_ps(j, k.k_long, al0));
-            let abs_t = _mm512_abs_ps(_mm512_fnmadd_ps(j, k.k_lat, at0));
+            let abs_l = _mm512_abs_ps(_mm512_fnmadd_ps(j, k.s.k_long, al0));
+            let abs_t = _mm512_abs_ps(_mm512_fnmadd_ps(j, k.s.k_lat, at0));
             let (_, _, _, p) = lat_long(abs_l, abs_t, k);
             let valid = _mm512_mask_cmp_ps_mask::<_CMP_GT_OQ>(
                 inside,
