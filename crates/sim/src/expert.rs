@@ -22,7 +22,7 @@
 
 use std::sync::Arc;
 
-use tarmac_geom::wrap_angle;
+use tarmac_geom::{segments_cross, wrap_angle};
 use tarmac_route::{Route, RoutePoint};
 
 use crate::agent::{Agent, Observation};
@@ -30,7 +30,6 @@ use crate::collision::Disc;
 use crate::control::Control;
 use crate::dynamics::{GRAVITY, VehicleParams};
 use crate::lights::LightState;
-use crate::mechanics::ego::segments_cross;
 use crate::roads::{LaneIx, StopLine};
 use crate::world::{EGO_ID, EgoState, World};
 

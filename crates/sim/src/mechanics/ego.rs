@@ -4,6 +4,7 @@
 
 use std::sync::Arc;
 
+use tarmac_geom::segments_cross;
 use tarmac_route::Route;
 
 use super::intersections::Intersections;
@@ -57,18 +58,6 @@ pub(crate) struct EgoStep {
 pub(crate) fn ego_obb(v: &Vehicle) -> Obb {
     let s = &v.state;
     Obb::new(s.x, s.y, s.yaw, v.params.length, v.params.width)
-}
-
-/// Whether segment `p1 p2` properly crosses segment `q1 q2`.
-pub(crate) fn segments_cross(p1: [f64; 2], p2: [f64; 2], q1: [f64; 2], q2: [f64; 2]) -> bool {
-    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
-        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-    };
-    let d1 = cross(q1, q2, p1);
-    let d2 = cross(q1, q2, p2);
-    let d3 = cross(p1, p2, q1);
-    let d4 = cross(p1, p2, q2);
-    d1 * d2 < 0.0 && d3 * d4 < 0.0
 }
 
 impl Ego {
