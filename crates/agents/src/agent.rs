@@ -540,10 +540,13 @@ impl PlannerAgent {
         self.planner.set_executed(&self.executed);
         let plan = self.planner.plan(&state, &cost_world, &target)?;
         self.braking = plan.first_action[0] < 0.0;
-        let control =
-            self.cfg
-                .rules
-                .governed_control(&self.cfg.ego_model, plan.first_action, ego.v, v_des);
+        let control = self.cfg.rules.governed_control(
+            &self.cfg.ego_model,
+            plan.first_action,
+            ego.v,
+            v_des,
+            route.stop_in_m,
+        );
         if let Some(rec) = self.recorder.as_mut() {
             rec(&Snapshot {
                 t: percept.t,

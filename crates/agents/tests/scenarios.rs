@@ -25,16 +25,14 @@ struct Town {
     planner: RoutePlanner,
 }
 
-fn town01() -> &'static Town {
-    static TOWN: OnceLock<Town> = OnceLock::new();
-    TOWN.get_or_init(|| {
-        let net = Arc::new(
-            RoadNetwork::from_file(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/../../assets/maps/Town01.xodr"
-            ))
-            .unwrap(),
+/// The bundled town `name`, loaded once per test binary into `cell`.
+fn load_town(cell: &'static OnceLock<Town>, name: &str) -> &'static Town {
+    cell.get_or_init(|| {
+        let path = format!(
+            "{}/../../assets/maps/{name}.xodr",
+            env!("CARGO_MANIFEST_DIR")
         );
+        let net = Arc::new(RoadNetwork::from_file(&path).unwrap());
         Town {
             roads: Arc::new(Roads::new(Arc::clone(&net))),
             planner: RoutePlanner::new(net),
@@ -42,13 +40,28 @@ fn town01() -> &'static Town {
     })
 }
 
-/// The first sampled route (seeds 0, 1, …) accepted by `ok`.
-fn find_route(ok: impl Fn(&Route) -> bool) -> Route {
-    let town = town01();
+fn town01() -> &'static Town {
+    static TOWN: OnceLock<Town> = OnceLock::new();
+    load_town(&TOWN, "Town01")
+}
+
+/// Town07: the bundled town with stop signs.
+fn town07() -> &'static Town {
+    static TOWN: OnceLock<Town> = OnceLock::new();
+    load_town(&TOWN, "Town07")
+}
+
+/// The first sampled route (seeds 0, 1, …) in `town` accepted by `ok`.
+fn find_route_in(town: &Town, ok: impl Fn(&Route) -> bool) -> Route {
     (0..500)
         .filter_map(|seed| town.planner.sample_route(seed, 300.0, 800.0).ok())
         .find(|r| ok(r))
-        .expect("a matching route in Town01")
+        .expect("a matching route")
+}
+
+/// The first sampled route in Town01 accepted by `ok`.
+fn find_route(ok: impl Fn(&Route) -> bool) -> Route {
+    find_route_in(town01(), ok)
 }
 
 /// Whether `route` runs straight (heading within 3°) over its first `len` metres.
@@ -82,15 +95,25 @@ struct Sample {
     outside: bool,
 }
 
-/// Runs the MPC agent for `steps` steps, asserting after each that the ego touches no scripted
-/// actor and the world saw no collision.
+/// Runs the MPC agent in Town01 for `steps` steps (see [`drive_in`]).
 fn drive(
     scenario: &Scenario,
     route: &Route,
     script: ScriptedActors,
     steps: usize,
 ) -> (Vec<Sample>, World, PlannerAgent) {
-    let town = town01();
+    drive_in(town01(), scenario, route, script, steps)
+}
+
+/// Runs the MPC agent in `town` for `steps` steps, asserting after each that the ego touches no
+/// scripted actor and the world saw no collision.
+fn drive_in(
+    town: &Town,
+    scenario: &Scenario,
+    route: &Route,
+    script: ScriptedActors,
+    steps: usize,
+) -> (Vec<Sample>, World, PlannerAgent) {
     let mut world = World::new(Arc::clone(&town.roads), scenario, 7, Some(route.clone())).unwrap();
     let mut cfg = AgentConfig::new(MPC).unwrap();
     cfg.script = script.clone();
@@ -274,6 +297,45 @@ fn stops_at_a_red_light() {
     assert!(
         agent.stats().situations[1] > 0,
         "never used the stop weights"
+    );
+}
+
+/// The BEV has no stop-sign channel: the drive rules' stop-sign rule stops the MPC within 4 m of
+/// the line (Leaderboard 1.0's test, which the world's infraction check applies), then lets it
+/// go on.
+#[test]
+fn stops_at_a_stop_sign_then_goes_on() {
+    let town = town07();
+    let sign_of = |r: &Route| {
+        r.points
+            .iter()
+            .find(|p| {
+                town.roads.lane_index[p.lane.index()]
+                    .is_some_and(|ix| town.roads.lanes[ix as usize].stop_sign.is_some())
+            })
+            .map(|p| p.dist)
+    };
+    let route = find_route_in(town, |r| {
+        sign_of(r).is_some_and(|d| (30.0..60.0).contains(&d)) && straight_for(r, 25.0)
+    });
+    let s_line = sign_of(&route).unwrap();
+    let (run, world, _) = drive_in(town, &scenario(), &route, ScriptedActors::new(), 500);
+    assert!(
+        world
+            .infractions()
+            .iter()
+            .all(|i| i.kind != InfractionKind::StopInfraction),
+        "ran the stop sign: {:?}",
+        world.infractions()
+    );
+    let stood = run
+        .iter()
+        .any(|s| s.v < 0.1 && s.s > s_line - 10.0 && s.s < s_line);
+    assert!(stood, "never stood before the line at {s_line:.1}");
+    let max_s = run.iter().map(|s| s.s).fold(0.0, f64::max);
+    assert!(
+        max_s > s_line + 10.0,
+        "did not go on past the line at {s_line:.1}: {max_s:.1}"
     );
 }
 

@@ -3,8 +3,9 @@
 //! A [`Percept`] is everything a driver without access to the simulator's world may use: the BEV
 //! frames it asked for (each at its own size, resolution and channel subset, all rendered from the
 //! same world state), the ego's state, the route target in the ego frame with the desired speed
-//! and the situation the weight rule reads from the frame, the radar, the state of the next
-//! light on the route, and the time. The [`Perceiver`] renders it once per step from the world
+//! and the situation the weight rule reads from the frame (and, under the stop-sign rule, the
+//! distance to a stop sign's stopping point), the radar, the state of the next light on the
+//! route, and the time. The [`Perceiver`] renders it once per step from the world
 //! through [`SimView`]s (one per requested frame configuration, built once per town), so that a
 //! planner, its world predictor and its action prior all read the same frames.
 
@@ -12,13 +13,14 @@ use std::sync::Arc;
 
 use tarmac_bev::{BevConfig, BevFrame, Channel};
 use tarmac_cost::{BevView, Situation, Target, WeightContext};
+use tarmac_geom::segments_cross;
 use tarmac_sim::agent::{Observation, RadarReadings, RouteTarget};
 use tarmac_sim::lights::LightState;
 use tarmac_sim::roads::Roads;
 use tarmac_sim::world::{EgoState, World};
 
 use crate::error::DriveError;
-use crate::rules::{DriveRules, target_in_ego_frame};
+use crate::rules::{DriveRules, STOP_SIGN_DECEL, target_in_ego_frame};
 use crate::script::ScriptedActors;
 use crate::situation::{bearing_situation, route_situation};
 use crate::view::SimView;
@@ -75,6 +77,10 @@ pub struct RoutePercept {
     pub sparse: Option<RouteTarget>,
     /// Distance driven along the route, m.
     pub progress_m: f64,
+    /// Metres left to the stopping point before the line of a stop sign ahead that the ego has
+    /// not stood at yet ([`crate::HandRules::stop_signs`]; `None` without one, or with the rule
+    /// off): the safety layers brake to stop there.
+    pub stop_in_m: Option<f64>,
 }
 
 /// The next traffic light on the route ahead.
@@ -152,11 +158,24 @@ impl<'a> Percept<'a> {
     }
 }
 
+/// How far ahead along the route the stop-sign rule ([`crate::HandRules::stop_signs`]) looks for
+/// a stop sign's line, m.
+pub const STOP_SIGN_RANGE: f64 = 30.0;
+
+/// Where the stop-sign rule stops the ego's front before the line, m (the Leaderboard counts a
+/// stop within 4 m of it).
+const STOP_SIGN_MARGIN: f64 = 1.5;
+
 /// Produces a [`Percept`] from the world each step (module docs).
 #[derive(Debug)]
 pub struct Perceiver {
     config: PerceptConfig,
     views: Vec<SimView>,
+    /// The stop sign (index into `Roads::stop_signs`) the ego has stood at, which the stop-sign
+    /// rule lets it pass.
+    stood_at_sign: Option<u32>,
+    /// The time of the last percept: an earlier one starts a new episode.
+    last_t: f64,
 }
 
 impl Perceiver {
@@ -173,6 +192,8 @@ impl Perceiver {
         Ok(Perceiver {
             config,
             views: Vec::new(),
+            stood_at_sign: None,
+            last_t: f64::NEG_INFINITY,
         })
     }
 
@@ -213,7 +234,16 @@ impl Perceiver {
                 return Ok(None);
             }
         }
-        let route = self.route_percept(obs)?;
+        if new_map || obs.t < self.last_t {
+            self.stood_at_sign = None;
+        }
+        self.last_t = obs.t;
+        let mut route = self.route_percept(obs)?;
+        if self.config.rules.hand.stop_signs
+            && let Some(r) = route.as_mut()
+        {
+            self.hold_for_stop_sign(obs, r);
+        }
         Ok(Some(Percept {
             t: obs.t,
             ego: obs.ego,
@@ -262,8 +292,95 @@ impl Perceiver {
             situation,
             sparse: obs.target,
             progress_m,
+            stop_in_m: None,
         }))
     }
+}
+
+impl Perceiver {
+    /// The stop-sign rule ([`crate::HandRules::stop_signs`]): before the line of a stop sign on
+    /// the route that the ego has not stood at yet, the percept gets the distance to the route
+    /// point where its front stands [`STOP_SIGN_MARGIN`] before the line (the safety layers brake
+    /// to stop there), the target moves to that point (when it is nearer than the target) and
+    /// the desired speed is capped to stop there at [`STOP_SIGN_DECEL`]. Standing still (below
+    /// 0.1 m/s) with its front within 4 m of the line passes the sign.
+    fn hold_for_stop_sign(&mut self, obs: &Observation<'_>, r: &mut RoutePercept) {
+        let world = obs.world;
+        let Some((sign, front_to_line)) = stop_sign_ahead(world, &obs.ego) else {
+            return;
+        };
+        if self.stood_at_sign == Some(sign) {
+            return;
+        }
+        if obs.ego.v < 0.1 && front_to_line < 4.0 {
+            self.stood_at_sign = Some(sign);
+            return;
+        }
+        let stop_at = (front_to_line - STOP_SIGN_MARGIN).max(0.0);
+        r.stop_in_m = Some(stop_at);
+        r.desired_speed = r
+            .desired_speed
+            .min((2.0 * STOP_SIGN_DECEL * stop_at).sqrt());
+        let Some(route) = world.route() else {
+            return;
+        };
+        let s = r.progress_m + stop_at;
+        let k = route.points.partition_point(|p| p.dist < s);
+        let Some(p) = route.points.get(k) else {
+            return;
+        };
+        let target = target_in_ego_frame(&obs.ego, [p.x, p.y, p.yaw]);
+        if target.x < r.target.x {
+            r.target_world = [p.x, p.y, p.yaw];
+            r.target = target;
+        }
+    }
+}
+
+/// The nearest stop sign whose line the ego's front crosses, in its direction of travel, when it
+/// follows the route ahead within [`STOP_SIGN_RANGE`] (the expert's test: a line of any lane
+/// the path crosses, as the infraction check counts them): its index and the front's distance
+/// to the line along the route.
+fn stop_sign_ahead(world: &World, ego: &EgoState) -> Option<(u32, f64)> {
+    let route = world.route()?;
+    let progress = world.monitor().map_or(0, |m| m.progress().0);
+    let here = route.points.get(progress)?.dist;
+    let half_length = world.ego_vehicle().map_or(2.45, |v| v.params.length / 2.0);
+    let (sy, cy) = ego.yaw.sin_cos();
+    let front = [ego.x + cy * half_length, ego.y + sy * half_length];
+    let mut nearest: Option<(u32, f64)> = None;
+    for (sign, stop) in (0u32..).zip(&world.roads().stop_signs) {
+        for line in &stop.stop_lines {
+            let mid = [
+                0.5 * (line.left[0] + line.right[0]),
+                0.5 * (line.left[1] + line.right[1]),
+            ];
+            if (mid[0] - ego.x).hypot(mid[1] - ego.y) > STOP_SIGN_RANGE + half_length
+                || (line.yaw - ego.yaw).cos() < 0.0
+            {
+                continue;
+            }
+            let mut prev = front;
+            for p in &route.points[progress..] {
+                let d = p.dist - here;
+                if d > STOP_SIGN_RANGE {
+                    break;
+                }
+                let cur = [
+                    p.x + p.yaw.cos() * half_length,
+                    p.y + p.yaw.sin() * half_length,
+                ];
+                if segments_cross(prev, cur, line.left, line.right) {
+                    if nearest.is_none_or(|(_, n)| d < n) {
+                        nearest = Some((sign, d.max(0.0)));
+                    }
+                    break;
+                }
+                prev = cur;
+            }
+        }
+    }
+    nearest
 }
 
 /// The next light on `world`'s route ahead of the ego's progress, within [`LIGHT_RANGE`].

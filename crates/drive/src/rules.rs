@@ -60,6 +60,11 @@ pub struct HandRules {
     pub throttle_cut: bool,
     /// The executed steer is clamped to [`DriveRules::steer_limit`].
     pub steer_limit: bool,
+    /// Before a stop sign's line on the route the target moves to a stopping point just before
+    /// it and the desired speed falls to a stop there, until the ego has stood still within 4 m
+    /// of the line (the Leaderboard's rule; the BEV has no stop-sign channel, so the cost alone
+    /// cannot stop there).
+    pub stop_signs: bool,
 }
 
 impl Default for HandRules {
@@ -68,19 +73,25 @@ impl Default for HandRules {
             curve_speed: true,
             throttle_cut: true,
             steer_limit: true,
+            stop_signs: true,
         }
     }
 }
 
 /// The switch words of [`HandRules::parse`], in [`HandRules::switches`] order.
-const HAND_RULE_SWITCHES: [&str; 3] = ["no-curve-speed", "no-throttle-cut", "no-steer-limit"];
+const HAND_RULE_SWITCHES: [&str; 4] = [
+    "no-curve-speed",
+    "no-throttle-cut",
+    "no-steer-limit",
+    "no-stop-signs",
+];
 
 impl HandRules {
     /// All rules on except those named in `list`: comma-separated words of
-    /// `no-curve-speed`, `no-throttle-cut`, `no-steer-limit` (an unknown word is an error that
-    /// lists the known ones).
+    /// `no-curve-speed`, `no-throttle-cut`, `no-steer-limit`, `no-stop-signs` (an unknown word is
+    /// an error that lists the known ones).
     pub fn parse(list: &str) -> Result<HandRules, DriveError> {
-        let mut on = [true; 3];
+        let mut on = [true; 4];
         for word in list.split(',').map(str::trim).filter(|w| !w.is_empty()) {
             let k = HAND_RULE_SWITCHES
                 .iter()
@@ -94,23 +105,29 @@ impl HandRules {
                 })?;
             on[k] = false;
         }
-        let [curve_speed, throttle_cut, steer_limit] = on;
+        let [curve_speed, throttle_cut, steer_limit, stop_signs] = on;
         Ok(HandRules {
             curve_speed,
             throttle_cut,
             steer_limit,
+            stop_signs,
         })
     }
 
     /// The switch words of the rules that are off, in a fixed order (empty when all are on):
     /// what [`HandRules::parse`] reads back.
     pub fn switches(&self) -> Vec<&'static str> {
-        [self.curve_speed, self.throttle_cut, self.steer_limit]
-            .iter()
-            .zip(HAND_RULE_SWITCHES)
-            .filter(|(on, _)| !**on)
-            .map(|(_, w)| w)
-            .collect()
+        [
+            self.curve_speed,
+            self.throttle_cut,
+            self.steer_limit,
+            self.stop_signs,
+        ]
+        .iter()
+        .zip(HAND_RULE_SWITCHES)
+        .filter(|(on, _)| !**on)
+        .map(|(_, w)| w)
+        .collect()
     }
 }
 
@@ -251,13 +268,17 @@ impl DriveRules {
     /// The safety layers (module docs) applied to a model action `(acc, steer)` at speed `v` with
     /// desired speed `v_des`: the throttle is cut above `v_des` (braking stays), the steer is
     /// clamped to [`DriveRules::steer_limit`] (each unless [`DriveRules::hand`] switches it off),
-    /// and the result maps to the simulator's control.
+    /// and, with `stop_in_m` metres left to a stop sign's stopping point
+    /// ([`crate::RoutePercept::stop_in_m`]), the car brakes at least enough to stop there once it
+    /// is faster than a stop at [`STOP_SIGN_DECEL`] would allow; the result maps to the
+    /// simulator's control.
     pub fn governed_control(
         &self,
         model: &KinematicBicycle,
         action: [f64; 2],
         v: f64,
         v_des: f64,
+        stop_in_m: Option<f64>,
     ) -> Control {
         let [mut acc, mut steer] = action;
         if self.hand.throttle_cut && v > v_des {
@@ -267,8 +288,29 @@ impl DriveRules {
             let limit = self.steer_limit(model, v);
             steer = steer.clamp(-limit, limit);
         }
+        if let Some(left) = stop_in_m.filter(|_| self.hand.stop_signs) {
+            acc = acc.min(stop_sign_brake(v, left));
+        }
         Control::from_action(acc, steer)
     }
+}
+
+/// The deceleration the stop-sign rule plans its stop with, m/s².
+pub const STOP_SIGN_DECEL: f64 = 2.5;
+
+/// The car's deceleration at full brake, about (the brake pedal's scale in
+/// [`stop_sign_brake`]), m/s².
+const FULL_BRAKE_DECEL: f64 = 8.0;
+
+/// The highest pedal (`acc`, `[-1, 1]`) at speed `v` with `left` metres to a stopping point: no
+/// limit (1) while `v` is within a stop at [`STOP_SIGN_DECEL`], else the brake that stops the car
+/// there (at least a light one).
+fn stop_sign_brake(v: f64, left: f64) -> f64 {
+    if v <= (2.0 * STOP_SIGN_DECEL * left).sqrt() {
+        return 1.0;
+    }
+    let needed = v * v / (2.0 * left.max(0.3));
+    -(needed / FULL_BRAKE_DECEL).clamp(0.15, 1.0)
 }
 
 /// A world-frame target `(x, y, yaw)` in the ego frame of `ego` (module docs, "Frames and signs"):
@@ -312,17 +354,17 @@ mod tests {
     fn governed_control_applies_both_layers() {
         let rules = DriveRules::default();
         let model = KinematicBicycle::default();
-        let fast = rules.governed_control(&model, [0.8, 1.0], 8.0, 7.0);
+        let fast = rules.governed_control(&model, [0.8, 1.0], 8.0, 7.0, None);
         assert_eq!(fast.throttle, 0.0);
         let limit = rules.steer_limit(&model, 8.0);
         assert!(limit < 1.0);
         assert!((fast.steer - limit).abs() < 1e-12, "{fast:?}");
         assert_eq!(
-            rules.governed_control(&model, [-0.5, 0.0], 8.0, 7.0),
+            rules.governed_control(&model, [-0.5, 0.0], 8.0, 7.0, None),
             Control::from_action(-0.5, 0.0)
         );
         assert_eq!(
-            rules.governed_control(&model, [0.8, -1.0], 3.0, 7.0),
+            rules.governed_control(&model, [0.8, -1.0], 3.0, 7.0, None),
             Control::from_action(0.8, -rules.steer_limit(&model, 3.0))
         );
         assert_eq!(rules.steer_limit(&model, 0.2), 1.0);
@@ -338,14 +380,14 @@ mod tests {
             ..DriveRules::default()
         };
         let no_cut = off("no-throttle-cut");
-        let c = no_cut.governed_control(&model, [0.8, 1.0], 8.0, 7.0);
+        let c = no_cut.governed_control(&model, [0.8, 1.0], 8.0, 7.0, None);
         assert!(c.throttle > 0.0 && (c.steer - no_cut.steer_limit(&model, 8.0)).abs() < 1e-12);
         let no_limit = off("no-steer-limit");
-        let c = no_limit.governed_control(&model, [0.8, 1.0], 8.0, 7.0);
+        let c = no_limit.governed_control(&model, [0.8, 1.0], 8.0, 7.0, None);
         assert_eq!((c.throttle, c.steer), (0.0, 1.0));
         let both = off(" no-steer-limit , no-throttle-cut");
         assert_eq!(
-            both.governed_control(&model, [0.8, 1.0], 8.0, 7.0),
+            both.governed_control(&model, [0.8, 1.0], 8.0, 7.0, None),
             Control::from_action(0.8, 1.0)
         );
         assert_eq!(both.hand.switches(), ["no-throttle-cut", "no-steer-limit"]);
@@ -356,6 +398,29 @@ mod tests {
             e.contains("no-brakes") && e.contains("no-curve-speed"),
             "{e}"
         );
+        // Before a stop sign's stopping point the layers brake, unless the rule is off.
+        let rules = DriveRules::default();
+        let c = rules.governed_control(&model, [0.8, 0.0], 7.0, 7.0, Some(5.0));
+        assert!(c.brake > 0.5 && c.throttle == 0.0, "{c:?}");
+        let no_signs = off("no-stop-signs");
+        assert_eq!(no_signs.hand.switches(), ["no-stop-signs"]);
+        let c = no_signs.governed_control(&model, [0.8, 0.0], 7.0, 7.0, Some(5.0));
+        assert!(c.throttle > 0.0, "{c:?}");
+    }
+
+    /// The stop-sign brake leaves the pedal free within a stop at the planned deceleration,
+    /// brakes harder the less room is left, and fully at the stopping point.
+    #[test]
+    fn stop_sign_brake_stops_at_the_point() {
+        assert_eq!(stop_sign_brake(3.0, 10.0), 1.0);
+        let (far, near) = (stop_sign_brake(7.0, 8.0), stop_sign_brake(7.0, 4.0));
+        assert!(far < 0.0 && near < far, "{far} {near}");
+        assert!(
+            (far + 49.0 / 16.0 / FULL_BRAKE_DECEL).abs() < 1e-12,
+            "{far}"
+        );
+        assert_eq!(stop_sign_brake(4.0, 0.0), -1.0);
+        assert_eq!(stop_sign_brake(0.0, 0.0), 1.0);
     }
 
     /// Without the curvature cap the desired speed is the cruise speed in a bend too.

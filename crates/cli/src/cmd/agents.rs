@@ -45,8 +45,8 @@ pub fn run(args: AgentsArgs) -> Result<()> {
         println!("{:width$}  {}{tag}", e.name(), e.description());
     }
     println!(
-        "\nA non-privileged agent's hand rules switch off with NAME@no-curve-speed,no-throttle-cut,no-steer-limit \
-         (any of the three)."
+        "\nA non-privileged agent's hand rules switch off with NAME@no-curve-speed,no-throttle-cut,no-steer-limit,no-stop-signs \
+         (any of them)."
     );
     Ok(())
 }

@@ -265,7 +265,7 @@ impl PolicyAgent {
         let action = self.driver.actions(&pobs, v, 1)?[0];
         Ok(self
             .rules
-            .governed_control(&self.driver.ego_model, action, v, v_des))
+            .governed_control(&self.driver.ego_model, action, v, v_des, route.stop_in_m))
     }
 }
 
