@@ -306,7 +306,8 @@ impl Perceiver {
     /// 0.1 m/s) with its front within 4 m of the line passes the sign.
     fn hold_for_stop_sign(&mut self, obs: &Observation<'_>, r: &mut RoutePercept) {
         let world = obs.world;
-        let Some((sign, front_to_line)) = stop_sign_ahead(world, &obs.ego) else {
+        let found = stop_sign_ahead(world, &obs.ego);
+        let Some((sign, front_to_line)) = found else {
             return;
         };
         if self.stood_at_sign == Some(sign) {
@@ -360,7 +361,7 @@ fn stop_sign_ahead(world: &World, ego: &EgoState) -> Option<(u32, f64)> {
             {
                 continue;
             }
-            let mut prev = front;
+            let (mut prev, mut prev_d) = (front, 0.0);
             for p in &route.points[progress..] {
                 let d = p.dist - here;
                 if d > STOP_SIGN_RANGE {
@@ -371,12 +372,20 @@ fn stop_sign_ahead(world: &World, ego: &EgoState) -> Option<(u32, f64)> {
                     p.y + p.yaw.sin() * half_length,
                 ];
                 if segments_cross(prev, cur, line.left, line.right) {
-                    if nearest.is_none_or(|(_, n)| d < n) {
-                        nearest = Some((sign, d.max(0.0)));
+                    // Where along `prev → cur` the line lies: the ratio of the ends' signed
+                    // distances from it.
+                    let side = |q: [f64; 2]| {
+                        (line.right[0] - line.left[0]) * (q[1] - line.left[1])
+                            - (line.right[1] - line.left[1]) * (q[0] - line.left[0])
+                    };
+                    let (s0, s1) = (side(prev), side(cur));
+                    let at = (prev_d + (d - prev_d) * s0 / (s0 - s1)).max(0.0);
+                    if nearest.is_none_or(|(_, n)| at < n) {
+                        nearest = Some((sign, at));
                     }
                     break;
                 }
-                prev = cur;
+                (prev, prev_d) = (cur, d.max(0.0));
             }
         }
     }

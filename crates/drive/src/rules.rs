@@ -298,15 +298,19 @@ impl DriveRules {
 /// The deceleration the stop-sign rule plans its stop with, m/s².
 pub const STOP_SIGN_DECEL: f64 = 2.5;
 
+/// The last metres before a stop sign's stopping point, in which the safety layers only brake, m.
+const STOP_SIGN_FINAL: f64 = 2.0;
+
 /// The car's deceleration at full brake, about (the brake pedal's scale in
 /// [`stop_sign_brake`]), m/s².
 const FULL_BRAKE_DECEL: f64 = 8.0;
 
 /// The highest pedal (`acc`, `[-1, 1]`) at speed `v` with `left` metres to a stopping point: no
-/// limit (1) while `v` is within a stop at [`STOP_SIGN_DECEL`], else the brake that stops the car
-/// there (at least a light one).
+/// limit (1) while `v` is within a stop at [`STOP_SIGN_DECEL`] and more than
+/// [`STOP_SIGN_FINAL`] is left, else the brake that stops the car there (at least a light one:
+/// in the last metres a planner that creeps on would cross the line).
 fn stop_sign_brake(v: f64, left: f64) -> f64 {
-    if v <= (2.0 * STOP_SIGN_DECEL * left).sqrt() {
+    if left > STOP_SIGN_FINAL && v <= (2.0 * STOP_SIGN_DECEL * left).sqrt() {
         return 1.0;
     }
     let needed = v * v / (2.0 * left.max(0.3));
@@ -413,6 +417,8 @@ mod tests {
     #[test]
     fn stop_sign_brake_stops_at_the_point() {
         assert_eq!(stop_sign_brake(3.0, 10.0), 1.0);
+        // Slow, but in the last metres: braking only.
+        assert!(stop_sign_brake(0.8, 1.0) < 0.0);
         let (far, near) = (stop_sign_brake(7.0, 8.0), stop_sign_brake(7.0, 4.0));
         assert!(far < 0.0 && near < far, "{far} {near}");
         assert!(
@@ -420,7 +426,8 @@ mod tests {
             "{far}"
         );
         assert_eq!(stop_sign_brake(4.0, 0.0), -1.0);
-        assert_eq!(stop_sign_brake(0.0, 0.0), 1.0);
+        // Standing at the point: a light brake holds it there.
+        assert_eq!(stop_sign_brake(0.0, 0.0), -0.15);
     }
 
     /// Without the curvature cap the desired speed is the cruise speed in a bend too.
