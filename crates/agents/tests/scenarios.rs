@@ -15,7 +15,7 @@ use tarmac_map::RoadNetwork;
 use tarmac_route::{Command, Route, RoutePlanner};
 use tarmac_sim::agent::{Agent, Observation};
 use tarmac_sim::lights::LightTimings;
-use tarmac_sim::roads::Roads;
+use tarmac_sim::roads::{Lane, Roads};
 use tarmac_sim::scenario::Scenario;
 use tarmac_sim::scoring::InfractionKind;
 use tarmac_sim::world::World;
@@ -62,6 +62,18 @@ fn find_route_in(town: &Town, ok: impl Fn(&Route) -> bool) -> Route {
 /// The first sampled route in Town01 accepted by `ok`.
 fn find_route(ok: impl Fn(&Route) -> bool) -> Route {
     find_route_in(town01(), ok)
+}
+
+/// The distance along `route` of its first point on a lane of `town` that `has` accepts.
+fn first_lane_where(town: &Town, route: &Route, has: impl Fn(&Lane) -> bool) -> Option<f64> {
+    route
+        .points
+        .iter()
+        .find(|p| {
+            town.roads.lane_index[p.lane.index()]
+                .is_some_and(|ix| has(&town.roads.lanes[ix as usize]))
+        })
+        .map(|p| p.dist)
 }
 
 /// Whether `route` runs straight (heading within 3°) over its first `len` metres.
@@ -251,15 +263,7 @@ fn slows_for_a_crossing_pedestrian() {
 #[test]
 fn stops_at_a_red_light() {
     let town = town01();
-    let stop_of = |r: &Route| {
-        r.points
-            .iter()
-            .find(|p| {
-                town.roads.lane_index[p.lane.index()]
-                    .is_some_and(|ix| town.roads.lanes[ix as usize].light.is_some())
-            })
-            .map(|p| p.dist)
-    };
+    let stop_of = |r: &Route| first_lane_where(town, r, |l| l.light.is_some());
     let route = find_route(|r| {
         stop_of(r).is_some_and(|d| (30.0..70.0).contains(&d)) && straight_for(r, 25.0)
     });
@@ -306,15 +310,7 @@ fn stops_at_a_red_light() {
 #[test]
 fn stops_at_a_stop_sign_then_goes_on() {
     let town = town07();
-    let sign_of = |r: &Route| {
-        r.points
-            .iter()
-            .find(|p| {
-                town.roads.lane_index[p.lane.index()]
-                    .is_some_and(|ix| town.roads.lanes[ix as usize].stop_sign.is_some())
-            })
-            .map(|p| p.dist)
-    };
+    let sign_of = |r: &Route| first_lane_where(town, r, |l| l.stop_sign.is_some());
     let route = find_route_in(town, |r| {
         sign_of(r).is_some_and(|d| (30.0..60.0).contains(&d)) && straight_for(r, 25.0)
     });
