@@ -13,7 +13,6 @@ use std::sync::Arc;
 
 use tarmac_bev::{BevConfig, BevFrame, Channel};
 use tarmac_cost::{BevView, Situation, Target, WeightContext};
-use tarmac_geom::segments_cross;
 use tarmac_sim::agent::{Observation, RadarReadings, RouteTarget};
 use tarmac_sim::lights::LightState;
 use tarmac_sim::roads::Roads;
@@ -306,8 +305,7 @@ impl Perceiver {
     /// 0.1 m/s) with its front within 4 m of the line passes the sign.
     fn hold_for_stop_sign(&mut self, obs: &Observation<'_>, r: &mut RoutePercept) {
         let world = obs.world;
-        let found = stop_sign_ahead(world, &obs.ego);
-        let Some((sign, front_to_line)) = found else {
+        let Some((sign, front_to_line)) = stop_sign_ahead(world, &obs.ego) else {
             return;
         };
         if self.stood_at_sign == Some(sign) {
@@ -347,49 +345,21 @@ fn stop_sign_ahead(world: &World, ego: &EgoState) -> Option<(u32, f64)> {
     let progress = world.monitor().map_or(0, |m| m.progress().0);
     let here = route.points.get(progress)?.dist;
     let half_length = world.ego_vehicle().map_or(2.45, |v| v.params.length / 2.0);
-    let (sy, cy) = ego.yaw.sin_cos();
-    let front = [ego.x + cy * half_length, ego.y + sy * half_length];
-    let mut nearest: Option<(u32, f64)> = None;
-    for (sign, stop) in (0u32..).zip(&world.roads().stop_signs) {
-        for line in &stop.stop_lines {
-            let mid = [
-                0.5 * (line.left[0] + line.right[0]),
-                0.5 * (line.left[1] + line.right[1]),
-            ];
-            if (mid[0] - ego.x).hypot(mid[1] - ego.y) > STOP_SIGN_RANGE + half_length
-                || (line.yaw - ego.yaw).cos() < 0.0
-            {
-                continue;
-            }
-            let (mut prev, mut prev_d) = (front, 0.0);
-            for p in &route.points[progress..] {
-                let d = p.dist - here;
-                if d > STOP_SIGN_RANGE {
-                    break;
-                }
-                let cur = [
-                    p.x + p.yaw.cos() * half_length,
-                    p.y + p.yaw.sin() * half_length,
-                ];
-                if segments_cross(prev, cur, line.left, line.right) {
-                    // Where along `prev → cur` the line lies: the ratio of the ends' signed
-                    // distances from it.
-                    let side = |q: [f64; 2]| {
-                        (line.right[0] - line.left[0]) * (q[1] - line.left[1])
-                            - (line.right[1] - line.left[1]) * (q[0] - line.left[0])
-                    };
-                    let (s0, s1) = (side(prev), side(cur));
-                    let at = (prev_d + (d - prev_d) * s0 / (s0 - s1)).max(0.0);
-                    if nearest.is_none_or(|(_, n)| at < n) {
-                        nearest = Some((sign, at));
-                    }
-                    break;
-                }
-                (prev, prev_d) = (cur, d.max(0.0));
-            }
-        }
-    }
-    nearest
+    let pts = &route.points[progress..];
+    (0u32..)
+        .zip(&world.roads().stop_signs)
+        .flat_map(|(sign, stop)| stop.stop_lines.iter().map(move |line| (sign, line)))
+        .filter_map(|(sign, line)| {
+            line.crossing_along(
+                pts,
+                here,
+                (ego.x, ego.y, ego.yaw),
+                half_length,
+                STOP_SIGN_RANGE,
+            )
+            .map(|c| (sign, c.at_line))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
 /// The next light on `world`'s route ahead of the ego's progress, within [`LIGHT_RANGE`].

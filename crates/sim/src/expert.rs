@@ -22,7 +22,7 @@
 
 use std::sync::Arc;
 
-use tarmac_geom::{segments_cross, wrap_angle};
+use tarmac_geom::wrap_angle;
 use tarmac_route::{Route, RoutePoint};
 
 use crate::agent::{Agent, Observation};
@@ -203,8 +203,6 @@ struct Ahead<'a> {
     /// The ego's distance along the route (m).
     here: f64,
     ego: EgoState,
-    /// The middle of the ego's front.
-    front: [f64; 2],
     half_len: f64,
     half_wid: f64,
 }
@@ -213,14 +211,11 @@ impl<'a> Ahead<'a> {
     /// The ego (with the dimensions `p`) at distance `here` along the route, `pts` the route
     /// from its place on.
     fn new(pts: &'a [RoutePoint], here: f64, ego: EgoState, p: &VehicleParams) -> Ahead<'a> {
-        let half_len = 0.5 * p.length;
-        let (sy, cy) = ego.yaw.sin_cos();
         Ahead {
             pts,
             here,
             ego,
-            front: [ego.x + cy * half_len, ego.y + sy * half_len],
-            half_len,
+            half_len: 0.5 * p.length,
             half_wid: 0.5 * p.width,
         }
     }
@@ -413,32 +408,17 @@ fn junction_ahead(world: &World, ahead: &Ahead<'_>, lead: &mut Lead) {
 }
 
 /// Where the route ahead (within 50 m) makes the ego's front cross stop line `sl` in its
-/// direction of travel, as a distance along the route.
+/// direction of travel, as the distance along the route of the first point past it.
 fn crossing(ahead: &Ahead<'_>, sl: &StopLine) -> Option<f64> {
     let ego = &ahead.ego;
-    let mid = [
-        0.5 * (sl.left[0] + sl.right[0]),
-        0.5 * (sl.left[1] + sl.right[1]),
-    ];
-    if (mid[0] - ego.x).hypot(mid[1] - ego.y) > 50.0 || (sl.yaw - ego.yaw).cos() < 0.0 {
-        return None;
-    }
-    let mut prev = ahead.front;
-    for pt in ahead.pts {
-        let d = pt.dist - ahead.here;
-        if d > 50.0 {
-            return None;
-        }
-        let cur = [
-            pt.x + pt.yaw.cos() * ahead.half_len,
-            pt.y + pt.yaw.sin() * ahead.half_len,
-        ];
-        if segments_cross(prev, cur, sl.left, sl.right) {
-            return Some(d.max(0.0));
-        }
-        prev = cur;
-    }
-    None
+    sl.crossing_along(
+        ahead.pts,
+        ahead.here,
+        (ego.x, ego.y, ego.yaw),
+        ahead.half_len,
+        50.0,
+    )
+    .map(|c| c.at_point)
 }
 
 impl Expert {

@@ -111,6 +111,67 @@ pub struct StopLine {
     pub yaw: f64,
 }
 
+/// Where a vehicle's front, following a route, crosses a [`StopLine`] ([`StopLine::crossing_along`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineCrossing {
+    /// The distance along the route of the first route point whose front is past the line
+    /// (at least 0): a waypoint's spacing beyond the line at most.
+    pub at_point: f64,
+    /// The distance along the route at which the front reaches the line, between that point and
+    /// the one before it (at least 0).
+    pub at_line: f64,
+}
+
+impl StopLine {
+    /// Where the front of a vehicle at `(x, y, yaw)` with half-length `half_len`, following the
+    /// route points `pts` (from its place on the route, `here` metres along it), crosses this line
+    /// in its direction of travel within `range` metres (the line's middle within `range` of the
+    /// vehicle, the crossing within `range` along the route); the front follows each point's
+    /// heading. `None` when it does not.
+    pub fn crossing_along(
+        &self,
+        pts: &[tarmac_route::RoutePoint],
+        here: f64,
+        (x, y, yaw): (f64, f64, f64),
+        half_len: f64,
+        range: f64,
+    ) -> Option<LineCrossing> {
+        let mid = [
+            0.5 * (self.left[0] + self.right[0]),
+            0.5 * (self.left[1] + self.right[1]),
+        ];
+        if (mid[0] - x).hypot(mid[1] - y) > range || (self.yaw - yaw).cos() < 0.0 {
+            return None;
+        }
+        let (sy, cy) = yaw.sin_cos();
+        let (mut prev, mut prev_d) = ([x + cy * half_len, y + sy * half_len], 0.0);
+        for pt in pts {
+            let d = pt.dist - here;
+            if d > range {
+                return None;
+            }
+            let cur = [
+                pt.x + pt.yaw.cos() * half_len,
+                pt.y + pt.yaw.sin() * half_len,
+            ];
+            if tarmac_geom::segments_cross(prev, cur, self.left, self.right) {
+                // The ends' signed distances from the line give where between them it lies.
+                let side = |q: [f64; 2]| {
+                    (self.right[0] - self.left[0]) * (q[1] - self.left[1])
+                        - (self.right[1] - self.left[1]) * (q[0] - self.left[0])
+                };
+                let (s0, s1) = (side(prev), side(cur));
+                return Some(LineCrossing {
+                    at_point: d.max(0.0),
+                    at_line: (prev_d + (d - prev_d) * s0 / (s0 - s1)).max(0.0),
+                });
+            }
+            (prev, prev_d) = (cur, d.max(0.0));
+        }
+        None
+    }
+}
+
 /// One light: a group of one junction's controller.
 #[derive(Debug, Clone)]
 pub struct Light {
