@@ -10,7 +10,7 @@
 //! by [`CostEngine::breakdown`]. `|·|` uses `sign(0) = 0`.
 
 use crate::bev::{BevError, BevView};
-use crate::ego::{Action, EgoModel, State, StepJacobian};
+use crate::ego::{Action, EgoModel, State, StepJacobian, jacobian_products};
 use crate::heatmap::{HeatmapError, HeatmapParams, MapGeom, PoseSetup, Real, RowSpan, SupportRows};
 use crate::kernel::{Kernel, KernelError};
 use crate::weights::CostWeights;
@@ -464,9 +464,10 @@ impl<R: Real> CostEngine<R> {
             disc *= gamma;
         }
         total += jerk(actions, wt, GRAD.then_some(&mut *grad));
-        if record_len > 0 {
-            // Adjoint pass by products: λ_t = ∂C/∂s_t; ∂C/∂a_t = λ_tᵀ·∂s_t/∂a_t (and the
-            // earlier actions' shares); λ_{t−1} += λ_tᵀ·∂s_t/∂s_{t−1}.
+        if GRAD {
+            // Adjoint pass: λ_t = ∂C/∂s_t; ∂C/∂a_t = λ_tᵀ·∂s_t/∂a_t (and the earlier actions'
+            // shares); λ_{t−1} += λ_tᵀ·∂s_t/∂s_{t−1}: from each step's Jacobians, or from the
+            // model's vector–Jacobian product of its record.
             self.vjp_past.clear();
             self.vjp_past.resize(memory, [0.0; 2]);
             let mut lam = [0.0; 4];
@@ -474,50 +475,32 @@ impl<R: Real> CostEngine<R> {
                 for (l, d) in lam.iter_mut().zip(self.dstate[t]) {
                     *l += d;
                 }
-                earlier_actions(model, actions, t, &mut self.past);
-                let before = if t == 0 { *s0 } else { self.states[t - 1] };
-                let record = &self.records[t * record_len..(t + 1) * record_len];
-                let (ds, da) = model.step_vjp(
-                    &before,
-                    &actions[t],
-                    &self.past,
-                    record,
-                    &lam,
-                    &mut self.vjp_past,
-                );
+                let (ds, da) = if record_len > 0 {
+                    earlier_actions(model, actions, t, &mut self.past);
+                    let before = if t == 0 { *s0 } else { self.states[t - 1] };
+                    let record = &self.records[t * record_len..(t + 1) * record_len];
+                    model.step_vjp(
+                        &before,
+                        &actions[t],
+                        &self.past,
+                        record,
+                        &lam,
+                        &mut self.vjp_past,
+                    )
+                } else {
+                    let dpast = &self.dpast[t * memory..(t + 1) * memory];
+                    jacobian_products(&self.jacs[t], dpast, &lam, &mut self.vjp_past)
+                };
                 for (g, d) in grad[t].iter_mut().zip(da) {
                     *g += d;
                 }
+                // A model with memory: s_{t+1} also reads the plan's earlier actions.
                 for k in 0..memory.min(t) {
                     for (g, d) in grad[t - 1 - k].iter_mut().zip(self.vjp_past[k]) {
                         *g += d;
                     }
                 }
                 lam = ds;
-            }
-        } else if GRAD {
-            // Adjoint pass: λ_t = ∂C/∂s_t; ∂C/∂a_t = B_tᵀλ_t; λ_{t−1} += A_tᵀλ_t.
-            let mut lam = [0.0; 4];
-            for t in (0..t_max).rev() {
-                for (l, d) in lam.iter_mut().zip(self.dstate[t]) {
-                    *l += d;
-                }
-                let j = &self.jacs[t];
-                for (c, g) in grad[t].iter_mut().enumerate() {
-                    *g += (0..4).map(|r| j.da[r][c] * lam[r]).sum::<f64>();
-                }
-                // A model with memory: s_{t+1} also reads the plan's earlier actions.
-                for k in 0..memory.min(t) {
-                    let d = &self.dpast[t * memory + k];
-                    for (c, g) in grad[t - 1 - k].iter_mut().enumerate() {
-                        *g += (0..4).map(|r| d[r][c] * lam[r]).sum::<f64>();
-                    }
-                }
-                let mut prev = [0.0; 4];
-                for (c, p) in prev.iter_mut().enumerate() {
-                    *p = (0..4).map(|r| j.ds[r][c] * lam[r]).sum::<f64>();
-                }
-                lam = prev;
             }
         }
         Ok(total)

@@ -148,10 +148,21 @@ pub(crate) fn vjp_from_jacobians<M: EgoModel + ?Sized>(
 ) -> (State, Action) {
     let mut jac_past = vec![[[0.0; 2]; 4]; past.len()];
     let (_, j) = model.step_after_with_jacobian(s, a, past, &mut jac_past);
+    jacobian_products(&j, &jac_past, lam, dpast)
+}
+
+/// `λᵀ·∂s'/∂s` and `λᵀ·∂s'/∂a` of a step's Jacobians `j`, writing `dpast[k] = λᵀ·jac_past[k]` (the
+/// earlier actions' Jacobians).
+pub(crate) fn jacobian_products(
+    j: &StepJacobian,
+    jac_past: &[[[f64; 2]; 4]],
+    lam: &State,
+    dpast: &mut [Action],
+) -> (State, Action) {
     let times = |rows: &[[f64; 2]; 4]| -> Action {
         std::array::from_fn(|c| (0..4).map(|r| rows[r][c] * lam[r]).sum())
     };
-    for (out, rows) in dpast.iter_mut().zip(&jac_past) {
+    for (out, rows) in dpast.iter_mut().zip(jac_past) {
         *out = times(rows);
     }
     let ds = std::array::from_fn(|c| (0..4).map(|r| j.ds[r][c] * lam[r]).sum());
