@@ -167,18 +167,23 @@ impl Acc {
     }
 }
 
+/// `(L, G, G < 1, L·G)` of one vector of pixels at scaled offsets `al`, `at`, `G` not clamped at
+/// 0: where it would be, `L·G ≤ 0` (as `L ≥ 0`) and the pixel is off the support.
+#[inline(always)]
+fn lat_long(al: V, at: V, k: &K) -> (V, V, V, V) {
+    let one = V::splat(1.0);
+    let lv = (k.s.c_lat - at.abs()).fast_max(V::ZERO);
+    let graw = k.s.c_long - al.abs();
+    let gv = graw.fast_min(one);
+    (lv, gv, graw.simd_lt(one), lv * gv)
+}
+
 /// The value part of one vector of pixels (map values `m`, scaled offsets `al`, `at`): adds
 /// `α·H·M` into `cost` and returns `(ql, qg)`, the products of `α·p^(α−1)·M` with `G` and
 /// (inside `G`'s slope) `L` that the gradient sums weigh.
 #[inline(always)]
 fn value_block(cost: &mut V, m: V, al: V, at: V, k: &K) -> (V, V) {
-    let one = V::splat(1.0);
-    let lv = (k.s.c_lat - at.abs()).fast_max(V::ZERO);
-    let graw = k.s.c_long - al.abs();
-    let g_inside = graw.simd_lt(one);
-    let gv = graw.fast_min(one);
-    // Where G would clamp at 0, L·G ≤ 0 (as L ≥ 0): the pixel is off the support.
-    let p = lv * gv;
+    let (lv, gv, g_inside, p) = lat_long(al, at, k);
     let valid = p.simd_gt(V::splat(<f32 as Real>::TINY));
     let q = alpha_pow(p, m, valid, k);
     *cost = q.mul_add(p, *cost);
@@ -356,9 +361,7 @@ pub(crate) fn overlaps(
         heat.resize(len.div_ceil(LANES) * LANES, 0.0);
         for (c, lanes) in heat.chunks_exact_mut(LANES).enumerate() {
             let inside = lane_index().simd_lt(V::splat((len - c * LANES) as f32));
-            let lv = (k.s.c_lat - at.abs()).fast_max(V::ZERO);
-            let gv = (k.s.c_long - al.abs()).fast_min(one);
-            let p = lv * gv;
+            let (_, _, _, p) = lat_long(al, at, &k);
             let valid = p.simd_gt(V::splat(<f32 as Real>::TINY)) & inside;
             // α·H = α·p^(α−1)·p (the factor α comes off below), 0 past the span.
             let h = alpha_pow(p, one, valid, &k) * p;
