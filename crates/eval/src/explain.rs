@@ -280,7 +280,7 @@ pub fn explain(
             let t = world.time();
             let Some(ego) = step.ego else { return };
             // Standstills.
-            if ego.v < STILL_SPEED {
+            if ego.v.abs() < STILL_SPEED {
                 let since = *still_since.get_or_insert(t);
                 if !open && t - since >= options.still_s {
                     open = true;

@@ -292,6 +292,7 @@ impl tarmac_sim::agent::Agent for NoBrakes {
             throttle: c.throttle.max(0.5),
             brake: 0.0,
             steer: c.steer,
+            reverse: false,
         }
     }
 }

@@ -6,7 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
-/// One control command, as CARLA's `VehicleControl` without gears and hand brake.
+/// One control command, as CARLA's `VehicleControl` without the hand brake and with the gearbox
+/// reduced to its `reverse` flag.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Control {
     /// Accelerator pedal in `[0, 1]`.
@@ -15,6 +16,11 @@ pub struct Control {
     pub brake: f64,
     /// Steering wheel in `[-1, 1]`; `+1` is full lock to the left (counter-clockwise).
     pub steer: f64,
+    /// Reverse gear: the throttle pushes the car backwards (up to
+    /// [`crate::VehicleParams::max_reverse_speed`]). Engaged while the car still rolls forwards,
+    /// the throttle does nothing until it has stopped. Absent in JSON means `false`.
+    #[serde(default)]
+    pub reverse: bool,
 }
 
 /// What [`Control::sanitized`] had to repair; all `false` for a valid control.
@@ -39,6 +45,7 @@ impl Control {
         throttle: 0.0,
         brake: 1.0,
         steer: 0.0,
+        reverse: false,
     };
 
     /// Builds a control from the model action `a = (acc, steer) ∈ [-1, 1]²` of thesis eq. 4.11:
@@ -49,6 +56,7 @@ impl Control {
             throttle: acc.max(0.0),
             brake: (-acc).max(0.0),
             steer,
+            reverse: false,
         }
     }
 
@@ -71,6 +79,7 @@ impl Control {
             throttle: fix(self.throttle, 0.0, 1.0),
             brake: fix(self.brake, 0.0, 1.0),
             steer: fix(self.steer, -1.0, 1.0),
+            reverse: self.reverse,
         };
         (control, warning)
     }
@@ -86,6 +95,7 @@ mod tests {
             throttle: 0.3,
             brake: 0.0,
             steer: -0.5,
+            reverse: true,
         };
         assert_eq!(c.sanitized(), (c, ControlWarning::default()));
     }
@@ -96,6 +106,7 @@ mod tests {
             throttle: f64::NAN,
             brake: 2.0,
             steer: f64::NEG_INFINITY,
+            reverse: false,
         }
         .sanitized();
         assert_eq!(
@@ -103,7 +114,8 @@ mod tests {
             Control {
                 throttle: 0.0,
                 brake: 1.0,
-                steer: 0.0
+                steer: 0.0,
+                reverse: false,
             }
         );
         assert!(w.non_finite && w.out_of_range && w.any());
@@ -115,5 +127,13 @@ mod tests {
         assert_eq!((c.throttle, c.brake, c.steer), (0.0, 0.4, 0.2));
         let c = Control::from_action(0.7, 0.0);
         assert_eq!((c.throttle, c.brake), (0.7, 0.0));
+        assert!(!c.reverse);
+    }
+
+    #[test]
+    fn json_without_reverse_is_a_forward_control() {
+        let c: Control = serde_json::from_str(r#"{"throttle": 0.5, "brake": 0.0, "steer": 0.1}"#)
+            .expect("a control without the reverse field");
+        assert!(!c.reverse);
     }
 }

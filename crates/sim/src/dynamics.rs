@@ -21,8 +21,10 @@
 //!   the lateral velocity and yaw rate are those of the kinematic bicycle, above
 //!   [`VehicleParams::blend_high`] those of the dynamic model, with a smoothstep blend in between.
 //!
-//! The vehicle never reverses: brakes and rolling resistance can stop it but not push it back
-//! (there is no reverse gear, as in the thesis's agents).
+//! Brakes and rolling resistance can stop the car but never push it back. Only the reverse gear
+//! ([`Control::reverse`]) drives it backwards, at manoeuvring speeds (up to
+//! [`VehicleParams::max_reverse_speed`]), where its lateral motion is the kinematic bicycle's:
+//! the low-speed blend's regime, which holds in either direction.
 //!
 //! The reference point `(x, y)` is the centre of gravity, which is also the centre of the
 //! vehicle's box (front overhang 1.10 m, rear overhang 0.95 m with the default parameters).
@@ -107,6 +109,9 @@ pub struct VehicleParams {
     pub blend_high: f64,
     /// Explicit-Euler sub-steps per [`crate::DT`] (10).
     pub substeps: u32,
+    /// Top speed in the reverse gear, m/s (2.5: the tractive force fades to 0 there). Reversing is
+    /// for manoeuvring, at speeds where the kinematic bicycle describes the lateral motion.
+    pub max_reverse_speed: f64,
 }
 
 impl Default for VehicleParams {
@@ -141,6 +146,7 @@ impl Default for VehicleParams {
             blend_low: 1.5,
             blend_high: 3.0,
             substeps: 10,
+            max_reverse_speed: 2.5,
         }
     }
 }
@@ -168,7 +174,7 @@ pub struct VehicleState {
     pub y: f64,
     /// Heading, rad, counter-clockwise from +x, wrapped to `(-π, π]`.
     pub yaw: f64,
-    /// Longitudinal velocity in the body frame, m/s (never negative).
+    /// Longitudinal velocity in the body frame, m/s (negative only in the reverse gear).
     pub vx: f64,
     /// Lateral velocity in the body frame, m/s (+ is to the left).
     pub vy: f64,
@@ -188,6 +194,15 @@ impl VehicleState {
     /// Speed, the magnitude of the velocity, m/s.
     pub fn speed(&self) -> f64 {
         self.vx.hypot(self.vy)
+    }
+
+    /// The speed with the sign of the longitudinal velocity: negative while reversing.
+    pub fn signed_speed(&self) -> f64 {
+        if self.vx < 0.0 {
+            -self.speed()
+        } else {
+            self.speed()
+        }
     }
 }
 
@@ -253,15 +268,19 @@ impl Vehicle {
         for _ in 0..n {
             s.steer_angle = actuate(s.steer_angle, steer_cmd, p.steer_tau, p.steer_rate, h)
                 .clamp(-p.max_steer, p.max_steer);
-            s.throttle = actuate(
-                s.throttle,
-                control.throttle,
-                p.throttle_tau,
-                p.throttle_rate,
-                h,
-            )
-            .clamp(0.0, 1.0);
+            // In the reverse gear the engine cannot push a car that still rolls forwards.
+            let throttle_cmd = if control.reverse && s.vx > 0.0 {
+                0.0
+            } else {
+                control.throttle
+            };
+            s.throttle = actuate(s.throttle, throttle_cmd, p.throttle_tau, p.throttle_rate, h)
+                .clamp(0.0, 1.0);
             s.brake = actuate(s.brake, control.brake, p.brake_tau, p.brake_rate, h).clamp(0.0, 1.0);
+            if s.vx < 0.0 || (control.reverse && s.vx <= 0.0) {
+                backward_substep(p, s, control.reverse, h);
+                continue;
+            }
 
             // Axle loads with longitudinal transfer, kept positive.
             let transfer = p.mass * s.long_accel * p.cg_height / l;
@@ -337,6 +356,43 @@ impl Vehicle {
     }
 }
 
+/// One sub-step of a car that stands in the reverse gear or rolls backwards: the kinematic
+/// bicycle, with the gear's push against brakes and resistances. A car rolling backwards is
+/// stopped, not pushed forwards, by them; with the forward gear engaged the drive also slows it,
+/// and the forward model takes over once it stands.
+fn backward_substep(p: &VehicleParams, s: &mut VehicleState, reverse: bool, h: f64) {
+    let l = p.wheelbase();
+    let push = if reverse {
+        let fade = (1.0 + s.vx / p.max_reverse_speed.max(0.1)).clamp(0.0, 1.0);
+        -s.throttle * p.max_drive_force * fade
+    } else {
+        s.throttle * p.max_drive_force
+    };
+    let resist = s.brake * p.max_brake_force
+        + p.rolling_resistance * p.mass * GRAVITY
+        + 0.5 * p.air_density * p.drag_area * s.vx * s.vx;
+    let force = if s.vx < 0.0 {
+        push + resist
+    } else if push.abs() > resist {
+        push - resist.copysign(push)
+    } else {
+        0.0
+    };
+    let mut vx_new = s.vx + force / p.mass * h;
+    if s.vx < 0.0 && vx_new > 0.0 {
+        vx_new = 0.0;
+    }
+    s.long_accel = (vx_new - s.vx) / h;
+    let tan_d = s.steer_angle.tan();
+    s.vx = vx_new;
+    s.vy = vx_new * p.lr * tan_d / l;
+    s.yaw_rate = vx_new * tan_d / l;
+    let (sin_y, cos_y) = s.yaw.sin_cos();
+    s.x += (s.vx * cos_y - s.vy * sin_y) * h;
+    s.y += (s.vx * sin_y + s.vy * cos_y) * h;
+    s.yaw = wrap_angle(s.yaw + s.yaw_rate * h);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -357,6 +413,7 @@ mod tests {
                 throttle: u.clamp(0.0, 1.0),
                 brake: (-u).clamp(0.0, 1.0),
                 steer: steer(k as f64 * crate::DT),
+                reverse: false,
             });
             max_lat = max_lat.max((car.state.speed() * car.state.yaw_rate).abs());
         }
@@ -430,6 +487,7 @@ mod tests {
                 throttle: 1.0,
                 brake: 0.0,
                 steer: 0.0,
+                reverse: false,
             });
         }
         // Solve P = (C_rr·m·g + ½ρC_dA·v²)·v by bisection.
@@ -456,6 +514,7 @@ mod tests {
                 throttle: 0.1,
                 brake: 0.0,
                 steer: 1.0,
+                reverse: false,
             });
         }
         let v = car.state.vx;
@@ -475,6 +534,7 @@ mod tests {
             throttle: 0.0,
             brake: 0.0,
             steer: -1.0,
+            reverse: false,
         };
         car.step(full);
         assert!(car.state.steer_angle > -p.steer_rate * crate::DT - 1e-12);
@@ -484,6 +544,94 @@ mod tests {
         assert!((car.state.steer_angle + p.max_steer).abs() < 0.01);
     }
 
+    fn reverse(throttle: f64, steer: f64) -> Control {
+        Control {
+            throttle,
+            brake: 0.0,
+            steer,
+            reverse: true,
+        }
+    }
+
+    /// Full throttle in the reverse gear backs the car up straight, at no more than the reverse
+    /// top speed, and reaches most of it.
+    #[test]
+    fn reverse_gear_backs_up_at_a_bounded_speed() {
+        let p = VehicleParams::default();
+        let mut car = Vehicle::new(p.clone(), 0.0, 0.0, 0.0, 0.0);
+        for _ in 0..200 {
+            car.step(reverse(1.0, 0.0));
+            assert!(car.state.vx <= 0.0 && car.state.vx >= -p.max_reverse_speed);
+        }
+        assert!(
+            car.state.vx < -0.8 * p.max_reverse_speed,
+            "vx {}",
+            car.state.vx
+        );
+        assert!(car.state.x < -10.0, "x {}", car.state.x);
+        assert!(car.state.y.abs() < 1e-9 && car.state.yaw.abs() < 1e-12);
+        assert!(car.state.signed_speed() < 0.0 && car.state.speed() > 0.0);
+    }
+
+    /// Engaged while rolling forwards, the reverse gear's throttle does nothing until the car has
+    /// stopped (by rolling resistance and drag alone here); then it backs up.
+    #[test]
+    fn reverse_while_rolling_forwards_waits_for_the_stop() {
+        let mut car = Vehicle::new(VehicleParams::default(), 0.0, 0.0, 0.0, 1.0);
+        let mut last_vx = car.state.vx;
+        let mut stopped_at = None;
+        for k in 0..400 {
+            car.step(reverse(1.0, 0.0));
+            if stopped_at.is_none() {
+                assert!(
+                    car.state.vx <= last_vx + 1e-12,
+                    "sped up forwards at step {k}"
+                );
+                if car.state.vx <= 0.0 {
+                    stopped_at = Some(car.state.x);
+                }
+            }
+            last_vx = car.state.vx;
+        }
+        let stop_x = stopped_at.expect("the car stops");
+        assert!(stop_x > 0.0);
+        assert!(car.state.x < stop_x - 1.0 && car.state.vx < 0.0);
+    }
+
+    /// Brakes (in either gear) stop a reversing car and never push it forwards.
+    #[test]
+    fn brakes_stop_a_reversing_car_without_pushing_it_forwards() {
+        let mut car = Vehicle::new(VehicleParams::default(), 0.0, 0.0, 0.0, 0.0);
+        for _ in 0..60 {
+            car.step(reverse(1.0, 0.0));
+        }
+        assert!(car.state.vx < -1.0);
+        for _ in 0..40 {
+            car.step(Control::BRAKE);
+            assert!(car.state.vx <= 0.0);
+        }
+        assert_eq!(car.state.vx, 0.0);
+        let x = car.state.x;
+        for _ in 0..20 {
+            car.step(Control::BRAKE);
+        }
+        assert_eq!(car.state.x, x);
+    }
+
+    /// Backing up with the wheel turned left swings the nose to the right (clockwise), at the
+    /// kinematic yaw rate `v·tan δ / L` with `v < 0`.
+    #[test]
+    fn reversing_with_left_lock_turns_the_nose_right() {
+        let p = VehicleParams::default();
+        let mut car = Vehicle::new(p.clone(), 0.0, 0.0, 0.0, 0.0);
+        for _ in 0..40 {
+            car.step(reverse(0.5, 1.0));
+        }
+        assert!(car.state.yaw < -0.05, "yaw {}", car.state.yaw);
+        let expected = car.state.vx * car.state.steer_angle.tan() / p.wheelbase();
+        assert!((car.state.yaw_rate - expected).abs() < 1e-12);
+    }
+
     #[test]
     fn nan_control_is_flagged_and_state_stays_finite() {
         let mut car = Vehicle::new(VehicleParams::default(), 0.0, 0.0, 0.0, 5.0);
@@ -491,6 +639,7 @@ mod tests {
             throttle: f64::NAN,
             brake: 0.0,
             steer: f64::INFINITY,
+            reverse: false,
         });
         assert!(out.warning.non_finite);
         assert!(car.state.x.is_finite() && car.state.yaw_rate.is_finite());
@@ -499,22 +648,27 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
         /// Random controls (including out-of-range and non-finite ones) never produce a
-        /// non-finite state, a negative speed, or wheels beyond full lock.
+        /// non-finite state, wheels beyond full lock, or a backward speed beyond the reverse
+        /// top speed; without the reverse gear the car never rolls backwards.
         #[test]
         fn random_controls_never_give_nan(
             controls in proptest::collection::vec(
                 (prop_oneof![-2.0..2.0f64, Just(f64::NAN)], -2.0..2.0f64,
-                 prop_oneof![-2.0..2.0f64, Just(f64::INFINITY)]), 1..300),
+                 prop_oneof![-2.0..2.0f64, Just(f64::INFINITY)], proptest::bool::weighted(0.2)),
+                1..300),
             v0 in 0.0..40.0f64,
+            may_reverse in proptest::bool::ANY,
         ) {
             let mut car = Vehicle::new(VehicleParams::default(), 0.0, 0.0, 0.3, v0);
-            for (throttle, brake, steer) in controls {
-                car.step(Control { throttle, brake, steer });
+            for (throttle, brake, steer, reverse) in controls {
+                let reverse = reverse && may_reverse;
+                car.step(Control { throttle, brake, steer, reverse });
                 let s = car.state;
                 for value in [s.x, s.y, s.yaw, s.vx, s.vy, s.yaw_rate, s.steer_angle] {
                     prop_assert!(value.is_finite());
                 }
-                prop_assert!(s.vx >= 0.0);
+                prop_assert!(may_reverse || s.vx >= 0.0);
+                prop_assert!(s.vx >= -car.params.max_reverse_speed);
                 prop_assert!(s.steer_angle.abs() <= car.params.max_steer + 1e-12);
             }
         }

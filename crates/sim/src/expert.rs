@@ -493,6 +493,7 @@ fn pedals(p: &VehicleParams, v: f64, a: f64, steer: f64, remaining: f64) -> Cont
             throttle: 0.0,
             brake: 1.0,
             steer,
+            reverse: false,
         };
     }
     if force >= 0.0 {
@@ -501,12 +502,14 @@ fn pedals(p: &VehicleParams, v: f64, a: f64, steer: f64, remaining: f64) -> Cont
             throttle: (force / drive_max).clamp(0.0, 1.0),
             brake: 0.0,
             steer,
+            reverse: false,
         }
     } else {
         Control {
             throttle: 0.0,
             brake: (-force / p.max_brake_force).clamp(0.0, 1.0),
             steer,
+            reverse: false,
         }
     }
 }

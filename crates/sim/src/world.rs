@@ -122,7 +122,7 @@ pub struct EgoState {
     pub y: f64,
     /// Heading (rad).
     pub yaw: f64,
-    /// Speed (m/s).
+    /// Speed (m/s), negative while the ego reverses ([`crate::Control::reverse`]).
     pub v: f64,
 }
 

@@ -401,6 +401,7 @@ impl Agent for Blind {
             throttle: if obs.ego.v < 7.0 { 0.6 } else { 0.0 },
             brake: 0.0,
             steer: (2.0 * err).clamp(-1.0, 1.0),
+            reverse: false,
         }
     }
 }

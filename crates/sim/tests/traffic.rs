@@ -277,6 +277,7 @@ impl Agent for Blind {
             throttle: if obs.ego.v < 7.0 { 0.6 } else { 0.0 },
             brake: 0.0,
             steer: (2.0 * err).clamp(-1.0, 1.0),
+            reverse: false,
         }
     }
 }
@@ -373,6 +374,7 @@ fn nan_controls_are_repaired_and_flagged() {
         throttle: f64::NAN,
         brake: -3.0,
         steer: f64::INFINITY,
+        reverse: false,
     });
     assert!(r.warning.non_finite && r.warning.out_of_range);
     let e = r.ego.unwrap();
@@ -435,6 +437,7 @@ impl Agent for Leaver {
             throttle: if obs.ego.v < 3.0 { 0.3 } else { 0.0 },
             brake: 0.0,
             steer: if obs.t > 3.0 { 1.0 } else { 0.0 },
+            reverse: false,
         }
     }
 }

@@ -48,7 +48,7 @@ impl World {
                 x: s.x,
                 y: s.y,
                 yaw: s.yaw,
-                v: s.speed(),
+                v: s.signed_speed(),
             }
         })
     }
