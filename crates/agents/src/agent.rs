@@ -29,7 +29,7 @@ use tarmac_cost::{
     ResidualEgo, Situation, SituationalWeights, State, StepJacobian, Target, World,
 };
 use tarmac_drive::{
-    DriveRules, Driver, Percept, PerceptConfig, RouteSituationalWeights, ScriptedActors,
+    DriveRules, Driver, Percept, PerceptConfig, Recovery, RouteSituationalWeights, ScriptedActors,
 };
 use tarmac_plan::{Plan, PlanError, Planner};
 use tarmac_sim::Control;
@@ -250,6 +250,10 @@ pub struct AgentStats {
     pub situations: [u64; 3],
     /// Steps on which the [`ActionPrior`] offered the planner a sequence.
     pub prior_steps: u64,
+    /// Recovery manoeuvres started ([`tarmac_drive::Recovery`]).
+    pub recoveries: u64,
+    /// Steps the recovery manoeuvre drove (the planner did not plan).
+    pub recovery_steps: u64,
 }
 
 /// What a recorder sees after each control step (for GIFs and timelapses).
@@ -301,6 +305,8 @@ pub struct PlannerAgent {
     braking: bool,
     /// The model actions of the controls sent, newest first (the memory of a residual ego model).
     executed: Vec<Action>,
+    /// The recovery manoeuvre ([`tarmac_drive::HandRules::recovery`]).
+    recovery: Recovery,
 }
 
 /// Horizon of the planner agents' plans (steps of 0.05 s; every planner's default).
@@ -417,6 +423,7 @@ impl PlannerAgent {
             last_error: None,
             braking: false,
             executed: Vec::new(),
+            recovery: Recovery::default(),
         })
     }
 
@@ -485,7 +492,7 @@ impl PlannerAgent {
         let ego = percept.ego;
         let (target, v_des) = (route.target, route.desired_speed);
         let state = percept.ego_frame_state();
-        if ego.v < STANDSTILL && self.braking {
+        if ego.v.abs() < STANDSTILL && self.braking {
             // At rest a braking plan has no gradient through the speed (`max(0, v + a·dt)` is flat
             // for `a < 0`), so a warm start from it could never find the throttle again.
             self.planner.reset();
@@ -591,12 +598,26 @@ impl Driver for PlannerAgent {
     /// valid worlds do not produce) it brakes and counts the failure, never panics.
     fn drive(&mut self, percept: &Percept<'_>) -> Control {
         self.stats.steps += 1;
-        let control = match self.step(percept) {
-            Ok(c) => c,
-            Err(e) => {
-                self.stats.failures += 1;
-                self.last_error = Some(e.to_string());
-                Control::BRAKE
+        let recovering = if self.cfg.rules.hand.recovery {
+            self.recovery.step(percept)
+        } else {
+            None
+        };
+        let control = if let Some(c) = recovering {
+            // The warm start and the braking flag predate the manoeuvre.
+            self.planner.reset();
+            self.braking = false;
+            self.stats.recovery_steps += 1;
+            self.stats.recoveries = self.recovery.manoeuvres();
+            c
+        } else {
+            match self.step(percept) {
+                Ok(c) => c,
+                Err(e) => {
+                    self.stats.failures += 1;
+                    self.last_error = Some(e.to_string());
+                    Control::BRAKE
+                }
             }
         };
         self.executed

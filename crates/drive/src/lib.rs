@@ -6,6 +6,8 @@
 //!   once per step.
 //! - [`rules`]: the [`DriveRules`] every driver shares (target on the route, desired speed, speed
 //!   governor and steer limit).
+//! - [`recovery`]: the manoeuvre that backs a planner agent out of a dead end its forward-only
+//!   plans cannot leave.
 //! - [`situation`]: the weight rule that reads the route's own stop line from the frame.
 //! - [`driver`]: the [`Driver`] trait and the [`Perceiving`] adapter that runs one in the
 //!   simulator; privileged drivers implement the simulator's `Agent` directly.
@@ -16,6 +18,7 @@
 pub mod driver;
 pub mod error;
 pub mod percept;
+pub mod recovery;
 pub mod registry;
 pub mod rules;
 pub mod script;
@@ -27,6 +30,7 @@ pub use error::DriveError;
 pub use percept::{
     LIGHT_RANGE, LightAhead, PerceivedFrame, Perceiver, Percept, PerceptConfig, RoutePercept,
 };
+pub use recovery::Recovery;
 pub use registry::{DriverContext, Entry, Registry, Resolved};
 pub use rules::{DriveRules, HandRules, TargetMode, target_in_ego_frame};
 pub use script::ScriptedActors;

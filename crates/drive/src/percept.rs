@@ -15,6 +15,7 @@ use tarmac_bev::{BevConfig, BevFrame, Channel};
 use tarmac_cost::{BevView, Situation, Target, WeightContext};
 use tarmac_sim::agent::{Observation, RadarReadings, RouteTarget};
 use tarmac_sim::lights::LightState;
+use tarmac_sim::radar::RadarConfig;
 use tarmac_sim::roads::Roads;
 use tarmac_sim::world::{EgoState, World};
 
@@ -124,6 +125,10 @@ pub struct Percept<'a> {
     pub ego: EgoState,
     /// Radar readings (m, 0 = nothing), see [`tarmac_sim::radar`].
     pub radar: RadarReadings,
+    /// Parking sensors ([`PARKING_SENSORS`]): the nearest obstacle in a wide sector ahead of the
+    /// front bumper and behind the rear bumper (m, 0 = nothing). The radar's narrow beams miss a
+    /// car a little off the ego's axis; a manoeuvre needs to know the space around the bumpers.
+    pub parking: [f64; 2],
     /// The route target, desired speed and situation; `None` without a route (or without a
     /// target under [`crate::TargetMode::Sparse`]).
     pub route: Option<RoutePercept>,
@@ -151,11 +156,40 @@ impl<'a> Percept<'a> {
             .map(|view| PerceivedFrame { view })
     }
 
+    /// A percept without frames, for unit tests of what reads only its other fields.
+    #[cfg(test)]
+    pub(crate) fn without_frames(
+        t: f64,
+        ego: EgoState,
+        parking: [f64; 2],
+        route: Option<RoutePercept>,
+        light: Option<LightAhead>,
+    ) -> Percept<'static> {
+        Percept {
+            t,
+            ego,
+            radar: [0.0; 8],
+            parking,
+            route,
+            light,
+            new_map: false,
+            views: &[],
+        }
+    }
+
     /// The planners' start state in the ego frame, `(0, 0, 0, v)` (speed clamped at 0).
     pub fn ego_frame_state(&self) -> [f64; 4] {
         [0.0, 0.0, 0.0, self.ego.v.max(0.0)]
     }
 }
+
+/// The parking sensors of [`Percept::parking`]: one at the middle of each bumper, each seeing a
+/// 150° sector out to 6 m (the radar model of [`tarmac_sim::radar`] with two wide beams).
+pub const PARKING_SENSORS: RadarConfig = RadarConfig {
+    count: 2,
+    fov: 150.0 * std::f64::consts::PI / 180.0,
+    range: 6.0,
+};
 
 /// How far ahead along the route the stop-sign rule ([`crate::HandRules::stop_signs`]) looks for
 /// a stop sign's line, m.
@@ -243,10 +277,13 @@ impl Perceiver {
         {
             self.hold_for_stop_sign(obs, r);
         }
+        let mut parking = [0.0; 2];
+        world.radar(&PARKING_SENSORS, &mut parking);
         Ok(Some(Percept {
             t: obs.t,
             ego: obs.ego,
             radar: obs.radar,
+            parking,
             route,
             light: light_ahead(world),
             new_map,
@@ -311,7 +348,7 @@ impl Perceiver {
         if self.stood_at_sign == Some(sign) {
             return;
         }
-        if obs.ego.v < 0.1 && front_to_line < 4.0 {
+        if obs.ego.v.abs() < 0.1 && front_to_line < 4.0 {
             self.stood_at_sign = Some(sign);
             return;
         }

@@ -65,6 +65,10 @@ pub struct HandRules {
     /// of the line (the Leaderboard's rule; the BEV has no stop-sign channel, so the cost alone
     /// cannot stop there).
     pub stop_signs: bool,
+    /// A planner agent left standing with its way ahead shut (a car against its bumper, or the
+    /// route far off its heading) backs up a few metres in the reverse gear
+    /// ([`crate::Recovery`]): the cost's forward-only plans cannot leave such a dead end.
+    pub recovery: bool,
 }
 
 impl Default for HandRules {
@@ -74,24 +78,26 @@ impl Default for HandRules {
             throttle_cut: true,
             steer_limit: true,
             stop_signs: true,
+            recovery: true,
         }
     }
 }
 
 /// The switch words of [`HandRules::parse`], in [`HandRules::switches`] order.
-const HAND_RULE_SWITCHES: [&str; 4] = [
+const HAND_RULE_SWITCHES: [&str; 5] = [
     "no-curve-speed",
     "no-throttle-cut",
     "no-steer-limit",
     "no-stop-signs",
+    "no-recovery",
 ];
 
 impl HandRules {
     /// All rules on except those named in `list`: comma-separated words of
-    /// `no-curve-speed`, `no-throttle-cut`, `no-steer-limit`, `no-stop-signs` (an unknown word is
-    /// an error that lists the known ones).
+    /// `no-curve-speed`, `no-throttle-cut`, `no-steer-limit`, `no-stop-signs`, `no-recovery` (an
+    /// unknown word is an error that lists the known ones).
     pub fn parse(list: &str) -> Result<HandRules, DriveError> {
-        let mut on = [true; 4];
+        let mut on = [true; 5];
         for word in list.split(',').map(str::trim).filter(|w| !w.is_empty()) {
             let k = HAND_RULE_SWITCHES
                 .iter()
@@ -105,12 +111,13 @@ impl HandRules {
                 })?;
             on[k] = false;
         }
-        let [curve_speed, throttle_cut, steer_limit, stop_signs] = on;
+        let [curve_speed, throttle_cut, steer_limit, stop_signs, recovery] = on;
         Ok(HandRules {
             curve_speed,
             throttle_cut,
             steer_limit,
             stop_signs,
+            recovery,
         })
     }
 
@@ -122,6 +129,7 @@ impl HandRules {
             self.throttle_cut,
             self.steer_limit,
             self.stop_signs,
+            self.recovery,
         ]
         .iter()
         .zip(HAND_RULE_SWITCHES)
@@ -410,6 +418,9 @@ mod tests {
         assert_eq!(no_signs.hand.switches(), ["no-stop-signs"]);
         let c = no_signs.governed_control(&model, [0.8, 0.0], 7.0, 7.0, Some(5.0));
         assert!(c.throttle > 0.0, "{c:?}");
+        let no_recovery = off("no-recovery");
+        assert!(!no_recovery.hand.recovery && no_recovery.hand.stop_signs);
+        assert_eq!(no_recovery.hand.switches(), ["no-recovery"]);
     }
 
     /// The stop-sign brake leaves the pedal free within a stop at the planned deceleration,

@@ -45,7 +45,7 @@ pub fn run(args: AgentsArgs) -> Result<()> {
         println!("{:width$}  {}{tag}", e.name(), e.description());
     }
     println!(
-        "\nA non-privileged agent's hand rules switch off with NAME@no-curve-speed,no-throttle-cut,no-steer-limit,no-stop-signs \
+        "\nA non-privileged agent's hand rules switch off with NAME@no-curve-speed,no-throttle-cut,no-steer-limit,no-stop-signs,no-recovery \
          (any of them)."
     );
     Ok(())

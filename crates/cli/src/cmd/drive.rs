@@ -27,7 +27,7 @@ pub struct DriveArgs {
     /// A bundled town (Town01 … Town10HD) or a path to an .xodr file.
     pub town: String,
     /// The agent driving the ego (`tarmac agents` lists them); `NAME@no-curve-speed,
-    /// no-throttle-cut,no-steer-limit,no-stop-signs` switches hand rules off.
+    /// no-throttle-cut,no-steer-limit,no-stop-signs,no-recovery` switches hand rules off.
     #[arg(long, default_value = "expert")]
     pub agent: String,
     /// A Leaderboard 1.0 route, `FILE.xml:ID` (default: a random route drawn from --seed).

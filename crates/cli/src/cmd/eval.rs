@@ -50,7 +50,7 @@ struct CompareArgs {
 /// Runs every route × seed of a suite with one agent, one JSON result per run.
 #[derive(Args)]
 struct RunArgs {
-    /// The agent (`tarmac agents` lists them); `NAME@no-curve-speed,no-throttle-cut,no-steer-limit,no-stop-signs`
+    /// The agent (`tarmac agents` lists them); `NAME@no-curve-speed,no-throttle-cut,no-steer-limit,no-stop-signs,no-recovery`
     /// switches hand rules off.
     #[arg(long, required = true)]
     agent: Option<String>,
