@@ -11,9 +11,11 @@
 //! light or stop sign to wait for, and its way ahead is shut (the front parking sensor reads an
 //! obstacle within [`FRONT_SHUT_M`], or the route target lies more than [`OFF_HEADING_RAD`] off
 //! its heading) while the rear parking sensor sees nothing within [`REAR_CLEAR_M`], it takes
-//! over: it backs up in the reverse gear for [`REVERSE_M`] (straight, or, with nothing behind,
-//! steering so that the nose turns towards the target), stopping early when something comes near
-//! behind, brakes to a standstill, and hands the car back to the planner. A hand rule: [`crate::HandRules::recovery`] switches it off.
+//! over. With the brake held while the wheels turn, it backs up in the reverse gear for
+//! [`REVERSE_M`] (straight, or, with nothing behind, steering so that the nose turns towards the
+//! target), stopping early when something comes near behind; then it brakes to a standstill and
+//! hands the car back to the planner. A hand rule: [`crate::HandRules::recovery`] switches it
+//! off.
 
 use tarmac_sim::Control;
 use tarmac_sim::lights::LightState;
@@ -43,6 +45,11 @@ const REAR_STOP_M: f64 = 1.2;
 
 /// How far the manoeuvre backs up, m.
 pub const REVERSE_M: f64 = 3.0;
+
+/// How long the manoeuvre holds the brake at its start while the wheels turn to its steering, s
+/// (the steering actuator turns lock to centre in half a second): backing up on the planner's
+/// last steering would swing the nose into what the ego stands against.
+const STEER_SETTLE_S: f64 = 0.5;
 
 /// The longest the manoeuvre backs up, s (it also ends when the car cannot move).
 const REVERSE_MAX_S: f64 = 6.0;
@@ -152,7 +159,7 @@ impl Recovery {
                     from: [ego.x, ego.y],
                     steer,
                 };
-                Some(reverse(steer))
+                Some(reverse(steer, false))
             }
             Phase::Reversing { since, from, steer } => {
                 let backed = (ego.x - from[0]).hypot(ego.y - from[1]);
@@ -162,7 +169,7 @@ impl Recovery {
                     self.phase = Phase::Settling { since: t };
                     return Some(Control::BRAKE);
                 }
-                Some(reverse(steer))
+                Some(reverse(steer, t - since >= STEER_SETTLE_S))
             }
             Phase::Settling { since } => {
                 if ego.v.abs() < STILL && t - since >= SETTLE_S {
@@ -175,10 +182,11 @@ impl Recovery {
     }
 }
 
-fn reverse(steer: f64) -> Control {
+/// The reverse gear steering `steer`: braked while the wheels turn to it, then backing up.
+fn reverse(steer: f64, go: bool) -> Control {
     Control {
-        throttle: REVERSE_THROTTLE,
-        brake: 0.0,
+        throttle: if go { REVERSE_THROTTLE } else { 0.0 },
+        brake: if go { 0.0 } else { 1.0 },
         steer,
         reverse: true,
     }
@@ -291,8 +299,14 @@ mod tests {
         let mut scene = Scene::new(0.3);
         let (t0, c) = scene.wait(&mut r, 30.0).expect("takes over");
         assert!((t0 - STUCK_AFTER_S).abs() < 2.0 * DT, "took over at {t0}");
-        assert!(c.reverse && c.throttle > 0.0 && c.brake == 0.0 && c.steer == 0.0);
+        // Braked in the reverse gear while the wheels straighten, then backing up.
+        assert!(c.reverse && c.throttle == 0.0 && c.brake == 1.0 && c.steer == 0.0);
         assert!(r.active() && r.manoeuvres() == 1);
+        while scene.t < t0 + STEER_SETTLE_S - 0.5 * DT {
+            assert_eq!(scene.step(&mut r).map(|c| c.brake), Some(1.0));
+        }
+        let c = scene.step(&mut r).expect("backing up");
+        assert!(c.reverse && c.throttle > 0.0 && c.brake == 0.0);
         scene.ego.v = -2.0;
         let mut backed_at = None;
         for _ in 0..100 {
