@@ -2,8 +2,8 @@
 //!
 //! - [`percept`]: the [`Percept`] a non-privileged driver gets each step (BEV frames at the
 //!   sizes, resolutions and channels it asked for, ego state, route target in the ego frame with
-//!   desired speed and situation, radar, next light, time) and the [`Perceiver`] that renders it
-//!   once per step.
+//!   desired speed and situation, radar, parking sensors, next light, time) and the
+//!   [`Perceiver`] that renders it once per step.
 //! - [`rules`]: the [`DriveRules`] every driver shares (target on the route, desired speed, speed
 //!   governor and steer limit).
 //! - [`recovery`]: the manoeuvre that backs a planner agent out of a dead end its forward-only

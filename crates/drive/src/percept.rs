@@ -4,10 +4,10 @@
 //! frames it asked for (each at its own size, resolution and channel subset, all rendered from the
 //! same world state), the ego's state, the route target in the ego frame with the desired speed
 //! and the situation the weight rule reads from the frame (and, under the stop-sign rule, the
-//! distance to a stop sign's stopping point), the radar, the state of the next light on the
-//! route, and the time. The [`Perceiver`] renders it once per step from the world
-//! through [`SimView`]s (one per requested frame configuration, built once per town), so that a
-//! planner, its world predictor and its action prior all read the same frames.
+//! distance to a stop sign's stopping point), the radar and the parking sensors, the state of the
+//! next light on the route, and the time. The [`Perceiver`] renders it once per step from the
+//! world through [`SimView`]s (one per requested frame configuration, built once per town), so
+//! that a planner, its world predictor and its action prior all read the same frames.
 
 use std::sync::Arc;
 
