@@ -473,7 +473,10 @@ impl PlannerAgent {
 
     /// The episode's counters.
     pub fn stats(&self) -> AgentStats {
-        self.stats
+        AgentStats {
+            recoveries: self.recovery.manoeuvres(),
+            ..self.stats
+        }
     }
 
     /// The last planner or renderer error, if any step failed.
@@ -608,7 +611,6 @@ impl Driver for PlannerAgent {
             self.planner.reset();
             self.braking = false;
             self.stats.recovery_steps += 1;
-            self.stats.recoveries = self.recovery.manoeuvres();
             c
         } else {
             match self.step(percept) {

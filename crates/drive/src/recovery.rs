@@ -18,7 +18,6 @@
 //! off.
 
 use tarmac_sim::Control;
-use tarmac_sim::lights::LightState;
 
 use crate::percept::Percept;
 
@@ -195,9 +194,7 @@ fn reverse(steer: f64, go: bool) -> Control {
 /// A red or yellow light ahead on the route, or a stop sign not yet stopped at: standing still
 /// is then the rule, not a dead end.
 fn has_a_reason_to_wait(percept: &Percept<'_>) -> bool {
-    let light = percept
-        .light
-        .is_some_and(|l| matches!(l.state, LightState::Red | LightState::Yellow));
+    let light = percept.light.is_some_and(|l| l.state.is_stop());
     let stop_sign = percept.route.is_some_and(|r| r.stop_in_m.is_some());
     light || stop_sign
 }
@@ -218,6 +215,7 @@ mod tests {
     use super::*;
     use crate::percept::{LightAhead, RoutePercept};
     use tarmac_cost::{Situation, Target};
+    use tarmac_sim::lights::LightState;
     use tarmac_sim::world::EgoState;
 
     const DT: f64 = 0.05;

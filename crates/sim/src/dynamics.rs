@@ -339,18 +339,12 @@ impl Vehicle {
             s.long_accel = (vx_new - s.vx) / h;
 
             // Kinematic bicycle at the same longitudinal speed, blended in at low speed.
-            let tan_d = s.steer_angle.tan();
-            let vy_kin = vx_new * p.lr * tan_d / l;
-            let r_kin = vx_new * tan_d / l;
+            let (vy_kin, r_kin) = kinematic_lateral(p, vx_new, s.steer_angle);
             let w = smoothstep((vx_new - p.blend_low) / (p.blend_high - p.blend_low));
             s.vx = vx_new;
             s.vy = w * vy_dyn + (1.0 - w) * vy_kin;
             s.yaw_rate = w * r_dyn + (1.0 - w) * r_kin;
-
-            let (sin_y, cos_y) = s.yaw.sin_cos();
-            s.x += (s.vx * cos_y - s.vy * sin_y) * h;
-            s.y += (s.vx * sin_y + s.vy * cos_y) * h;
-            s.yaw = wrap_angle(s.yaw + s.yaw_rate * h);
+            advance_pose(s, h);
         }
         DynamicsStep { warning }
     }
@@ -361,7 +355,6 @@ impl Vehicle {
 /// stopped, not pushed forwards, by them; with the forward gear engaged the drive also slows it,
 /// and the forward model takes over once it stands.
 fn backward_substep(p: &VehicleParams, s: &mut VehicleState, reverse: bool, h: f64) {
-    let l = p.wheelbase();
     let push = if reverse {
         let fade = (1.0 + s.vx / p.max_reverse_speed.max(0.1)).clamp(0.0, 1.0);
         -s.throttle * p.max_drive_force * fade
@@ -383,10 +376,20 @@ fn backward_substep(p: &VehicleParams, s: &mut VehicleState, reverse: bool, h: f
         vx_new = 0.0;
     }
     s.long_accel = (vx_new - s.vx) / h;
-    let tan_d = s.steer_angle.tan();
     s.vx = vx_new;
-    s.vy = vx_new * p.lr * tan_d / l;
-    s.yaw_rate = vx_new * tan_d / l;
+    (s.vy, s.yaw_rate) = kinematic_lateral(p, vx_new, s.steer_angle);
+    advance_pose(s, h);
+}
+
+/// The kinematic bicycle's lateral velocity and yaw rate at longitudinal speed `vx` (either sign)
+/// and road-wheel angle `steer_angle`.
+fn kinematic_lateral(p: &VehicleParams, vx: f64, steer_angle: f64) -> (f64, f64) {
+    let (l, tan_d) = (p.wheelbase(), steer_angle.tan());
+    (vx * p.lr * tan_d / l, vx * tan_d / l)
+}
+
+/// Moves the pose one sub-step of length `h` along the body-frame velocity.
+fn advance_pose(s: &mut VehicleState, h: f64) {
     let (sin_y, cos_y) = s.yaw.sin_cos();
     s.x += (s.vx * cos_y - s.vy * sin_y) * h;
     s.y += (s.vx * sin_y + s.vy * cos_y) * h;
